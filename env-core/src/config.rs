@@ -1,0 +1,672 @@
+//! The world's configuration: one typed struct, loaded from TOML or JSON,
+//! overridable key by key, and validated field by field.
+//!
+//! Defaults are the paper's values (section 6.1) where it gives them. Every
+//! choice the paper leaves open is a field here, and `docs/choices.md` lists
+//! each with its reason.
+
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+use crate::error::{EnvError, Result};
+use crate::map::profile::TNO_ROAD_TRANSPORT_PROFILE;
+
+/// What happens when a vehicle's battery falls below zero.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Depletion {
+    /// The paper's relaxed reward (equation 8): the vehicle pays
+    /// `depletion_penalty` on every step its battery is below zero and keeps
+    /// moving and sensing.
+    Relaxed,
+    /// The paper's hard constraint (4): the vehicle stops for good in this
+    /// episode (it can no longer move, sense, charge or broadcast) and pays
+    /// `depletion_penalty` once.
+    Hard,
+}
+
+/// Who hears a vehicle's broadcast.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Receivers {
+    /// Every vehicle, including the sender (the paper's mean over all N).
+    All,
+    /// Only vehicles within `comm.range` of the sender (the sender always
+    /// hears itself).
+    Range,
+}
+
+/// Where the map's hourly event levels come from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MapSource {
+    /// A procedural city generated from `map.seed`; needs no files.
+    Procedural,
+    /// A street-segment CSV (columns of `shared/data/vienna_street_edges.csv`)
+    /// at `map.path`, cut to the box around `map.centre_lat`/`map.centre_lon`.
+    StreetGraph,
+    /// A map saved with [`crate::EventMap::save`] at `map.path`; its own
+    /// stations replace `stations`/`random_stations`.
+    File,
+}
+
+/// The hour the episode starts at: a fixed hour or one drawn at reset.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(try_from = "Value", into = "Value")]
+pub enum StartHour {
+    /// Always start at this hour (0..=23).
+    Fixed(u8),
+    /// Draw the hour uniformly from 0..=23 at every reset (from the reset seed).
+    Random,
+}
+
+impl TryFrom<Value> for StartHour {
+    type Error = String;
+    fn try_from(v: Value) -> std::result::Result<Self, String> {
+        match &v {
+            Value::String(s) if s == "random" => Ok(StartHour::Random),
+            Value::Number(n) => match n.as_u64() {
+                Some(h) if h < 24 => Ok(StartHour::Fixed(h as u8)),
+                _ => Err(format!(
+                    "start_hour: expected an hour 0..=23 or \"random\", got {n}"
+                )),
+            },
+            other => Err(format!(
+                "start_hour: expected an hour 0..=23 or \"random\", got {other}"
+            )),
+        }
+    }
+}
+
+impl From<StartHour> for Value {
+    fn from(h: StartHour) -> Value {
+        match h {
+            StartHour::Fixed(h) => Value::from(h),
+            StartHour::Random => Value::from("random"),
+        }
+    }
+}
+
+/// How the map is built.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MapConfig {
+    /// Which builder makes the map. Default `procedural`, so that a fresh
+    /// machine needs no data files.
+    pub source: MapSource,
+    /// Seed of the procedural city and of randomly placed stations.
+    pub seed: u64,
+    /// Number of city centres in the procedural city (1..=16). Default 2:
+    /// one dense core and a secondary district, like most real cities.
+    pub centres: u32,
+    /// File read by the `street_graph` and `file` sources.
+    pub path: String,
+    /// Latitude of the box centre (street graph). Default: the paper's 48.16.
+    pub centre_lat: f64,
+    /// Longitude of the box centre (street graph). Default: the paper's 16.33.
+    pub centre_lon: f64,
+    /// Side of the square box in km (street graph). Default: the paper's 10.
+    pub side_km: f64,
+    /// Score weight of a local street (class `G`) per metre. Default 1.
+    pub weight_local: f64,
+    /// Score weight of a main street (class `L`) per metre. Default 3.
+    pub weight_main: f64,
+    /// Score weight of a federal road (class `B`) per metre. Default 6.
+    pub weight_federal: f64,
+    /// Hour-of-day factors (24 values, hours 00-01 ... 23-24) scaling every
+    /// cell's static level: level(h) = round(static * p(h) / max p). Default:
+    /// the European road-transport profile of Denier van der Gon et al. 2011.
+    pub hourly_profile: Vec<f64>,
+}
+
+impl Default for MapConfig {
+    fn default() -> Self {
+        Self {
+            source: MapSource::Procedural,
+            seed: 0,
+            centres: 2,
+            path: String::new(),
+            centre_lat: 48.16,
+            centre_lon: 16.33,
+            side_km: 10.0,
+            weight_local: 1.0,
+            weight_main: 3.0,
+            weight_federal: 6.0,
+            hourly_profile: TNO_ROAD_TRANSPORT_PROFILE.to_vec(),
+        }
+    }
+}
+
+/// The message channel between vehicles.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CommConfig {
+    /// Who hears a broadcast. Default `all`, the paper's setting.
+    pub receivers: Receivers,
+    /// Range in grid units when `receivers = "range"`. Default 10 (a quarter
+    /// of the paper's map side).
+    pub range: f32,
+    /// Probability that one message to one receiver is lost (0 <= p < 1).
+    /// A vehicle never loses its own message. Default 0, the paper's setting.
+    pub dropout: f32,
+}
+
+impl Default for CommConfig {
+    fn default() -> Self {
+        Self {
+            receivers: Receivers::All,
+            range: 10.0,
+            dropout: 0.0,
+        }
+    }
+}
+
+/// Every parameter of the world. Defaults are the `paper` scenario.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WorldConfig {
+    /// Number of event points along x (map width W). Paper: 40.
+    pub width: usize,
+    /// Number of event points along y (map height H). Paper: 40.
+    pub height: usize,
+    /// Number of vehicles N. Paper: 12.
+    pub num_vehicles: usize,
+    /// Maximum speed S_max in grid units per step. Paper: 2.
+    pub max_speed: f32,
+    /// Sensing radius l in grid units. Paper: 2.
+    pub sensing_radius: f32,
+    /// Battery capacity b_max. Paper: 40.
+    pub battery_capacity: f32,
+    /// Battery use per unit of speed, beta. Paper: 1.
+    pub battery_per_speed: f32,
+    /// Battery use per step at any speed, delta_0. Paper: 1.
+    pub battery_idle: f32,
+    /// Battery gained per step at a station, b_0. Paper: 20.
+    pub charge_amount: f32,
+    /// A vehicle charges when it ends a step within this distance of a
+    /// station. The paper does not say; 1.0 means "at the station's grid
+    /// point or next to it", reachable with any speed up to S_max = 2.
+    pub charge_radius: f32,
+    /// Penalty c for a depleted battery. Paper: 40.
+    pub depletion_penalty: f32,
+    /// Relaxed (paper's eq. 8, default) or hard (paper's constraint 4).
+    pub depletion: Depletion,
+    /// Event noise: tau = level + noise_scale * U(0, 1). Paper: 1.
+    pub noise_scale: f32,
+    /// Simulation steps per hour of the day. The paper does not say; 10
+    /// lets a 200-step episode span most of a day.
+    pub steps_per_hour: u32,
+    /// Hour of the day at step 0. Default "random", so that training sees
+    /// every hour; set a fixed hour for controlled experiments.
+    pub start_hour: StartHour,
+    /// Steps after which an episodic API truncates the (continuing) task.
+    /// The paper's task never ends; 200 matches its evaluation period.
+    pub episode_steps: u32,
+    /// Charging stations as (x, y) grid coordinates. Paper: (8,32), (32,8),
+    /// (8,8), (32,32), (20,20). Ignored when `random_stations > 0`.
+    pub stations: Vec<[f32; 2]>,
+    /// When positive, place this many stations uniformly at random on grid
+    /// points, drawn from `map.seed` (the paper's scale experiment: 16).
+    pub random_stations: usize,
+    /// How the event map is built.
+    pub map: MapConfig,
+    /// The message channel.
+    pub comm: CommConfig,
+}
+
+impl Default for WorldConfig {
+    fn default() -> Self {
+        Self::paper()
+    }
+}
+
+/// Names accepted by [`WorldConfig::scenario`].
+pub const SCENARIOS: [&str; 2] = ["paper", "scale"];
+
+impl WorldConfig {
+    /// The paper's main setting (section 6.1): 12 vehicles on 40 x 40.
+    pub fn paper() -> Self {
+        Self {
+            width: 40,
+            height: 40,
+            num_vehicles: 12,
+            max_speed: 2.0,
+            sensing_radius: 2.0,
+            battery_capacity: 40.0,
+            battery_per_speed: 1.0,
+            battery_idle: 1.0,
+            charge_amount: 20.0,
+            charge_radius: 1.0,
+            depletion_penalty: 40.0,
+            depletion: Depletion::Relaxed,
+            noise_scale: 1.0,
+            steps_per_hour: 10,
+            start_hour: StartHour::Random,
+            episode_steps: 200,
+            stations: vec![
+                [8.0, 32.0],
+                [32.0, 8.0],
+                [8.0, 8.0],
+                [32.0, 32.0],
+                [20.0, 20.0],
+            ],
+            random_stations: 0,
+            map: MapConfig::default(),
+            comm: CommConfig::default(),
+        }
+    }
+
+    /// The paper's scalability setting: 128 vehicles on 80 x 80 with 16
+    /// randomly placed stations.
+    pub fn scale() -> Self {
+        Self {
+            width: 80,
+            height: 80,
+            num_vehicles: 128,
+            stations: Vec::new(),
+            random_stations: 16,
+            ..Self::paper()
+        }
+    }
+
+    /// A named scenario (`paper` or `scale`).
+    pub fn scenario(name: &str) -> Result<Self> {
+        match name {
+            "paper" => Ok(Self::paper()),
+            "scale" => Ok(Self::scale()),
+            other => Err(EnvError::config(
+                "scenario",
+                format!("unknown scenario `{other}`; expected one of {SCENARIOS:?}"),
+            )),
+        }
+    }
+
+    /// Builds a config from a JSON-like tree: an optional `scenario` key picks
+    /// the base, every other key overrides that base field by field.
+    pub fn from_value(mut v: Value) -> Result<Self> {
+        let obj = v
+            .as_object_mut()
+            .ok_or_else(|| EnvError::ConfigParse("expected a table of config keys".into()))?;
+        let base = match obj.remove("scenario") {
+            None => Self::paper(),
+            Some(Value::String(s)) => Self::scenario(&s)?,
+            Some(other) => {
+                return Err(EnvError::config(
+                    "scenario",
+                    format!("expected a scenario name string, got {other}"),
+                ))
+            }
+        };
+        let mut merged = base.to_value();
+        merge(&mut merged, v);
+        let cfg: Self =
+            serde_json::from_value(merged).map_err(|e| EnvError::ConfigParse(e.to_string()))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Parses TOML text (see [`WorldConfig::from_value`]).
+    pub fn from_toml_str(text: &str) -> Result<Self> {
+        let v: Value = toml::from_str(text).map_err(|e| EnvError::ConfigParse(e.to_string()))?;
+        Self::from_value(v)
+    }
+
+    /// Parses JSON text (see [`WorldConfig::from_value`]).
+    pub fn from_json_str(text: &str) -> Result<Self> {
+        let v: Value =
+            serde_json::from_str(text).map_err(|e| EnvError::ConfigParse(e.to_string()))?;
+        Self::from_value(v)
+    }
+
+    /// Reads a `.toml` or `.json` file.
+    pub fn from_file(path: &std::path::Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|source| EnvError::Io {
+            action: "could not read config file",
+            path: path.to_path_buf(),
+            source,
+        })?;
+        match path.extension().and_then(|e| e.to_str()) {
+            Some("json") => Self::from_json_str(&text),
+            _ => Self::from_toml_str(&text),
+        }
+    }
+
+    /// The config as a JSON tree (the form overrides are applied to).
+    pub fn to_value(&self) -> Value {
+        serde_json::to_value(self).expect("WorldConfig always serialises")
+    }
+
+    /// The config as TOML text, every field written out.
+    pub fn to_toml_string(&self) -> String {
+        toml::to_string(self).expect("WorldConfig always serialises to TOML")
+    }
+
+    /// Sets one dotted key (e.g. `comm.dropout`) from text written as a TOML
+    /// value (`0.1`, `"hard"`, `[[1,2]]`; a bare word is taken as a string),
+    /// then re-validates the whole config.
+    pub fn set(&mut self, key: &str, value: &str) -> Result<()> {
+        let parsed: Value = match toml::from_str::<toml::Table>(&format!("v = {value}")) {
+            Ok(mut t) => {
+                let v = t.remove("v").unwrap_or(toml::Value::String(value.into()));
+                serde_json::to_value(v).map_err(|e| EnvError::ConfigParse(e.to_string()))?
+            }
+            Err(_) => Value::String(value.to_string()),
+        };
+        self.set_value(key, parsed)
+    }
+
+    /// Sets one dotted key to a JSON value, then re-validates.
+    pub fn set_value(&mut self, key: &str, value: Value) -> Result<()> {
+        let mut tree = self.to_value();
+        let mut node = &mut tree;
+        let parts: Vec<&str> = key.split('.').collect();
+        for (depth, part) in parts.iter().enumerate() {
+            let known = node
+                .as_object()
+                .map(|o| o.contains_key(*part))
+                .unwrap_or(false);
+            if !known {
+                return Err(EnvError::ConfigParse(format!(
+                    "unknown config key `{key}`; known keys: {}",
+                    Self::keys().join(", ")
+                )));
+            }
+            node = &mut node[*part];
+            if depth + 1 == parts.len() {
+                *node = value.clone();
+            }
+        }
+        let cfg: Self = serde_json::from_value(tree)
+            .map_err(|e| EnvError::ConfigParse(format!("`{key}`: {e}")))?;
+        cfg.validate()?;
+        *self = cfg;
+        Ok(())
+    }
+
+    /// Every settable dotted key, sorted.
+    pub fn keys() -> Vec<String> {
+        let mut out = Vec::new();
+        collect_keys(&Self::paper().to_value(), "", &mut out);
+        out
+    }
+
+    /// Checks every field; the error names the first bad field and its range.
+    pub fn validate(&self) -> Result<()> {
+        fn finite_in(field: &str, v: f64, lo: f64, hi: f64) -> Result<()> {
+            if v.is_finite() && v >= lo && v <= hi {
+                Ok(())
+            } else {
+                Err(EnvError::config(
+                    field,
+                    format!("expected a finite number in [{lo}, {hi}], got {v}"),
+                ))
+            }
+        }
+        fn positive(field: &str, v: f64, hi: f64) -> Result<()> {
+            if v.is_finite() && v > 0.0 && v <= hi {
+                Ok(())
+            } else {
+                Err(EnvError::config(
+                    field,
+                    format!("expected a finite number in (0, {hi}], got {v}"),
+                ))
+            }
+        }
+        fn int_in(field: &str, v: u64, lo: u64, hi: u64) -> Result<()> {
+            if (lo..=hi).contains(&v) {
+                Ok(())
+            } else {
+                Err(EnvError::config(
+                    field,
+                    format!("expected an integer in [{lo}, {hi}], got {v}"),
+                ))
+            }
+        }
+        int_in("width", self.width as u64, 2, 2048)?;
+        int_in("height", self.height as u64, 2, 2048)?;
+        int_in("num_vehicles", self.num_vehicles as u64, 1, 4096)?;
+        positive("max_speed", self.max_speed as f64, 1e3)?;
+        positive("sensing_radius", self.sensing_radius as f64, 16.0)?;
+        positive("battery_capacity", self.battery_capacity as f64, 1e9)?;
+        finite_in("battery_per_speed", self.battery_per_speed as f64, 0.0, 1e9)?;
+        finite_in("battery_idle", self.battery_idle as f64, 0.0, 1e9)?;
+        finite_in("charge_amount", self.charge_amount as f64, 0.0, 1e9)?;
+        finite_in("charge_radius", self.charge_radius as f64, 0.0, 1e6)?;
+        finite_in("depletion_penalty", self.depletion_penalty as f64, 0.0, 1e9)?;
+        finite_in("noise_scale", self.noise_scale as f64, 0.0, 1e6)?;
+        int_in("steps_per_hour", self.steps_per_hour as u64, 1, 1_000_000)?;
+        int_in(
+            "episode_steps",
+            self.episode_steps as u64,
+            1,
+            u32::MAX as u64 / 2,
+        )?;
+        int_in("random_stations", self.random_stations as u64, 0, 4096)?;
+        if self.random_stations == 0 {
+            if self.stations.is_empty() {
+                return Err(EnvError::config(
+                    "stations",
+                    "expected at least one station (or random_stations > 0), got an empty list",
+                ));
+            }
+            let (w, h) = ((self.width - 1) as f32, (self.height - 1) as f32);
+            for (k, s) in self.stations.iter().enumerate() {
+                let inside = s.iter().all(|c| c.is_finite())
+                    && (0.0..=w).contains(&s[0])
+                    && (0.0..=h).contains(&s[1]);
+                if !inside {
+                    return Err(EnvError::config(
+                        format!("stations[{k}]"),
+                        format!("expected a point inside [0, {w}] x [0, {h}], got {s:?}"),
+                    ));
+                }
+            }
+        }
+        let m = &self.map;
+        int_in("map.centres", m.centres as u64, 1, 16)?;
+        finite_in("map.centre_lat", m.centre_lat, -90.0, 90.0)?;
+        finite_in("map.centre_lon", m.centre_lon, -180.0, 180.0)?;
+        positive("map.side_km", m.side_km, 1e4)?;
+        finite_in("map.weight_local", m.weight_local, 0.0, 1e6)?;
+        finite_in("map.weight_main", m.weight_main, 0.0, 1e6)?;
+        finite_in("map.weight_federal", m.weight_federal, 0.0, 1e6)?;
+        if m.weight_local + m.weight_main + m.weight_federal <= 0.0 {
+            return Err(EnvError::config(
+                "map.weight_local",
+                "expected at least one street-class weight above 0, got all 0",
+            ));
+        }
+        if m.hourly_profile.len() != 24 {
+            return Err(EnvError::config(
+                "map.hourly_profile",
+                format!("expected 24 values, got {}", m.hourly_profile.len()),
+            ));
+        }
+        for (h, &p) in m.hourly_profile.iter().enumerate() {
+            finite_in(&format!("map.hourly_profile[{h}]"), p, 0.0, 1e6)?;
+        }
+        if m.hourly_profile.iter().all(|&p| p == 0.0) {
+            return Err(EnvError::config(
+                "map.hourly_profile",
+                "expected at least one positive hour, got all 0",
+            ));
+        }
+        if matches!(m.source, MapSource::StreetGraph | MapSource::File) && m.path.is_empty() {
+            return Err(EnvError::config(
+                "map.path",
+                format!(
+                    "the `{:?}` map source needs a file path, got none",
+                    m.source
+                ),
+            ));
+        }
+        positive("comm.range", self.comm.range as f64, 1e9)?;
+        let p = self.comm.dropout;
+        if !(p.is_finite() && (0.0..1.0).contains(&p)) {
+            return Err(EnvError::config(
+                "comm.dropout",
+                format!("expected a probability in [0, 1), got {p}"),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Overwrites `base` with `over`, recursing into tables.
+fn merge(base: &mut Value, over: Value) {
+    match (base, over) {
+        (Value::Object(b), Value::Object(o)) => {
+            for (k, v) in o {
+                match b.get_mut(&k) {
+                    Some(slot) if slot.is_object() && v.is_object() => merge(slot, v),
+                    _ => {
+                        b.insert(k, v);
+                    }
+                }
+            }
+        }
+        (b, o) => *b = o,
+    }
+}
+
+fn collect_keys(v: &Value, prefix: &str, out: &mut Vec<String>) {
+    if let Value::Object(o) = v {
+        for (k, child) in o {
+            let key = if prefix.is_empty() {
+                k.clone()
+            } else {
+                format!("{prefix}.{k}")
+            };
+            if child.is_object() {
+                collect_keys(child, &key, out);
+            } else {
+                out.push(key);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_the_papers_values_and_valid() {
+        let c = WorldConfig::default();
+        c.validate().unwrap();
+        assert_eq!((c.width, c.height, c.num_vehicles), (40, 40, 12));
+        assert_eq!((c.max_speed, c.sensing_radius), (2.0, 2.0));
+        assert_eq!(
+            (c.battery_capacity, c.charge_amount, c.depletion_penalty),
+            (40.0, 20.0, 40.0)
+        );
+        assert_eq!(c.stations.len(), 5);
+    }
+
+    #[test]
+    fn scale_scenario_has_128_vehicles_and_16_random_stations() {
+        let c = WorldConfig::scenario("scale").unwrap();
+        assert_eq!((c.width, c.num_vehicles, c.random_stations), (80, 128, 16));
+        assert!(WorldConfig::scenario("huge").is_err());
+    }
+
+    #[test]
+    fn toml_round_trip_keeps_every_field() {
+        let mut c = WorldConfig::scale();
+        c.start_hour = StartHour::Fixed(7);
+        c.comm.receivers = Receivers::Range;
+        let back = WorldConfig::from_toml_str(&c.to_toml_string()).unwrap();
+        assert_eq!(back, c);
+    }
+
+    #[test]
+    fn scenario_key_with_field_overrides() {
+        let c = WorldConfig::from_toml_str(
+            "scenario = \"scale\"\nnum_vehicles = 64\n[comm]\ndropout = 0.25\n",
+        )
+        .unwrap();
+        assert_eq!((c.width, c.num_vehicles, c.comm.dropout), (80, 64, 0.25));
+        assert_eq!(c.comm.receivers, Receivers::All);
+    }
+
+    #[test]
+    fn unknown_key_is_rejected_with_its_name() {
+        let err = WorldConfig::from_toml_str("num_vehicels = 3")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("num_vehicels"), "{err}");
+        let err = WorldConfig::from_toml_str("[comm]\nrange_m = 3")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("range_m"), "{err}");
+    }
+
+    #[test]
+    fn set_parses_values_and_rejects_bad_ones_by_field_name() {
+        let mut c = WorldConfig::paper();
+        c.set("comm.dropout", "0.5").unwrap();
+        c.set("depletion", "hard").unwrap();
+        c.set("start_hour", "7").unwrap();
+        assert_eq!(c.depletion, Depletion::Hard);
+        assert_eq!(c.start_hour, StartHour::Fixed(7));
+        let err = c.set("comm.dropout", "1.5").unwrap_err().to_string();
+        assert!(
+            err.contains("comm.dropout") && err.contains("[0, 1)"),
+            "{err}"
+        );
+        let err = c.set("max_speed", "-1").unwrap_err().to_string();
+        assert!(err.contains("max_speed"), "{err}");
+        let err = c.set("start_hour", "24").unwrap_err().to_string();
+        assert!(err.contains("start_hour"), "{err}");
+        let err = c.set("no.such", "1").unwrap_err().to_string();
+        assert!(err.contains("unknown config key `no.such`"), "{err}");
+        // A failed set leaves the config as it was.
+        assert_eq!(c.comm.dropout, 0.5);
+    }
+
+    #[test]
+    fn every_bad_value_names_its_field() {
+        let cases: &[(&str, &str)] = &[
+            ("width", "1"),
+            ("height", "0"),
+            ("num_vehicles", "0"),
+            ("sensing_radius", "0"),
+            ("battery_capacity", "0"),
+            ("battery_per_speed", "-1"),
+            ("battery_idle", "nan"),
+            ("charge_amount", "-2"),
+            ("charge_radius", "inf"),
+            ("depletion_penalty", "-1"),
+            ("noise_scale", "-0.1"),
+            ("steps_per_hour", "0"),
+            ("episode_steps", "0"),
+            ("stations", "[[100.0, 1.0]]"),
+            ("map.centres", "0"),
+            ("map.side_km", "0"),
+            ("map.centre_lat", "95"),
+            ("map.hourly_profile", "[1.0, 2.0]"),
+            ("comm.range", "0"),
+        ];
+        for (key, value) in cases {
+            let mut c = WorldConfig::paper();
+            let err = c.set(key, value).unwrap_err().to_string();
+            let field = key.split('[').next().unwrap_or(key);
+            assert!(err.contains(field), "{key}={value}: {err}");
+        }
+    }
+
+    #[test]
+    fn street_graph_without_path_is_rejected() {
+        let mut c = WorldConfig::paper();
+        let err = c.set("map.source", "street_graph").unwrap_err().to_string();
+        assert!(err.contains("map.path"), "{err}");
+    }
+
+    #[test]
+    fn keys_lists_nested_fields() {
+        let keys = WorldConfig::keys();
+        assert!(keys.contains(&"comm.dropout".to_string()));
+        assert!(keys.contains(&"map.hourly_profile".to_string()));
+        assert!(keys.contains(&"num_vehicles".to_string()));
+    }
+}

@@ -1,0 +1,253 @@
+//! M worlds stepped in parallel into contiguous `[M, N, ...]` buffers, with
+//! auto-reset. Each world is independent, so results are bit-identical
+//! whatever the thread count.
+
+use std::sync::Arc;
+
+use rayon::prelude::*;
+
+use crate::config::WorldConfig;
+use crate::error::{EnvError, Result};
+use crate::map::EventMap;
+use crate::rng::{mix64, stream_key};
+use crate::world::{StepInfo, World};
+
+/// Output buffers of one [`VecWorld::step_into`], all borrowed from the
+/// caller (e.g. numpy arrays), shapes in the field docs.
+pub struct VecStepOut<'a> {
+    /// `[M, N, obs_dim]`: observations after the step; for a world that just
+    /// ended an episode, the first observation of its next episode.
+    pub observations: &'a mut [f32],
+    /// `[M, N, obs_dim]`: the observation at the end of the step before any
+    /// auto-reset (equal to `observations` for worlds that did not reset);
+    /// learners bootstrap truncated episodes from it.
+    pub final_observations: &'a mut [f32],
+    /// `[M, N]`: rewards r_i of the step.
+    pub rewards: &'a mut [f32],
+    /// `[M]`: the episode ended by termination (hard mode, all stopped).
+    pub terminated: &'a mut [bool],
+    /// `[M]`: the episode reached `episode_steps`.
+    pub truncated: &'a mut [bool],
+    /// `[M]`: each world's step info (before any auto-reset).
+    pub infos: &'a mut [StepInfo],
+}
+
+/// A batch of worlds on one shared map.
+pub struct VecWorld {
+    worlds: Vec<World>,
+    episodes: Vec<u64>,
+    base_seed: u64,
+    pool: Option<rayon::ThreadPool>,
+}
+
+impl VecWorld {
+    /// `num_envs` worlds of `config` on one map. `threads`: `None` uses
+    /// rayon's global pool, `Some(k)` a private pool of k threads.
+    pub fn new(config: WorldConfig, num_envs: usize, threads: Option<usize>) -> Result<Self> {
+        config.validate()?;
+        let map = Arc::new(EventMap::build(&config)?);
+        Self::with_map(config, map, num_envs, threads)
+    }
+
+    /// Like [`VecWorld::new`] on an existing map.
+    pub fn with_map(
+        config: WorldConfig,
+        map: Arc<EventMap>,
+        num_envs: usize,
+        threads: Option<usize>,
+    ) -> Result<Self> {
+        if !(1..=65_536).contains(&num_envs) {
+            return Err(EnvError::config(
+                "num_envs",
+                format!("expected an integer in [1, 65536], got {num_envs}"),
+            ));
+        }
+        let pool = match threads {
+            None => None,
+            Some(k) if (1..=1024).contains(&k) => Some(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(k)
+                    .build()
+                    .map_err(|e| EnvError::config("threads", e.to_string()))?,
+            ),
+            Some(k) => {
+                return Err(EnvError::config(
+                    "threads",
+                    format!("expected an integer in [1, 1024], got {k}"),
+                ))
+            }
+        };
+        let first = World::with_map(config, map)?;
+        let mut worlds = vec![first; num_envs];
+        worlds.shrink_to_fit();
+        let mut vw = Self {
+            worlds,
+            episodes: vec![0; num_envs],
+            base_seed: 0,
+            pool,
+        };
+        vw.reset_worlds(0);
+        Ok(vw)
+    }
+
+    /// Number of worlds M.
+    pub fn num_envs(&self) -> usize {
+        self.worlds.len()
+    }
+
+    /// The worlds, e.g. to read positions or batteries.
+    pub fn worlds(&self) -> &[World] {
+        &self.worlds
+    }
+
+    /// Seed of world `m`'s episode `e`: distinct for every (seed, m, e).
+    pub fn episode_seed(base_seed: u64, m: usize, episode: u64) -> u64 {
+        mix64(stream_key(base_seed, m as u64).wrapping_add(episode))
+    }
+
+    fn reset_worlds(&mut self, seed: u64) {
+        self.base_seed = seed;
+        for (m, w) in self.worlds.iter_mut().enumerate() {
+            self.episodes[m] = 0;
+            w.reset(Self::episode_seed(seed, m, 0));
+        }
+    }
+
+    /// Resets every world (world m gets [`VecWorld::episode_seed`]`(seed, m, 0)`)
+    /// and writes the `[M, N, obs_dim]` observations into `observations`.
+    pub fn reset(&mut self, seed: u64, observations: &mut [f32]) -> Result<()> {
+        let per = self.per_world_obs();
+        if observations.len() != per * self.worlds.len() {
+            return Err(EnvError::Shape {
+                what: "observations",
+                expected: per * self.worlds.len(),
+                got: observations.len(),
+            });
+        }
+        self.reset_worlds(seed);
+        for (w, o) in self.worlds.iter().zip(observations.chunks_exact_mut(per)) {
+            w.observe(o)?;
+        }
+        Ok(())
+    }
+
+    fn per_world_obs(&self) -> usize {
+        self.worlds[0].num_vehicles() * self.worlds[0].obs_dim()
+    }
+
+    /// Steps every world with its slice of `actions` (`[M, N, 2]`, as in
+    /// [`World::step`]) and auto-resets worlds whose episode ended. All
+    /// actions are checked before any world moves, so an error changes
+    /// nothing.
+    pub fn step_into(&mut self, actions: &[f32], out: VecStepOut<'_>) -> Result<()> {
+        let m = self.worlds.len();
+        let n = self.worlds[0].num_vehicles();
+        let per = self.per_world_obs();
+        let checks: [(&'static str, usize, usize); 6] = [
+            ("actions", m * n * 2, actions.len()),
+            ("observations", m * per, out.observations.len()),
+            ("final observations", m * per, out.final_observations.len()),
+            ("rewards", m * n, out.rewards.len()),
+            ("terminated", m, out.terminated.len()),
+            ("truncated", m, out.truncated.len()),
+        ];
+        for (what, expected, got) in checks {
+            if expected != got {
+                return Err(EnvError::Shape {
+                    what,
+                    expected,
+                    got,
+                });
+            }
+        }
+        if out.infos.len() != m {
+            return Err(EnvError::Shape {
+                what: "infos",
+                expected: m,
+                got: out.infos.len(),
+            });
+        }
+        if let Some(k) = actions.iter().position(|a| !a.is_finite()) {
+            return Err(EnvError::InvalidAction {
+                vehicle: (k / 2) % n,
+                message: format!(
+                    "in world {}: {} is {}; expected a finite number",
+                    k / (2 * n),
+                    if k % 2 == 0 { "speed" } else { "angle" },
+                    actions[k]
+                ),
+            });
+        }
+        let base = self.base_seed;
+        let work = self
+            .worlds
+            .par_iter_mut()
+            .zip(self.episodes.par_iter_mut())
+            .enumerate()
+            .zip(actions.par_chunks(2 * n))
+            .zip(out.observations.par_chunks_mut(per))
+            .zip(out.final_observations.par_chunks_mut(per))
+            .zip(out.rewards.par_chunks_mut(n))
+            .zip(out.terminated.par_iter_mut())
+            .zip(out.truncated.par_iter_mut())
+            .zip(out.infos.par_iter_mut());
+        let run = || {
+            work.try_for_each(
+                |((((((((k, (world, episode)), act), obs), fin), rew), term), trunc), info)| {
+                    let i = world.step(act, rew)?;
+                    world.observe(fin)?;
+                    *info = i;
+                    *term = i.terminated;
+                    *trunc = i.truncated;
+                    if i.terminated || i.truncated {
+                        *episode += 1;
+                        world.reset(Self::episode_seed(base, k, *episode));
+                        world.observe(obs)
+                    } else {
+                        obs.copy_from_slice(fin);
+                        Ok(())
+                    }
+                },
+            )
+        };
+        in_pool(&self.pool, run)
+    }
+
+    /// Aggregates messages for every world: `messages` and `out` are
+    /// `[M, N, dim]` (see [`World::aggregate_messages`]).
+    pub fn aggregate_messages(&self, messages: &[f32], dim: usize, out: &mut [f32]) -> Result<()> {
+        let per = self.worlds[0].num_vehicles() * dim;
+        let m = self.worlds.len();
+        if messages.len() != m * per || out.len() != m * per {
+            return Err(EnvError::Shape {
+                what: "messages",
+                expected: m * per,
+                got: if messages.len() != m * per {
+                    messages.len()
+                } else {
+                    out.len()
+                },
+            });
+        }
+        if per == 0 {
+            return Ok(());
+        }
+        let worlds = &self.worlds;
+        let run = move || {
+            worlds
+                .par_iter()
+                .zip(messages.par_chunks(per))
+                .zip(out.par_chunks_mut(per))
+                .try_for_each(|((w, msg), o)| w.aggregate_messages(msg, dim, o))
+        };
+        in_pool(&self.pool, run)
+    }
+}
+
+/// Runs `f` inside `pool` when there is one, else on rayon's global pool.
+fn in_pool<R: Send>(pool: &Option<rayon::ThreadPool>, f: impl FnOnce() -> R + Send) -> R {
+    match pool {
+        Some(pool) => pool.install(f),
+        None => f(),
+    }
+}

@@ -1,0 +1,595 @@
+//! The world: vehicles moving over an event map, batteries, sensing rewards
+//! and the message channel. One step of the paper's system model (section 3)
+//! and Markov game (section 4.1) per call to [`World::step`].
+//!
+//! Order of one step, for every vehicle that is still running:
+//! 1. clip the action: speed to [0, S_max], angle wrapped into [0, 2 pi);
+//! 2. move: x += v sin(phi), y += v cos(phi) (the paper's convention), then
+//!    clamp to [0, W-1] x [0, H-1];
+//! 3. battery: b -= beta v + delta_0; then, within `charge_radius` of a
+//!    station, b = min(b + b_0, b_max);
+//! 4. depletion: if b < 0, pay `depletion_penalty` (relaxed: every such
+//!    step, the vehicle keeps running; hard: once, and the vehicle stops
+//!    for good, so it does not sense at this step either);
+//! 5. the clock advances to t + 1 and every running vehicle senses the
+//!    events within its radius at intensity tau_e(t + 1); an event covered
+//!    by k vehicles gives each of them tau_e / k (the paper's eq. 7).
+//!
+//! In relaxed mode the battery is not floored at 0: a deficit must be
+//! charged back before the penalty stops (documented in docs/choices.md).
+
+use std::sync::Arc;
+
+use crate::config::{Depletion, Receivers, StartHour, WorldConfig};
+use crate::error::{EnvError, Result};
+use crate::map::{profile::MAX_LEVEL, EventMap};
+use crate::observation::ObservationLayout;
+use crate::rng::{counter_uniform, stream_key, SplitMix64};
+
+const TAG_NOISE: u64 = 1;
+const TAG_START: u64 = 2;
+const TAG_DROPOUT: u64 = 3;
+
+/// Summary of one step (or of the reset, with zero rewards).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StepInfo {
+    /// Steps taken since reset (the clock t after this step).
+    pub step: u32,
+    /// Hour of the day (0..=23) at which the events were sensed.
+    pub hour: u32,
+    /// Team sensing reward r = sum of tau_e over events covered by at least
+    /// one vehicle (the paper's eq. 6), before penalties.
+    pub team_sensing_reward: f32,
+    /// Sum of the battery penalties paid at this step.
+    pub penalty_total: f32,
+    /// Number of event points covered by at least one vehicle.
+    pub covered_events: u32,
+    /// `covered_events / (W * H)`.
+    pub coverage_fraction: f32,
+    /// Vehicles still running (all of them in relaxed mode).
+    pub alive_vehicles: u32,
+    /// Hard mode only: every vehicle has stopped.
+    pub terminated: bool,
+    /// The episode reached `episode_steps`.
+    pub truncated: bool,
+}
+
+/// One mobile-sensing world.
+#[derive(Clone, Debug)]
+pub struct World {
+    config: WorldConfig,
+    map: Arc<EventMap>,
+    layout: ObservationLayout,
+    cells: usize,
+    noise_key: u64,
+    dropout_key: u64,
+    t: u32,
+    start_hour: u32,
+    pos: Vec<[f32; 2]>,
+    battery: Vec<f32>,
+    last_action: Vec<[f32; 2]>,
+    alive: Vec<bool>,
+    sensing: Vec<f32>,
+    penalty: Vec<f32>,
+    // Per-step caches stamped with `epoch`, so nothing is cleared per step.
+    epoch: u64,
+    tau: Vec<f32>,
+    tau_epoch: Vec<u64>,
+    cover: Vec<u16>,
+    cover_epoch: Vec<u64>,
+    info: StepInfo,
+}
+
+/// Range of grid indices within `r` of `c`, clamped to `0..n`.
+#[inline(always)]
+fn index_range(c: f32, r: f32, n: usize) -> std::ops::RangeInclusive<usize> {
+    let lo = (c - r).ceil().max(0.0) as usize;
+    let hi = ((c + r).floor() as i64).min(n as i64 - 1);
+    if hi < lo as i64 {
+        #[allow(clippy::reversed_empty_ranges)]
+        return 1..=0;
+    }
+    lo..=hi as usize
+}
+
+impl World {
+    /// Builds the map from `config` and resets with seed 0.
+    pub fn new(config: WorldConfig) -> Result<Self> {
+        config.validate()?;
+        let map = Arc::new(EventMap::build(&config)?);
+        Self::with_map(config, map)
+    }
+
+    /// A world on an existing map (shared, e.g. by a [`crate::VecWorld`]).
+    pub fn with_map(config: WorldConfig, map: Arc<EventMap>) -> Result<Self> {
+        config.validate()?;
+        map.validate()?;
+        if (map.width, map.height) != (config.width, config.height) {
+            return Err(EnvError::Map(format!(
+                "map is {} x {}, config asks for {} x {}",
+                map.width, map.height, config.width, config.height
+            )));
+        }
+        let n = config.num_vehicles;
+        let cells = config.width * config.height;
+        let mut world = Self {
+            layout: ObservationLayout::new(config.sensing_radius),
+            config,
+            map,
+            cells,
+            noise_key: 0,
+            dropout_key: 0,
+            t: 0,
+            start_hour: 0,
+            pos: vec![[0.0; 2]; n],
+            battery: vec![0.0; n],
+            last_action: vec![[0.0; 2]; n],
+            alive: vec![true; n],
+            sensing: vec![0.0; n],
+            penalty: vec![0.0; n],
+            epoch: 0,
+            tau: vec![0.0; cells],
+            tau_epoch: vec![u64::MAX; cells],
+            cover: vec![0; cells],
+            cover_epoch: vec![u64::MAX; cells],
+            info: StepInfo::default(),
+        };
+        world.reset(0);
+        Ok(world)
+    }
+
+    /// Starts a new episode: random start positions, full batteries, the
+    /// start hour, and fresh noise and dropout streams, all from `seed`.
+    pub fn reset(&mut self, seed: u64) {
+        self.noise_key = stream_key(seed, TAG_NOISE);
+        self.dropout_key = stream_key(seed, TAG_DROPOUT);
+        let mut rng = SplitMix64::new(stream_key(seed, TAG_START));
+        self.start_hour = match self.config.start_hour {
+            StartHour::Fixed(h) => h as u32,
+            StartHour::Random => rng.below(24) as u32,
+        };
+        let (w, h) = (
+            (self.config.width - 1) as f64,
+            (self.config.height - 1) as f64,
+        );
+        for p in &mut self.pos {
+            *p = [rng.range(0.0, w) as f32, rng.range(0.0, h) as f32];
+        }
+        self.battery.fill(self.config.battery_capacity);
+        self.last_action.fill([0.0; 2]);
+        self.alive.fill(true);
+        self.sensing.fill(0.0);
+        self.penalty.fill(0.0);
+        self.t = 0;
+        self.epoch += 1;
+        self.info = StepInfo {
+            hour: self.hour(),
+            alive_vehicles: self.alive.len() as u32,
+            ..StepInfo::default()
+        };
+    }
+
+    /// Advances the world by one step. `actions` holds (speed, angle) per
+    /// vehicle, `2 N` values in physical units; finite out-of-range values
+    /// are clipped (speed to [0, S_max], angle wrapped), NaN or infinite
+    /// values are an error and leave the world unchanged. Writes each
+    /// vehicle's reward r_i (sensing share minus penalty) into `rewards`.
+    pub fn step(&mut self, actions: &[f32], rewards: &mut [f32]) -> Result<StepInfo> {
+        let n = self.config.num_vehicles;
+        check_len("actions", 2 * n, actions.len())?;
+        check_len("rewards", n, rewards.len())?;
+        if let Some(k) = actions.iter().position(|a| !a.is_finite()) {
+            return Err(EnvError::InvalidAction {
+                vehicle: k / 2,
+                message: format!(
+                    "{} is {}; expected a finite number",
+                    if k % 2 == 0 { "speed" } else { "angle" },
+                    actions[k]
+                ),
+            });
+        }
+        let c = &self.config;
+        let (w, h) = ((c.width - 1) as f32, (c.height - 1) as f32);
+        let charge_r2 = c.charge_radius * c.charge_radius;
+        let mut penalty_total = 0.0f32;
+        for v in 0..n {
+            self.penalty[v] = 0.0;
+            self.sensing[v] = 0.0;
+            if !self.alive[v] {
+                continue;
+            }
+            let speed = actions[2 * v].clamp(0.0, c.max_speed);
+            let mut phi = actions[2 * v + 1].rem_euclid(std::f32::consts::TAU);
+            if phi >= std::f32::consts::TAU {
+                phi = 0.0;
+            }
+            let (s, co) = phi.sin_cos();
+            let p = &mut self.pos[v];
+            p[0] = (p[0] + speed * s).clamp(0.0, w);
+            p[1] = (p[1] + speed * co).clamp(0.0, h);
+            self.last_action[v] = [speed, phi];
+            let mut b = self.battery[v] - (c.battery_per_speed * speed + c.battery_idle);
+            let at_station = self.map.stations.iter().any(|st| {
+                let (dx, dy) = (st[0] - p[0], st[1] - p[1]);
+                dx * dx + dy * dy <= charge_r2
+            });
+            if at_station {
+                b = (b + c.charge_amount).min(c.battery_capacity);
+            }
+            self.battery[v] = b;
+            if b < 0.0 {
+                self.penalty[v] = c.depletion_penalty;
+                penalty_total += c.depletion_penalty;
+                if c.depletion == Depletion::Hard {
+                    self.alive[v] = false;
+                }
+            }
+        }
+
+        self.t += 1;
+        self.epoch += 1;
+        let epoch = self.epoch;
+        let hour = self.hour() as usize;
+        let width = c.width;
+        let l = c.sensing_radius;
+        let l2 = l * l;
+        let levels = self.map.hour_levels(hour);
+        let (noise_key, noise_scale) = (self.noise_key, c.noise_scale);
+        let counter0 = self.t as u64 * self.cells as u64;
+        let (tau, tau_epoch) = (&mut self.tau, &mut self.tau_epoch);
+        let (cover, cover_epoch) = (&mut self.cover, &mut self.cover_epoch);
+
+        // Pass 1: how many vehicles cover each point, and the team reward.
+        let mut team = 0.0f32;
+        let mut covered = 0u32;
+        for v in 0..n {
+            if !self.alive[v] {
+                continue;
+            }
+            let [x, y] = self.pos[v];
+            for j in index_range(y, l, c.height) {
+                let dy = j as f32 - y;
+                for i in index_range(x, l, width) {
+                    let dx = i as f32 - x;
+                    if dx * dx + dy * dy > l2 {
+                        continue;
+                    }
+                    let idx = j * width + i;
+                    if cover_epoch[idx] != epoch {
+                        cover_epoch[idx] = epoch;
+                        cover[idx] = 1;
+                        let value = levels[idx] as f32
+                            + noise_scale * counter_uniform(noise_key, counter0 + idx as u64);
+                        tau[idx] = value;
+                        tau_epoch[idx] = epoch;
+                        team += value;
+                        covered += 1;
+                    } else {
+                        cover[idx] += 1;
+                    }
+                }
+            }
+        }
+        // Pass 2: each vehicle's share of what it covers (eq. 7), minus penalty (eq. 8).
+        for v in 0..n {
+            if self.alive[v] {
+                let [x, y] = self.pos[v];
+                let mut share = 0.0f32;
+                for j in index_range(y, l, c.height) {
+                    let dy = j as f32 - y;
+                    for i in index_range(x, l, width) {
+                        let dx = i as f32 - x;
+                        if dx * dx + dy * dy <= l2 {
+                            let idx = j * width + i;
+                            share += tau[idx] / cover[idx] as f32;
+                        }
+                    }
+                }
+                self.sensing[v] = share;
+            }
+            rewards[v] = self.sensing[v] - self.penalty[v];
+        }
+        let alive = self.alive.iter().filter(|&&a| a).count() as u32;
+        self.info = StepInfo {
+            step: self.t,
+            hour: hour as u32,
+            team_sensing_reward: team,
+            penalty_total,
+            covered_events: covered,
+            coverage_fraction: covered as f32 / self.cells as f32,
+            alive_vehicles: alive,
+            terminated: c.depletion == Depletion::Hard && alive == 0,
+            truncated: self.t >= c.episode_steps,
+        };
+        Ok(self.info)
+    }
+
+    /// Event intensity tau_e(t) of point `idx` at the current step.
+    #[inline(always)]
+    fn intensity(&self, idx: usize) -> f32 {
+        if self.tau_epoch[idx] == self.epoch {
+            return self.tau[idx];
+        }
+        let level = self.map.hour_levels(self.hour() as usize)[idx] as f32;
+        level
+            + self.config.noise_scale
+                * counter_uniform(
+                    self.noise_key,
+                    self.t as u64 * self.cells as u64 + idx as u64,
+                )
+    }
+
+    /// Writes all N observations (`N * obs_dim` values, layout in
+    /// [`crate::observation`]) into `out`.
+    pub fn observe(&self, out: &mut [f32]) -> Result<()> {
+        let d = self.layout.obs_dim;
+        check_len("observations", self.config.num_vehicles * d, out.len())?;
+        for (v, o) in out.chunks_exact_mut(d).enumerate() {
+            self.observe_vehicle(v, o);
+        }
+        Ok(())
+    }
+
+    fn observe_vehicle(&self, v: usize, o: &mut [f32]) {
+        let c = &self.config;
+        let (w, h) = ((c.width - 1) as f32, (c.height - 1) as f32);
+        let [x, y] = self.pos[v];
+        let [speed, phi] = self.last_action[v];
+        let (s, co) = phi.sin_cos();
+        o[0] = 2.0 * x / w - 1.0;
+        o[1] = 2.0 * y / h - 1.0;
+        o[2] = speed / c.max_speed;
+        o[3] = s;
+        o[4] = co;
+        o[5] = (self.battery[v] / c.battery_capacity).clamp(-1.0, 1.0);
+        let mut best = (f32::INFINITY, 0.0, 0.0);
+        for st in &self.map.stations {
+            let (dx, dy) = (st[0] - x, st[1] - y);
+            let d2 = dx * dx + dy * dy;
+            if d2 < best.0 {
+                best = (d2, dx, dy);
+            }
+        }
+        o[6] = best.1 / w;
+        o[7] = best.2 / h;
+        let patch = &mut o[ObservationLayout::PATCH..];
+        patch.fill(0.0);
+        if !self.alive[v] {
+            return;
+        }
+        let r = self.layout.patch_radius as i64;
+        let side = self.layout.patch_side;
+        let (ci, cj) = (x.round() as i64, y.round() as i64);
+        let l2 = c.sensing_radius * c.sensing_radius;
+        let scale = 1.0 / (MAX_LEVEL as f32 + c.noise_scale);
+        for dj in -r..=r {
+            let j = cj + dj;
+            if j < 0 || j >= c.height as i64 {
+                continue;
+            }
+            for di in -r..=r {
+                let i = ci + di;
+                if i < 0 || i >= c.width as i64 {
+                    continue;
+                }
+                let (dx, dy) = (i as f32 - x, j as f32 - y);
+                if dx * dx + dy * dy <= l2 {
+                    let idx = j as usize * c.width + i as usize;
+                    patch[(dj + r) as usize * side + (di + r) as usize] =
+                        self.intensity(idx) * scale;
+                }
+            }
+        }
+    }
+
+    /// Writes the global state (`N * obs_dim` values: the N observations
+    /// concatenated in vehicle order) into `out`.
+    pub fn state(&self, out: &mut [f32]) -> Result<()> {
+        self.observe(out)
+    }
+
+    /// Length of the global state vector.
+    pub fn state_dim(&self) -> usize {
+        self.config.num_vehicles * self.layout.obs_dim
+    }
+
+    /// Aggregates broadcast messages: `messages` holds `dim` values per
+    /// vehicle (`N * dim`); `out[i]` becomes the mean of the messages that
+    /// vehicle i receives at this step: its own, plus every other running
+    /// vehicle's that is in range (`comm.receivers`) and not lost
+    /// (`comm.dropout`, drawn from the episode seed, the step and the pair).
+    /// A stopped vehicle (hard mode) broadcasts nothing.
+    pub fn aggregate_messages(&self, messages: &[f32], dim: usize, out: &mut [f32]) -> Result<()> {
+        let n = self.config.num_vehicles;
+        check_len("messages", n * dim, messages.len())?;
+        check_len("aggregated messages", n * dim, out.len())?;
+        if let Some(k) = messages.iter().position(|m| !m.is_finite()) {
+            return Err(EnvError::InvalidMessage {
+                vehicle: k / dim.max(1),
+                message: format!(
+                    "value {} is {}; expected a finite number",
+                    k % dim.max(1),
+                    messages[k]
+                ),
+            });
+        }
+        if dim == 0 {
+            return Ok(());
+        }
+        let comm = &self.config.comm;
+        let all_alive = self.alive.iter().all(|&a| a);
+        if comm.receivers == Receivers::All && comm.dropout == 0.0 && all_alive {
+            // Everyone hears everyone: one mean serves all receivers.
+            let (first, rest) = out.split_at_mut(dim);
+            first.fill(0.0);
+            for m in messages.chunks_exact(dim) {
+                for (acc, &x) in first.iter_mut().zip(m) {
+                    *acc += x;
+                }
+            }
+            let inv = 1.0 / n as f32;
+            first.iter_mut().for_each(|a| *a *= inv);
+            for o in rest.chunks_exact_mut(dim) {
+                o.copy_from_slice(first);
+            }
+            return Ok(());
+        }
+        let range2 = comm.range * comm.range;
+        let base = self.t as u64 * n as u64;
+        for (i, o) in out.chunks_exact_mut(dim).enumerate() {
+            o.copy_from_slice(&messages[i * dim..(i + 1) * dim]);
+            let mut count = 1u32;
+            for j in 0..n {
+                if j == i || !self.alive[j] {
+                    continue;
+                }
+                if comm.receivers == Receivers::Range {
+                    let (dx, dy) = (
+                        self.pos[j][0] - self.pos[i][0],
+                        self.pos[j][1] - self.pos[i][1],
+                    );
+                    if dx * dx + dy * dy > range2 {
+                        continue;
+                    }
+                }
+                if comm.dropout > 0.0
+                    && counter_uniform(self.dropout_key, (base + i as u64) * n as u64 + j as u64)
+                        < comm.dropout
+                {
+                    continue;
+                }
+                for (acc, &x) in o.iter_mut().zip(&messages[j * dim..(j + 1) * dim]) {
+                    *acc += x;
+                }
+                count += 1;
+            }
+            let inv = 1.0 / count as f32;
+            o.iter_mut().for_each(|a| *a *= inv);
+        }
+        Ok(())
+    }
+
+    /// Writes the current intensity tau_e(t) of every event point into `out`
+    /// (`W * H` values, row-major: index j * W + i).
+    pub fn intensity_grid(&self, out: &mut [f32]) -> Result<()> {
+        check_len("intensity grid", self.cells, out.len())?;
+        for (idx, o) in out.iter_mut().enumerate() {
+            *o = self.intensity(idx);
+        }
+        Ok(())
+    }
+
+    /// Moves vehicle `v` to (x, y), e.g. to set up an experiment by hand.
+    pub fn place_vehicle(&mut self, v: usize, x: f32, y: f32) -> Result<()> {
+        self.check_vehicle(v)?;
+        let (w, h) = (
+            (self.config.width - 1) as f32,
+            (self.config.height - 1) as f32,
+        );
+        if !(x.is_finite() && y.is_finite() && (0.0..=w).contains(&x) && (0.0..=h).contains(&y)) {
+            return Err(EnvError::InvalidAction {
+                vehicle: v,
+                message: format!("position ({x}, {y}) is outside the map [0, {w}] x [0, {h}]"),
+            });
+        }
+        self.pos[v] = [x, y];
+        Ok(())
+    }
+
+    /// Sets vehicle `v`'s battery (finite, at most `battery_capacity`).
+    pub fn set_battery(&mut self, v: usize, battery: f32) -> Result<()> {
+        self.check_vehicle(v)?;
+        if !(battery.is_finite() && battery <= self.config.battery_capacity) {
+            return Err(EnvError::InvalidAction {
+                vehicle: v,
+                message: format!(
+                    "battery {battery} is not a finite number <= {}",
+                    self.config.battery_capacity
+                ),
+            });
+        }
+        self.battery[v] = battery;
+        Ok(())
+    }
+
+    fn check_vehicle(&self, v: usize) -> Result<()> {
+        let n = self.config.num_vehicles;
+        if v >= n {
+            return Err(EnvError::InvalidAction {
+                vehicle: v,
+                message: format!("no such vehicle; expected an index below {n}"),
+            });
+        }
+        Ok(())
+    }
+
+    /// Hour of the day (0..=23) at the current step.
+    pub fn hour(&self) -> u32 {
+        (self.start_hour + self.t / self.config.steps_per_hour) % 24
+    }
+
+    /// Steps since reset.
+    pub fn step_count(&self) -> u32 {
+        self.t
+    }
+    /// The config this world runs.
+    pub fn config(&self) -> &WorldConfig {
+        &self.config
+    }
+    /// The event map.
+    pub fn map(&self) -> &Arc<EventMap> {
+        &self.map
+    }
+    /// The observation layout.
+    pub fn layout(&self) -> ObservationLayout {
+        self.layout
+    }
+    /// Length of one vehicle's observation.
+    pub fn obs_dim(&self) -> usize {
+        self.layout.obs_dim
+    }
+    /// Number of vehicles N.
+    pub fn num_vehicles(&self) -> usize {
+        self.config.num_vehicles
+    }
+    /// Vehicle positions (x, y).
+    pub fn positions(&self) -> &[[f32; 2]] {
+        &self.pos
+    }
+    /// Vehicle batteries.
+    pub fn batteries(&self) -> &[f32] {
+        &self.battery
+    }
+    /// Which vehicles are still running (all, in relaxed mode).
+    pub fn alive(&self) -> &[bool] {
+        &self.alive
+    }
+    /// Last clipped action (speed, angle) of each vehicle.
+    pub fn last_actions(&self) -> &[[f32; 2]] {
+        &self.last_action
+    }
+    /// Each vehicle's sensing share at the last step (eq. 7).
+    pub fn last_sensing(&self) -> &[f32] {
+        &self.sensing
+    }
+    /// Each vehicle's battery penalty at the last step.
+    pub fn last_penalty(&self) -> &[f32] {
+        &self.penalty
+    }
+    /// The info of the last step (or of the reset).
+    pub fn last_info(&self) -> StepInfo {
+        self.info
+    }
+}
+
+fn check_len(what: &'static str, expected: usize, got: usize) -> Result<()> {
+    if expected == got {
+        Ok(())
+    } else {
+        Err(EnvError::Shape {
+            what,
+            expected,
+            got,
+        })
+    }
+}
