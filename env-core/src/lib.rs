@@ -30,7 +30,9 @@
 pub mod config;
 pub mod error;
 pub mod map;
+pub mod math;
 pub mod observation;
+pub mod policy;
 pub mod rng;
 pub mod vec_world;
 pub mod world;

@@ -23,6 +23,7 @@ use std::sync::Arc;
 use crate::config::{Depletion, Receivers, StartHour, WorldConfig};
 use crate::error::{EnvError, Result};
 use crate::map::{profile::MAX_LEVEL, EventMap};
+use crate::math::sin_cos;
 use crate::observation::ObservationLayout;
 use crate::rng::{counter_uniform, stream_key, SplitMix64};
 
@@ -68,28 +69,32 @@ pub struct World {
     pos: Vec<[f32; 2]>,
     battery: Vec<f32>,
     last_action: Vec<[f32; 2]>,
+    /// sin and cos of each last angle, kept for the observation.
+    last_trig: Vec<[f32; 2]>,
     alive: Vec<bool>,
     sensing: Vec<f32>,
     penalty: Vec<f32>,
-    // Per-step caches stamped with `epoch`, so nothing is cleared per step.
-    epoch: u64,
-    tau: Vec<f32>,
-    tau_epoch: Vec<u64>,
-    cover: Vec<u16>,
-    cover_epoch: Vec<u64>,
+    /// Per-point cache stamped with `epoch`, so nothing is cleared per step.
+    epoch: u32,
+    points: Vec<PointCache>,
+    /// Indices of the points each vehicle covers, vehicle after vehicle;
+    /// vehicle v's run is `covered[covered_start[v]..covered_start[v + 1]]`.
+    covered: Vec<u32>,
+    covered_start: Vec<u32>,
+    /// The current observations, written by every step and reset.
+    obs: Vec<f32>,
     info: StepInfo,
 }
 
-/// Range of grid indices within `r` of `c`, clamped to `0..n`.
-#[inline(always)]
-fn index_range(c: f32, r: f32, n: usize) -> std::ops::RangeInclusive<usize> {
-    let lo = (c - r).ceil().max(0.0) as usize;
-    let hi = ((c + r).floor() as i64).min(n as i64 - 1);
-    if hi < lo as i64 {
-        #[allow(clippy::reversed_empty_ranges)]
-        return 1..=0;
-    }
-    lo..=hi as usize
+/// What the world knows about one event point at the current epoch.
+#[derive(Clone, Copy, Debug)]
+struct PointCache {
+    /// Intensity tau_e(t).
+    tau: f32,
+    /// Number of running vehicles covering the point.
+    cover: u32,
+    /// Epoch the two values belong to; stale when it differs.
+    epoch: u32,
 }
 
 impl World {
@@ -112,8 +117,9 @@ impl World {
         }
         let n = config.num_vehicles;
         let cells = config.width * config.height;
+        let layout = ObservationLayout::new(config.sensing_radius);
         let mut world = Self {
-            layout: ObservationLayout::new(config.sensing_radius),
+            layout,
             config,
             map,
             cells,
@@ -124,14 +130,22 @@ impl World {
             pos: vec![[0.0; 2]; n],
             battery: vec![0.0; n],
             last_action: vec![[0.0; 2]; n],
+            last_trig: vec![[0.0, 1.0]; n],
             alive: vec![true; n],
             sensing: vec![0.0; n],
             penalty: vec![0.0; n],
             epoch: 0,
-            tau: vec![0.0; cells],
-            tau_epoch: vec![u64::MAX; cells],
-            cover: vec![0; cells],
-            cover_epoch: vec![u64::MAX; cells],
+            points: vec![
+                PointCache {
+                    tau: 0.0,
+                    cover: 0,
+                    epoch: 0
+                };
+                cells
+            ],
+            covered: vec![0; n * layout.patch_side * layout.patch_side],
+            covered_start: vec![0; n + 1],
+            obs: vec![0.0; n * layout.obs_dim],
             info: StepInfo::default(),
         };
         world.reset(0);
@@ -157,11 +171,12 @@ impl World {
         }
         self.battery.fill(self.config.battery_capacity);
         self.last_action.fill([0.0; 2]);
+        self.last_trig.fill([0.0, 1.0]);
         self.alive.fill(true);
         self.sensing.fill(0.0);
         self.penalty.fill(0.0);
         self.t = 0;
-        self.epoch += 1;
+        self.sense();
         self.info = StepInfo {
             hour: self.hour(),
             alive_vehicles: self.alive.len() as u32,
@@ -203,11 +218,12 @@ impl World {
             if phi >= std::f32::consts::TAU {
                 phi = 0.0;
             }
-            let (s, co) = phi.sin_cos();
+            let (s, co) = sin_cos(phi);
             let p = &mut self.pos[v];
             p[0] = (p[0] + speed * s).clamp(0.0, w);
             p[1] = (p[1] + speed * co).clamp(0.0, h);
             self.last_action[v] = [speed, phi];
+            self.last_trig[v] = [s, co];
             let mut b = self.battery[v] - (c.battery_per_speed * speed + c.battery_idle);
             let at_station = self.map.stations.iter().any(|st| {
                 let (dx, dy) = (st[0] - p[0], st[1] - p[1]);
@@ -227,68 +243,21 @@ impl World {
         }
 
         self.t += 1;
-        self.epoch += 1;
-        let epoch = self.epoch;
+        let (team, covered) = self.sense();
+        // Each vehicle's share of what it covers (eq. 7), minus penalty (eq. 8).
+        for (v, reward) in rewards.iter_mut().enumerate() {
+            let run =
+                &self.covered[self.covered_start[v] as usize..self.covered_start[v + 1] as usize];
+            let mut share = 0.0f32;
+            for &idx in run {
+                let p = &self.points[idx as usize];
+                share += p.tau / p.cover as f32;
+            }
+            self.sensing[v] = share;
+            *reward = share - self.penalty[v];
+        }
+        let c = &self.config;
         let hour = self.hour() as usize;
-        let width = c.width;
-        let l = c.sensing_radius;
-        let l2 = l * l;
-        let levels = self.map.hour_levels(hour);
-        let (noise_key, noise_scale) = (self.noise_key, c.noise_scale);
-        let counter0 = self.t as u64 * self.cells as u64;
-        let (tau, tau_epoch) = (&mut self.tau, &mut self.tau_epoch);
-        let (cover, cover_epoch) = (&mut self.cover, &mut self.cover_epoch);
-
-        // Pass 1: how many vehicles cover each point, and the team reward.
-        let mut team = 0.0f32;
-        let mut covered = 0u32;
-        for v in 0..n {
-            if !self.alive[v] {
-                continue;
-            }
-            let [x, y] = self.pos[v];
-            for j in index_range(y, l, c.height) {
-                let dy = j as f32 - y;
-                for i in index_range(x, l, width) {
-                    let dx = i as f32 - x;
-                    if dx * dx + dy * dy > l2 {
-                        continue;
-                    }
-                    let idx = j * width + i;
-                    if cover_epoch[idx] != epoch {
-                        cover_epoch[idx] = epoch;
-                        cover[idx] = 1;
-                        let value = levels[idx] as f32
-                            + noise_scale * counter_uniform(noise_key, counter0 + idx as u64);
-                        tau[idx] = value;
-                        tau_epoch[idx] = epoch;
-                        team += value;
-                        covered += 1;
-                    } else {
-                        cover[idx] += 1;
-                    }
-                }
-            }
-        }
-        // Pass 2: each vehicle's share of what it covers (eq. 7), minus penalty (eq. 8).
-        for v in 0..n {
-            if self.alive[v] {
-                let [x, y] = self.pos[v];
-                let mut share = 0.0f32;
-                for j in index_range(y, l, c.height) {
-                    let dy = j as f32 - y;
-                    for i in index_range(x, l, width) {
-                        let dx = i as f32 - x;
-                        if dx * dx + dy * dy <= l2 {
-                            let idx = j * width + i;
-                            share += tau[idx] / cover[idx] as f32;
-                        }
-                    }
-                }
-                self.sensing[v] = share;
-            }
-            rewards[v] = self.sensing[v] - self.penalty[v];
-        }
         let alive = self.alive.iter().filter(|&&a| a).count() as u32;
         self.info = StepInfo {
             step: self.t,
@@ -304,82 +273,118 @@ impl World {
         Ok(self.info)
     }
 
-    /// Event intensity tau_e(t) of point `idx` at the current step.
+    /// Event intensity tau_e(t) of point `idx` at the current step (a pure
+    /// function of the episode seed, t and idx; the cache only saves time).
     #[inline(always)]
     fn intensity(&self, idx: usize) -> f32 {
-        if self.tau_epoch[idx] == self.epoch {
-            return self.tau[idx];
+        let p = &self.points[idx];
+        if p.epoch == self.epoch {
+            return p.tau;
         }
-        let level = self.map.hour_levels(self.hour() as usize)[idx] as f32;
-        level
-            + self.config.noise_scale
-                * counter_uniform(
-                    self.noise_key,
-                    self.t as u64 * self.cells as u64 + idx as u64,
-                )
+        fresh_intensity(
+            &self.map,
+            &self.config,
+            self.noise_key,
+            self.hour(),
+            self.t,
+            idx,
+        )
+    }
+
+    /// Starts a new epoch, senses at the current positions and clock, and
+    /// writes every observation. Returns the team sensing reward and the
+    /// number of covered points. The one place where coverage is computed.
+    fn sense(&mut self) -> (f32, u32) {
+        self.epoch = self.epoch.wrapping_add(1);
+        if self.epoch == 0 {
+            // After 2^32 epochs, clear the stamps so no stale entry matches.
+            self.points.iter_mut().for_each(|p| p.epoch = 0);
+            self.epoch = 1;
+        }
+        let epoch = self.epoch;
+        let hour = self.hour();
+        let c = &self.config;
+        let (width, height) = (c.width as i64, c.height as i64);
+        let (w, h) = ((c.width - 1) as f32, (c.height - 1) as f32);
+        let l2 = c.sensing_radius * c.sensing_radius;
+        let scale = 1.0 / (MAX_LEVEL as f32 + c.noise_scale);
+        let d = self.layout.obs_dim;
+        let r = self.layout.patch_radius as i64;
+        let side = self.layout.patch_side;
+        let mut team = 0.0f32;
+        let mut covered_points = 0u32;
+        let mut next = 0usize;
+        for (v, o) in self.obs.chunks_exact_mut(d).enumerate() {
+            self.covered_start[v] = next as u32;
+            let [x, y] = self.pos[v];
+            o[0] = 2.0 * x / w - 1.0;
+            o[1] = 2.0 * y / h - 1.0;
+            o[2] = self.last_action[v][0] / c.max_speed;
+            o[3] = self.last_trig[v][0];
+            o[4] = self.last_trig[v][1];
+            o[5] = (self.battery[v] / c.battery_capacity).clamp(-1.0, 1.0);
+            let mut best = (f32::INFINITY, 0.0, 0.0);
+            for st in &self.map.stations {
+                let (dx, dy) = (st[0] - x, st[1] - y);
+                let d2 = dx * dx + dy * dy;
+                if d2 < best.0 {
+                    best = (d2, dx, dy);
+                }
+            }
+            o[6] = best.1 / w;
+            o[7] = best.2 / h;
+            let patch = &mut o[ObservationLayout::PATCH..];
+            patch.fill(0.0);
+            if !self.alive[v] {
+                continue;
+            }
+            // Positions are >= 0, so adding 0.5 and truncating rounds.
+            let (ci, cj) = ((x + 0.5) as i64, (y + 0.5) as i64);
+            for dj in -r..=r {
+                let j = cj + dj;
+                if j < 0 || j >= height {
+                    continue;
+                }
+                let ddy = j as f32 - y;
+                for di in -r..=r {
+                    let i = ci + di;
+                    let ddx = i as f32 - x;
+                    if i < 0 || i >= width || ddx * ddx + ddy * ddy > l2 {
+                        continue;
+                    }
+                    let idx = (j * width + i) as usize;
+                    let p = &mut self.points[idx];
+                    if p.epoch != epoch {
+                        p.epoch = epoch;
+                        p.tau = fresh_intensity(&self.map, c, self.noise_key, hour, self.t, idx);
+                        p.cover = 0;
+                    }
+                    if p.cover == 0 {
+                        team += p.tau;
+                        covered_points += 1;
+                    }
+                    p.cover += 1;
+                    patch[((dj + r) as usize) * side + (di + r) as usize] = p.tau * scale;
+                    self.covered[next] = idx as u32;
+                    next += 1;
+                }
+            }
+        }
+        self.covered_start[self.obs.len() / d] = next as u32;
+        (team, covered_points)
     }
 
     /// Writes all N observations (`N * obs_dim` values, layout in
     /// [`crate::observation`]) into `out`.
     pub fn observe(&self, out: &mut [f32]) -> Result<()> {
-        let d = self.layout.obs_dim;
-        check_len("observations", self.config.num_vehicles * d, out.len())?;
-        for (v, o) in out.chunks_exact_mut(d).enumerate() {
-            self.observe_vehicle(v, o);
-        }
+        check_len("observations", self.obs.len(), out.len())?;
+        out.copy_from_slice(&self.obs);
         Ok(())
     }
 
-    fn observe_vehicle(&self, v: usize, o: &mut [f32]) {
-        let c = &self.config;
-        let (w, h) = ((c.width - 1) as f32, (c.height - 1) as f32);
-        let [x, y] = self.pos[v];
-        let [speed, phi] = self.last_action[v];
-        let (s, co) = phi.sin_cos();
-        o[0] = 2.0 * x / w - 1.0;
-        o[1] = 2.0 * y / h - 1.0;
-        o[2] = speed / c.max_speed;
-        o[3] = s;
-        o[4] = co;
-        o[5] = (self.battery[v] / c.battery_capacity).clamp(-1.0, 1.0);
-        let mut best = (f32::INFINITY, 0.0, 0.0);
-        for st in &self.map.stations {
-            let (dx, dy) = (st[0] - x, st[1] - y);
-            let d2 = dx * dx + dy * dy;
-            if d2 < best.0 {
-                best = (d2, dx, dy);
-            }
-        }
-        o[6] = best.1 / w;
-        o[7] = best.2 / h;
-        let patch = &mut o[ObservationLayout::PATCH..];
-        patch.fill(0.0);
-        if !self.alive[v] {
-            return;
-        }
-        let r = self.layout.patch_radius as i64;
-        let side = self.layout.patch_side;
-        let (ci, cj) = (x.round() as i64, y.round() as i64);
-        let l2 = c.sensing_radius * c.sensing_radius;
-        let scale = 1.0 / (MAX_LEVEL as f32 + c.noise_scale);
-        for dj in -r..=r {
-            let j = cj + dj;
-            if j < 0 || j >= c.height as i64 {
-                continue;
-            }
-            for di in -r..=r {
-                let i = ci + di;
-                if i < 0 || i >= c.width as i64 {
-                    continue;
-                }
-                let (dx, dy) = (i as f32 - x, j as f32 - y);
-                if dx * dx + dy * dy <= l2 {
-                    let idx = j as usize * c.width + i as usize;
-                    patch[(dj + r) as usize * side + (di + r) as usize] =
-                        self.intensity(idx) * scale;
-                }
-            }
-        }
+    /// The current observations (`N * obs_dim` values), without a copy.
+    pub fn observations(&self) -> &[f32] {
+        &self.obs
     }
 
     /// Writes the global state (`N * obs_dim` values: the N observations
@@ -493,6 +498,7 @@ impl World {
             });
         }
         self.pos[v] = [x, y];
+        self.sense();
         Ok(())
     }
 
@@ -509,6 +515,7 @@ impl World {
             });
         }
         self.battery[v] = battery;
+        self.sense();
         Ok(())
     }
 
@@ -580,6 +587,22 @@ impl World {
     pub fn last_info(&self) -> StepInfo {
         self.info
     }
+}
+
+/// tau_e(t) = level_e(hour) + noise_scale * U(0, 1), the noise drawn from
+/// the counter (t, idx) of the episode's noise stream.
+#[inline(always)]
+fn fresh_intensity(
+    map: &EventMap,
+    c: &WorldConfig,
+    noise_key: u64,
+    hour: u32,
+    t: u32,
+    idx: usize,
+) -> f32 {
+    let cells = (c.width * c.height) as u64;
+    map.hour_levels(hour as usize)[idx] as f32
+        + c.noise_scale * counter_uniform(noise_key, t as u64 * cells + idx as u64)
 }
 
 fn check_len(what: &'static str, expected: usize, got: usize) -> Result<()> {

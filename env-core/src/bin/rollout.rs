@@ -1,0 +1,253 @@
+//! `rollout`: builds a world, rolls out the random and the greedy reference
+//! policies, prints a summary and writes it to a results folder.
+//!
+//! Until the learners land, this is the project's main job.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+
+use env_core::policy::{greedy_actions, random_actions};
+use env_core::{World, WorldConfig};
+
+const HELP: &str = "\
+rollout: roll out reference policies in the mobile-sensing world
+
+USAGE: rollout [--config FILE] [--scenario paper|scale] [--steps N] [--seed S]
+               [--out DIR] [--set key=value ...]
+
+  --config FILE     world config (TOML or JSON); default: the `paper` scenario
+  --scenario NAME   base scenario before --config/--set (default paper)
+  --steps N         steps per policy (default 1000)
+  --seed S          reset seed (default 0)
+  --out DIR         results folder (default results/rollout)
+  --set key=value   override one config field, e.g. --set comm.dropout=0.1
+  -h, --help        this text
+
+Writes DIR/config.toml (the resolved config), DIR/map.json (the event map),
+DIR/steps.csv (one row per policy and step) and DIR/summary.json.";
+
+struct Args {
+    config: Option<PathBuf>,
+    scenario: String,
+    steps: u32,
+    seed: u64,
+    out: PathBuf,
+    sets: Vec<(String, String)>,
+}
+
+fn parse_args() -> Result<Option<Args>, String> {
+    let mut a = Args {
+        config: None,
+        scenario: "paper".into(),
+        steps: 1000,
+        seed: 0,
+        out: PathBuf::from("results/rollout"),
+        sets: Vec::new(),
+    };
+    let mut it = std::env::args().skip(1);
+    while let Some(flag) = it.next() {
+        let mut value = |name: &str| it.next().ok_or_else(|| format!("{name} needs a value"));
+        match flag.as_str() {
+            "-h" | "--help" => return Ok(None),
+            "--config" => a.config = Some(PathBuf::from(value("--config")?)),
+            "--scenario" => a.scenario = value("--scenario")?,
+            "--steps" => {
+                let v = value("--steps")?;
+                a.steps = v
+                    .parse()
+                    .map_err(|_| format!("--steps: expected a positive integer, got `{v}`"))?;
+            }
+            "--seed" => {
+                let v = value("--seed")?;
+                a.seed = v
+                    .parse()
+                    .map_err(|_| format!("--seed: expected an integer, got `{v}`"))?;
+            }
+            "--out" => a.out = PathBuf::from(value("--out")?),
+            "--set" => {
+                let v = value("--set")?;
+                let (k, x) = v
+                    .split_once('=')
+                    .ok_or_else(|| format!("--set: expected key=value, got `{v}`"))?;
+                a.sets.push((k.trim().to_string(), x.trim().to_string()));
+            }
+            other => return Err(format!("unknown argument `{other}`; see --help")),
+        }
+    }
+    Ok(Some(a))
+}
+
+#[derive(Default)]
+struct Totals {
+    sensing: f64,
+    penalty: f64,
+    coverage: f64,
+}
+
+fn run() -> Result<(), String> {
+    let Some(args) = parse_args()? else {
+        println!("{HELP}");
+        return Ok(());
+    };
+    let mut cfg = match &args.config {
+        Some(path) => {
+            let text =
+                std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+            let mut v: serde_json::Value = if path.extension().is_some_and(|e| e == "json") {
+                serde_json::from_str(&text).map_err(|e| e.to_string())?
+            } else {
+                toml::from_str(&text).map_err(|e| e.to_string())?
+            };
+            if let Some(o) = v.as_object_mut() {
+                o.entry("scenario")
+                    .or_insert_with(|| args.scenario.clone().into());
+            }
+            WorldConfig::from_value(v).map_err(|e| e.to_string())?
+        }
+        None => WorldConfig::scenario(&args.scenario).map_err(|e| e.to_string())?,
+    };
+    for (k, v) in &args.sets {
+        cfg.set(k, v).map_err(|e| e.to_string())?;
+    }
+    std::fs::create_dir_all(&args.out).map_err(|e| format!("{}: {e}", args.out.display()))?;
+    let mut world = World::new(cfg.clone()).map_err(|e| e.to_string())?;
+    env_core::map::write_atomically(
+        &args.out.join("config.toml"),
+        cfg.to_toml_string().as_bytes(),
+    )
+    .map_err(|e| e.to_string())?;
+    world
+        .map()
+        .save(&args.out.join("map.json"))
+        .map_err(|e| e.to_string())?;
+    println!("map: {}", world.map().provenance);
+    print_map(&world);
+
+    let n = world.num_vehicles();
+    let mut csv =
+        String::from("policy,step,hour,team_sensing,penalty,avg_reward_per_vehicle,coverage\n");
+    let mut summary = Vec::new();
+    for policy in ["random", "greedy"] {
+        world.reset(args.seed);
+        let mut obs = vec![0.0; n * world.obs_dim()];
+        let mut actions = vec![0.0; 2 * n];
+        let mut rewards = vec![0.0; n];
+        let mut totals = Totals::default();
+        let started = Instant::now();
+        for t in 0..args.steps {
+            world.observe(&mut obs).map_err(|e| e.to_string())?;
+            match policy {
+                "random" => random_actions(&world, args.seed, &mut actions),
+                _ => greedy_actions(&world, &obs, args.seed, &mut actions),
+            }
+            let info = world
+                .step(&actions, &mut rewards)
+                .map_err(|e| e.to_string())?;
+            totals.sensing += info.team_sensing_reward as f64;
+            totals.penalty += info.penalty_total as f64;
+            totals.coverage += info.coverage_fraction as f64;
+            let avg: f32 = rewards.iter().sum::<f32>() / n as f32;
+            csv.push_str(&format!(
+                "{policy},{},{},{},{},{avg},{}\n",
+                t + 1,
+                info.hour,
+                info.team_sensing_reward,
+                info.penalty_total,
+                info.coverage_fraction
+            ));
+            if info.truncated || info.terminated {
+                world.reset(args.seed.wrapping_add(t as u64 + 1));
+            }
+        }
+        let secs = started.elapsed().as_secs_f64();
+        let per = (args.steps as f64 * n as f64).max(1.0);
+        summary.push(serde_json::json!({
+            "policy": policy,
+            "steps": args.steps,
+            "sensing_per_vehicle_step": totals.sensing / per,
+            "penalty_per_vehicle_step": totals.penalty / per,
+            "avg_reward_per_vehicle_step": (totals.sensing - totals.penalty) / per,
+            "mean_coverage": totals.coverage / args.steps.max(1) as f64,
+            "agent_steps_per_second": per / secs.max(1e-9),
+        }));
+    }
+    env_core::map::write_atomically(&args.out.join("steps.csv"), csv.as_bytes())
+        .map_err(|e| e.to_string())?;
+    let text = serde_json::to_string_pretty(&serde_json::json!({
+        "note": "reference policies on our world; these are not the paper's numbers",
+        "seed": args.seed,
+        "policies": summary,
+    }))
+    .map_err(|e| e.to_string())?;
+    env_core::map::write_atomically(&args.out.join("summary.json"), text.as_bytes())
+        .map_err(|e| e.to_string())?;
+
+    println!(
+        "\n{:<8} {:>10} {:>10} {:>12} {:>10}",
+        "policy", "sensing", "penalty", "avg reward", "coverage"
+    );
+    for s in &summary {
+        println!(
+            "{:<8} {:>10.3} {:>10.3} {:>12.3} {:>9.1}%",
+            s["policy"].as_str().unwrap_or(""),
+            s["sensing_per_vehicle_step"].as_f64().unwrap_or(0.0),
+            s["penalty_per_vehicle_step"].as_f64().unwrap_or(0.0),
+            s["avg_reward_per_vehicle_step"].as_f64().unwrap_or(0.0),
+            100.0 * s["mean_coverage"].as_f64().unwrap_or(0.0)
+        );
+    }
+    println!(
+        "(per vehicle and step; {} steps each; results in {})",
+        args.steps,
+        args.out.display()
+    );
+    std::io::stdout().flush().ok();
+    Ok(())
+}
+
+/// Peak-hour levels as characters, north up.
+fn print_map(world: &World) {
+    let c = world.config();
+    if c.width > 100 {
+        return;
+    }
+    let peak = world
+        .config()
+        .map
+        .hourly_profile
+        .iter()
+        .enumerate()
+        .fold((0, f64::MIN), |a, (h, &p)| if p > a.1 { (h, p) } else { a })
+        .0;
+    let levels = world.map().hour_levels(peak);
+    println!("event levels at the peak hour ({peak}:00), north up; S = station:");
+    for j in (0..c.height).rev() {
+        let row: String = (0..c.width)
+            .map(|i| {
+                let station = world
+                    .map()
+                    .stations
+                    .iter()
+                    .any(|s| s[0].round() as usize == i && s[1].round() as usize == j);
+                if station {
+                    'S'
+                } else {
+                    [' ', '.', ':', '+', '#'][levels[j * c.width + i] as usize]
+                }
+            })
+            .collect();
+        println!("  {row}");
+    }
+}
+
+fn main() -> ExitCode {
+    match run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
+    }
+}

@@ -1,0 +1,165 @@
+//! Same seed, same config: bit-identical results, whatever the thread count.
+
+mod common;
+
+use env_core::{StepInfo, VecStepOut, VecWorld, World, WorldConfig};
+
+fn vec_trace(threads: usize, cfg: &WorldConfig, m: usize, steps: u32) -> Vec<u32> {
+    let mut vw = VecWorld::new(cfg.clone(), m, Some(threads)).unwrap();
+    let n = cfg.num_vehicles;
+    let d = vw.worlds()[0].obs_dim();
+    let mut obs = vec![0.0; m * n * d];
+    let mut fin = vec![0.0; m * n * d];
+    let mut rew = vec![0.0; m * n];
+    let (mut term, mut trunc) = (vec![false; m], vec![false; m]);
+    let mut infos = vec![StepInfo::default(); m];
+    vw.reset(99, &mut obs).unwrap();
+    let mut trace: Vec<u32> = obs.iter().map(|v| v.to_bits()).collect();
+    for t in 0..steps {
+        let actions: Vec<f32> = (0..m)
+            .flat_map(|k| common::actions_for(t * 7 + k as u32, n, 2.0))
+            .collect();
+        vw.step_into(
+            &actions,
+            VecStepOut {
+                observations: &mut obs,
+                final_observations: &mut fin,
+                rewards: &mut rew,
+                terminated: &mut term,
+                truncated: &mut trunc,
+                infos: &mut infos,
+            },
+        )
+        .unwrap();
+        trace.extend(obs.iter().chain(&rew).map(|v| v.to_bits()));
+        trace.extend(trunc.iter().map(|&b| b as u32));
+    }
+    trace
+}
+
+#[test]
+fn vec_world_is_bit_identical_with_1_2_and_4_threads() {
+    let mut cfg = WorldConfig {
+        episode_steps: 7,
+        ..WorldConfig::paper()
+    };
+    cfg.comm.dropout = 0.2;
+    let one = vec_trace(1, &cfg, 6, 20);
+    assert_eq!(one, vec_trace(2, &cfg, 6, 20));
+    assert_eq!(one, vec_trace(4, &cfg, 6, 20));
+}
+
+#[test]
+fn different_seeds_give_different_rollouts() {
+    let mut w = World::new(WorldConfig::paper()).unwrap();
+    let a = common::rollout(&mut w, 1, 5);
+    let b = common::rollout(&mut w, 2, 5);
+    assert_ne!(a, b);
+    assert_eq!(
+        a,
+        common::rollout(&mut w, 1, 5),
+        "reset(seed) must fully restart the episode"
+    );
+}
+
+#[test]
+fn vec_world_matches_separately_stepped_worlds_with_auto_reset() {
+    let cfg = WorldConfig {
+        episode_steps: 4,
+        ..WorldConfig::paper()
+    };
+    let (m, n) = (3, cfg.num_vehicles);
+    let mut vw = VecWorld::new(cfg.clone(), m, Some(2)).unwrap();
+    let d = vw.worlds()[0].obs_dim();
+    let mut obs = vec![0.0; m * n * d];
+    let mut fin = vec![0.0; m * n * d];
+    let mut rew = vec![0.0; m * n];
+    let (mut term, mut trunc) = (vec![false; m], vec![false; m]);
+    let mut infos = vec![StepInfo::default(); m];
+    vw.reset(5, &mut obs).unwrap();
+    let mut singles: Vec<World> = (0..m)
+        .map(|k| {
+            let mut w = World::new(cfg.clone()).unwrap();
+            w.reset(VecWorld::episode_seed(5, k, 0));
+            w
+        })
+        .collect();
+    let mut episode = vec![0u64; m];
+    for t in 0..10u32 {
+        let actions: Vec<f32> = (0..m)
+            .flat_map(|k| common::actions_for(t + 100 * k as u32, n, 2.0))
+            .collect();
+        vw.step_into(
+            &actions,
+            VecStepOut {
+                observations: &mut obs,
+                final_observations: &mut fin,
+                rewards: &mut rew,
+                terminated: &mut term,
+                truncated: &mut trunc,
+                infos: &mut infos,
+            },
+        )
+        .unwrap();
+        for (k, w) in singles.iter_mut().enumerate() {
+            let mut r = vec![0.0; n];
+            let info = w
+                .step(&actions[k * 2 * n..(k + 1) * 2 * n], &mut r)
+                .unwrap();
+            assert_eq!(&rew[k * n..(k + 1) * n], &r[..]);
+            assert_eq!(infos[k], info);
+            let mut o = vec![0.0; n * d];
+            w.observe(&mut o).unwrap();
+            assert_eq!(&fin[k * n * d..(k + 1) * n * d], &o[..]);
+            if info.truncated {
+                episode[k] += 1;
+                w.reset(VecWorld::episode_seed(5, k, episode[k]));
+                w.observe(&mut o).unwrap();
+            }
+            assert_eq!(
+                &obs[k * n * d..(k + 1) * n * d],
+                &o[..],
+                "world {k} step {t}"
+            );
+            assert_eq!(trunc[k], info.truncated);
+        }
+    }
+    assert!(
+        episode.iter().all(|&e| e == 2),
+        "each world auto-reset twice in 10 steps"
+    );
+}
+
+#[test]
+fn vec_world_rejects_bad_actions_before_moving_any_world() {
+    let cfg = WorldConfig::paper();
+    let mut vw = VecWorld::new(cfg, 2, Some(1)).unwrap();
+    let before: Vec<_> = vw.worlds().iter().map(|w| w.positions().to_vec()).collect();
+    let mut actions = vec![0.5; 2 * 12 * 2];
+    actions[2 * 12 + 5] = f32::NAN; // world 1, vehicle 2, angle
+    let d = vw.worlds()[0].obs_dim();
+    let (mut obs, mut fin) = (vec![0.0; 2 * 12 * d], vec![0.0; 2 * 12 * d]);
+    let mut rew = vec![0.0; 24];
+    let (mut term, mut trunc) = (vec![false; 2], vec![false; 2]);
+    let mut infos = vec![StepInfo::default(); 2];
+    let err = vw
+        .step_into(
+            &actions,
+            VecStepOut {
+                observations: &mut obs,
+                final_observations: &mut fin,
+                rewards: &mut rew,
+                terminated: &mut term,
+                truncated: &mut trunc,
+                infos: &mut infos,
+            },
+        )
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("vehicle 2") && err.contains("world 1"),
+        "{err}"
+    );
+    let after: Vec<_> = vw.worlds().iter().map(|w| w.positions().to_vec()).collect();
+    assert_eq!(before, after);
+}

@@ -1,0 +1,51 @@
+//! `World::step`, `observe` and `aggregate_messages` allocate nothing:
+//! counted with a global counting allocator.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use env_core::{World, WorldConfig};
+
+struct Counting;
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn stepping_observing_and_messaging_do_not_allocate() {
+    for mut cfg in [WorldConfig::paper(), WorldConfig::scale()] {
+        cfg.comm.dropout = 0.1;
+        let mut world = World::new(cfg).unwrap();
+        let n = world.num_vehicles();
+        let mut rewards = vec![0.0; n];
+        let mut obs = vec![0.0; n * world.obs_dim()];
+        let actions: Vec<f32> = (0..2 * n).map(|k| (k % 7) as f32 * 0.4).collect();
+        let msgs = vec![0.5; n * 6];
+        let mut agg = vec![0.0; n * 6];
+        world.reset(1);
+        let before = ALLOCATIONS.load(Ordering::SeqCst);
+        for _ in 0..300 {
+            world.aggregate_messages(&msgs, 6, &mut agg).unwrap();
+            world.step(&actions, &mut rewards).unwrap();
+            world.observe(&mut obs).unwrap();
+        }
+        world.reset(2);
+        let after = ALLOCATIONS.load(Ordering::SeqCst);
+        assert_eq!(after - before, 0, "allocations inside the hot path");
+    }
+}

@@ -1,0 +1,410 @@
+//! The rules of the system model, each checked on a hand-built situation.
+
+mod common;
+
+use common::quiet_world;
+use env_core::{Depletion, EnvError, ObservationLayout, World, WorldConfig};
+
+fn level_at(world: &World, i: usize, j: usize) -> f32 {
+    world.map().level(world.hour() as usize, i, j) as f32
+}
+
+/// Sum of levels of the points within distance l of (x, y).
+fn disk_sum(world: &World, x: f32, y: f32) -> f32 {
+    let c = world.config();
+    let mut s = 0.0;
+    for j in 0..c.height {
+        for i in 0..c.width {
+            let (dx, dy) = (i as f32 - x, j as f32 - y);
+            if dx * dx + dy * dy <= c.sensing_radius * c.sensing_radius {
+                s += level_at(world, i, j);
+            }
+        }
+    }
+    s
+}
+
+fn one_vehicle() -> WorldConfig {
+    WorldConfig {
+        num_vehicles: 1,
+        ..WorldConfig::paper()
+    }
+}
+
+#[test]
+fn movement_follows_sin_for_x_and_cos_for_y() {
+    let mut w = quiet_world(one_vehicle());
+    w.place_vehicle(0, 10.0, 10.0).unwrap();
+    let mut r = [0.0];
+    w.step(&[2.0, std::f32::consts::FRAC_PI_2], &mut r).unwrap(); // phi = 90 deg: +x
+    let p = w.positions()[0];
+    assert!(
+        (p[0] - 12.0).abs() < 1e-5 && (p[1] - 10.0).abs() < 1e-5,
+        "{p:?}"
+    );
+    w.step(&[1.0, 0.0], &mut r).unwrap(); // phi = 0: +y
+    let p = w.positions()[0];
+    assert!(
+        (p[0] - 12.0).abs() < 1e-5 && (p[1] - 11.0).abs() < 1e-5,
+        "{p:?}"
+    );
+}
+
+#[test]
+fn out_of_range_actions_are_clipped_and_positions_clamped() {
+    let mut w = quiet_world(one_vehicle());
+    w.place_vehicle(0, 38.5, 20.0).unwrap();
+    let mut r = [0.0];
+    // Speed 50 is clipped to S_max = 2; angle 2 pi + pi/2 wraps to pi/2.
+    w.step(
+        &[50.0, std::f32::consts::TAU + std::f32::consts::FRAC_PI_2],
+        &mut r,
+    )
+    .unwrap();
+    assert_eq!(w.positions()[0][0], 39.0);
+    assert_eq!(w.last_actions()[0][0], 2.0);
+    assert!((w.last_actions()[0][1] - std::f32::consts::FRAC_PI_2).abs() < 1e-5);
+    // Battery paid for the clipped speed: 40 - (1 * 2 + 1).
+    assert_eq!(w.batteries()[0], 37.0);
+    // Negative speed is clipped to 0: only the idle cost.
+    w.step(&[-3.0, 0.0], &mut r).unwrap();
+    assert_eq!(w.batteries()[0], 36.0);
+    assert_eq!(w.positions()[0], [39.0, 20.0]);
+}
+
+#[test]
+fn nan_and_infinite_actions_are_errors_that_leave_the_world_unchanged() {
+    let mut w = World::new(WorldConfig::paper()).unwrap();
+    let before = (
+        w.positions().to_vec(),
+        w.batteries().to_vec(),
+        w.step_count(),
+    );
+    let mut r = vec![0.0; 12];
+    let mut a = vec![1.0; 24];
+    a[7] = f32::NAN;
+    let err = w.step(&a, &mut r).unwrap_err();
+    assert!(
+        matches!(err, EnvError::InvalidAction { vehicle: 3, .. }),
+        "{err}"
+    );
+    assert!(err.to_string().contains("angle is NaN"), "{err}");
+    a[7] = f32::INFINITY;
+    assert!(w.step(&a, &mut r).is_err());
+    let err = w.step(&a[..10], &mut r).unwrap_err();
+    assert!(
+        err.to_string().contains("expected 24 values, got 10"),
+        "{err}"
+    );
+    assert_eq!(
+        before,
+        (
+            w.positions().to_vec(),
+            w.batteries().to_vec(),
+            w.step_count()
+        )
+    );
+}
+
+#[test]
+fn a_vehicle_alone_under_an_event_gets_its_whole_intensity() {
+    let mut w = quiet_world(one_vehicle());
+    let (x, y) = (14.3, 22.6);
+    w.place_vehicle(0, x, y).unwrap();
+    let mut r = [0.0];
+    let info = w.step(&[0.0, 0.0], &mut r).unwrap();
+    let expected = disk_sum(&w, x, y);
+    assert!(expected > 0.0, "pick a spot with events");
+    assert!((r[0] - expected).abs() < 1e-4, "{} vs {expected}", r[0]);
+    assert!((info.team_sensing_reward - expected).abs() < 1e-4);
+}
+
+#[test]
+fn two_vehicles_on_the_same_event_split_it() {
+    let cfg = WorldConfig {
+        num_vehicles: 2,
+        ..WorldConfig::paper()
+    };
+    let mut w = quiet_world(cfg);
+    // Find a point with a positive level, put both vehicles on it.
+    let (i, j) = (0..40 * 40)
+        .map(|k| (k % 40, k / 40))
+        .find(|&(i, j)| i > 2 && j > 2 && i < 37 && j < 37 && level_at(&w, i, j) > 0.0)
+        .unwrap();
+    w.place_vehicle(0, i as f32, j as f32).unwrap();
+    w.place_vehicle(1, i as f32, j as f32).unwrap();
+    let mut r = [0.0; 2];
+    let info = w.step(&[0.0; 4], &mut r).unwrap();
+    let whole = disk_sum(&w, i as f32, j as f32);
+    assert!(
+        (r[0] - whole / 2.0).abs() < 1e-4 && (r[1] - whole / 2.0).abs() < 1e-4,
+        "{r:?}"
+    );
+    assert!((info.team_sensing_reward - whole).abs() < 1e-4);
+}
+
+#[test]
+fn partly_overlapping_vehicles_split_only_the_shared_points() {
+    let cfg = WorldConfig {
+        num_vehicles: 2,
+        noise_scale: 1.0,
+        ..WorldConfig::paper()
+    };
+    let mut w = World::new(cfg).unwrap();
+    w.reset(3);
+    w.place_vehicle(0, 20.0, 20.0).unwrap();
+    w.place_vehicle(1, 22.5, 20.0).unwrap();
+    let mut r = [0.0; 2];
+    let info = w.step(&[0.0; 4], &mut r).unwrap();
+    let mut grid = vec![0.0; 1600];
+    w.intensity_grid(&mut grid).unwrap();
+    let (mut r0, mut r1, mut team) = (0.0f32, 0.0f32, 0.0f32);
+    for j in 0..40 {
+        for i in 0..40 {
+            let tau = grid[j * 40 + i];
+            let c0 = ((i as f32 - 20.0).powi(2) + (j as f32 - 20.0).powi(2)) <= 4.0;
+            let c1 = ((i as f32 - 22.5).powi(2) + (j as f32 - 20.0).powi(2)) <= 4.0;
+            let k = c0 as u32 + c1 as u32;
+            if k > 0 {
+                team += tau;
+                if c0 {
+                    r0 += tau / k as f32;
+                }
+                if c1 {
+                    r1 += tau / k as f32;
+                }
+            }
+        }
+    }
+    assert!(
+        (r[0] - r0).abs() < 1e-4 && (r[1] - r1).abs() < 1e-4,
+        "{r:?} vs {r0} {r1}"
+    );
+    assert!((info.team_sensing_reward - team).abs() < 1e-4);
+}
+
+#[test]
+fn charging_adds_b0_capped_at_capacity_only_within_the_radius() {
+    let mut w = quiet_world(one_vehicle());
+    w.place_vehicle(0, 8.0, 8.5).unwrap(); // 0.5 from station (8, 8)
+    w.set_battery(0, 10.0).unwrap();
+    let mut r = [0.0];
+    w.step(&[0.0, 0.0], &mut r).unwrap();
+    assert_eq!(w.batteries()[0], 10.0 - 1.0 + 20.0);
+    w.step(&[0.0, 0.0], &mut r).unwrap();
+    assert_eq!(w.batteries()[0], 40.0); // 29 - 1 + 20 = 48, capped
+    w.place_vehicle(0, 8.0, 9.5).unwrap(); // 1.5 away: no charge
+    w.step(&[0.0, 0.0], &mut r).unwrap();
+    assert_eq!(w.batteries()[0], 39.0);
+}
+
+#[test]
+fn relaxed_depletion_pays_every_step_and_keeps_moving() {
+    let mut w = quiet_world(one_vehicle());
+    w.place_vehicle(0, 1.0, 20.0).unwrap();
+    w.set_battery(0, 0.5).unwrap();
+    let mut r = [0.0];
+    for k in 0..3 {
+        let info = w.step(&[1.0, std::f32::consts::FRAC_PI_2], &mut r).unwrap();
+        assert_eq!(info.penalty_total, 40.0, "step {k}");
+        assert_eq!(w.last_penalty()[0], 40.0);
+        assert!((r[0] - (w.last_sensing()[0] - 40.0)).abs() < 1e-5);
+    }
+    assert_eq!(w.positions()[0][0], 4.0);
+    assert_eq!(w.batteries()[0], 0.5 - 6.0);
+    assert!(w.alive()[0]);
+}
+
+#[test]
+fn hard_depletion_stops_the_vehicle_for_good_and_pays_once() {
+    let cfg = WorldConfig {
+        num_vehicles: 2,
+        depletion: Depletion::Hard,
+        ..WorldConfig::paper()
+    };
+    let mut w = quiet_world(cfg);
+    w.place_vehicle(0, 1.0, 20.0).unwrap();
+    w.place_vehicle(1, 30.0, 20.0).unwrap();
+    w.set_battery(0, 0.5).unwrap();
+    let mut r = [0.0; 2];
+    let info = w
+        .step(&[1.0, std::f32::consts::FRAC_PI_2, 0.0, 0.0], &mut r)
+        .unwrap();
+    assert_eq!(r[0], -40.0, "pays c once and senses nothing");
+    assert_eq!(info.alive_vehicles, 1);
+    assert!(!w.alive()[0]);
+    let stopped_at = w.positions()[0];
+    for _ in 0..5 {
+        w.step(&[2.0, 1.0, 0.0, 0.0], &mut r).unwrap();
+        assert_eq!(r[0], 0.0);
+        assert_eq!(w.positions()[0], stopped_at);
+    }
+    let mut obs = vec![0.0; 2 * w.obs_dim()];
+    w.observe(&mut obs).unwrap();
+    assert!(obs[ObservationLayout::PATCH..w.obs_dim()]
+        .iter()
+        .all(|&v| v == 0.0));
+    // Once the other one stops too, the episode terminates.
+    w.set_battery(1, 0.1).unwrap();
+    let info = w.step(&[0.0; 4], &mut r).unwrap();
+    assert!(info.terminated);
+}
+
+#[test]
+fn observation_patch_holds_exactly_the_sensed_intensities() {
+    let mut w = World::new(one_vehicle()).unwrap();
+    w.reset(11);
+    w.place_vehicle(0, 17.4, 9.7).unwrap();
+    let mut r = [0.0];
+    w.step(&[0.0, 0.0], &mut r).unwrap();
+    let mut obs = vec![0.0; w.obs_dim()];
+    w.observe(&mut obs).unwrap();
+    let patch = &obs[ObservationLayout::PATCH..];
+    let scale = 4.0 + w.config().noise_scale;
+    let total: f32 = patch.iter().sum::<f32>() * scale;
+    assert!((total - r[0]).abs() < 1e-3, "{total} vs {}", r[0]);
+    // The centre cell is the vehicle's nearest grid point (17, 10).
+    let mut grid = vec![0.0; 1600];
+    w.intensity_grid(&mut grid).unwrap();
+    assert!((patch[12] * scale - grid[10 * 40 + 17]).abs() < 1e-5);
+    // Layout: position, last action, battery, station offset.
+    assert!((obs[0] - (2.0 * 17.4 / 39.0 - 1.0)).abs() < 1e-5);
+    assert_eq!(&obs[2..5], &[0.0, 0.0, 1.0]);
+    assert_eq!(obs[5], 39.0 / 40.0);
+    // Nearest station is (8, 8).
+    assert!(
+        (obs[6] - (8.0 - 17.4) / 39.0).abs() < 1e-5 && (obs[7] - (8.0 - 9.7) / 39.0).abs() < 1e-5
+    );
+    assert!(obs.iter().all(|v| (-1.0..=1.0).contains(v)));
+}
+
+#[test]
+fn observation_patch_is_zero_outside_the_map() {
+    let mut w = quiet_world(one_vehicle());
+    w.place_vehicle(0, 0.0, 0.0).unwrap();
+    let mut obs = vec![0.0; w.obs_dim()];
+    w.observe(&mut obs).unwrap();
+    let patch = &obs[ObservationLayout::PATCH..];
+    // Rows dy < 0 and columns dx < 0 lie outside the map.
+    for dj in 0..5 {
+        for di in 0..5 {
+            if dj < 2 || di < 2 {
+                assert_eq!(patch[dj * 5 + di], 0.0);
+            }
+        }
+    }
+}
+
+#[test]
+fn hour_advances_every_steps_per_hour_and_wraps() {
+    let cfg = WorldConfig {
+        start_hour: env_core::StartHour::Fixed(23),
+        steps_per_hour: 3,
+        num_vehicles: 1,
+        ..WorldConfig::paper()
+    };
+    let mut w = World::new(cfg).unwrap();
+    let mut r = [0.0];
+    let mut hours = vec![w.hour()];
+    for _ in 0..6 {
+        hours.push(w.step(&[0.0, 0.0], &mut r).unwrap().hour);
+    }
+    assert_eq!(hours, vec![23, 23, 23, 0, 0, 0, 1]);
+}
+
+#[test]
+fn episode_truncates_at_episode_steps() {
+    let cfg = WorldConfig {
+        episode_steps: 3,
+        num_vehicles: 1,
+        ..WorldConfig::paper()
+    };
+    let mut w = World::new(cfg).unwrap();
+    let mut r = [0.0];
+    let flags: Vec<bool> = (0..3)
+        .map(|_| w.step(&[0.0, 0.0], &mut r).unwrap().truncated)
+        .collect();
+    assert_eq!(flags, vec![false, false, true]);
+}
+
+#[test]
+fn noise_is_fresh_every_step_and_within_zero_one() {
+    let mut w = World::new(WorldConfig {
+        start_hour: env_core::StartHour::Fixed(3),
+        ..WorldConfig::paper()
+    })
+    .unwrap();
+    let mut a = vec![0.0; 1600];
+    let mut b = vec![0.0; 1600];
+    w.intensity_grid(&mut a).unwrap();
+    let mut r = vec![0.0; 12];
+    w.step(&[0.0; 24], &mut r).unwrap();
+    w.intensity_grid(&mut b).unwrap();
+    assert_ne!(a, b);
+    for (k, &tau) in a.iter().enumerate() {
+        let level = w.map().hour_levels(3)[k] as f32;
+        assert!(tau >= level && tau < level + 1.0);
+    }
+}
+
+#[test]
+fn messages_mean_over_all_vehicles_by_default() {
+    let cfg = WorldConfig {
+        num_vehicles: 3,
+        ..WorldConfig::paper()
+    };
+    let w = World::new(cfg).unwrap();
+    let msgs = [1.0, 0.0, 2.0, 0.0, 3.0, 6.0];
+    let mut out = [0.0; 6];
+    w.aggregate_messages(&msgs, 2, &mut out).unwrap();
+    assert_eq!(out, [2.0, 2.0, 2.0, 2.0, 2.0, 2.0]);
+    let err = w
+        .aggregate_messages(&[f32::NAN, 0.0, 0.0, 0.0, 0.0, 0.0], 2, &mut out)
+        .unwrap_err();
+    assert!(err.to_string().contains("vehicle 0"), "{err}");
+}
+
+#[test]
+fn messages_in_range_mode_reach_only_neighbours() {
+    let mut cfg = WorldConfig {
+        num_vehicles: 3,
+        ..WorldConfig::paper()
+    };
+    cfg.comm.receivers = env_core::Receivers::Range;
+    cfg.comm.range = 5.0;
+    let mut w = World::new(cfg).unwrap();
+    w.place_vehicle(0, 10.0, 10.0).unwrap();
+    w.place_vehicle(1, 13.0, 10.0).unwrap();
+    w.place_vehicle(2, 30.0, 30.0).unwrap();
+    let mut out = [0.0; 3];
+    w.aggregate_messages(&[1.0, 3.0, 8.0], 1, &mut out).unwrap();
+    assert_eq!(out, [2.0, 2.0, 8.0]);
+}
+
+#[test]
+fn message_dropout_loses_about_the_configured_share() {
+    let mut cfg = WorldConfig {
+        num_vehicles: 40,
+        ..WorldConfig::paper()
+    };
+    cfg.comm.dropout = 0.3;
+    let mut w = World::new(cfg).unwrap();
+    // Each receiver gets its own 0 plus ones from the others it hears.
+    let mut msgs = vec![1.0f32; 40];
+    let mut heard = 0.0f64;
+    let mut r = vec![0.0; 40];
+    for _ in 0..20 {
+        for i in 0..40 {
+            msgs.fill(1.0);
+            msgs[i] = 0.0;
+            let mut out = vec![0.0; 40];
+            w.aggregate_messages(&msgs, 1, &mut out).unwrap();
+            // out[i] = k / (k + 1) where k others were heard.
+            let k = out[i] / (1.0 - out[i]);
+            heard += k as f64;
+        }
+        w.step(&vec![0.0; 80], &mut r).unwrap();
+    }
+    let share = heard / (20.0 * 40.0 * 39.0);
+    assert!((share - 0.7).abs() < 0.03, "heard {share}");
+}
