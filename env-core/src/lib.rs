@@ -27,12 +27,14 @@
 //! assert!((shares - (info.team_sensing_reward - info.penalty_total)).abs() < 1e-3);
 //! ```
 
+pub mod action;
 pub mod config;
 pub mod error;
 pub mod map;
 pub mod math;
 pub mod observation;
 pub mod policy;
+pub mod render;
 pub mod rng;
 pub mod vec_world;
 pub mod world;
@@ -41,5 +43,5 @@ pub use config::{CommConfig, Depletion, MapConfig, MapSource, Receivers, StartHo
 pub use error::{EnvError, Result};
 pub use map::EventMap;
 pub use observation::ObservationLayout;
-pub use vec_world::{VecStepOut, VecWorld};
-pub use world::{StepInfo, World};
+pub use vec_world::{VecStepOut, VecWorld, VecWorldSnapshot};
+pub use world::{StepInfo, World, WorldSnapshot};

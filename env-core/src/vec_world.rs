@@ -10,7 +10,7 @@ use crate::config::WorldConfig;
 use crate::error::{EnvError, Result};
 use crate::map::EventMap;
 use crate::rng::{mix64, stream_key};
-use crate::world::{StepInfo, World};
+use crate::world::{StepInfo, World, WorldSnapshot};
 
 /// Output buffers of one [`VecWorld::step_into`], all borrowed from the
 /// caller (e.g. numpy arrays), shapes in the field docs.
@@ -37,7 +37,20 @@ pub struct VecWorld {
     worlds: Vec<World>,
     episodes: Vec<u64>,
     base_seed: u64,
+    auto_reset: bool,
     pool: Option<rayon::ThreadPool>,
+}
+
+/// The dynamic state of a [`VecWorld`], for pickling and checkpoints.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VecWorldSnapshot {
+    /// Seed given to the last reset.
+    pub base_seed: u64,
+    /// Episodes finished per world.
+    pub episodes: Vec<u64>,
+    /// Each world's state.
+    pub worlds: Vec<WorldSnapshot>,
 }
 
 impl VecWorld {
@@ -84,10 +97,50 @@ impl VecWorld {
             worlds,
             episodes: vec![0; num_envs],
             base_seed: 0,
+            auto_reset: true,
             pool,
         };
         vw.reset_worlds(0);
         Ok(vw)
+    }
+
+    /// Turns auto-reset on (the default) or off. Off, a finished world keeps
+    /// its final state until [`VecWorld::reset`], for episodic wrappers.
+    pub fn set_auto_reset(&mut self, on: bool) {
+        self.auto_reset = on;
+    }
+
+    /// Whether finished worlds reset themselves.
+    pub fn auto_reset(&self) -> bool {
+        self.auto_reset
+    }
+
+    /// The dynamic state of every world.
+    pub fn snapshot(&self) -> VecWorldSnapshot {
+        VecWorldSnapshot {
+            base_seed: self.base_seed,
+            episodes: self.episodes.clone(),
+            worlds: self.worlds.iter().map(World::snapshot).collect(),
+        }
+    }
+
+    /// Continues from a [`VecWorldSnapshot`] of a batch with the same config
+    /// and size.
+    pub fn restore(&mut self, s: &VecWorldSnapshot) -> Result<()> {
+        let m = self.worlds.len();
+        if s.worlds.len() != m || s.episodes.len() != m {
+            return Err(EnvError::Shape {
+                what: "snapshot worlds",
+                expected: m,
+                got: s.worlds.len(),
+            });
+        }
+        for (w, ws) in self.worlds.iter_mut().zip(&s.worlds) {
+            w.restore(ws)?;
+        }
+        self.episodes.copy_from_slice(&s.episodes);
+        self.base_seed = s.base_seed;
+        Ok(())
     }
 
     /// Number of worlds M.
@@ -179,6 +232,7 @@ impl VecWorld {
             });
         }
         let base = self.base_seed;
+        let auto_reset = self.auto_reset;
         let work = self
             .worlds
             .par_iter_mut()
@@ -199,7 +253,7 @@ impl VecWorld {
                     *info = i;
                     *term = i.terminated;
                     *trunc = i.truncated;
-                    if i.terminated || i.truncated {
+                    if auto_reset && (i.terminated || i.truncated) {
                         *episode += 1;
                         world.reset(Self::episode_seed(base, k, *episode));
                         world.observe(obs)

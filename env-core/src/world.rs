@@ -55,6 +55,38 @@ pub struct StepInfo {
     pub truncated: bool,
 }
 
+/// The dynamic state of a [`World`] (everything but its config and map),
+/// for pickling and checkpoints. Restoring it continues the episode exactly.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WorldSnapshot {
+    /// Key of the episode's noise stream.
+    pub noise_key: u64,
+    /// Key of the episode's message-dropout stream.
+    pub dropout_key: u64,
+    /// Steps since reset.
+    pub t: u32,
+    /// Hour of the day at step 0.
+    pub start_hour: u32,
+    /// Vehicle positions.
+    pub positions: Vec<[f32; 2]>,
+    /// Vehicle batteries.
+    pub batteries: Vec<f32>,
+    /// Last clipped actions (speed, angle).
+    pub last_actions: Vec<[f32; 2]>,
+    /// Which vehicles still run.
+    pub alive: Vec<bool>,
+    /// Last sensing shares.
+    pub sensing: Vec<f32>,
+    /// Last penalties.
+    pub penalty: Vec<f32>,
+    /// Info of the last step.
+    pub info: StepInfoSnapshot,
+}
+
+/// [`StepInfo`] in serialisable form.
+pub type StepInfoSnapshot = [f64; 9];
+
 /// One mobile-sensing world.
 #[derive(Clone, Debug)]
 pub struct World {
@@ -385,6 +417,105 @@ impl World {
     /// The current observations (`N * obs_dim` values), without a copy.
     pub fn observations(&self) -> &[f32] {
         &self.obs
+    }
+
+    /// The dynamic state, for [`World::restore`].
+    pub fn snapshot(&self) -> WorldSnapshot {
+        let i = &self.info;
+        WorldSnapshot {
+            noise_key: self.noise_key,
+            dropout_key: self.dropout_key,
+            t: self.t,
+            start_hour: self.start_hour,
+            positions: self.pos.clone(),
+            batteries: self.battery.clone(),
+            last_actions: self.last_action.clone(),
+            alive: self.alive.clone(),
+            sensing: self.sensing.clone(),
+            penalty: self.penalty.clone(),
+            info: [
+                i.step as f64,
+                i.hour as f64,
+                i.team_sensing_reward as f64,
+                i.penalty_total as f64,
+                i.covered_events as f64,
+                i.coverage_fraction as f64,
+                i.alive_vehicles as f64,
+                i.terminated as u8 as f64,
+                i.truncated as u8 as f64,
+            ],
+        }
+    }
+
+    /// Continues from a [`WorldSnapshot`] taken of a world with the same
+    /// config; checks its sizes first.
+    pub fn restore(&mut self, s: &WorldSnapshot) -> Result<()> {
+        let n = self.config.num_vehicles;
+        let sizes = [
+            s.positions.len(),
+            s.batteries.len(),
+            s.last_actions.len(),
+            s.alive.len(),
+            s.sensing.len(),
+            s.penalty.len(),
+        ];
+        if sizes.iter().any(|&k| k != n) {
+            return Err(EnvError::Shape {
+                what: "snapshot vehicles",
+                expected: n,
+                got: sizes[0],
+            });
+        }
+        let (w, h) = (
+            (self.config.width - 1) as f32,
+            (self.config.height - 1) as f32,
+        );
+        for (v, p) in s.positions.iter().enumerate() {
+            if !(p[0].is_finite()
+                && p[1].is_finite()
+                && (0.0..=w).contains(&p[0])
+                && (0.0..=h).contains(&p[1]))
+            {
+                return Err(EnvError::InvalidAction {
+                    vehicle: v,
+                    message: format!("snapshot position {p:?} lies outside the map"),
+                });
+            }
+        }
+        if s.start_hour >= 24 {
+            return Err(EnvError::config(
+                "start_hour",
+                format!("snapshot start hour {} is not in 0..=23", s.start_hour),
+            ));
+        }
+        self.noise_key = s.noise_key;
+        self.dropout_key = s.dropout_key;
+        self.t = s.t;
+        self.start_hour = s.start_hour;
+        self.pos.copy_from_slice(&s.positions);
+        self.battery.copy_from_slice(&s.batteries);
+        self.last_action.copy_from_slice(&s.last_actions);
+        for (trig, a) in self.last_trig.iter_mut().zip(&s.last_actions) {
+            let (sn, cs) = sin_cos(a[1].rem_euclid(std::f32::consts::TAU));
+            *trig = [sn, cs];
+        }
+        self.alive.copy_from_slice(&s.alive);
+        self.sensing.copy_from_slice(&s.sensing);
+        self.penalty.copy_from_slice(&s.penalty);
+        let i = &s.info;
+        self.info = StepInfo {
+            step: i[0] as u32,
+            hour: i[1] as u32,
+            team_sensing_reward: i[2] as f32,
+            penalty_total: i[3] as f32,
+            covered_events: i[4] as u32,
+            coverage_fraction: i[5] as f32,
+            alive_vehicles: i[6] as u32,
+            terminated: i[7] != 0.0,
+            truncated: i[8] != 0.0,
+        };
+        self.sense();
+        Ok(())
     }
 
     /// Writes the global state (`N * obs_dim` values: the N observations

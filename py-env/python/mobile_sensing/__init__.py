@@ -1,0 +1,25 @@
+"""mobile_sensing: the ConComm mobile-sensing world for Python MARL libraries.
+
+- ``parallel_env(**config)``: the PettingZoo parallel environment ``mobile_sensing_v0``.
+- ``env(**config)``: its AEC version.
+- ``VectorEnv(num_envs, **config)``: M worlds stepped in Rust at once.
+
+See ``help(mobile_sensing.mobile_sensing_v0)`` for the full documentation.
+"""
+
+from . import mobile_sensing_v0
+from ._core import __version__
+from .mobile_sensing_v0 import MobileSensingParallelEnv, config_toml, default_config, env, parallel_env, raw_env
+from .vector import VectorEnv
+
+__all__ = [
+    "MobileSensingParallelEnv",
+    "VectorEnv",
+    "__version__",
+    "config_toml",
+    "default_config",
+    "env",
+    "mobile_sensing_v0",
+    "parallel_env",
+    "raw_env",
+]

@@ -1,0 +1,138 @@
+"""Turning Python arguments into the world's config, and checking user input.
+
+The Rust core validates every config field again and names the bad one; this
+module only assembles the override tree and checks the shapes and types of
+arrays before they cross into Rust, so that errors name agents and fields.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tomllib
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from . import _core
+
+_REAL_KINDS = "fiu"  # float, signed and unsigned integers
+
+
+def config_tree(scenario: str | None, config: str | os.PathLike | Mapping | None, overrides: Mapping[str, Any]) -> dict:
+    """Merge a config file or dict, a scenario name and keyword overrides.
+
+    Nested fields are given as dicts (``comm={"dropout": 0.1}``) or with a
+    double underscore (``comm__dropout=0.1``).
+    """
+    tree: dict = {}
+    if config is not None:
+        if isinstance(config, Mapping):
+            tree = json.loads(json.dumps(dict(config)))
+        elif isinstance(config, (str, os.PathLike)):
+            path = os.fspath(config)
+            try:
+                with open(path, "rb") as f:
+                    raw = f.read()
+            except OSError as e:
+                raise ValueError(f"could not read config file {path!r}: {e}") from None
+            try:
+                tree = json.loads(raw) if path.endswith(".json") else tomllib.loads(raw.decode())
+            except (ValueError, tomllib.TOMLDecodeError) as e:
+                raise ValueError(f"config file {path!r} is not valid: {e}") from None
+        else:
+            raise TypeError(f"config must be a path or a dict, got {type(config).__name__}")
+    for key, value in overrides.items():
+        node = tree
+        parts = key.split("__")
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise ValueError(f"config key {key!r}: {part!r} is not a table")
+        if isinstance(value, Mapping) and isinstance(node.get(parts[-1]), dict):
+            node[parts[-1]].update(value)
+        else:
+            node[parts[-1]] = _plain(value)
+    if scenario is not None:
+        if not isinstance(scenario, str):
+            raise TypeError(f"scenario must be a string such as 'paper' or 'scale', got {type(scenario).__name__}")
+        tree["scenario"] = scenario
+    return tree
+
+
+def _plain(value: Any) -> Any:
+    """numpy scalars and arrays as plain JSON values."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, Mapping):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
+
+
+def resolve(tree: dict) -> tuple[str, dict]:
+    """The config JSON the core accepts, and the fully resolved config."""
+    try:
+        text = json.dumps(tree, allow_nan=False)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"config values must be numbers, strings, lists or tables: {e}") from None
+    resolved = json.loads(_core.resolve_config(text))
+    return text, resolved
+
+
+def check_int(name: str, value: Any, lo: int, hi: int | None = None) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{name} must be an integer, got {type(value).__name__}")
+    value = int(value)
+    if value < lo or (hi is not None and value > hi):
+        raise ValueError(f"{name} must be in [{lo}, {hi if hi is not None else 'inf'}], got {value}")
+    return value
+
+
+def as_action(name: str, value: Any, act_dim: int) -> np.ndarray:
+    """One agent's action as a fresh float32 array clipped to [-1, 1]."""
+    if value is None or isinstance(value, (str, bytes, Mapping)):
+        raise TypeError(f"action for {name} must be an array of {act_dim} numbers, got {type(value).__name__}")
+    try:
+        arr = np.asarray(value)
+    except Exception as e:  # noqa: BLE001 - anything numpy cannot read is a type error for us
+        raise TypeError(f"action for {name} must be an array of {act_dim} numbers: {e}") from None
+    if arr.dtype.kind not in _REAL_KINDS:
+        raise TypeError(
+            f"action for {name} has dtype {arr.dtype}, expected real numbers (a float or integer dtype)"
+        )
+    if arr.shape != (act_dim,):
+        raise ValueError(f"action for {name} has shape {arr.shape}, expected ({act_dim},)")
+    wide = arr.astype(np.float64)
+    bad = ~np.isfinite(wide)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise ValueError(f"action for {name} has {wide[k]} at index {k}, expected finite numbers in [-1, 1]")
+    return np.clip(wide, -1.0, 1.0).astype(np.float32)
+
+
+def as_batch_actions(value: Any, shape: tuple[int, int, int]) -> np.ndarray:
+    """A whole batch of actions [M, N, A] as a fresh C-contiguous float32 array."""
+    if value is None or isinstance(value, (str, bytes, Mapping)):
+        raise TypeError(f"actions must be an array of shape {shape}, got {type(value).__name__}")
+    try:
+        arr = np.asarray(value)
+    except Exception as e:  # noqa: BLE001
+        raise TypeError(f"actions must be an array of shape {shape}: {e}") from None
+    if arr.dtype.kind not in _REAL_KINDS:
+        raise TypeError(f"actions have dtype {arr.dtype}, expected real numbers (a float or integer dtype)")
+    if arr.shape != shape:
+        raise ValueError(f"actions have shape {arr.shape}, expected {shape} (num_envs, num_vehicles, act_dim)")
+    if arr.dtype != np.float32:
+        arr = arr.astype(np.float64)
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        m, n, k = (int(i) for i in np.unravel_index(int(np.argmax(bad)), shape))
+        raise ValueError(
+            f"actions[{m}, {n}, {k}] (env {m}, vehicle_{n}) is {arr[m, n, k]}, expected finite numbers in [-1, 1]"
+        )
+    return np.ascontiguousarray(np.clip(arr, -1.0, 1.0), dtype=np.float32)

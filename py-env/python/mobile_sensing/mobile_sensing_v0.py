@@ -1,0 +1,360 @@
+"""mobile_sensing_v0: cooperative mobile sensing with battery-powered vehicles.
+
+A fleet of ``N`` vehicles moves over a ``W x H`` grid of event points (a city)
+whose intensities follow an hour-of-day traffic profile plus fresh noise. Each
+vehicle sees only its surroundings. The fleet maximises the sensing coverage
+of events over time while keeping batteries alive. The world is the system
+model of "Consensual Communication for Mobile Sensing" (ConComm), simulated
+in Rust (``env-core``).
+
+=================  ==========================================================
+Import             ``from mobile_sensing import parallel_env, env``
+Actions            continuous
+Parallel API       yes
+Manual control     no
+Agents             ``vehicle_0 ... vehicle_{N-1}`` (default N = 12)
+Action shape       ``(2 + comm_dim,)``
+Action values      ``Box(-1, 1, (2 + comm_dim,), float32)``
+Observation shape  ``(33 + comm_dim,)`` with the default sensing radius 2
+Observation values ``Box(-1, 1, float32)``
+State shape        ``(N * 33,)``
+=================  ==========================================================
+
+Agents
+------
+``vehicle_i`` for ``i < num_vehicles``. In the default relaxed mode every
+vehicle runs for the whole episode; with ``depletion="hard"`` a vehicle whose
+battery falls below zero stops for good, is reported terminated and leaves
+``env.agents``.
+
+Action space
+------------
+``a = (u_speed, u_angle, m_1 .. m_k)`` in ``[-1, 1]``; out-of-range finite
+values are clipped (as Gymnasium does), NaN or infinite values raise
+``ValueError``. Mapping: speed ``v = (u_speed + 1) / 2 * max_speed`` in
+``[0, max_speed]``, angle ``phi = (u_angle + 1) * pi`` in ``[0, 2 pi]``; the
+vehicle moves by ``(v sin phi, v cos phi)`` (x east, y north).
+The ``k = comm_dim`` message values (only when ``comm_dim > 0``) are broadcast
+before the vehicles move and aggregated by the world (mean over the vehicles
+each one hears: everybody by default, see ``comm``).
+
+Observation space
+-----------------
+float32, each part in ``[-1, 1]``:
+
+======  =====  ===============================================================
+offset  size   content
+======  =====  ===============================================================
+0       2      position ``2 x / (W-1) - 1``, ``2 y / (H-1) - 1``
+2       3      last action: ``v / max_speed``, ``sin phi``, ``cos phi``
+5       1      battery / capacity (negative while depleted, clipped)
+6       2      offset to the nearest charging station, ``dx / (W-1)``, ``dy / (H-1)``
+8       P      event patch, ``P = (2 ceil(l) + 1)^2`` (25 for ``l = 2``): intensities
+               ``tau / (4 + noise_scale)`` around the vehicle's nearest grid point,
+               row-major (dy, then dx), 0 outside the sensing disk or the map
+8 + P   k      (``comm_dim > 0``) the aggregated message this vehicle received at
+               the *previous* step; zeros after reset
+======  =====  ===============================================================
+
+The message part is delayed by one step because a PettingZoo step takes all
+actions at once: a vehicle can only react to messages in its next
+observation. The native ConComm learner (``concomm``) communicates within the
+step instead, as the paper does: messages first, then moves.
+
+State
+-----
+``state()`` is the N world observations concatenated (without the message
+part), shape ``(N * (8 + P),)``, for centralised critics.
+
+Rewards
+-------
+Vehicle ``i`` gets its share of the events it covers (an event covered by
+``k`` vehicles gives each ``tau / k``; the paper's eq. 7) minus
+``depletion_penalty`` (40) when its battery is below zero (eq. 8). The sum over
+vehicles equals the team sensing reward minus the penalties.
+
+Episodes
+--------
+The paper's task is continuing; episodes are truncated after ``episode_steps``
+(200) steps, when ``env.agents`` empties. With ``depletion="hard"`` an
+episode also ends when every vehicle has stopped.
+
+Infos
+-----
+Every agent's info holds the same keys, all numbers: ``team_sensing_reward``,
+``penalty_total``, ``coverage_fraction``, ``covered_events``, ``hour``,
+``step``, ``battery`` (own), ``sensing`` (own share) and ``penalty`` (own).
+
+Arguments
+---------
+``parallel_env(scenario="paper", *, config=None, comm_dim=0, render_mode=None,
+render_cell_px=12, **overrides)``
+
+- ``scenario``: ``"paper"`` (12 vehicles, 40 x 40, 5 stations) or ``"scale"``
+  (128 vehicles, 80 x 80, 16 random stations).
+- ``config``: a TOML/JSON file or a dict of config fields applied before
+  ``overrides``.
+- ``overrides``: any config field of the world, e.g. ``num_vehicles=4``,
+  ``depletion="hard"``, ``comm={"receivers": "range", "range": 8.0}`` or
+  ``comm__dropout=0.1``, ``map={"source": "street_graph", "path": ...}``.
+  Unknown fields and bad values raise ``ValueError`` naming the field. The
+  full list with defaults and reasons: ``docs/choices.md`` and
+  ``mobile_sensing.default_config()``.
+- ``comm_dim``: number of message values per action (0 to 64).
+- ``render_mode``: ``None``, ``"rgb_array"`` (an ``H x W x 3`` uint8 picture
+  drawn in Rust: heat map of intensities, white stations, vehicles coloured
+  from red (empty) to green (full) with their sensing circles) or
+  ``"human"`` (the same picture in a matplotlib window; needs matplotlib).
+- ``render_cell_px``: pixels per grid cell of the picture.
+
+``env.unwrapped.world_state()`` returns numpy arrays of the current world
+(positions, batteries, alive, intensities, levels, stations, step, hour,
+last actions, sensing, penalty), for independent checks.
+
+The paper's own event data (Google traffic volumes) is not available; the
+default map is a procedural city and ``map.source="street_graph"`` reads the
+real Vienna street graph of the paper's area.
+
+Version history
+---------------
+- v0: first release.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium.spaces import Box
+from pettingzoo import ParallelEnv
+from pettingzoo.utils import conversions
+
+from . import _core
+from ._config import as_action, check_int, config_tree, resolve
+
+INFO_KEYS = (
+    "team_sensing_reward",
+    "penalty_total",
+    "coverage_fraction",
+    "covered_events",
+    "hour",
+    "step",
+    "battery",
+    "sensing",
+    "penalty",
+)
+
+
+class MobileSensingParallelEnv(ParallelEnv):
+    """The mobile-sensing world as a PettingZoo parallel environment (see the module docs)."""
+
+    metadata = {
+        "name": "mobile_sensing_v0",
+        "render_modes": ["rgb_array", "human"],
+        "is_parallelizable": True,
+        "render_fps": 10,
+    }
+
+    def __init__(
+        self,
+        scenario: str | None = "paper",
+        *,
+        config: Any = None,
+        comm_dim: int = 0,
+        render_mode: str | None = None,
+        render_cell_px: int = 12,
+        **overrides: Any,
+    ) -> None:
+        self._init_args = dict(
+            scenario=scenario,
+            config=config,
+            comm_dim=comm_dim,
+            render_mode=render_mode,
+            render_cell_px=render_cell_px,
+            overrides=dict(overrides),
+        )
+        comm_dim = check_int("comm_dim", comm_dim, 0, 64)
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        self.render_mode = render_mode
+        self._cell_px = check_int("render_cell_px", render_cell_px, 1, 64)
+        self._config_json, self.config = resolve(config_tree(scenario, config, overrides))
+        self._batch = _core.Batch(self._config_json, 1, comm_dim, False)
+        self.comm_dim = comm_dim
+        n = self._batch.num_vehicles
+        self.possible_agents = [f"vehicle_{i}" for i in range(n)]
+        self.agents: list[str] = []
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        obs_space = Box(-1.0, 1.0, (self._batch.obs_dim,), np.float32)
+        act_space = Box(-1.0, 1.0, (self._batch.act_dim,), np.float32)
+        self.observation_spaces = {a: obs_space for a in self.possible_agents}
+        self.action_spaces = {a: act_space for a in self.possible_agents}
+        self.state_space = Box(-1.0, 1.0, (n * self._batch.world_obs_dim,), np.float32)
+        self._rng: np.random.Generator | None = None
+        self._fig = None
+
+    # ----- spaces -----------------------------------------------------------
+    def observation_space(self, agent: str) -> Box:
+        return self.observation_spaces[self._check_agent(agent)]
+
+    def action_space(self, agent: str) -> Box:
+        return self.action_spaces[self._check_agent(agent)]
+
+    def _check_agent(self, agent: str) -> str:
+        if agent not in self._index:
+            raise ValueError(f"unknown agent {agent!r}; expected one of vehicle_0 ... vehicle_{len(self._index) - 1}")
+        return agent
+
+    # ----- episode ----------------------------------------------------------
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            self._rng = np.random.default_rng(check_int("seed", seed, 0))
+        elif self._rng is None:
+            self._rng = np.random.default_rng()
+        obs = self._batch.reset(int(self._rng.integers(0, 2**63)))[0]
+        self.agents = list(self.possible_agents)
+        zeros = dict.fromkeys(INFO_KEYS, 0.0)
+        ws = self._batch.world_state(0)
+        infos = {}
+        for a in self.agents:
+            info = dict(zeros)
+            info["battery"] = float(ws["batteries"][self._index[a]])
+            info["hour"] = float(ws["hour"])
+            infos[a] = info
+        return {a: obs[self._index[a]] for a in self.agents}, infos
+
+    def step(self, actions: Mapping[str, Any]):
+        if not self.agents:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        if not isinstance(actions, Mapping):
+            raise TypeError(f"actions must be a dict mapping agent names to arrays, got {type(actions).__name__}")
+        live = set(self.agents)
+        for name in actions:
+            if name not in self._index:
+                raise ValueError(
+                    f"unknown agent {name!r}; expected one of vehicle_0 ... vehicle_{len(self._index) - 1}"
+                )
+            if name not in live:
+                raise ValueError(f"agent {name!r} is done and no longer in env.agents; it takes no action")
+        act_dim = self._batch.act_dim
+        batch = np.zeros((1, len(self.possible_agents), act_dim), np.float32)
+        for name in self.agents:
+            if name not in actions:
+                raise ValueError(f"missing action for agent {name!r}; expected one action per agent in env.agents")
+            batch[0, self._index[name]] = as_action(name, actions[name], act_dim)
+        obs, rewards, _terminated, truncated, _final, info = self._batch.step(batch)
+        alive = self._batch.world_state(0)["alive"]
+        stepped = self.agents
+        trunc = bool(truncated[0])
+        observations, rew, terms, truncs, infos = {}, {}, {}, {}, {}
+        common = {k: float(info[k][0]) for k in INFO_KEYS[:6]}
+        for a in stepped:
+            i = self._index[a]
+            observations[a] = obs[0, i]
+            rew[a] = float(rewards[0, i])
+            terms[a] = not bool(alive[i])
+            truncs[a] = trunc
+            infos[a] = {
+                **common,
+                "battery": float(info["battery"][0, i]),
+                "sensing": float(info["sensing"][0, i]),
+                "penalty": float(info["penalty"][0, i]),
+            }
+        self.agents = [a for a in stepped if not (terms[a] or truncs[a])]
+        if self.render_mode == "human":
+            self.render()
+        return observations, rew, terms, truncs, infos
+
+    # ----- views ------------------------------------------------------------
+    def state(self) -> np.ndarray:
+        return self._batch.state(0)
+
+    def world_state(self) -> dict:
+        """Numpy arrays describing the world now (positions, batteries, intensities, ...)."""
+        return self._batch.world_state(0)
+
+    def render(self):
+        if self.render_mode is None:
+            gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+            return None
+        img = self._batch.render(0, self._cell_px)
+        if self.render_mode == "rgb_array":
+            return img
+        try:
+            import matplotlib.pyplot as plt
+        except ImportError:
+            raise ImportError(
+                "render_mode='human' draws with matplotlib, which is not installed: pip install matplotlib"
+            ) from None
+        if self._fig is None:
+            self._fig = plt.figure("mobile_sensing_v0")
+        self._fig.clf()
+        ax = self._fig.add_subplot()
+        ax.imshow(img)
+        ax.set_axis_off()
+        ax.set_title(f"step {self.world_state()['step']}  hour {self.world_state()['hour']}:00")
+        plt.pause(0.001)
+        return None
+
+    def render_png(self) -> bytes:
+        """The rgb_array picture encoded as PNG bytes."""
+        return bytes(self._batch.render_png(0, self._cell_px))
+
+    def close(self) -> None:
+        if self._fig is not None:
+            import matplotlib.pyplot as plt
+
+            plt.close(self._fig)
+            self._fig = None
+
+    # ----- pickling ---------------------------------------------------------
+    def __getstate__(self) -> dict:
+        rng_state = None if self._rng is None else self._rng.bit_generator.state
+        return {
+            "init": self._init_args,
+            "snapshot": self._batch.snapshot_json(),
+            "agents": list(self.agents),
+            "rng": rng_state,
+        }
+
+    def __setstate__(self, state: dict) -> None:
+        init = dict(state["init"])
+        overrides = init.pop("overrides")
+        self.__init__(**init, **overrides)
+        self._batch.restore_json(state["snapshot"])
+        self.agents = list(state["agents"])
+        if state["rng"] is not None:
+            self._rng = np.random.default_rng()
+            self._rng.bit_generator.state = state["rng"]
+
+    def __repr__(self) -> str:
+        return f"mobile_sensing_v0(num_vehicles={len(self.possible_agents)}, comm_dim={self.comm_dim})"
+
+    def __str__(self) -> str:
+        return "mobile_sensing_v0"
+
+
+def parallel_env(scenario: str | None = "paper", **kwargs: Any) -> MobileSensingParallelEnv:
+    """The PettingZoo parallel environment (see the module docs for arguments)."""
+    return MobileSensingParallelEnv(scenario, **kwargs)
+
+
+def env(scenario: str | None = "paper", **kwargs: Any):
+    """The AEC version, through PettingZoo's parallel-to-AEC converter."""
+    return conversions.parallel_to_aec(parallel_env(scenario, **kwargs))
+
+
+raw_env = MobileSensingParallelEnv
+
+
+def default_config(scenario: str = "paper") -> dict:
+    """Every config field of a scenario with its value."""
+    return resolve({"scenario": scenario})[1]
+
+
+def config_toml(scenario: str | None = "paper", *, config: Any = None, **overrides: Any) -> str:
+    """The resolved config as TOML text."""
+    text, _ = resolve(config_tree(scenario, config, overrides))
+    return _core.config_toml(text)

@@ -1,0 +1,91 @@
+"""A batch of M worlds stepped in Rust, in parallel, with the GIL released.
+
+The fast path for Python learners: arrays in, arrays out, no per-agent dicts.
+Finished worlds reset themselves; their last observation is in
+``infos["final_observation"]``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium.spaces import Box
+
+from . import _core
+from ._config import as_batch_actions, check_int, config_tree, resolve
+
+
+class VectorEnv:
+    """``VectorEnv(num_envs, scenario="paper", *, config=None, comm_dim=0, threads=None, **overrides)``.
+
+    - ``reset(seed=None) -> obs`` of shape ``[M, N, obs_dim]``.
+    - ``step(actions[M, N, act_dim]) -> (obs, rewards[M, N], terminated[M],
+      truncated[M], infos)``. ``terminated``/``truncated`` are per world (a
+      whole episode ends at once). ``infos`` holds numpy arrays: per world
+      ``team_sensing_reward``, ``penalty_total``, ``coverage_fraction``,
+      ``covered_events``, ``hour``, ``step``, ``alive_vehicles``; per vehicle
+      ``battery``, ``sensing``, ``penalty`` ([M, N]); and
+      ``final_observation`` ([M, N, obs_dim]), the observation before any
+      auto-reset.
+
+    Actions, observations and messages follow ``mobile_sensing_v0`` exactly
+    (see its docs); world m's episode e is seeded from (seed, m, e).
+    ``threads``: worker threads (default: all cores); results do not depend
+    on it.
+    """
+
+    def __init__(
+        self,
+        num_envs: int,
+        scenario: str | None = "paper",
+        *,
+        config: Any = None,
+        comm_dim: int = 0,
+        threads: int | None = None,
+        **overrides: Any,
+    ) -> None:
+        self.num_envs = check_int("num_envs", num_envs, 1, 65536)
+        comm_dim = check_int("comm_dim", comm_dim, 0, 64)
+        if threads is not None:
+            threads = check_int("threads", threads, 1, 1024)
+        self._config_json, self.config = resolve(config_tree(scenario, config, overrides))
+        self._batch = _core.Batch(self._config_json, self.num_envs, comm_dim, True, threads)
+        self.comm_dim = comm_dim
+        self.num_vehicles = self._batch.num_vehicles
+        self.obs_dim = self._batch.obs_dim
+        self.act_dim = self._batch.act_dim
+        self.state_dim = self.num_vehicles * self._batch.world_obs_dim
+        self.observation_space = Box(-1.0, 1.0, (self.obs_dim,), np.float32)
+        self.action_space = Box(-1.0, 1.0, (self.act_dim,), np.float32)
+        self._shape = (self.num_envs, self.num_vehicles, self.act_dim)
+        self._rng: np.random.Generator | None = None
+
+    def reset(self, seed: int | None = None) -> np.ndarray:
+        if seed is None:
+            if self._rng is None:
+                self._rng = np.random.default_rng()
+            seed = int(self._rng.integers(0, 2**63))
+        else:
+            seed = check_int("seed", seed, 0, 2**64 - 1)
+        return self._batch.reset(seed)
+
+    def step(self, actions: Any):
+        acts = as_batch_actions(actions, self._shape)
+        obs, rewards, terminated, truncated, final, infos = self._batch.step(acts)
+        infos["final_observation"] = final
+        return obs, rewards, terminated, truncated, infos
+
+    def state(self) -> np.ndarray:
+        """Global states ``[M, N * world_obs_dim]``."""
+        return np.stack([self._batch.state(m) for m in range(self.num_envs)])
+
+    def world_state(self, env: int = 0) -> dict:
+        return self._batch.world_state(check_int("env", env, 0, self.num_envs - 1))
+
+    def received_messages(self) -> np.ndarray:
+        """Messages each vehicle received at the last step, ``[M, N, comm_dim]``."""
+        return self._batch.received_messages()
+
+    def close(self) -> None:
+        pass

@@ -1,0 +1,492 @@
+//! Python bindings of env-core (module `mobile_sensing._core`). Thin on
+//! purpose: the Python package `mobile_sensing` validates user input and
+//! builds the PettingZoo API on top; everything here also checks its input
+//! again and turns every env-core error into a Python `ValueError`, so no
+//! Rust panic can reach Python.
+
+use std::sync::Arc;
+
+use numpy::{
+    PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray3,
+    PyUntypedArrayMethods,
+};
+use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use env_core::action::unit_to_physical;
+use env_core::render::{encode_png, render_rgb};
+use env_core::{EnvError, EventMap, StepInfo, VecStepOut, VecWorld, VecWorldSnapshot, WorldConfig};
+
+fn value_error(e: EnvError) -> PyErr {
+    PyValueError::new_err(e.to_string())
+}
+
+fn parse_config(config_json: &str) -> PyResult<WorldConfig> {
+    WorldConfig::from_json_str(config_json).map_err(value_error)
+}
+
+/// The resolved config of a JSON override tree, as JSON (keys: every field).
+#[pyfunction]
+fn resolve_config(config_json: &str) -> PyResult<String> {
+    let cfg = parse_config(config_json)?;
+    serde_json::to_string(&cfg).map_err(|e| PyValueError::new_err(e.to_string()))
+}
+
+/// The resolved config as TOML text.
+#[pyfunction]
+fn config_toml(config_json: &str) -> PyResult<String> {
+    Ok(parse_config(config_json)?.to_toml_string())
+}
+
+/// Observation length per vehicle for a config (before any message part).
+#[pyfunction]
+fn obs_dim(config_json: &str) -> PyResult<usize> {
+    let cfg = parse_config(config_json)?;
+    Ok(env_core::ObservationLayout::new(cfg.sensing_radius).obs_dim)
+}
+
+/// Saves the map a config builds as a JSON map file.
+#[pyfunction]
+fn save_map(config_json: &str, path: &str) -> PyResult<()> {
+    let cfg = parse_config(config_json)?;
+    let map = EventMap::build(&cfg).map_err(value_error)?;
+    map.save(std::path::Path::new(path)).map_err(value_error)
+}
+
+/// M worlds with the unit-box action interface and the optional message
+/// channel; the engine of both `parallel_env` (M = 1, no auto-reset) and
+/// `VectorEnv`.
+#[pyclass(module = "mobile_sensing._core")]
+struct Batch {
+    inner: VecWorld,
+    config: WorldConfig,
+    num_envs: usize,
+    n: usize,
+    obs_dim: usize,
+    comm_dim: usize,
+    /// `[M, N, comm_dim]`: message each vehicle received at the last step.
+    received: Vec<f32>,
+    // Scratch buffers, reused between steps.
+    physical: Vec<f32>,
+    messages: Vec<f32>,
+    obs: Vec<f32>,
+    final_obs: Vec<f32>,
+    rewards: Vec<f32>,
+    terminated: Vec<bool>,
+    truncated: Vec<bool>,
+    infos: Vec<StepInfo>,
+}
+
+impl Batch {
+    fn full_obs_dim(&self) -> usize {
+        self.obs_dim + self.comm_dim
+    }
+
+    /// Writes `[M, N, obs_dim + comm_dim]`: world observations followed by
+    /// the received messages (zeros for worlds that just reset).
+    fn assemble(&self, world_obs: &[f32], reset_mask: &[bool], out: &mut [f32]) {
+        let (d, k) = (self.obs_dim, self.comm_dim);
+        for (idx, row) in out.chunks_exact_mut(d + k).enumerate() {
+            row[..d].copy_from_slice(&world_obs[idx * d..(idx + 1) * d]);
+            if k > 0 {
+                let m = idx / self.n;
+                if reset_mask[m] {
+                    row[d..].fill(0.0);
+                } else {
+                    row[d..].copy_from_slice(&self.received[idx * k..(idx + 1) * k]);
+                }
+            }
+        }
+    }
+
+    fn step_rust(&mut self, actions: &[f32]) -> Result<(), EnvError> {
+        let (m, n, a) = (self.num_envs, self.n, self.act_dim());
+        if actions.len() != m * n * a {
+            return Err(EnvError::Shape {
+                what: "actions",
+                expected: m * n * a,
+                got: actions.len(),
+            });
+        }
+        if let Some(bad) = actions.iter().position(|x| !x.is_finite()) {
+            let (world, rest) = (bad / (n * a), bad % (n * a));
+            return Err(EnvError::InvalidAction {
+                vehicle: rest / a,
+                message: format!(
+                    "in env {world}: action component {} is {}; expected a finite number",
+                    rest % a,
+                    actions[bad]
+                ),
+            });
+        }
+        let s_max = self.config.max_speed;
+        let k = self.comm_dim;
+        for (idx, u) in actions.chunks_exact(a).enumerate() {
+            let p = unit_to_physical([u[0], u[1]], s_max);
+            self.physical[2 * idx..2 * idx + 2].copy_from_slice(&p);
+            for (dst, &src) in self.messages[idx * k..(idx + 1) * k]
+                .iter_mut()
+                .zip(&u[2..])
+            {
+                *dst = src.clamp(-1.0, 1.0);
+            }
+        }
+        if k > 0 {
+            // Broadcast before moving: positions and clock of this step.
+            self.inner
+                .aggregate_messages(&self.messages, k, &mut self.received)?;
+        }
+        self.inner.step_into(
+            &self.physical,
+            VecStepOut {
+                observations: &mut self.obs,
+                final_observations: &mut self.final_obs,
+                rewards: &mut self.rewards,
+                terminated: &mut self.terminated,
+                truncated: &mut self.truncated,
+                infos: &mut self.infos,
+            },
+        )
+    }
+}
+
+fn info_dict<'py>(
+    py: Python<'py>,
+    infos: &[StepInfo],
+    batteries: Vec<f32>,
+    sensing: Vec<f32>,
+    penalty: Vec<f32>,
+    n: usize,
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    let col = |f: &dyn Fn(&StepInfo) -> f64| {
+        PyArray1::from_vec(py, infos.iter().map(f).collect::<Vec<f64>>())
+    };
+    d.set_item("step", col(&|i| i.step as f64))?;
+    d.set_item("hour", col(&|i| i.hour as f64))?;
+    d.set_item(
+        "team_sensing_reward",
+        col(&|i| i.team_sensing_reward as f64),
+    )?;
+    d.set_item("penalty_total", col(&|i| i.penalty_total as f64))?;
+    d.set_item("covered_events", col(&|i| i.covered_events as f64))?;
+    d.set_item("coverage_fraction", col(&|i| i.coverage_fraction as f64))?;
+    d.set_item("alive_vehicles", col(&|i| i.alive_vehicles as f64))?;
+    let m = infos.len();
+    let shape = |v: Vec<f32>| -> PyResult<Bound<'py, PyArray2<f32>>> {
+        PyArray1::from_vec(py, v)
+            .reshape([m, n])
+            .map_err(|e| PyValueError::new_err(e.to_string()))
+    };
+    d.set_item("battery", shape(batteries)?)?;
+    d.set_item("sensing", shape(sensing)?)?;
+    d.set_item("penalty", shape(penalty)?)?;
+    Ok(d)
+}
+
+fn array3<'py>(
+    py: Python<'py>,
+    data: &[f32],
+    dims: [usize; 3],
+) -> PyResult<Bound<'py, PyArray3<f32>>> {
+    PyArray1::from_slice(py, data)
+        .reshape(dims)
+        .map_err(|e| PyValueError::new_err(e.to_string()))
+}
+
+#[pymethods]
+impl Batch {
+    /// `Batch(config_json, num_envs, comm_dim, auto_reset, threads=None)`.
+    #[new]
+    #[pyo3(signature = (config_json, num_envs, comm_dim, auto_reset, threads=None))]
+    fn new(
+        config_json: &str,
+        num_envs: usize,
+        comm_dim: usize,
+        auto_reset: bool,
+        threads: Option<usize>,
+    ) -> PyResult<Self> {
+        let config = parse_config(config_json)?;
+        if comm_dim > 64 {
+            return Err(PyValueError::new_err(format!(
+                "comm_dim must be in [0, 64], got {comm_dim}"
+            )));
+        }
+        let map = Arc::new(EventMap::build(&config).map_err(value_error)?);
+        let mut inner =
+            VecWorld::with_map(config.clone(), map, num_envs, threads).map_err(value_error)?;
+        inner.set_auto_reset(auto_reset);
+        let n = config.num_vehicles;
+        let obs_dim = inner.worlds()[0].obs_dim();
+        Ok(Self {
+            inner,
+            config,
+            num_envs,
+            n,
+            obs_dim,
+            comm_dim,
+            received: vec![0.0; num_envs * n * comm_dim],
+            physical: vec![0.0; num_envs * n * 2],
+            messages: vec![0.0; num_envs * n * comm_dim],
+            obs: vec![0.0; num_envs * n * obs_dim],
+            final_obs: vec![0.0; num_envs * n * obs_dim],
+            rewards: vec![0.0; num_envs * n],
+            terminated: vec![false; num_envs],
+            truncated: vec![false; num_envs],
+            infos: vec![StepInfo::default(); num_envs],
+        })
+    }
+
+    #[getter]
+    fn num_envs(&self) -> usize {
+        self.num_envs
+    }
+    #[getter]
+    fn num_vehicles(&self) -> usize {
+        self.n
+    }
+    /// Observation length including the message part.
+    #[getter]
+    fn obs_dim(&self) -> usize {
+        self.full_obs_dim()
+    }
+    /// Observation length of the world alone.
+    #[getter]
+    fn world_obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+    #[getter]
+    fn act_dim(&self) -> usize {
+        2 + self.comm_dim
+    }
+    #[getter]
+    fn comm_dim(&self) -> usize {
+        self.comm_dim
+    }
+    /// The resolved config as JSON.
+    #[getter]
+    fn config_json(&self) -> PyResult<String> {
+        serde_json::to_string(&self.config).map_err(|e| PyValueError::new_err(e.to_string()))
+    }
+
+    /// Resets every world from `seed`; returns observations `[M, N, D]`.
+    fn reset<'py>(&mut self, py: Python<'py>, seed: u64) -> PyResult<Bound<'py, PyArray3<f32>>> {
+        self.received.fill(0.0);
+        self.inner.reset(seed, &mut self.obs).map_err(value_error)?;
+        let mut out = vec![0.0; self.num_envs * self.n * self.full_obs_dim()];
+        self.assemble(&self.obs, &vec![true; self.num_envs], &mut out);
+        array3(py, &out, [self.num_envs, self.n, self.full_obs_dim()])
+    }
+
+    /// Steps with unit-box actions `[M, N, 2 + comm_dim]` (float32,
+    /// C-contiguous). Returns (obs, rewards, terminated, truncated,
+    /// final_obs, info) with the GIL released while the worlds step.
+    #[allow(clippy::type_complexity)]
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        actions: PyReadonlyArray3<'py, f32>,
+    ) -> PyResult<(
+        Bound<'py, PyArray3<f32>>,
+        Bound<'py, PyArray2<f32>>,
+        Bound<'py, PyArray1<bool>>,
+        Bound<'py, PyArray1<bool>>,
+        Bound<'py, PyArray3<f32>>,
+        Bound<'py, PyDict>,
+    )> {
+        let shape = actions.shape().to_vec();
+        let want = [self.num_envs, self.n, self.act_dim()];
+        if shape != want {
+            return Err(PyValueError::new_err(format!(
+                "actions have shape {shape:?}, expected {want:?}"
+            )));
+        }
+        let acts = actions
+            .as_slice()
+            .map_err(|_| PyTypeError::new_err("actions must be a C-contiguous float32 array"))?
+            .to_vec();
+        let this = &mut *self;
+        py.detach(|| this.step_rust(&acts)).map_err(value_error)?;
+        let fd = self.full_obs_dim();
+        let (m, n) = (self.num_envs, self.n);
+        let done: Vec<bool> = (0..m)
+            .map(|k| self.terminated[k] || self.truncated[k])
+            .collect();
+        let auto = self.auto_resets();
+        let reset_mask: Vec<bool> = if auto { done.clone() } else { vec![false; m] };
+        let mut obs = vec![0.0; m * n * fd];
+        self.assemble(&self.obs, &reset_mask, &mut obs);
+        let mut fin = vec![0.0; m * n * fd];
+        self.assemble(&self.final_obs, &vec![false; m], &mut fin);
+        let mut batteries = Vec::with_capacity(m * n);
+        let mut sensing = Vec::with_capacity(m * n);
+        let mut penalty = Vec::with_capacity(m * n);
+        for w in self.inner.worlds() {
+            batteries.extend_from_slice(w.batteries());
+            sensing.extend_from_slice(w.last_sensing());
+            penalty.extend_from_slice(w.last_penalty());
+        }
+        let info = info_dict(py, &self.infos, batteries, sensing, penalty, n)?;
+        let rewards = PyArray1::from_slice(py, &self.rewards)
+            .reshape([m, n])
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        Ok((
+            array3(py, &obs, [m, n, fd])?,
+            rewards,
+            PyArray1::from_slice(py, &self.terminated),
+            PyArray1::from_slice(py, &self.truncated),
+            array3(py, &fin, [m, n, fd])?,
+            info,
+        ))
+    }
+
+    /// Global state of world `env` (`N * world_obs_dim` values).
+    fn state<'py>(&self, py: Python<'py>, env: usize) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        let w = self.world(env)?;
+        Ok(PyArray1::from_slice(py, w.observations()))
+    }
+
+    /// A dict of numpy arrays describing world `env` now.
+    fn world_state<'py>(&self, py: Python<'py>, env: usize) -> PyResult<Bound<'py, PyDict>> {
+        let w = self.world(env)?;
+        let c = w.config();
+        let d = PyDict::new(py);
+        let flat2 =
+            |v: Vec<f32>, rows: usize, cols: usize| -> PyResult<Bound<'py, PyArray2<f32>>> {
+                PyArray1::from_vec(py, v)
+                    .reshape([rows, cols])
+                    .map_err(|e| PyValueError::new_err(e.to_string()))
+            };
+        let n = w.num_vehicles();
+        d.set_item(
+            "positions",
+            flat2(w.positions().iter().flatten().copied().collect(), n, 2)?,
+        )?;
+        d.set_item("batteries", PyArray1::from_slice(py, w.batteries()))?;
+        d.set_item("alive", PyArray1::from_slice(py, w.alive()))?;
+        d.set_item(
+            "last_actions",
+            flat2(w.last_actions().iter().flatten().copied().collect(), n, 2)?,
+        )?;
+        let mut grid = vec![0.0; c.width * c.height];
+        w.intensity_grid(&mut grid).map_err(value_error)?;
+        d.set_item("intensities", flat2(grid, c.height, c.width)?)?;
+        let levels = w.map().hour_levels(w.hour() as usize).to_vec();
+        let levels = PyArray1::from_vec(py, levels)
+            .reshape([c.height, c.width])
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        d.set_item("levels", levels)?;
+        let st = &w.map().stations;
+        d.set_item(
+            "stations",
+            flat2(st.iter().flatten().copied().collect(), st.len(), 2)?,
+        )?;
+        d.set_item("step", w.step_count())?;
+        d.set_item("hour", w.hour())?;
+        d.set_item("sensing", PyArray1::from_slice(py, w.last_sensing()))?;
+        d.set_item("penalty", PyArray1::from_slice(py, w.last_penalty()))?;
+        Ok(d)
+    }
+
+    /// Messages received at the last step, `[M, N, comm_dim]`.
+    fn received_messages<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray3<f32>>> {
+        array3(py, &self.received, [self.num_envs, self.n, self.comm_dim])
+    }
+
+    /// RGB picture of world `env`, `[H * cell_px, W * cell_px, 3]` uint8.
+    fn render<'py>(
+        &self,
+        py: Python<'py>,
+        env: usize,
+        cell_px: usize,
+    ) -> PyResult<Bound<'py, PyArray3<u8>>> {
+        let w = self.world(env)?;
+        let (h, wd, img) = render_rgb(w, cell_px);
+        PyArray1::from_vec(py, img)
+            .reshape([h, wd, 3])
+            .map_err(|e| PyValueError::new_err(e.to_string()))
+    }
+
+    /// PNG bytes of world `env`'s picture.
+    fn render_png(&self, env: usize, cell_px: usize) -> PyResult<Vec<u8>> {
+        let w = self.world(env)?;
+        let (h, wd, img) = render_rgb(w, cell_px);
+        Ok(encode_png(wd, h, &img))
+    }
+
+    /// The dynamic state as JSON (worlds, episode counters, received messages).
+    fn snapshot_json(&self) -> PyResult<String> {
+        let v = serde_json::json!({
+            "batch": self.inner.snapshot(),
+            "received": self.received,
+        });
+        serde_json::to_string(&v).map_err(|e| PyValueError::new_err(e.to_string()))
+    }
+
+    /// Continues from [`Batch::snapshot_json`] output.
+    fn restore_json(&mut self, text: &str) -> PyResult<()> {
+        #[derive(serde::Deserialize)]
+        struct Snap {
+            batch: VecWorldSnapshot,
+            received: Vec<f32>,
+        }
+        let snap: Snap = serde_json::from_str(text)
+            .map_err(|e| PyValueError::new_err(format!("corrupted environment snapshot: {e}")))?;
+        if snap.received.len() != self.received.len() {
+            return Err(PyValueError::new_err(format!(
+                "corrupted environment snapshot: {} received-message values, expected {}",
+                snap.received.len(),
+                self.received.len()
+            )));
+        }
+        self.inner.restore(&snap.batch).map_err(value_error)?;
+        self.received.copy_from_slice(&snap.received);
+        Ok(())
+    }
+
+    /// Aggregates raw messages `[N, k]` in world `env` (for inspection).
+    fn aggregate_messages<'py>(
+        &self,
+        py: Python<'py>,
+        env: usize,
+        messages: PyReadonlyArray1<'py, f32>,
+        dim: usize,
+    ) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        let w = self.world(env)?;
+        let m = messages
+            .as_slice()
+            .map_err(|_| PyTypeError::new_err("messages must be C-contiguous float32"))?;
+        let mut out = vec![0.0; m.len()];
+        w.aggregate_messages(m, dim, &mut out)
+            .map_err(value_error)?;
+        Ok(PyArray1::from_vec(py, out))
+    }
+}
+
+impl Batch {
+    fn world(&self, env: usize) -> PyResult<&env_core::World> {
+        self.inner.worlds().get(env).ok_or_else(|| {
+            PyValueError::new_err(format!(
+                "env index {env} out of range; expected 0..{}",
+                self.num_envs
+            ))
+        })
+    }
+
+    fn auto_resets(&self) -> bool {
+        self.inner.auto_reset()
+    }
+}
+
+/// The compiled core of `mobile_sensing`.
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<Batch>()?;
+    m.add_function(wrap_pyfunction!(resolve_config, m)?)?;
+    m.add_function(wrap_pyfunction!(config_toml, m)?)?;
+    m.add_function(wrap_pyfunction!(obs_dim, m)?)?;
+    m.add_function(wrap_pyfunction!(save_map, m)?)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}
