@@ -389,6 +389,15 @@ impl Batch {
         Ok(d)
     }
 
+    /// The map's hourly event levels, `[24, H, W]` uint8.
+    fn event_levels<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray3<u8>>> {
+        let w = self.world(0)?;
+        let c = w.config();
+        PyArray1::from_slice(py, &w.map().levels)
+            .reshape([24, c.height, c.width])
+            .map_err(|e| PyValueError::new_err(e.to_string()))
+    }
+
     /// Messages received at the last step, `[M, N, comm_dim]`.
     fn received_messages<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray3<f32>>> {
         array3(py, &self.received, [self.num_envs, self.n, self.comm_dim])

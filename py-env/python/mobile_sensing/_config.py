@@ -102,9 +102,7 @@ def as_action(name: str, value: Any, act_dim: int) -> np.ndarray:
     except Exception as e:  # noqa: BLE001 - anything numpy cannot read is a type error for us
         raise TypeError(f"action for {name} must be an array of {act_dim} numbers: {e}") from None
     if arr.dtype.kind not in _REAL_KINDS:
-        raise TypeError(
-            f"action for {name} has dtype {arr.dtype}, expected real numbers (a float or integer dtype)"
-        )
+        raise TypeError(f"action for {name} has dtype {arr.dtype}, expected real numbers (a float or integer dtype)")
     if arr.shape != (act_dim,):
         raise ValueError(f"action for {name} has shape {arr.shape}, expected ({act_dim},)")
     wide = arr.astype(np.float64)

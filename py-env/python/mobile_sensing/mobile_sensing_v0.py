@@ -275,6 +275,10 @@ class MobileSensingParallelEnv(ParallelEnv):
         """Numpy arrays describing the world now (positions, batteries, intensities, ...)."""
         return self._batch.world_state(0)
 
+    def event_levels(self) -> np.ndarray:
+        """The map's hourly event levels, ``[24, H, W]`` uint8 (row j is y = j)."""
+        return self._batch.event_levels()
+
     def render(self):
         if self.render_mode is None:
             gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")

@@ -1,0 +1,137 @@
+"""A pure-NumPy reference of the world's step, written from the paper's
+equations (section 3 and 4.1) and the documented choices, not from the Rust
+code. Tests check the Rust world against it; ``scripts/bench_env.py`` times
+it as the NumPy peer.
+
+All arithmetic that decides a comparison (distances, batteries) is done in
+float32 like the world, so that boundary cases agree exactly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+F = np.float32
+
+
+class ReferenceWorld:
+    """Vectorised NumPy model of one world with a given map.
+
+    ``levels``: ``[24, H, W]`` event levels; ``stations``: ``[S, 2]``;
+    ``config``: the resolved config dict (``env.config``).
+    """
+
+    def __init__(self, config: dict, levels: np.ndarray, stations: np.ndarray) -> None:
+        self.c = config
+        self.levels = np.asarray(levels)
+        self.stations = np.asarray(stations, F)
+        self.h, self.w = self.levels.shape[1:]
+        self.radius = F(config["sensing_radius"])
+        r = int(np.ceil(config["sensing_radius"]))
+        self.r = r
+        dj, di = np.meshgrid(np.arange(-r, r + 1), np.arange(-r, r + 1), indexing="ij")
+        self.offsets = np.stack([di.ravel(), dj.ravel()], axis=1)  # [P, 2] as (di, dj), row-major dy then dx
+
+    # --- eq. and section 3: actions, movement, battery -----------------------
+    def unit_to_physical(self, u: np.ndarray) -> np.ndarray:
+        u = np.clip(np.asarray(u, F), -1, 1)
+        speed = (u[..., 0] + F(1)) * F(0.5) * F(self.c["max_speed"])
+        angle = (u[..., 1] + F(1)) * F(np.pi)
+        return np.stack([speed, angle], axis=-1)
+
+    def move(self, pos: np.ndarray, physical: np.ndarray, alive: np.ndarray) -> np.ndarray:
+        v = np.clip(physical[:, 0], 0, self.c["max_speed"]).astype(np.float64)
+        phi = np.mod(physical[:, 1].astype(np.float64), 2 * np.pi)
+        new = pos.astype(np.float64) + np.stack([v * np.sin(phi), v * np.cos(phi)], axis=1)
+        new[:, 0] = np.clip(new[:, 0], 0, self.w - 1)
+        new[:, 1] = np.clip(new[:, 1], 0, self.h - 1)
+        return np.where(alive[:, None], new, pos)
+
+    def battery(self, battery: np.ndarray, physical: np.ndarray, new_pos: np.ndarray, alive: np.ndarray):
+        """(new battery, penalty, new alive) from Delta = beta v + Delta_0 and b_0 at stations."""
+        c = self.c
+        v = np.clip(physical[:, 0], 0, c["max_speed"]).astype(F)
+        b = battery.astype(F) - (F(c["battery_per_speed"]) * v + F(c["battery_idle"]))
+        d = self.stations[None, :, :] - new_pos.astype(F)[:, None, :]
+        near = ((d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]) <= F(c["charge_radius"]) ** 2).any(axis=1)
+        b = np.where(near, np.minimum(b + F(c["charge_amount"]), F(c["battery_capacity"])), b)
+        b = np.where(alive, b, battery)
+        depleted = alive & (b < 0)
+        penalty = np.where(depleted, F(c["depletion_penalty"]), F(0))
+        new_alive = alive & ~depleted if c["depletion"] == "hard" else alive.copy()
+        return b, penalty, new_alive
+
+    # --- eq. 3, 6, 7: coverage and rewards ---------------------------------
+    def coverage(self, pos: np.ndarray, alive: np.ndarray):
+        """Flat point index per (vehicle, patch cell), and the in-disk mask."""
+        pos = pos.astype(F)
+        centre = np.floor(pos + F(0.5)).astype(np.int64)
+        ij = centre[:, None, :] + self.offsets[None, :, :]  # [N, P, 2]
+        d = ij.astype(F) - pos[:, None, :]
+        inside = (ij[..., 0] >= 0) & (ij[..., 0] < self.w) & (ij[..., 1] >= 0) & (ij[..., 1] < self.h)
+        mask = inside & ((d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]) <= self.radius * self.radius)
+        mask &= alive[:, None]
+        flat = np.where(mask, ij[..., 1] * self.w + ij[..., 0], 0)
+        return flat, mask
+
+    def rewards(self, pos: np.ndarray, alive: np.ndarray, tau: np.ndarray, penalty: np.ndarray):
+        """(r_i, team sensing reward r, covered count): eq. 7 minus penalty (eq. 8), and eq. 6."""
+        flat, mask = self.coverage(pos, alive)
+        count = np.bincount(flat[mask], minlength=self.w * self.h)
+        t = tau.reshape(-1).astype(np.float64)
+        share = np.where(mask, t[flat] / np.maximum(count[flat], 1), 0.0).sum(axis=1)
+        covered = count > 0
+        return share - penalty, float(t[covered].sum()), int(covered.sum())
+
+    def observe(self, pos, battery, alive, physical_last, tau):
+        """Observations [N, 8 + P] in the documented layout."""
+        c = self.c
+        n = pos.shape[0]
+        w1, h1 = F(self.w - 1), F(self.h - 1)
+        obs = np.zeros((n, 8 + self.offsets.shape[0]), F)
+        obs[:, 0] = F(2) * pos[:, 0] / w1 - F(1)
+        obs[:, 1] = F(2) * pos[:, 1] / h1 - F(1)
+        obs[:, 2] = physical_last[:, 0] / F(c["max_speed"])
+        obs[:, 3] = np.sin(physical_last[:, 1])
+        obs[:, 4] = np.cos(physical_last[:, 1])
+        obs[:, 5] = np.clip(battery / F(c["battery_capacity"]), -1, 1)
+        d = self.stations[None, :, :] - pos.astype(F)[:, None, :]
+        k = np.argmin((d**2).sum(axis=2), axis=1)
+        obs[:, 6] = d[np.arange(n), k, 0] / w1
+        obs[:, 7] = d[np.arange(n), k, 1] / h1
+        flat, mask = self.coverage(pos, alive)
+        scale = F(1) / (F(4) + F(c["noise_scale"]))
+        obs[:, 8:] = np.where(mask, tau.reshape(-1)[flat] * scale, 0)
+        return obs
+
+    # --- messages ------------------------------------------------------------
+    def aggregate(self, pos: np.ndarray, alive: np.ndarray, messages: np.ndarray) -> np.ndarray:
+        """Mean of the messages each vehicle hears (itself always; others if running and in range)."""
+        n = pos.shape[0]
+        hears = np.repeat(alive[None, :], n, axis=0)
+        if self.c["comm"]["receivers"] == "range":
+            d = pos.astype(F)[None, :, :] - pos.astype(F)[:, None, :]
+            hears &= (d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]) <= F(self.c["comm"]["range"]) ** 2
+        np.fill_diagonal(hears, True)
+        return (hears.astype(np.float64) @ messages.astype(np.float64)) / hears.sum(axis=1, keepdims=True)
+
+    # --- a whole step with its own noise (for benchmarks) ------------------
+    def reset(self, seed: int, num_vehicles: int) -> None:
+        self.rng = np.random.default_rng(seed)
+        self.t = 0
+        self.hour0 = int(self.rng.integers(24))
+        self.pos = self.rng.uniform(0, [self.w - 1, self.h - 1], size=(num_vehicles, 2)).astype(F)
+        self.bat = np.full(num_vehicles, F(self.c["battery_capacity"]))
+        self.alive = np.ones(num_vehicles, bool)
+        self.last = np.zeros((num_vehicles, 2), F)
+
+    def step(self, unit_actions: np.ndarray):
+        """One step from unit-box actions: returns (obs, rewards)."""
+        phys = self.unit_to_physical(unit_actions)
+        new_pos = self.move(self.pos, phys, self.alive).astype(F)
+        self.bat, penalty, self.alive = self.battery(self.bat, phys, new_pos, self.alive)
+        self.pos, self.last, self.t = new_pos, phys, self.t + 1
+        hour = (self.hour0 + self.t // self.c["steps_per_hour"]) % 24
+        tau = self.levels[hour].astype(F) + F(self.c["noise_scale"]) * self.rng.random((self.h, self.w), F)
+        rewards, _, _ = self.rewards(self.pos, self.alive, tau, penalty)
+        return self.observe(self.pos, self.bat, self.alive, self.last, tau), rewards

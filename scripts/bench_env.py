@@ -1,0 +1,98 @@
+"""Agent-steps per second of the mobile-sensing world, in one run:
+
+- the PettingZoo dict API (``parallel_env``),
+- ``VectorEnv`` with M = 1, 16 and 64 worlds,
+- the pure-NumPy reference (``mobile_sensing.reference``) stepping the same
+  scenario with the same work per step (movement, battery, charging,
+  sensing, rewards, observations), vectorised over vehicles.
+
+Usage: python scripts/bench_env.py [--scenario paper|scale] [--seconds 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+
+import mobile_sensing as ms
+from mobile_sensing.reference import ReferenceWorld
+
+
+def timed(fn, seconds: float) -> tuple[int, float]:
+    fn()  # warm-up
+    n, start = 0, time.perf_counter()
+    while (elapsed := time.perf_counter() - start) < seconds:
+        fn()
+        n += 1
+    return n, elapsed
+
+
+def bench_dict(scenario: str, seconds: float) -> float:
+    env = ms.parallel_env(scenario)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    acts = [{a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.possible_agents} for _ in range(16)]
+    k = [0]
+
+    def step():
+        if not env.agents:
+            env.reset()
+        env.step(acts[k[0] % 16])
+        k[0] += 1
+
+    n, t = timed(step, seconds)
+    return n * len(env.possible_agents) / t
+
+
+def bench_vector(scenario: str, m: int, seconds: float) -> float:
+    v = ms.VectorEnv(m, scenario)
+    v.reset(seed=0)
+    rng = np.random.default_rng(0)
+    acts = [rng.uniform(-1, 1, (m, v.num_vehicles, 2)).astype(np.float32) for _ in range(8)]
+    k = [0]
+
+    def step():
+        v.step(acts[k[0] % 8])
+        k[0] += 1
+
+    n, t = timed(step, seconds)
+    return n * m * v.num_vehicles / t
+
+
+def bench_reference(scenario: str, seconds: float) -> float:
+    env = ms.parallel_env(scenario)
+    ref = ReferenceWorld(env.config, env.event_levels(), env.world_state()["stations"])
+    n_veh = len(env.possible_agents)
+    ref.reset(0, n_veh)
+    rng = np.random.default_rng(0)
+    acts = [rng.uniform(-1, 1, (n_veh, 2)).astype(np.float32) for _ in range(16)]
+    k = [0]
+
+    def step():
+        ref.step(acts[k[0] % 16])
+        k[0] += 1
+
+    n, t = timed(step, seconds)
+    return n * n_veh / t
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--scenario", default="paper", choices=["paper", "scale"])
+    p.add_argument("--seconds", type=float, default=2.0, help="time per measurement")
+    a = p.parse_args()
+    print(f"scenario {a.scenario}, {os.cpu_count()} cores, numpy {np.__version__}")
+    ref = bench_reference(a.scenario, a.seconds)
+    rows = [("NumPy reference (1 world)", ref), ("dict API parallel_env", bench_dict(a.scenario, a.seconds))]
+    for m in (1, 16, 64):
+        rows.append((f"VectorEnv({m})", bench_vector(a.scenario, m, a.seconds)))
+    print(f"\n{'path':<28} {'agent-steps/s':>15} {'x NumPy ref':>12}")
+    for name, rate in rows:
+        print(f"{name:<28} {rate:>15,.0f} {rate / ref:>12.1f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,101 @@
+"""Pickling, and the vector API against separately stepped environments."""
+
+import pickle
+
+import numpy as np
+from conftest import random_actions
+
+import mobile_sensing as ms
+
+
+def test_pickle_round_trip_continues_identically():
+    env = ms.parallel_env(comm_dim=2, comm={"dropout": 0.2})
+    rng = np.random.default_rng(0)
+    env.reset(seed=3)
+    for _ in range(17):
+        env.step(random_actions(env, rng))
+    clone = pickle.loads(pickle.dumps(env))
+    assert clone.agents == env.agents
+    for _ in range(30):
+        acts = random_actions(env, rng)
+        a = env.step(acts)
+        b = clone.step(acts)
+        for da, db in zip(a, b, strict=True):
+            for k in da:
+                np.testing.assert_array_equal(
+                    np.asarray(da[k]) if not isinstance(da[k], dict) else list(da[k].values()),
+                    np.asarray(db[k]) if not isinstance(db[k], dict) else list(db[k].values()),
+                )
+    # The seed sequence survives too.
+    oa, _ = env.reset()
+    ob, _ = clone.reset()
+    np.testing.assert_array_equal(oa["vehicle_0"], ob["vehicle_0"])
+
+
+def test_vector_env_matches_separately_stepped_envs():
+    # Up to and including the first truncation: after it, world k's next
+    # episode is seeded from its index k, which a lone env cannot share.
+    m, steps = 3, 10
+    v = ms.VectorEnv(m, comm_dim=2, episode_steps=10, threads=2)
+    obs = v.reset(seed=8)
+    assert obs.shape == (m, 12, 35) and obs.dtype == np.float32
+    # The same worlds through the dict API, using the vector env's per-world seeds.
+    singles = [ms.VectorEnv(1, comm_dim=2, episode_steps=10) for _ in range(m)]
+    rng = np.random.default_rng(5)
+    ref = [s._batch for s in singles]
+    for k, s in enumerate(singles):
+        s._batch.restore_json(_slice_snapshot(v, k))
+    for t in range(steps):
+        acts = rng.uniform(-1, 1, (m, 12, 4)).astype(np.float32)
+        o, r, term, trunc, info = v.step(acts)
+        for k, b in enumerate(ref):
+            ok, rk, tk, trk, fk, ik = b.step(acts[k : k + 1])
+            np.testing.assert_array_equal(r[k], rk[0])
+            np.testing.assert_array_equal(info["final_observation"][k], fk[0])
+            assert trunc[k] == trk[0] and term[k] == tk[0]
+            assert trunc[k] == ((t + 1) % 10 == 0)
+    assert info["battery"].shape == (m, 12)
+
+
+def _slice_snapshot(v, k):
+    import json
+
+    snap = json.loads(v._batch.snapshot_json())
+    kk = 2 * 12
+    return json.dumps(
+        {
+            "batch": {
+                "base_seed": snap["batch"]["base_seed"],
+                "episodes": [snap["batch"]["episodes"][k]],
+                "worlds": [snap["batch"]["worlds"][k]],
+            },
+            "received": snap["received"][k * kk : (k + 1) * kk],
+        }
+    )
+
+
+def test_vector_env_results_do_not_depend_on_threads():
+    outs = []
+    for threads in (1, 2):
+        v = ms.VectorEnv(4, threads=threads, episode_steps=7)
+        o = v.reset(seed=1)
+        rng = np.random.default_rng(0)
+        trace = [o]
+        for _ in range(20):
+            o, r, *_ = v.step(rng.uniform(-1, 1, (4, 12, 2)))
+            trace += [o, r]
+        outs.append(trace)
+    for a, b in zip(*outs, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_vector_env_first_observation_after_auto_reset_has_no_messages():
+    v = ms.VectorEnv(2, comm_dim=3, episode_steps=2)
+    v.reset(seed=0)
+    ones = np.ones((2, 12, 5), np.float32)
+    o, *_ = v.step(ones)
+    np.testing.assert_allclose(o[..., -3:], 1.0)
+    o, _, _, trunc, info = v.step(ones)
+    assert trunc.all()
+    np.testing.assert_array_equal(o[..., -3:], 0.0)
+    np.testing.assert_allclose(info["final_observation"][..., -3:], 1.0)

@@ -1,0 +1,96 @@
+"""The Rust world against the pure-NumPy reference (mobile_sensing.reference),
+step by step over many random steps: movement, battery, charging, depletion,
+sensing, rewards, observations and messages."""
+
+import numpy as np
+import pytest
+
+import mobile_sensing as ms
+from mobile_sensing.reference import ReferenceWorld
+
+CASES = {
+    "paper": dict(scenario="paper"),
+    "scale": dict(scenario="scale"),
+    # Many stations, so that random walkers both charge and run dry.
+    "hard": dict(
+        scenario="paper",
+        depletion="hard",
+        battery_capacity=12.0,
+        charge_radius=1.5,
+        stations=[[x, y] for x in range(2, 40, 6) for y in range(2, 40, 6)],
+    ),
+    "comm_range": dict(scenario="paper", comm={"receivers": "range", "range": 6.0}),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_rust_world_matches_numpy_reference(case):
+    kwargs = dict(CASES[case])
+    scenario = kwargs.pop("scenario")
+    k = 3
+    steps = 60 if scenario == "scale" else 300
+    env = ms.parallel_env(scenario, comm_dim=k, episode_steps=10_000, **kwargs)
+    ref = ReferenceWorld(env.config, env.event_levels(), env.world_state()["stations"])
+    rng = np.random.default_rng(11)
+    env.reset(seed=5)
+    n = len(env.possible_agents)
+    checked_penalty = checked_charge = 0
+    for t in range(steps):
+        before = env.world_state()
+        live = list(env.agents)
+        unit = rng.uniform(-1.3, 1.3, (n, 2 + k)).astype(np.float32)
+        obs, rew, term, _, _ = env.step({a: unit[i] for i, a in enumerate(env.possible_agents) if a in live})
+        after = env.world_state()
+        alive0 = before["alive"]
+        phys = ref.unit_to_physical(unit[:, :2])
+        # Movement: x += v sin(phi), y += v cos(phi), clamped.
+        np.testing.assert_allclose(ref.move(before["positions"], phys, alive0), after["positions"], atol=2e-5)
+        # Battery, charging, depletion (at the world's new positions).
+        bat, penalty, alive1 = ref.battery(before["batteries"], phys, after["positions"], alive0)
+        np.testing.assert_allclose(bat, after["batteries"], atol=1e-4)
+        np.testing.assert_array_equal(alive1, after["alive"])
+        checked_penalty += int((penalty > 0).sum())
+        checked_charge += int((after["batteries"] > before["batteries"]).sum())
+        # Sensing rewards with the world's intensities at the new step.
+        r, team, covered = ref.rewards(after["positions"], after["alive"], after["intensities"], penalty)
+        got = np.array([rew.get(a, np.nan) for a in env.possible_agents])
+        np.testing.assert_allclose(
+            got[[a in live for a in env.possible_agents]],
+            r[[a in live for a in env.possible_agents]],
+            rtol=1e-4,
+            atol=1e-3,
+        )
+        for a in live:
+            assert term[a] == (not after["alive"][env.possible_agents.index(a)])
+        # Observations: world part and the message part (sent before moving).
+        want = ref.observe(
+            after["positions"], after["batteries"], after["alive"], after["last_actions"], after["intensities"]
+        )
+        msgs = ref.aggregate(before["positions"], alive0, np.clip(unit[:, 2:], -1, 1))
+        for i, a in enumerate(env.possible_agents):
+            if a in obs:
+                np.testing.assert_allclose(obs[a][:-k], want[i], atol=2e-5, err_msg=f"step {t} {a}")
+                np.testing.assert_allclose(obs[a][-k:], msgs[i], atol=1e-5, err_msg=f"step {t} {a} messages")
+        if not env.agents:
+            break
+    assert checked_charge > 0, "the rollout should include charging"
+    if case != "scale":
+        assert checked_penalty > 0, "the rollout should include depleted batteries"
+
+
+def test_noise_is_uniform_zero_one_and_fresh_every_step():
+    env = ms.parallel_env(noise_scale=1.0)
+    env.reset(seed=0)
+    draws = []
+    prev = None
+    for _ in range(30):
+        ws = env.world_state()
+        noise = ws["intensities"] - ws["levels"]
+        assert (noise >= 0).all() and (noise < 1).all()
+        if prev is not None:
+            assert not np.array_equal(noise, prev)
+        prev = noise
+        draws.append(noise.ravel())
+        env.step({a: np.zeros(2) for a in env.agents})
+    draws = np.concatenate(draws)
+    assert abs(draws.mean() - 0.5) < 0.01 and abs(draws.var() - 1 / 12) < 0.005
