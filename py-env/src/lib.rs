@@ -100,7 +100,14 @@ impl Batch {
         }
     }
 
-    fn step_rust(&mut self, actions: &[f32]) -> Result<(), EnvError> {
+    /// Steps every world and writes `[M, N, obs_dim + comm_dim]`
+    /// observations and final observations into `obs_out` and `fin_out`.
+    fn step_rust(
+        &mut self,
+        actions: &[f32],
+        obs_out: &mut [f32],
+        fin_out: &mut [f32],
+    ) -> Result<(), EnvError> {
         let (m, n, a) = (self.num_envs, self.n, self.act_dim());
         if actions.len() != m * n * a {
             return Err(EnvError::Shape {
@@ -132,11 +139,23 @@ impl Batch {
                 *dst = src.clamp(-1.0, 1.0);
             }
         }
-        if k > 0 {
-            // Broadcast before moving: positions and clock of this step.
-            self.inner
-                .aggregate_messages(&self.messages, k, &mut self.received)?;
+        if k == 0 {
+            // No message part: the worlds write straight into the caller's arrays.
+            return self.inner.step_into(
+                &self.physical,
+                VecStepOut {
+                    observations: obs_out,
+                    final_observations: fin_out,
+                    rewards: &mut self.rewards,
+                    terminated: &mut self.terminated,
+                    truncated: &mut self.truncated,
+                    infos: &mut self.infos,
+                },
+            );
         }
+        // Broadcast before moving: positions and clock of this step.
+        self.inner
+            .aggregate_messages(&self.messages, k, &mut self.received)?;
         self.inner.step_into(
             &self.physical,
             VecStepOut {
@@ -147,7 +166,14 @@ impl Batch {
                 truncated: &mut self.truncated,
                 infos: &mut self.infos,
             },
-        )
+        )?;
+        let auto = self.inner.auto_reset();
+        let reset_mask: Vec<bool> = (0..m)
+            .map(|w| auto && (self.terminated[w] || self.truncated[w]))
+            .collect();
+        self.assemble(&self.obs, &reset_mask, obs_out);
+        self.assemble(&self.final_obs, &vec![false; m], fin_out);
+        Ok(())
     }
 }
 
@@ -304,39 +330,50 @@ impl Batch {
         }
         let acts = actions
             .as_slice()
-            .map_err(|_| PyTypeError::new_err("actions must be a C-contiguous float32 array"))?
-            .to_vec();
-        let this = &mut *self;
-        py.detach(|| this.step_rust(&acts)).map_err(value_error)?;
+            .map_err(|_| PyTypeError::new_err("actions must be a C-contiguous float32 array"))?;
         let fd = self.full_obs_dim();
         let (m, n) = (self.num_envs, self.n);
-        let done: Vec<bool> = (0..m)
-            .map(|k| self.terminated[k] || self.truncated[k])
-            .collect();
-        let auto = self.auto_resets();
-        let reset_mask: Vec<bool> = if auto { done.clone() } else { vec![false; m] };
-        let mut obs = vec![0.0; m * n * fd];
-        self.assemble(&self.obs, &reset_mask, &mut obs);
-        let mut fin = vec![0.0; m * n * fd];
-        self.assemble(&self.final_obs, &vec![false; m], &mut fin);
+        let obs = PyArray3::<f32>::zeros(py, [m, n, fd], false);
+        let fin = PyArray3::<f32>::zeros(py, [m, n, fd], false);
+        {
+            // SAFETY: both arrays were just created here, are C-contiguous and
+            // no other reference to them exists until this function returns.
+            let (obs_out, fin_out) = unsafe {
+                (
+                    obs.as_slice_mut()
+                        .map_err(|e| PyValueError::new_err(e.to_string()))?,
+                    fin.as_slice_mut()
+                        .map_err(|e| PyValueError::new_err(e.to_string()))?,
+                )
+            };
+            let this = &mut *self;
+            py.detach(|| this.step_rust(acts, obs_out, fin_out))
+                .map_err(value_error)?;
+        }
         let mut batteries = Vec::with_capacity(m * n);
         let mut sensing = Vec::with_capacity(m * n);
         let mut penalty = Vec::with_capacity(m * n);
+        let mut alive = Vec::with_capacity(m * n);
         for w in self.inner.worlds() {
             batteries.extend_from_slice(w.batteries());
             sensing.extend_from_slice(w.last_sensing());
             penalty.extend_from_slice(w.last_penalty());
+            alive.extend_from_slice(w.alive());
         }
         let info = info_dict(py, &self.infos, batteries, sensing, penalty, n)?;
+        let alive = PyArray1::from_vec(py, alive)
+            .reshape([m, n])
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        info.set_item("alive", alive)?;
         let rewards = PyArray1::from_slice(py, &self.rewards)
             .reshape([m, n])
             .map_err(|e| PyValueError::new_err(e.to_string()))?;
         Ok((
-            array3(py, &obs, [m, n, fd])?,
+            obs,
             rewards,
             PyArray1::from_slice(py, &self.terminated),
             PyArray1::from_slice(py, &self.truncated),
-            array3(py, &fin, [m, n, fd])?,
+            fin,
             info,
         ))
     }
@@ -481,10 +518,6 @@ impl Batch {
                 self.num_envs
             ))
         })
-    }
-
-    fn auto_resets(&self) -> bool {
-        self.inner.auto_reset()
     }
 }
 

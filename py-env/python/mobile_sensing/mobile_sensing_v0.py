@@ -243,25 +243,30 @@ class MobileSensingParallelEnv(ParallelEnv):
         for name in self.agents:
             if name not in actions:
                 raise ValueError(f"missing action for agent {name!r}; expected one action per agent in env.agents")
-            batch[0, self._index[name]] = as_action(name, actions[name], act_dim)
+            value = actions[name]
+            if type(value) is np.ndarray and value.dtype == np.float32 and value.shape == (act_dim,):
+                batch[0, self._index[name]] = value  # fast path; checked for NaN below
+            else:
+                batch[0, self._index[name]] = as_action(name, value, act_dim)
+        if not np.isfinite(batch).all():
+            bad = int(np.argwhere(~np.isfinite(batch[0]))[0, 0])
+            as_action(self.possible_agents[bad], batch[0, bad], act_dim)  # raises with the agent's name
+        np.clip(batch, -1.0, 1.0, out=batch)
         obs, rewards, _terminated, truncated, _final, info = self._batch.step(batch)
-        alive = self._batch.world_state(0)["alive"]
         stepped = self.agents
         trunc = bool(truncated[0])
-        observations, rew, terms, truncs, infos = {}, {}, {}, {}, {}
+        alive = info["alive"][0].tolist()
+        rew_row = rewards[0].tolist()
+        battery, sensing, penalty = (info[k][0].tolist() for k in ("battery", "sensing", "penalty"))
         common = {k: float(info[k][0]) for k in INFO_KEYS[:6]}
+        observations, rew, terms, truncs, infos = {}, {}, {}, {}, {}
         for a in stepped:
             i = self._index[a]
             observations[a] = obs[0, i]
-            rew[a] = float(rewards[0, i])
-            terms[a] = not bool(alive[i])
+            rew[a] = rew_row[i]
+            terms[a] = not alive[i]
             truncs[a] = trunc
-            infos[a] = {
-                **common,
-                "battery": float(info["battery"][0, i]),
-                "sensing": float(info["sensing"][0, i]),
-                "penalty": float(info["penalty"][0, i]),
-            }
+            infos[a] = {**common, "battery": battery[i], "sensing": sensing[i], "penalty": penalty[i]}
         self.agents = [a for a in stepped if not (terms[a] or truncs[a])]
         if self.render_mode == "human":
             self.render()
