@@ -1,0 +1,95 @@
+//! Hand-written neural networks on ndarray, llm.c style: every layer is an
+//! explicit forward/backward pair, with a naive reference beside the fast
+//! path for tests. Generic over f32 (training) and f64 (gradient checks).
+
+pub mod activation;
+pub mod adam;
+pub mod gru;
+pub mod linear;
+pub mod mlp;
+pub mod real;
+pub mod recurrent;
+
+pub use activation::Activation;
+pub use adam::Adam;
+pub use gru::GruCell;
+pub use linear::Linear;
+pub use mlp::{Mlp, MlpCache};
+pub use real::Real;
+pub use recurrent::{RecurrentCache, RecurrentNet};
+
+use env_core::rng::SplitMix64;
+
+/// Source of initial weights.
+pub struct Init {
+    rng: SplitMix64,
+}
+
+impl Init {
+    /// Weights fixed by `seed`.
+    pub fn new(seed: u64) -> Self {
+        Self {
+            rng: SplitMix64::new(seed),
+        }
+    }
+
+    /// U(-bound, bound).
+    pub fn uniform(&mut self, bound: f64) -> f64 {
+        self.rng.range(-bound, bound)
+    }
+}
+
+/// A set of named parameter tensors, visited by index so that optimisers,
+/// target updates and checkpoints need no allocation.
+pub trait Params<T> {
+    /// Number of tensors.
+    fn tensor_count(&self) -> usize;
+    /// Name of tensor `k` (PyTorch's `state_dict` names).
+    fn tensor_name(&self, k: usize) -> &'static str;
+    /// Tensor `k` as a flat slice.
+    fn tensor(&self, k: usize) -> &[T];
+    /// Tensor `k` as a mutable flat slice.
+    fn tensor_mut(&mut self, k: usize) -> &mut [T];
+
+    /// Sets every value to zero (gradients before a backward pass).
+    fn zero(&mut self)
+    where
+        T: Real,
+    {
+        for k in 0..self.tensor_count() {
+            self.tensor_mut(k).fill(T::zero());
+        }
+    }
+
+    /// Total number of scalars.
+    fn scalar_count(&self) -> usize {
+        (0..self.tensor_count()).map(|k| self.tensor(k).len()).sum()
+    }
+
+    /// Whether every value is finite.
+    fn all_finite(&self) -> bool
+    where
+        T: Real,
+    {
+        (0..self.tensor_count()).all(|k| self.tensor(k).iter().all(|v| v.is_finite()))
+    }
+}
+
+/// Polyak averaging: target = tau * online + (1 - tau) * target.
+pub fn soft_update<T: Real, P: Params<T>>(target: &mut P, online: &P, tau: T) {
+    for k in 0..online.tensor_count() {
+        for (t, &o) in target.tensor_mut(k).iter_mut().zip(online.tensor(k)) {
+            *t = tau * o + (T::one() - tau) * *t;
+        }
+    }
+}
+
+/// Flat slice of a standard-layout array (always true for our own arrays).
+pub(crate) fn flat<T, D: ndarray::Dimension>(a: &ndarray::Array<T, D>) -> &[T] {
+    a.as_slice().expect("network arrays are contiguous")
+}
+
+/// Mutable flat slice of a standard-layout array.
+pub(crate) fn flat_mut<T, D: ndarray::Dimension>(a: &mut ndarray::Array<T, D>) -> &mut [T] {
+    a.as_slice_mut().expect("network arrays are contiguous")
+}

@@ -1,0 +1,194 @@
+//! The paper's network shape (section 6.1, "Model Parameters"): FC 64,
+//! ReLU, GRU 64, FC to the output, then an output activation. Used by the
+//! critic, the moving actor and the communication actor.
+
+use ndarray::{Array2, ArrayView2};
+
+use super::activation::{relu_backward, relu_forward, Activation};
+use super::gru::{GruCache, GruCell, GruScratch};
+use super::linear::Linear;
+use super::{flat, flat_mut, Init, Params, Real};
+
+/// FC -> ReLU -> GRU -> FC -> activation.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RecurrentNet<T> {
+    /// Input layer.
+    pub fc: Linear<T>,
+    /// Recurrent layer.
+    pub gru: GruCell<T>,
+    /// Output layer.
+    pub head: Linear<T>,
+    /// Output activation.
+    pub out_act: Activation,
+}
+
+/// Activations of a forward pass over a sequence of length L for batch B,
+/// and the scratch of its backward pass; allocated once and reused.
+#[derive(Clone, Debug)]
+pub struct RecurrentCache<T> {
+    /// Inputs per step, `[L][B, in]`; the caller fills them.
+    pub x: Vec<Array2<T>>,
+    a1: Vec<Array2<T>>,
+    gru: Vec<GruCache<T>>,
+    /// Output of the last step after the activation, `[B, out]`.
+    pub y: Array2<T>,
+    /// dL/dy of the last step; the caller fills it before `backward`.
+    pub dy: Array2<T>,
+    /// dL/dx of the last step's input, written by `backward`.
+    pub dx: Array2<T>,
+    dh: Array2<T>,
+    da1: Array2<T>,
+    dz1: Array2<T>,
+    scratch: GruScratch<T>,
+}
+
+impl<T: Real> RecurrentCache<T> {
+    /// Buffers for `net` with batch `batch` and sequence length `seq`.
+    pub fn new(net: &RecurrentNet<T>, batch: usize, seq: usize) -> Self {
+        let (i, h, o) = (net.fc.inputs(), net.gru.hidden(), net.head.outputs());
+        Self {
+            x: (0..seq).map(|_| Array2::zeros((batch, i))).collect(),
+            a1: (0..seq).map(|_| Array2::zeros((batch, h))).collect(),
+            gru: (0..seq).map(|_| GruCache::new(batch, h)).collect(),
+            y: Array2::zeros((batch, o)),
+            dy: Array2::zeros((batch, o)),
+            dx: Array2::zeros((batch, i)),
+            dh: Array2::zeros((batch, h)),
+            da1: Array2::zeros((batch, h)),
+            dz1: Array2::zeros((batch, h)),
+            scratch: GruScratch::new(batch, h),
+        }
+    }
+
+    /// Sequence length L.
+    pub fn seq_len(&self) -> usize {
+        self.x.len()
+    }
+
+    /// Hidden state after the last step, `[B, H]`.
+    pub fn hidden(&self) -> &Array2<T> {
+        &self.gru[self.gru.len() - 1].h
+    }
+}
+
+impl<T: Real> RecurrentNet<T> {
+    /// A network `inputs -> hidden (FC, GRU) -> outputs`.
+    pub fn new(
+        inputs: usize,
+        hidden: usize,
+        outputs: usize,
+        out_act: Activation,
+        init: &mut Init,
+    ) -> Self {
+        Self {
+            fc: Linear::new(inputs, hidden, init),
+            gru: GruCell::new(hidden, hidden, init),
+            head: Linear::new(hidden, outputs, init),
+            out_act,
+        }
+    }
+
+    /// All-zero network of the same shape (a gradient accumulator).
+    pub fn zeros_like(&self) -> Self {
+        Self {
+            fc: self.fc.zeros_like(),
+            gru: self.gru.zeros_like(),
+            head: self.head.zeros_like(),
+            out_act: self.out_act,
+        }
+    }
+
+    /// Runs the sequence in `cache.x` from hidden state `h0: [B, H]`; the
+    /// output of the last step lands in `cache.y`.
+    pub fn forward(&self, cache: &mut RecurrentCache<T>, h0: ArrayView2<T>) {
+        let steps = cache.seq_len();
+        for t in 0..steps {
+            self.fc.forward(cache.x[t].view(), cache.dz1.view_mut());
+            relu_forward(cache.dz1.view(), cache.a1[t].view_mut());
+            let (before, rest) = cache.gru.split_at_mut(t);
+            let h_prev = if t == 0 { h0 } else { before[t - 1].h.view() };
+            self.gru.forward(cache.a1[t].view(), h_prev, &mut rest[0]);
+        }
+        let last = &cache.gru[steps - 1];
+        self.head.forward(last.h.view(), cache.y.view_mut());
+        self.out_act.forward_inplace(cache.y.view_mut());
+    }
+
+    /// Backpropagates `cache.dy` (dL/d output of the last step) through
+    /// time, accumulating parameter gradients into `grad` and writing the
+    /// last step's input gradient into `cache.dx` when `want_dx`.
+    pub fn backward(&self, cache: &mut RecurrentCache<T>, grad: &mut Self, want_dx: bool) {
+        let steps = cache.seq_len();
+        self.out_act
+            .backward_inplace(cache.y.view(), cache.dy.view_mut());
+        let last_h = cache.gru[steps - 1].h.view();
+        self.head.backward(
+            last_h,
+            cache.dy.view(),
+            &mut grad.head,
+            Some(cache.dh.view_mut()),
+        );
+        for t in (0..steps).rev() {
+            self.gru.backward(
+                cache.a1[t].view(),
+                &cache.gru[t],
+                &mut cache.dh,
+                &mut grad.gru,
+                Some(cache.da1.view_mut()),
+                &mut cache.scratch,
+            );
+            relu_backward(cache.a1[t].view(), cache.da1.view(), cache.dz1.view_mut());
+            let dx = if t + 1 == steps && want_dx {
+                Some(cache.dx.view_mut())
+            } else {
+                None
+            };
+            self.fc
+                .backward(cache.x[t].view(), cache.dz1.view(), &mut grad.fc, dx);
+        }
+    }
+}
+
+const NAMES: [&str; 8] = [
+    "fc.weight",
+    "fc.bias",
+    "gru.weight_ih",
+    "gru.weight_hh",
+    "gru.bias_ih",
+    "gru.bias_hh",
+    "head.weight",
+    "head.bias",
+];
+
+impl<T: Real> Params<T> for RecurrentNet<T> {
+    fn tensor_count(&self) -> usize {
+        8
+    }
+    fn tensor_name(&self, k: usize) -> &'static str {
+        NAMES[k]
+    }
+    fn tensor(&self, k: usize) -> &[T] {
+        match k {
+            0 => flat(&self.fc.weight),
+            1 => flat(&self.fc.bias),
+            2 => flat(&self.gru.weight_ih),
+            3 => flat(&self.gru.weight_hh),
+            4 => flat(&self.gru.bias_ih),
+            5 => flat(&self.gru.bias_hh),
+            6 => flat(&self.head.weight),
+            _ => flat(&self.head.bias),
+        }
+    }
+    fn tensor_mut(&mut self, k: usize) -> &mut [T] {
+        match k {
+            0 => flat_mut(&mut self.fc.weight),
+            1 => flat_mut(&mut self.fc.bias),
+            2 => flat_mut(&mut self.gru.weight_ih),
+            3 => flat_mut(&mut self.gru.weight_hh),
+            4 => flat_mut(&mut self.gru.bias_ih),
+            5 => flat_mut(&mut self.gru.bias_hh),
+            6 => flat_mut(&mut self.head.weight),
+            _ => flat_mut(&mut self.head.bias),
+        }
+    }
+}
