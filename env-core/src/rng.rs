@@ -44,6 +44,23 @@ impl SplitMix64 {
         Self { state: seed }
     }
 
+    /// The internal state, to save a generator mid-stream.
+    pub fn state(&self) -> u64 {
+        self.state
+    }
+
+    /// A generator continuing from a saved [`SplitMix64::state`].
+    pub fn from_state(state: u64) -> Self {
+        Self { state }
+    }
+
+    /// Standard normal draw (Box-Muller; uses two uniforms).
+    pub fn normal(&mut self) -> f64 {
+        let u1 = 1.0 - self.next_f64(); // in (0, 1]
+        let u2 = self.next_f64();
+        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    }
+
     /// Next 64 random bits.
     pub fn next_u64(&mut self) -> u64 {
         self.state = self.state.wrapping_add(GAMMA);

@@ -10,13 +10,14 @@
 //!    station, b = min(b + b_0, b_max);
 //! 4. depletion: if b < 0, pay `depletion_penalty` (relaxed: every such
 //!    step, the vehicle keeps running; hard: once, and the vehicle stops
-//!    for good, so it does not sense at this step either);
+//!    for good, so it does not sense at this step either); the battery is
+//!    then set to 0, so it always stays in the paper's [0, b_max];
 //! 5. the clock advances to t + 1 and every running vehicle senses the
 //!    events within its radius at intensity tau_e(t + 1); an event covered
 //!    by k vehicles gives each of them tau_e / k (the paper's eq. 7).
 //!
-//! In relaxed mode the battery is not floored at 0: a deficit must be
-//! charged back before the penalty stops (documented in docs/choices.md).
+//! An empty vehicle (relaxed mode) keeps paying the penalty on every step
+//! until it reaches a station (documented in docs/choices.md).
 
 use std::sync::Arc;
 
@@ -264,7 +265,6 @@ impl World {
             if at_station {
                 b = (b + c.charge_amount).min(c.battery_capacity);
             }
-            self.battery[v] = b;
             if b < 0.0 {
                 self.penalty[v] = c.depletion_penalty;
                 penalty_total += c.depletion_penalty;
@@ -272,6 +272,9 @@ impl World {
                     self.alive[v] = false;
                 }
             }
+            // The paper's battery lives in [0, b_max]: a step that would
+            // take it below 0 pays the penalty and leaves it empty.
+            self.battery[v] = b.max(0.0);
         }
 
         self.t += 1;
@@ -536,6 +539,30 @@ impl World {
     /// (`comm.dropout`, drawn from the episode seed, the step and the pair).
     /// A stopped vehicle (hard mode) broadcasts nothing.
     pub fn aggregate_messages(&self, messages: &[f32], dim: usize, out: &mut [f32]) -> Result<()> {
+        self.aggregate(messages, dim, out, None)
+    }
+
+    /// Like [`World::aggregate_messages`], and also writes each receiver's
+    /// weight on its own message (1 / number of messages it heard) into
+    /// `self_weight`, so that learners can pass gradients from m_g to m_i.
+    pub fn aggregate_messages_weighted(
+        &self,
+        messages: &[f32],
+        dim: usize,
+        out: &mut [f32],
+        self_weight: &mut [f32],
+    ) -> Result<()> {
+        check_len("self weights", self.config.num_vehicles, self_weight.len())?;
+        self.aggregate(messages, dim, out, Some(self_weight))
+    }
+
+    fn aggregate(
+        &self,
+        messages: &[f32],
+        dim: usize,
+        out: &mut [f32],
+        mut self_weight: Option<&mut [f32]>,
+    ) -> Result<()> {
         let n = self.config.num_vehicles;
         check_len("messages", n * dim, messages.len())?;
         check_len("aggregated messages", n * dim, out.len())?;
@@ -550,6 +577,9 @@ impl World {
             });
         }
         if dim == 0 {
+            if let Some(w) = self_weight {
+                w.fill(1.0);
+            }
             return Ok(());
         }
         let comm = &self.config.comm;
@@ -567,6 +597,9 @@ impl World {
             first.iter_mut().for_each(|a| *a *= inv);
             for o in rest.chunks_exact_mut(dim) {
                 o.copy_from_slice(first);
+            }
+            if let Some(w) = self_weight {
+                w.fill(inv);
             }
             return Ok(());
         }
@@ -601,6 +634,9 @@ impl World {
             }
             let inv = 1.0 / count as f32;
             o.iter_mut().for_each(|a| *a *= inv);
+            if let Some(w) = self_weight.as_deref_mut() {
+                w[i] = inv;
+            }
         }
         Ok(())
     }

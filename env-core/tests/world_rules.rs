@@ -211,7 +211,7 @@ fn relaxed_depletion_pays_every_step_and_keeps_moving() {
         assert!((r[0] - (w.last_sensing()[0] - 40.0)).abs() < 1e-5);
     }
     assert_eq!(w.positions()[0][0], 4.0);
-    assert_eq!(w.batteries()[0], 0.5 - 6.0);
+    assert_eq!(w.batteries()[0], 0.0, "an empty battery stays at 0");
     assert!(w.alive()[0]);
 }
 

@@ -4,5 +4,23 @@
 //! ConComm (learned messages plus a mutual-information reward), ConComm
 //! without MI, and independent DDPG, with parameters shared across vehicles
 //! as in the paper. No Python involved.
+//!
+//! Data flow, one module each: world (env-core) -> observation -> message
+//! ([`agent::Agent::messages`]) -> aggregate (`World::aggregate_messages`)
+//! -> action ([`agent::Agent::act`]) -> reward (`World::step`) -> replay
+//! ([`replay`]) -> update ([`agent::Agent::update`]), driven by
+//! [`train::train`].
 
+pub mod agent;
+pub mod checkpoint;
+pub mod config;
+pub mod error;
+pub mod eval;
+pub mod metrics;
+pub mod mi;
 pub mod nn;
+pub mod replay;
+pub mod train;
+
+pub use config::{Algo, TrainConfig};
+pub use error::{LearnError, Result};

@@ -1,1 +1,381 @@
-fn main() {}
+//! `concomm`: train and evaluate the native learners on the mobile-sensing world.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+use learners::checkpoint;
+use learners::train::Trainer;
+use learners::{Algo, LearnError, TrainConfig};
+
+/// Train ConComm, ConComm (no MI) or DDPG on the mobile-sensing world, and
+/// evaluate saved policies. Every run folder holds config.toml (the full
+/// resolved config), metrics.csv (one row per evaluation; schema in
+/// docs/metrics.md), checkpoint.safetensors + replay.safetensors (resume
+/// exactly with --resume) and summary.json.
+#[derive(Parser)]
+#[command(name = "concomm", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Train a learner (or continue one with --resume).
+    Train(TrainArgs),
+    /// Run the execution phase of a saved policy: no exploration, fixed seeds.
+    Eval(EvalArgs),
+    /// List every config key with its default value.
+    Keys,
+    /// Time one training update and one acting step (JSON on stdout).
+    BenchUpdate(BenchArgs),
+}
+
+#[derive(clap::Args)]
+struct TrainArgs {
+    /// Learner to train.
+    #[arg(long, value_enum)]
+    algo: Option<Algo>,
+    /// TOML config file (training fields, and the world under [world]).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// World scenario: paper (12 vehicles, 40 x 40) or scale (128, 80 x 80).
+    #[arg(long)]
+    scenario: Option<String>,
+    /// Event map: `procedural` (embedded default), `vienna` (the real street
+    /// graph in ../shared/data or $CONCOMM_DATA_DIR), a street-graph .csv or
+    /// a saved map .json.
+    #[arg(long)]
+    map: Option<String>,
+    /// Environment steps to train for (default 20000, a few minutes here).
+    #[arg(long)]
+    steps: Option<u64>,
+    /// Seed of everything random in the run.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Run folder.
+    #[arg(long, default_value = "results/concomm")]
+    out: PathBuf,
+    /// Override one config key, e.g. --set rho=0.25 --set world.comm.dropout=0.1.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    sets: Vec<String>,
+    /// Continue the run in this folder exactly where it stopped (--steps may raise its length).
+    #[arg(long, value_name = "DIR")]
+    resume: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[derive(clap::Args)]
+struct EvalArgs {
+    /// A checkpoint.safetensors written by `concomm train`.
+    #[arg(long)]
+    checkpoint: PathBuf,
+    /// Evaluation episodes (the run's eval seeds first, then further fixed seeds).
+    #[arg(long, default_value_t = 3)]
+    episodes: usize,
+    /// Steps per episode (default: the run's eval_steps).
+    #[arg(long)]
+    steps: Option<u32>,
+    /// Write the vehicle visit counts per grid point as CSV (rows north to south).
+    #[arg(long)]
+    heatmap: Option<PathBuf>,
+}
+
+#[derive(clap::Args)]
+struct BenchArgs {
+    /// Learner.
+    #[arg(long, value_enum, default_value = "concomm")]
+    algo: Algo,
+    /// Timed updates.
+    #[arg(long, default_value_t = 200)]
+    iters: usize,
+}
+
+fn data_dir() -> PathBuf {
+    std::env::var("CONCOMM_DATA_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|_| PathBuf::from("../shared/data"))
+}
+
+fn apply_map(cfg: &mut TrainConfig, map: &str) -> Result<(), LearnError> {
+    let (source, path) = match map {
+        "procedural" => ("procedural", String::new()),
+        "vienna" => (
+            "street_graph",
+            data_dir()
+                .join("vienna_street_edges.csv")
+                .display()
+                .to_string(),
+        ),
+        p if p.ends_with(".csv") => ("street_graph", p.to_string()),
+        p if p.ends_with(".json") => ("file", p.to_string()),
+        other => {
+            return Err(LearnError::Config(format!(
+                "--map `{other}`: expected procedural, vienna, a street-graph .csv or a map .json"
+            )))
+        }
+    };
+    if !path.is_empty() {
+        cfg.world.map.path = path;
+    }
+    cfg.set("world.map.source", &format!("\"{source}\""))
+}
+
+fn build_config(a: &TrainArgs) -> Result<TrainConfig, LearnError> {
+    let mut cfg = match &a.config {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).map_err(|source| LearnError::Io {
+                action: "could not read config",
+                path: p.clone(),
+                source,
+            })?;
+            TrainConfig::from_toml_str(&text)?
+        }
+        None => TrainConfig::default(),
+    };
+    if let Some(s) = &a.scenario {
+        let mut world = env_core::WorldConfig::scenario(s)?;
+        world.map = cfg.world.map.clone();
+        cfg.world = world;
+    }
+    if let Some(m) = &a.map {
+        apply_map(&mut cfg, m)?;
+    }
+    if let Some(algo) = a.algo {
+        cfg.algo = algo;
+    }
+    if let Some(s) = a.steps {
+        cfg.set("total_steps", &s.to_string())?;
+    }
+    if let Some(s) = a.seed {
+        cfg.seed = s;
+    }
+    for kv in &a.sets {
+        let (k, v) = kv
+            .split_once('=')
+            .ok_or_else(|| LearnError::Config(format!("--set `{kv}`: expected KEY=VALUE")))?;
+        cfg.set(k.trim(), v.trim())?;
+    }
+    cfg.validate()?;
+    Ok(cfg)
+}
+
+fn train(a: TrainArgs) -> Result<(), LearnError> {
+    let (mut trainer, out) = match &a.resume {
+        Some(dir) => {
+            if a.algo.is_some()
+                || a.config.is_some()
+                || a.scenario.is_some()
+                || a.map.is_some()
+                || a.seed.is_some()
+                || !a.sets.is_empty()
+            {
+                return Err(LearnError::Config(
+                    "--resume continues a run with its own config; only --steps and --quiet may be given with it".into(),
+                ));
+            }
+            let mut t = checkpoint::load(dir)?;
+            if let Some(s) = a.steps {
+                if s < t.step {
+                    return Err(LearnError::Config(format!(
+                        "--steps {s} is below the {} steps already trained",
+                        t.step
+                    )));
+                }
+                t.cfg.total_steps = s;
+            }
+            eprintln!(
+                "resuming {} at step {} of {}",
+                dir.display(),
+                t.step,
+                t.cfg.total_steps
+            );
+            (t, dir.clone())
+        }
+        None => {
+            let cfg = build_config(&a)?;
+            if a.out.join(checkpoint::CHECKPOINT_FILE).exists() {
+                return Err(LearnError::Config(format!(
+                    "{} already holds a run; continue it with --resume {} or choose another --out",
+                    a.out.display(),
+                    a.out.display()
+                )));
+            }
+            std::fs::create_dir_all(&a.out).map_err(|source| LearnError::Io {
+                action: "could not create",
+                path: a.out.clone(),
+                source,
+            })?;
+            (Trainer::new(cfg)?, a.out.clone())
+        }
+    };
+    env_core::map::write_atomically(
+        &out.join("config.toml"),
+        trainer.cfg.to_toml_string().as_bytes(),
+    )?;
+    eprintln!(
+        "training {} for {} steps on {} ({} vehicles); results in {}",
+        trainer.cfg.algo.name(),
+        trainer.cfg.total_steps,
+        trainer.map.provenance,
+        trainer.cfg.world.num_vehicles,
+        out.display()
+    );
+    trainer.run(Some(&out), !a.quiet)?;
+    let summary = trainer.summary()?;
+    let text = serde_json::to_string_pretty(&summary).unwrap_or_default();
+    env_core::map::write_atomically(&out.join("summary.json"), text.as_bytes())?;
+    print_summary(&summary);
+    Ok(())
+}
+
+fn print_summary(s: &serde_json::Value) {
+    let f = |k: &str| s[k].as_f64().unwrap_or(f64::NAN);
+    println!(
+        "\n{} after {} steps, execution phase on {} fixed seeds (per vehicle and step):",
+        s["algo"].as_str().unwrap_or("?"),
+        s["steps"],
+        s["eval_seeds"].as_array().map(|a| a.len()).unwrap_or(0)
+    );
+    println!(
+        "  sensing {:.3}   penalty {:.3}   average reward {:.3}   coverage {:.1}%",
+        f("sensing_per_vehicle_step"),
+        f("penalty_per_vehicle_step"),
+        f("avg_reward_per_vehicle_step"),
+        100.0 * f("coverage")
+    );
+    println!("  (our world and maps: not the paper's numbers)");
+}
+
+fn eval(a: EvalArgs) -> Result<(), LearnError> {
+    if a.episodes == 0 {
+        return Err(LearnError::Config("--episodes must be at least 1".into()));
+    }
+    let (cfg, nets, _) = checkpoint::load_networks(&a.checkpoint)?;
+    let map = std::sync::Arc::new(env_core::EventMap::build(&cfg.world)?);
+    let seeds: Vec<u64> = (0..a.episodes)
+        .map(|i| cfg.eval_seeds.get(i).copied().unwrap_or(10_000 + i as u64))
+        .collect();
+    let steps = a.steps.unwrap_or(cfg.eval_steps);
+    let pool = Trainer::pool_for(cfg.threads)?;
+    let r = learners::eval::evaluate(&nets, &cfg.world, &map, &seeds, steps, &pool)?;
+    println!(
+        "{} policy, {} episodes x {steps} steps, no exploration (per vehicle and step):",
+        cfg.algo.name(),
+        seeds.len()
+    );
+    println!(
+        "  sensing {:.3}   penalty {:.3}   average reward {:.3}   coverage {:.1}%",
+        r.sensing,
+        r.penalty,
+        r.avg_reward,
+        100.0 * r.coverage
+    );
+    if let Some(path) = a.heatmap {
+        write_heatmap(&path, &r.visits, cfg.world.width, cfg.world.height)?;
+        println!("  visit counts written to {}", path.display());
+    }
+    Ok(())
+}
+
+fn write_heatmap(path: &Path, visits: &[u64], w: usize, h: usize) -> Result<(), LearnError> {
+    let mut text = String::new();
+    for j in (0..h).rev() {
+        let row: Vec<String> = (0..w).map(|i| visits[j * w + i].to_string()).collect();
+        text.push_str(&row.join(","));
+        text.push('\n');
+    }
+    env_core::map::write_atomically(path, text.as_bytes())?;
+    Ok(())
+}
+
+fn keys() {
+    let cfg = TrainConfig::default();
+    let v = cfg.to_value();
+    if let Some(o) = v.as_object() {
+        for (k, val) in o {
+            if k != "world" {
+                println!("{k} = {val}");
+            }
+        }
+    }
+    let w = cfg.world.to_value();
+    for k in env_core::WorldConfig::keys() {
+        let mut node = &w;
+        for part in k.split('.') {
+            node = &node[part];
+        }
+        println!("world.{k} = {node}");
+    }
+}
+
+fn bench(a: BenchArgs) -> Result<(), LearnError> {
+    let cfg = TrainConfig {
+        algo: a.algo,
+        warmup_steps: 300,
+        total_steps: 1_000_000,
+        ..TrainConfig::default()
+    };
+    let mut t = Trainer::new(cfg)?;
+    for _ in 0..300 {
+        t.step_once()?;
+    }
+    let mut rng = env_core::rng::SplitMix64::new(1);
+    let start = std::time::Instant::now();
+    for _ in 0..a.iters {
+        t.agent.update(&t.replay, &mut rng)?;
+    }
+    let update_s = start.elapsed().as_secs_f64() / a.iters as f64;
+    let n = t.world.num_vehicles();
+    let k = t.agent.nets.message_dim();
+    let obs = t.world.observations().to_vec();
+    let (mut h1, mut h2) = (t.hidden[0].clone(), t.hidden[1].clone());
+    let (mut msgs, mut received, mut unit) = (vec![0.0; n * k], vec![0.0; n * k], vec![0.0; 2 * n]);
+    let reps = 2000;
+    let start = std::time::Instant::now();
+    for _ in 0..reps {
+        t.agent
+            .acting
+            .messages(&t.agent.nets, &obs, &mut h1, &mut msgs);
+        t.world.aggregate_messages(&msgs, k, &mut received)?;
+        t.agent
+            .acting
+            .act(&t.agent.nets, &obs, &received, &mut h2, &mut unit);
+    }
+    let act_s = start.elapsed().as_secs_f64() / reps as f64;
+    let start = std::time::Instant::now();
+    let loop_steps = 300;
+    for _ in 0..loop_steps {
+        t.step_once()?;
+    }
+    let loop_rate = loop_steps as f64 / start.elapsed().as_secs_f64();
+    println!(
+        "{}",
+        serde_json::json!({"algo": a.algo.name(), "batch": t.cfg.batch_size, "update_ms": update_s * 1e3, "act_us": act_s * 1e6, "loop_env_steps_per_s": loop_rate})
+    );
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Train(a) => train(a),
+        Command::Eval(a) => eval(a),
+        Command::Keys => {
+            keys();
+            Ok(())
+        }
+        Command::BenchUpdate(a) => bench(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
+    }
+}

@@ -49,6 +49,12 @@ impl<T: Real> MlpCache<T> {
     pub fn y(&self) -> &Array2<T> {
         &self.acts[self.acts.len() - 1]
     }
+
+    /// The output and dL/d output together, to turn one into the other.
+    pub fn y_and_dy(&mut self) -> (&Array2<T>, &mut Array2<T>) {
+        let last = self.acts.len() - 1;
+        (&self.acts[last], &mut self.dy)
+    }
 }
 
 const NAMES: [&str; 8] = [

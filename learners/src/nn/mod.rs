@@ -75,6 +75,26 @@ pub trait Params<T> {
     }
 }
 
+/// Scales `grads` so that their global L2 norm is at most `max_norm`
+/// (no-op when `max_norm <= 0`); returns the norm before scaling.
+pub fn clip_grad_norm<T: Real, P: Params<T>>(grads: &mut P, max_norm: f64) -> f64 {
+    let mut sq = 0.0f64;
+    for k in 0..grads.tensor_count() {
+        for &g in grads.tensor(k) {
+            let g = g.to_f64().unwrap_or(f64::NAN);
+            sq += g * g;
+        }
+    }
+    let norm = sq.sqrt();
+    if max_norm > 0.0 && norm > max_norm {
+        let scale = T::of(max_norm / norm);
+        for k in 0..grads.tensor_count() {
+            grads.tensor_mut(k).iter_mut().for_each(|g| *g = *g * scale);
+        }
+    }
+    norm
+}
+
 /// Polyak averaging: target = tau * online + (1 - tau) * target.
 pub fn soft_update<T: Real, P: Params<T>>(target: &mut P, online: &P, tau: T) {
     for k in 0..online.tensor_count() {

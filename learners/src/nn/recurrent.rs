@@ -32,6 +32,12 @@ pub struct RecurrentCache<T> {
     gru: Vec<GruCache<T>>,
     /// Output of the last step after the activation, `[B, out]`.
     pub y: Array2<T>,
+    /// Output of the last step before the activation (logits), `[B, out]`.
+    pub pre: Array2<T>,
+    /// Weight lambda of a penalty lambda * mean(pre^2) added to the loss by
+    /// `backward` (0 = none). Keeps sigmoid outputs from saturating, as in
+    /// the MADDPG reference implementation.
+    pub preact_penalty: T,
     /// dL/dy of the last step; the caller fills it before `backward`.
     pub dy: Array2<T>,
     /// dL/dx of the last step's input, written by `backward`.
@@ -51,6 +57,8 @@ impl<T: Real> RecurrentCache<T> {
             a1: (0..seq).map(|_| Array2::zeros((batch, h))).collect(),
             gru: (0..seq).map(|_| GruCache::new(batch, h)).collect(),
             y: Array2::zeros((batch, o)),
+            pre: Array2::zeros((batch, o)),
+            preact_penalty: T::zero(),
             dy: Array2::zeros((batch, o)),
             dx: Array2::zeros((batch, i)),
             dh: Array2::zeros((batch, h)),
@@ -110,7 +118,8 @@ impl<T: Real> RecurrentNet<T> {
             self.gru.forward(cache.a1[t].view(), h_prev, &mut rest[0]);
         }
         let last = &cache.gru[steps - 1];
-        self.head.forward(last.h.view(), cache.y.view_mut());
+        self.head.forward(last.h.view(), cache.pre.view_mut());
+        cache.y.assign(&cache.pre);
         self.out_act.forward_inplace(cache.y.view_mut());
     }
 
@@ -121,6 +130,10 @@ impl<T: Real> RecurrentNet<T> {
         let steps = cache.seq_len();
         self.out_act
             .backward_inplace(cache.y.view(), cache.dy.view_mut());
+        if cache.preact_penalty > T::zero() {
+            let scale = cache.preact_penalty * T::of(2.0 / cache.pre.len() as f64);
+            cache.dy.zip_mut_with(&cache.pre, |d, &z| *d += scale * z);
+        }
         let last_h = cache.gru[steps - 1].h.view();
         self.head.backward(
             last_h,

@@ -47,7 +47,7 @@ offset  size   content
 ======  =====  ===============================================================
 0       2      position ``2 x / (W-1) - 1``, ``2 y / (H-1) - 1``
 2       3      last action: ``v / max_speed``, ``sin phi``, ``cos phi``
-5       1      battery / capacity (negative while depleted, clipped)
+5       1      battery / capacity, in [0, 1]
 6       2      offset to the nearest charging station, ``dx / (W-1)``, ``dy / (H-1)``
 8       P      event patch, ``P = (2 ceil(l) + 1)^2`` (25 for ``l = 2``): intensities
                ``tau / (4 + noise_scale)`` around the vehicle's nearest grid point,
@@ -70,7 +70,9 @@ Rewards
 -------
 Vehicle ``i`` gets its share of the events it covers (an event covered by
 ``k`` vehicles gives each ``tau / k``; the paper's eq. 7) minus
-``depletion_penalty`` (40) when its battery is below zero (eq. 8). The sum over
+``depletion_penalty`` (40) on every step whose battery use would take the
+battery below zero (eq. 8); the battery then stays at 0 until a station
+charges it. The sum over
 vehicles equals the team sensing reward minus the penalties.
 
 Episodes

@@ -58,6 +58,7 @@ class ReferenceWorld:
         b = np.where(alive, b, battery)
         depleted = alive & (b < 0)
         penalty = np.where(depleted, F(c["depletion_penalty"]), F(0))
+        b = np.maximum(b, F(0))  # the battery stays in [0, b_max]
         new_alive = alive & ~depleted if c["depletion"] == "hard" else alive.copy()
         return b, penalty, new_alive
 

@@ -1,0 +1,647 @@
+//! The learning vehicles: networks shared by all vehicles (as in the paper),
+//! acting (message -> aggregate -> move) and one update of all networks
+//! (the paper's eqs. 9 to 14). ConComm, ConComm (no MI) and DDPG are the
+//! same code: DDPG has no message part (k = 0), no-MI sets rho = 0.
+
+use ndarray::{Array2, ArrayView2};
+
+use env_core::rng::SplitMix64;
+
+use crate::config::TrainConfig;
+use crate::error::{LearnError, Result};
+use crate::mi::MiEstimator;
+use crate::nn::{
+    clip_grad_norm, soft_update, Activation, Adam, Init, Mlp, MlpCache, Params, RecurrentCache,
+    RecurrentNet,
+};
+use crate::replay::{Replay, ACTOR, COMM, CRITIC};
+
+/// The learnable state: online and target networks.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Networks {
+    /// Communication actor mu_m(o_i) -> m_i in (0, 1)^k (absent for DDPG).
+    pub comm: Option<RecurrentNet<f32>>,
+    /// Moving actor mu(o_i, m_g) -> (speed, angle) in (0, 1)^2.
+    pub actor: RecurrentNet<f32>,
+    /// Critic Q(o_i, a_i, m_g).
+    pub critic: RecurrentNet<f32>,
+    /// Variation network q(m_g | o_i, a_i) (absent for DDPG).
+    pub variation: Option<Mlp<f32>>,
+    /// Target moving actor.
+    pub actor_target: RecurrentNet<f32>,
+    /// Target critic.
+    pub critic_target: RecurrentNet<f32>,
+}
+
+impl Networks {
+    /// Fresh networks for observation length `obs` and message size `k`.
+    pub fn new(obs: usize, k: usize, hidden: usize, seed: u64) -> Self {
+        let mut init = Init::new(seed);
+        let comm =
+            (k > 0).then(|| RecurrentNet::new(obs, hidden, k, Activation::Sigmoid, &mut init));
+        let actor = RecurrentNet::new(obs + k, hidden, 2, Activation::Sigmoid, &mut init);
+        let critic = RecurrentNet::new(obs + 2 + k, hidden, 1, Activation::Identity, &mut init);
+        let variation = (k > 0).then(|| {
+            Mlp::new(
+                &[obs + 2, hidden, hidden, hidden, k],
+                Activation::Identity,
+                &mut init,
+            )
+        });
+        Self {
+            actor_target: actor.clone(),
+            critic_target: critic.clone(),
+            comm,
+            actor,
+            critic,
+            variation,
+        }
+    }
+
+    /// Message size k.
+    pub fn message_dim(&self) -> usize {
+        self.comm.as_ref().map(|c| c.head.outputs()).unwrap_or(0)
+    }
+
+    /// Observation length.
+    pub fn obs_dim(&self) -> usize {
+        self.actor.fc.inputs() - self.message_dim()
+    }
+
+    /// Hidden width.
+    pub fn hidden(&self) -> usize {
+        self.actor.gru.hidden()
+    }
+
+    /// Every network with its checkpoint prefix, for saving and loading.
+    pub fn named(&self) -> Vec<(&'static str, &dyn Params<f32>)> {
+        let mut v: Vec<(&'static str, &dyn Params<f32>)> = vec![
+            ("actor", &self.actor),
+            ("critic", &self.critic),
+            ("actor_target", &self.actor_target),
+            ("critic_target", &self.critic_target),
+        ];
+        if let Some(c) = &self.comm {
+            v.push(("comm", c));
+        }
+        if let Some(q) = &self.variation {
+            v.push(("variation", q));
+        }
+        v
+    }
+
+    /// Mutable version of [`Networks::named`].
+    pub fn named_mut(&mut self) -> Vec<(&'static str, &mut dyn Params<f32>)> {
+        let mut v: Vec<(&'static str, &mut dyn Params<f32>)> = vec![
+            ("actor", &mut self.actor),
+            ("critic", &mut self.critic),
+            ("actor_target", &mut self.actor_target),
+            ("critic_target", &mut self.critic_target),
+        ];
+        if let Some(c) = &mut self.comm {
+            v.push(("comm", c));
+        }
+        if let Some(q) = &mut self.variation {
+            v.push(("variation", q));
+        }
+        v
+    }
+}
+
+/// Adam states of the trained networks.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Optimizers {
+    /// Of the communication actor.
+    pub comm: Option<Adam<f32>>,
+    /// Of the moving actor.
+    pub actor: Adam<f32>,
+    /// Of the critic.
+    pub critic: Adam<f32>,
+    /// Of the variation network.
+    pub variation: Option<Adam<f32>>,
+}
+
+impl Optimizers {
+    /// Fresh states with the config's learning rates.
+    pub fn new(nets: &Networks, cfg: &TrainConfig) -> Self {
+        Self {
+            comm: nets.comm.as_ref().map(|c| Adam::new(c, cfg.comm_lr)),
+            actor: Adam::new(&nets.actor, cfg.actor_lr),
+            critic: Adam::new(&nets.critic, cfg.critic_lr),
+            variation: nets
+                .variation
+                .as_ref()
+                .map(|q| Adam::new(q, cfg.variation_lr)),
+        }
+    }
+
+    /// Every optimiser with its checkpoint prefix.
+    pub fn named(&self) -> Vec<(&'static str, &Adam<f32>)> {
+        let mut v = vec![("actor", &self.actor), ("critic", &self.critic)];
+        if let Some(c) = &self.comm {
+            v.push(("comm", c));
+        }
+        if let Some(q) = &self.variation {
+            v.push(("variation", q));
+        }
+        v
+    }
+
+    /// Mutable version of [`Optimizers::named`].
+    pub fn named_mut(&mut self) -> Vec<(&'static str, &mut Adam<f32>)> {
+        let mut v = vec![("actor", &mut self.actor), ("critic", &mut self.critic)];
+        if let Some(c) = &mut self.comm {
+            v.push(("comm", c));
+        }
+        if let Some(q) = &mut self.variation {
+            v.push(("variation", q));
+        }
+        v
+    }
+}
+
+/// Forward buffers for acting with batch N (one step, no gradients).
+pub struct ActingCaches {
+    comm: Option<RecurrentCache<f32>>,
+    actor: RecurrentCache<f32>,
+    critic: RecurrentCache<f32>,
+}
+
+fn fill_row(dst: &mut Array2<f32>, row: usize, parts: &[&[f32]]) {
+    let r = dst
+        .row_mut(row)
+        .into_slice()
+        .expect("rows of our arrays are contiguous");
+    let mut at = 0;
+    for p in parts {
+        r[at..at + p.len()].copy_from_slice(p);
+        at += p.len();
+    }
+}
+
+impl ActingCaches {
+    /// Buffers for `n` vehicles.
+    pub fn new(nets: &Networks, n: usize) -> Self {
+        Self {
+            comm: nets.comm.as_ref().map(|c| RecurrentCache::new(c, n, 1)),
+            actor: RecurrentCache::new(&nets.actor, n, 1),
+            critic: RecurrentCache::new(&nets.critic, n, 1),
+        }
+    }
+
+    /// Messages m_i = mu_m(o_i) of all vehicles (`obs: [N, D]`) into `out`
+    /// (`[N, k]`), advancing the hidden state `h`.
+    pub fn messages(&mut self, nets: &Networks, obs: &[f32], h: &mut Array2<f32>, out: &mut [f32]) {
+        let (Some(net), Some(cache)) = (&nets.comm, &mut self.comm) else {
+            return;
+        };
+        let d = net.fc.inputs();
+        for (v, o) in obs.chunks_exact(d).enumerate() {
+            fill_row(&mut cache.x[0], v, &[o]);
+        }
+        net.forward(cache, h.view());
+        out.copy_from_slice(cache.y.as_slice().expect("contiguous"));
+        h.assign(cache.hidden());
+    }
+
+    /// Moves a_i = mu(o_i, m_g) in (0, 1)^2 into `out` (`[N, 2]`), advancing `h`.
+    pub fn act(
+        &mut self,
+        nets: &Networks,
+        obs: &[f32],
+        received: &[f32],
+        h: &mut Array2<f32>,
+        out: &mut [f32],
+    ) {
+        let k = nets.message_dim();
+        let d = nets.obs_dim();
+        for v in 0..h.nrows() {
+            fill_row(
+                &mut self.actor.x[0],
+                v,
+                &[&obs[v * d..(v + 1) * d], &received[v * k..(v + 1) * k]],
+            );
+        }
+        nets.actor.forward(&mut self.actor, h.view());
+        out.copy_from_slice(self.actor.y.as_slice().expect("contiguous"));
+        h.assign(self.actor.hidden());
+    }
+
+    /// Advances the critic's hidden state on (o_i, a_i, m_g), so that replayed
+    /// transitions carry the critic's memory too.
+    pub fn track_critic(
+        &mut self,
+        nets: &Networks,
+        obs: &[f32],
+        actions: &[f32],
+        received: &[f32],
+        h: &mut Array2<f32>,
+    ) {
+        let k = nets.message_dim();
+        let d = nets.obs_dim();
+        for v in 0..h.nrows() {
+            let parts: [&[f32]; 3] = [
+                &obs[v * d..(v + 1) * d],
+                &actions[2 * v..2 * v + 2],
+                &received[v * k..(v + 1) * k],
+            ];
+            fill_row(&mut self.critic.x[0], v, &parts);
+        }
+        nets.critic.forward(&mut self.critic, h.view());
+        h.assign(self.critic.hidden());
+    }
+}
+
+/// Losses and diagnostics of one update.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct UpdateStats {
+    /// Mean squared TD error of the critic (eq. 11).
+    pub critic_loss: f64,
+    /// -mean Q(o, mu(o, m_g), m_g) (eqs. 9, 10).
+    pub actor_loss: f64,
+    /// MSE of the variation network.
+    pub variation_loss: f64,
+    /// E[-log q(m_g | traj_i)] in nats (Fig. 8).
+    pub cross_entropy: f64,
+    /// Mean MI estimate I(mu_i; m_g) in nats.
+    pub mutual_information: f64,
+}
+
+struct TrainBuffers {
+    critic: RecurrentCache<f32>,
+    critic_pi: RecurrentCache<f32>,
+    actor: RecurrentCache<f32>,
+    comm: Option<RecurrentCache<f32>>,
+    actor_target: RecurrentCache<f32>,
+    critic_target: RecurrentCache<f32>,
+    variation: Option<MlpCache<f32>>,
+    h0: [Array2<f32>; 3],
+    h_next: [Array2<f32>; 2],
+    received_last: Array2<f32>,
+    message_last: Array2<f32>,
+    self_weight: Vec<f32>,
+    reward: Vec<f32>,
+    done: Vec<f32>,
+    mi: Vec<f32>,
+    target: Vec<f32>,
+    samples: Vec<(usize, usize, usize)>,
+}
+
+/// Gradient accumulators, one per trained network.
+struct Grads {
+    comm: Option<RecurrentNet<f32>>,
+    actor: RecurrentNet<f32>,
+    critic: RecurrentNet<f32>,
+    critic_discard: RecurrentNet<f32>,
+    variation: Option<Mlp<f32>>,
+}
+
+/// Networks, optimisers, MI moments and all buffers of the learner.
+pub struct Agent {
+    /// The networks.
+    pub nets: Networks,
+    /// Their optimisers.
+    pub opt: Optimizers,
+    /// Running moments of the MI estimate (absent for DDPG).
+    pub mi: Option<MiEstimator>,
+    /// Updates done so far.
+    pub updates: u64,
+    /// Acting buffers (batch N).
+    pub acting: ActingCaches,
+    gamma: f32,
+    tau: f32,
+    rho: f32,
+    reward_scale: f32,
+    max_grad_norm: f64,
+    seq_len: usize,
+    grads: Grads,
+    buf: TrainBuffers,
+}
+
+fn check_finite(update: u64, value: f64, what: &str) -> Result<()> {
+    if value.is_finite() {
+        Ok(())
+    } else {
+        Err(LearnError::NonFinite {
+            update,
+            what: format!("{what} is {value}"),
+        })
+    }
+}
+
+fn check_grads(update: u64, grads: &dyn Params<f32>, net: &str) -> Result<()> {
+    for k in 0..grads.tensor_count() {
+        if let Some(bad) = grads.tensor(k).iter().find(|v| !v.is_finite()) {
+            return Err(LearnError::NonFinite {
+                update,
+                what: format!("gradient of {net}.{} holds {bad}", grads.tensor_name(k)),
+            });
+        }
+    }
+    Ok(())
+}
+
+impl Agent {
+    /// A fresh agent for `n` vehicles with observation length `obs`.
+    pub fn new(cfg: &TrainConfig, obs: usize, n: usize) -> Self {
+        let k = cfg.effective_message_dim();
+        let nets = Networks::new(
+            obs,
+            k,
+            cfg.hidden,
+            env_core::rng::stream_key(cfg.seed, 0x6e6574),
+        ); // "net"
+        let opt = Optimizers::new(&nets, cfg);
+        Self::from_parts(cfg, nets, opt, (k > 0).then(|| MiEstimator::new(k)), 0, n)
+    }
+
+    /// An agent from saved parts (checkpoints).
+    pub fn from_parts(
+        cfg: &TrainConfig,
+        nets: Networks,
+        opt: Optimizers,
+        mi: Option<MiEstimator>,
+        updates: u64,
+        n: usize,
+    ) -> Self {
+        let (b, l, h, k) = (
+            cfg.batch_size,
+            cfg.seq_len,
+            nets.hidden(),
+            nets.message_dim(),
+        );
+        let penalised = |mut c: RecurrentCache<f32>| {
+            c.preact_penalty = cfg.preact_penalty as f32;
+            c
+        };
+        let buf = TrainBuffers {
+            critic: RecurrentCache::new(&nets.critic, b, l),
+            critic_pi: RecurrentCache::new(&nets.critic, b, l),
+            actor: penalised(RecurrentCache::new(&nets.actor, b, l)),
+            comm: nets
+                .comm
+                .as_ref()
+                .map(|c| penalised(RecurrentCache::new(c, b, l))),
+            actor_target: RecurrentCache::new(&nets.actor_target, b, 1),
+            critic_target: RecurrentCache::new(&nets.critic_target, b, 1),
+            variation: nets.variation.as_ref().map(|q| MlpCache::new(q, b)),
+            h0: [
+                Array2::zeros((b, h)),
+                Array2::zeros((b, h)),
+                Array2::zeros((b, h)),
+            ],
+            h_next: [Array2::zeros((b, h)), Array2::zeros((b, h))],
+            received_last: Array2::zeros((b, k)),
+            message_last: Array2::zeros((b, k)),
+            self_weight: vec![0.0; b],
+            reward: vec![0.0; b],
+            done: vec![0.0; b],
+            mi: vec![0.0; b],
+            target: vec![0.0; b],
+            samples: vec![(0, 0, 0); b],
+        };
+        let grads = Grads {
+            comm: nets.comm.as_ref().map(RecurrentNet::zeros_like),
+            actor: nets.actor.zeros_like(),
+            critic: nets.critic.zeros_like(),
+            critic_discard: nets.critic.zeros_like(),
+            variation: nets.variation.as_ref().map(Mlp::zeros_like),
+        };
+        Self {
+            acting: ActingCaches::new(&nets, n),
+            nets,
+            opt,
+            mi,
+            updates,
+            gamma: cfg.gamma as f32,
+            tau: cfg.tau as f32,
+            rho: cfg.effective_rho() as f32,
+            reward_scale: cfg.reward_scale as f32,
+            max_grad_norm: cfg.max_grad_norm,
+            seq_len: cfg.seq_len,
+            grads,
+            buf,
+        }
+    }
+
+    /// One update of every network from a minibatch of `replay`.
+    pub fn update(&mut self, replay: &Replay, rng: &mut SplitMix64) -> Result<UpdateStats> {
+        self.updates += 1;
+        let u = self.updates;
+        let nets = &mut self.nets;
+        let buf = &mut self.buf;
+        let g = &mut self.grads;
+        let (d, k) = (replay.dims.obs, replay.dims.msg);
+        let n = replay.dims.vehicles;
+        let h = replay.dims.hidden;
+        let l = self.seq_len;
+        let b = buf.reward.len();
+        let mut stats = UpdateStats::default();
+
+        // ---- gather the minibatch -------------------------------------------
+        for s in buf.samples.iter_mut() {
+            *s = replay.sample(rng, l);
+        }
+        for (row, &(first, last, v)) in buf.samples.iter().enumerate() {
+            for t in 0..l {
+                let slot = (first + t) % replay.slots;
+                let i = slot * n + v;
+                let o = &replay.obs[i * d..(i + 1) * d];
+                let a = &replay.actions[i * 2..i * 2 + 2];
+                let mg = &replay.received[i * k..(i + 1) * k];
+                fill_row(&mut buf.critic.x[t], row, &[o, a, mg]);
+                fill_row(&mut buf.critic_pi.x[t], row, &[o, a, mg]);
+                fill_row(&mut buf.actor.x[t], row, &[o, mg]);
+                if let Some(c) = &mut buf.comm {
+                    fill_row(&mut c.x[t], row, &[o]);
+                }
+            }
+            let i0 = first * n + v;
+            for net in [COMM, ACTOR, CRITIC] {
+                fill_row(
+                    &mut buf.h0[net],
+                    row,
+                    &[&replay.hidden_in[net][i0 * h..(i0 + 1) * h]],
+                );
+            }
+            let i = last * n + v;
+            let o = &replay.obs[i * d..(i + 1) * d];
+            let a = &replay.actions[i * 2..i * 2 + 2];
+            if let Some(q) = &mut buf.variation {
+                fill_row(&mut q.x, row, &[o, a]);
+            }
+            fill_row(
+                &mut buf.received_last,
+                row,
+                &[&replay.received[i * k..(i + 1) * k]],
+            );
+            fill_row(
+                &mut buf.message_last,
+                row,
+                &[&replay.messages[i * k..(i + 1) * k]],
+            );
+            buf.self_weight[row] = replay.self_weight[i];
+            buf.reward[row] = replay.rewards[i];
+            buf.done[row] = replay.done[i];
+            let next_o = &replay.next_obs[i * d..(i + 1) * d];
+            let next_mg = &replay.next_received[i * k..(i + 1) * k];
+            fill_row(&mut buf.actor_target.x[0], row, &[next_o, next_mg]);
+            fill_row(
+                &mut buf.critic_target.x[0],
+                row,
+                &[next_o, &[0.0, 0.0], next_mg],
+            );
+            fill_row(
+                &mut buf.h_next[0],
+                row,
+                &[&replay.hidden_out[ACTOR][i * h..(i + 1) * h]],
+            );
+            fill_row(
+                &mut buf.h_next[1],
+                row,
+                &[&replay.hidden_out[CRITIC][i * h..(i + 1) * h]],
+            );
+        }
+
+        // ---- variation network and the MI reward (eqs. 12-14) --------------
+        buf.mi.fill(0.0);
+        if let (Some(q), Some(qc), Some(qg), Some(est)) = (
+            &nets.variation,
+            &mut buf.variation,
+            &mut g.variation,
+            &mut self.mi,
+        ) {
+            q.forward(qc);
+            let (y, qdy) = qc.y_and_dy();
+            let pred = y.as_slice().expect("contiguous");
+            let mg = buf.received_last.as_slice().expect("contiguous");
+            let r = est.evaluate(mg, pred, k, &mut buf.mi);
+            stats.cross_entropy = r.cross_entropy;
+            stats.mutual_information = r.mean_mi;
+            let scale = 2.0 / (b * k) as f32;
+            let mut loss = 0.0f64;
+            for ((dy, &p), &m) in qdy.iter_mut().zip(pred).zip(mg) {
+                let e = p - m;
+                loss += (e * e) as f64;
+                *dy = scale * e;
+            }
+            stats.variation_loss = loss / (b * k) as f64;
+            check_finite(
+                u,
+                stats.variation_loss,
+                "variation-network loss (MSE to the received messages)",
+            )?;
+            qg.zero();
+            q.backward(qc, qg);
+            check_grads(u, qg, "variation")?;
+            clip_grad_norm(qg, self.max_grad_norm);
+        }
+        if let (Some(q), Some(qg), Some(opt)) =
+            (&mut nets.variation, &g.variation, &mut self.opt.variation)
+        {
+            opt.update(q, qg);
+        }
+
+        // ---- critic (eq. 11) ------------------------------------------------
+        nets.actor_target
+            .forward(&mut buf.actor_target, buf.h_next[0].view());
+        for row in 0..b {
+            let a = buf.actor_target.y.row(row);
+            let mut x = buf.critic_target.x[0].row_mut(row);
+            x[d] = a[0];
+            x[d + 1] = a[1];
+        }
+        nets.critic_target
+            .forward(&mut buf.critic_target, buf.h_next[1].view());
+        for row in 0..b {
+            let r_hat = (1.0 - self.rho) * buf.reward[row] + self.rho * buf.mi[row];
+            let next_q = buf.critic_target.y[[row, 0]];
+            buf.target[row] =
+                self.reward_scale * r_hat + self.gamma * (1.0 - buf.done[row]) * next_q;
+        }
+        nets.critic.forward(&mut buf.critic, buf.h0[CRITIC].view());
+        let mut loss = 0.0f64;
+        for row in 0..b {
+            let e = buf.critic.y[[row, 0]] - buf.target[row];
+            loss += (e * e) as f64;
+            buf.critic.dy[[row, 0]] = 2.0 * e / b as f32;
+        }
+        stats.critic_loss = loss / b as f64;
+        check_finite(
+            u,
+            stats.critic_loss,
+            "critic loss (TD error against reward and target Q)",
+        )?;
+        g.critic.zero();
+        nets.critic.backward(&mut buf.critic, &mut g.critic, false);
+        check_grads(u, &g.critic, "critic")?;
+        clip_grad_norm(&mut g.critic, self.max_grad_norm);
+        self.opt.critic.update(&mut nets.critic, &g.critic);
+
+        // ---- actors (eqs. 9 and 10) -----------------------------------------
+        // m_g_new = m_g + w_self * (mu_m(o) - m_i): the receiver's share of
+        // its own, re-computed message.
+        let last = l - 1;
+        if let (Some(comm), Some(cc)) = (&nets.comm, &mut buf.comm) {
+            comm.forward(cc, buf.h0[COMM].view());
+            for row in 0..b {
+                let w = buf.self_weight[row];
+                for j in 0..k {
+                    let mg_new = buf.received_last[[row, j]]
+                        + w * (cc.y[[row, j]] - buf.message_last[[row, j]]);
+                    buf.actor.x[last][[row, d + j]] = mg_new;
+                    buf.critic_pi.x[last][[row, d + 2 + j]] = mg_new;
+                }
+            }
+        }
+        nets.actor.forward(&mut buf.actor, buf.h0[ACTOR].view());
+        for row in 0..b {
+            buf.critic_pi.x[last][[row, d]] = buf.actor.y[[row, 0]];
+            buf.critic_pi.x[last][[row, d + 1]] = buf.actor.y[[row, 1]];
+        }
+        nets.critic
+            .forward(&mut buf.critic_pi, buf.h0[CRITIC].view());
+        stats.actor_loss = -(buf.critic_pi.y.iter().map(|&q| q as f64).sum::<f64>() / b as f64);
+        check_finite(u, stats.actor_loss, "actor loss (-Q of the actor's moves)")?;
+        buf.critic_pi.dy.fill(-1.0 / b as f32);
+        g.critic_discard.zero();
+        nets.critic
+            .backward(&mut buf.critic_pi, &mut g.critic_discard, true);
+        for row in 0..b {
+            buf.actor.dy[[row, 0]] = buf.critic_pi.dx[[row, d]];
+            buf.actor.dy[[row, 1]] = buf.critic_pi.dx[[row, d + 1]];
+        }
+        g.actor.zero();
+        nets.actor.backward(&mut buf.actor, &mut g.actor, k > 0);
+        check_grads(u, &g.actor, "actor")?;
+        clip_grad_norm(&mut g.actor, self.max_grad_norm);
+        if let (Some(comm), Some(cc), Some(cg)) = (&nets.comm, &mut buf.comm, &mut g.comm) {
+            for row in 0..b {
+                let w = buf.self_weight[row];
+                for j in 0..k {
+                    // d m_i = w * (dQ/dm_g + d(actor)/dm_g).
+                    cc.dy[[row, j]] =
+                        w * (buf.critic_pi.dx[[row, d + 2 + j]] + buf.actor.dx[[row, d + j]]);
+                }
+            }
+            cg.zero();
+            comm.backward(cc, cg, false);
+            check_grads(u, cg, "communication actor")?;
+            clip_grad_norm(cg, self.max_grad_norm);
+        }
+        self.opt.actor.update(&mut nets.actor, &g.actor);
+        if let (Some(comm), Some(cg), Some(opt)) = (&mut nets.comm, &g.comm, &mut self.opt.comm) {
+            opt.update(comm, cg);
+        }
+
+        // ---- targets ----------------------------------------------------------
+        soft_update(&mut nets.actor_target, &nets.actor, self.tau);
+        soft_update(&mut nets.critic_target, &nets.critic, self.tau);
+        Ok(stats)
+    }
+
+    /// Read access to the minibatch inputs of the critic (tests).
+    pub fn critic_inputs(&self) -> ArrayView2<'_, f32> {
+        self.buf.critic.x[0].view()
+    }
+}

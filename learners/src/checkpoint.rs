@@ -1,0 +1,541 @@
+//! Checkpoints: `checkpoint.safetensors` (weights, optimiser state, MI
+//! moments, hidden states, RNG state, step, format version and the config in
+//! the metadata) and `replay.safetensors` (the replay buffer), both in the
+//! safetensors format and written atomically (temp file, fsync, rename).
+//! Loading checks every size and names what is wrong.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use ndarray::Array2;
+use serde_json::Value;
+
+use env_core::rng::SplitMix64;
+use env_core::world::WorldSnapshot;
+use env_core::{EventMap, World};
+
+use crate::agent::{Agent, Networks, Optimizers};
+use crate::config::TrainConfig;
+use crate::error::{LearnError, Result};
+use crate::metrics::MetricsRow;
+use crate::mi::MiEstimator;
+use crate::replay::{Dims, Replay, NETS};
+use crate::train::{Recent, Trainer};
+
+/// Version of the checkpoint layout; bump when it changes.
+pub const FORMAT_VERSION: u32 = 1;
+/// File name of the checkpoint inside a run folder.
+pub const CHECKPOINT_FILE: &str = "checkpoint.safetensors";
+/// File name of the replay buffer inside a run folder.
+pub const REPLAY_FILE: &str = "replay.safetensors";
+
+/// Borrowed tensor data to write.
+pub enum Data<'a> {
+    /// 32-bit floats.
+    F32(&'a [f32]),
+    /// 64-bit floats.
+    F64(&'a [f64]),
+}
+
+/// Writes a safetensors file: 8-byte little-endian header length, a JSON
+/// header (dtype, shape, byte offsets per tensor, and `__metadata__`), then
+/// the raw little-endian data.
+pub fn write_safetensors(
+    path: &Path,
+    tensors: &[(String, Vec<usize>, Data)],
+    metadata: &BTreeMap<String, String>,
+) -> Result<()> {
+    let mut header = serde_json::Map::new();
+    header.insert(
+        "__metadata__".into(),
+        serde_json::to_value(metadata).unwrap_or(Value::Null),
+    );
+    let mut offset = 0usize;
+    for (name, shape, data) in tensors {
+        let (dtype, bytes) = match data {
+            Data::F32(d) => ("F32", d.len() * 4),
+            Data::F64(d) => ("F64", d.len() * 8),
+        };
+        header.insert(
+            name.clone(),
+            serde_json::json!({ "dtype": dtype, "shape": shape, "data_offsets": [offset, offset + bytes] }),
+        );
+        offset += bytes;
+    }
+    let mut head =
+        serde_json::to_vec(&Value::Object(header)).map_err(|e| ck(path, e.to_string()))?;
+    while head.len() % 8 != 0 {
+        head.push(b' ');
+    }
+    let mut out = Vec::with_capacity(8 + head.len() + offset);
+    out.extend_from_slice(&(head.len() as u64).to_le_bytes());
+    out.extend_from_slice(&head);
+    for (_, _, data) in tensors {
+        match data {
+            Data::F32(d) => d
+                .iter()
+                .for_each(|v| out.extend_from_slice(&v.to_le_bytes())),
+            Data::F64(d) => d
+                .iter()
+                .for_each(|v| out.extend_from_slice(&v.to_le_bytes())),
+        }
+    }
+    env_core::map::write_atomically(path, &out)?;
+    Ok(())
+}
+
+fn ck(path: &Path, message: impl Into<String>) -> LearnError {
+    LearnError::Checkpoint {
+        path: path.to_path_buf(),
+        message: message.into(),
+    }
+}
+
+/// A safetensors file read back and checked.
+pub struct SafeTensors {
+    path: PathBuf,
+    /// The `__metadata__` strings.
+    pub metadata: BTreeMap<String, String>,
+    tensors: BTreeMap<String, (String, Vec<usize>, Vec<u8>)>,
+}
+
+impl SafeTensors {
+    /// Reads and validates `path`.
+    pub fn read(path: &Path) -> Result<Self> {
+        let bytes = std::fs::read(path).map_err(|source| LearnError::Io {
+            action: "could not read checkpoint",
+            path: path.to_path_buf(),
+            source,
+        })?;
+        if bytes.len() < 8 {
+            return Err(ck(
+                path,
+                format!(
+                    "file is {} bytes, too short for a safetensors header",
+                    bytes.len()
+                ),
+            ));
+        }
+        let n = u64::from_le_bytes(bytes[..8].try_into().unwrap_or([0; 8])) as usize;
+        if n > bytes.len() - 8 || n > 100 << 20 {
+            return Err(ck(
+                path,
+                format!(
+                    "header length {n} exceeds the file ({} bytes): truncated or corrupted",
+                    bytes.len()
+                ),
+            ));
+        }
+        let header: Value = serde_json::from_slice(&bytes[8..8 + n])
+            .map_err(|e| ck(path, format!("header is not valid JSON: {e}")))?;
+        let obj = header
+            .as_object()
+            .ok_or_else(|| ck(path, "header is not a JSON object"))?;
+        let data = &bytes[8 + n..];
+        let mut metadata = BTreeMap::new();
+        let mut tensors = BTreeMap::new();
+        for (name, entry) in obj {
+            if name == "__metadata__" {
+                if let Some(m) = entry.as_object() {
+                    for (k, v) in m {
+                        metadata.insert(k.clone(), v.as_str().unwrap_or_default().to_string());
+                    }
+                }
+                continue;
+            }
+            let dtype = entry["dtype"].as_str().unwrap_or("").to_string();
+            let size = match dtype.as_str() {
+                "F32" => 4,
+                "F64" => 8,
+                other => {
+                    return Err(ck(
+                        path,
+                        format!("tensor `{name}` has dtype `{other}`; expected F32 or F64"),
+                    ))
+                }
+            };
+            let shape: Vec<usize> = entry["shape"]
+                .as_array()
+                .map(|a| {
+                    a.iter()
+                        .filter_map(|v| v.as_u64().map(|x| x as usize))
+                        .collect()
+                })
+                .ok_or_else(|| ck(path, format!("tensor `{name}` has no shape")))?;
+            let offs = entry["data_offsets"]
+                .as_array()
+                .ok_or_else(|| ck(path, format!("tensor `{name}` has no data_offsets")))?;
+            let (s, e) = match (
+                offs.first().and_then(Value::as_u64),
+                offs.get(1).and_then(Value::as_u64),
+            ) {
+                (Some(s), Some(e)) => (s as usize, e as usize),
+                _ => return Err(ck(path, format!("tensor `{name}` has bad data_offsets"))),
+            };
+            let count: usize = shape.iter().product();
+            if s > e || e > data.len() || e - s != count * size {
+                return Err(ck(
+                    path,
+                    format!("tensor `{name}`: offsets [{s}, {e}) do not fit shape {shape:?} in {} data bytes: truncated or corrupted", data.len()),
+                ));
+            }
+            tensors.insert(name.clone(), (dtype, shape, data[s..e].to_vec()));
+        }
+        Ok(Self {
+            path: path.to_path_buf(),
+            metadata,
+            tensors,
+        })
+    }
+
+    /// A metadata value, or an error naming the missing key.
+    pub fn meta(&self, key: &str) -> Result<&str> {
+        self.metadata
+            .get(key)
+            .map(String::as_str)
+            .ok_or_else(|| ck(&self.path, format!("metadata `{key}` is missing")))
+    }
+
+    /// A metadata value parsed as `T`.
+    pub fn meta_parse<T: std::str::FromStr>(&self, key: &str) -> Result<T> {
+        let v = self.meta(key)?;
+        v.parse().map_err(|_| {
+            ck(
+                &self.path,
+                format!("metadata `{key}` = `{v}` is not a valid value"),
+            )
+        })
+    }
+
+    fn raw(&self, name: &str, dtype: &str, len: usize) -> Result<&[u8]> {
+        let (d, shape, bytes) = self
+            .tensors
+            .get(name)
+            .ok_or_else(|| ck(&self.path, format!("tensor `{name}` is missing")))?;
+        let count: usize = shape.iter().product();
+        if d != dtype || count != len {
+            return Err(ck(
+                &self.path,
+                format!("tensor `{name}` is {d} {shape:?}; expected {dtype} with {len} values"),
+            ));
+        }
+        Ok(bytes)
+    }
+
+    /// Tensor `name` as f32 values, which must number `len`.
+    pub fn f32s(&self, name: &str, len: usize) -> Result<Vec<f32>> {
+        let b = self.raw(name, "F32", len)?;
+        Ok(b.chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect())
+    }
+
+    /// Tensor `name` as f64 values, which must number `len`.
+    pub fn f64s(&self, name: &str, len: usize) -> Result<Vec<f64>> {
+        let b = self.raw(name, "F64", len)?;
+        Ok(b.chunks_exact(8)
+            .map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
+            .collect())
+    }
+}
+
+fn f32_tensor<'a>(name: impl Into<String>, data: &'a [f32]) -> (String, Vec<usize>, Data<'a>) {
+    (name.into(), vec![data.len()], Data::F32(data))
+}
+
+/// Saves a trainer into `dir` (checkpoint and replay), atomically.
+pub fn save(t: &Trainer, dir: &Path, wall_time: f64) -> Result<()> {
+    let mut tensors = Vec::new();
+    for (prefix, net) in t.agent.nets.named() {
+        for k in 0..net.tensor_count() {
+            tensors.push(f32_tensor(
+                format!("{prefix}.{}", net.tensor_name(k)),
+                net.tensor(k),
+            ));
+        }
+    }
+    let mut meta = BTreeMap::new();
+    for (prefix, adam) in t.agent.opt.named() {
+        for k in 0..adam.m.len() {
+            tensors.push(f32_tensor(format!("adam.{prefix}.m.{k}"), &adam.m[k]));
+            tensors.push(f32_tensor(format!("adam.{prefix}.v.{k}"), &adam.v[k]));
+        }
+        meta.insert(format!("adam.{prefix}.step"), adam.step.to_string());
+    }
+    if let Some(mi) = &t.agent.mi {
+        tensors.push((
+            "mi.var_q".into(),
+            vec![mi.var_q.len()],
+            Data::F64(&mi.var_q),
+        ));
+        tensors.push((
+            "mi.mean_p".into(),
+            vec![mi.mean_p.len()],
+            Data::F64(&mi.mean_p),
+        ));
+        tensors.push((
+            "mi.var_p".into(),
+            vec![mi.var_p.len()],
+            Data::F64(&mi.var_p),
+        ));
+        meta.insert("mi.started".into(), mi.started.to_string());
+    }
+    let names = ["comm", "actor", "critic"];
+    for (k, h) in t.hidden.iter().enumerate() {
+        tensors.push(f32_tensor(
+            format!("state.hidden.{}", names[k]),
+            h.as_slice().unwrap_or(&[]),
+        ));
+    }
+    tensors.push(f32_tensor(
+        "state.comm_hidden_in",
+        t.comm_hidden_in.as_slice().unwrap_or(&[]),
+    ));
+    tensors.push(f32_tensor("state.messages", &t.messages));
+    tensors.push(f32_tensor("state.received", &t.received));
+    tensors.push(f32_tensor("state.self_weight", &t.self_weight));
+    meta.insert("format_version".into(), FORMAT_VERSION.to_string());
+    meta.insert("algo".into(), t.cfg.algo.name().into());
+    meta.insert("config".into(), t.cfg.to_toml_string());
+    meta.insert("step".into(), t.step.to_string());
+    meta.insert("episode".into(), t.episode.to_string());
+    meta.insert("updates".into(), t.agent.updates.to_string());
+    meta.insert("rng_state".into(), t.rng.state().to_string());
+    meta.insert("wall_time_s".into(), wall_time.to_string());
+    meta.insert("world".into(), json(&t.world.snapshot()));
+    meta.insert("recent".into(), json(&RecentJson::from(&t.recent)));
+    meta.insert("rows".into(), json(&t.rows));
+    std::fs::create_dir_all(dir).map_err(|source| LearnError::Io {
+        action: "could not create run folder",
+        path: dir.to_path_buf(),
+        source,
+    })?;
+    // Replay first: a checkpoint never points at a replay that is not there.
+    save_replay(&t.replay, &dir.join(REPLAY_FILE), t.step)?;
+    write_safetensors(&dir.join(CHECKPOINT_FILE), &tensors, &meta)
+}
+
+fn json<T: serde::Serialize>(v: &T) -> String {
+    serde_json::to_string(v).unwrap_or_default()
+}
+
+#[derive(serde::Serialize, serde::Deserialize)]
+struct RecentJson([f64; 6], [u64; 2]);
+
+impl From<&Recent> for RecentJson {
+    fn from(r: &Recent) -> Self {
+        RecentJson(
+            [
+                r.reward,
+                r.critic_loss,
+                r.actor_loss,
+                r.variation_loss,
+                r.cross_entropy,
+                r.mutual_information,
+            ],
+            [r.steps, r.updates],
+        )
+    }
+}
+
+impl From<RecentJson> for Recent {
+    fn from(r: RecentJson) -> Self {
+        let (
+            [reward, critic_loss, actor_loss, variation_loss, cross_entropy, mutual_information],
+            [steps, updates],
+        ) = (r.0, r.1);
+        Recent {
+            reward,
+            steps,
+            critic_loss,
+            actor_loss,
+            variation_loss,
+            cross_entropy,
+            mutual_information,
+            updates,
+        }
+    }
+}
+
+fn save_replay(r: &Replay, path: &Path, step: u64) -> Result<()> {
+    let mut tensors = vec![
+        f32_tensor("obs", &r.obs),
+        f32_tensor("actions", &r.actions),
+        f32_tensor("messages", &r.messages),
+        f32_tensor("received", &r.received),
+        f32_tensor("self_weight", &r.self_weight),
+        f32_tensor("rewards", &r.rewards),
+        f32_tensor("next_obs", &r.next_obs),
+        f32_tensor("next_received", &r.next_received),
+        f32_tensor("done", &r.done),
+        (
+            "episode".into(),
+            vec![r.episode.len()],
+            Data::F64(&r.episode),
+        ),
+    ];
+    for k in 0..NETS {
+        tensors.push(f32_tensor(format!("hidden_in.{k}"), &r.hidden_in[k]));
+        tensors.push(f32_tensor(format!("hidden_out.{k}"), &r.hidden_out[k]));
+    }
+    let mut meta = BTreeMap::new();
+    meta.insert("format_version".into(), FORMAT_VERSION.to_string());
+    meta.insert("head".into(), r.head.to_string());
+    meta.insert("len".into(), r.len.to_string());
+    meta.insert("step".into(), step.to_string());
+    write_safetensors(path, &tensors, &meta)
+}
+
+fn load_replay(path: &Path, capacity: usize, dims: Dims, step: u64) -> Result<Replay> {
+    let st = SafeTensors::read(path)?;
+    check_version(&st)?;
+    let saved_step: u64 = st.meta_parse("step")?;
+    if saved_step != step {
+        return Err(ck(
+            path,
+            format!("replay is from step {saved_step} but the checkpoint from step {step}"),
+        ));
+    }
+    let mut r = Replay::new(capacity, dims);
+    r.head = st.meta_parse("head")?;
+    r.len = st.meta_parse("len")?;
+    if r.head >= r.slots || r.len > r.slots {
+        return Err(ck(
+            path,
+            format!(
+                "head {} / len {} do not fit {} slots",
+                r.head, r.len, r.slots
+            ),
+        ));
+    }
+    macro_rules! field {
+        ($f:ident) => {
+            let len = r.$f.len();
+            r.$f = st.f32s(stringify!($f), len)?;
+        };
+    }
+    field!(obs);
+    field!(actions);
+    field!(messages);
+    field!(received);
+    field!(self_weight);
+    field!(rewards);
+    field!(next_obs);
+    field!(next_received);
+    field!(done);
+    r.episode = st.f64s("episode", r.slots)?;
+    for k in 0..NETS {
+        let len = r.hidden_in[k].len();
+        r.hidden_in[k] = st.f32s(&format!("hidden_in.{k}"), len)?;
+        r.hidden_out[k] = st.f32s(&format!("hidden_out.{k}"), len)?;
+    }
+    Ok(r)
+}
+
+fn check_version(st: &SafeTensors) -> Result<()> {
+    let v: u32 = st.meta_parse("format_version")?;
+    if v != FORMAT_VERSION {
+        return Err(ck(
+            &st.path,
+            format!("written in checkpoint format version {v}; this build reads version {FORMAT_VERSION} (use a matching concomm build)"),
+        ));
+    }
+    Ok(())
+}
+
+/// The config and networks of a checkpoint file (enough to evaluate).
+pub fn load_networks(path: &Path) -> Result<(TrainConfig, Networks, SafeTensors)> {
+    let st = SafeTensors::read(path)?;
+    check_version(&st)?;
+    let cfg = TrainConfig::from_toml_str(st.meta("config")?)
+        .map_err(|e| ck(path, format!("stored config is invalid: {e}")))?;
+    let obs = env_core::ObservationLayout::new(cfg.world.sensing_radius).obs_dim;
+    let mut nets = Networks::new(obs, cfg.effective_message_dim(), cfg.hidden, 0);
+    for (prefix, net) in nets.named_mut() {
+        for k in 0..net.tensor_count() {
+            let len = net.tensor(k).len();
+            let values = st.f32s(&format!("{prefix}.{}", net.tensor_name(k)), len)?;
+            net.tensor_mut(k).copy_from_slice(&values);
+        }
+    }
+    Ok((cfg, nets, st))
+}
+
+/// Restores a whole trainer from a run folder, to continue exactly.
+pub fn load(dir: &Path) -> Result<Trainer> {
+    let path = dir.join(CHECKPOINT_FILE);
+    let (cfg, nets, st) = load_networks(&path)?;
+    let n = cfg.world.num_vehicles;
+    let h = cfg.hidden;
+    let mut opt = Optimizers::new(&nets, &cfg);
+    for (prefix, adam) in opt.named_mut() {
+        for k in 0..adam.m.len() {
+            let len = adam.m[k].len();
+            adam.m[k] = st.f32s(&format!("adam.{prefix}.m.{k}"), len)?;
+            adam.v[k] = st.f32s(&format!("adam.{prefix}.v.{k}"), len)?;
+        }
+        adam.step = st.meta_parse(&format!("adam.{prefix}.step"))?;
+    }
+    let k = cfg.effective_message_dim();
+    let mi = if k > 0 {
+        Some(MiEstimator {
+            var_q: st.f64s("mi.var_q", k)?,
+            mean_p: st.f64s("mi.mean_p", k)?,
+            var_p: st.f64s("mi.var_p", k)?,
+            started: st.meta_parse("mi.started")?,
+        })
+    } else {
+        None
+    };
+    let updates: u64 = st.meta_parse("updates")?;
+    let agent = Agent::from_parts(&cfg, nets, opt, mi, updates, n);
+    let map = Arc::new(EventMap::build(&cfg.world)?);
+    let mut world = World::with_map(cfg.world.clone(), map.clone())?;
+    let snap: WorldSnapshot = serde_json::from_str(st.meta("world")?)
+        .map_err(|e| ck(&path, format!("world state: {e}")))?;
+    world.restore(&snap)?;
+    let arr = |name: &str| -> Result<Array2<f32>> {
+        let v = st.f32s(name, n * h)?;
+        Array2::from_shape_vec((n, h), v).map_err(|e| ck(&path, e.to_string()))
+    };
+    let hidden = [
+        arr("state.hidden.comm")?,
+        arr("state.hidden.actor")?,
+        arr("state.hidden.critic")?,
+    ];
+    let comm_hidden_in = arr("state.comm_hidden_in")?;
+    let current = (
+        st.f32s("state.messages", n * k)?,
+        st.f32s("state.received", n * k)?,
+        st.f32s("state.self_weight", n)?,
+    );
+    let step: u64 = st.meta_parse("step")?;
+    let dims = Dims {
+        vehicles: n,
+        obs: world.obs_dim(),
+        msg: k,
+        hidden: h,
+    };
+    let replay = load_replay(&dir.join(REPLAY_FILE), cfg.replay_capacity, dims, step)?;
+    let recent: RecentJson = serde_json::from_str(st.meta("recent")?)
+        .map_err(|e| ck(&path, format!("recent stats: {e}")))?;
+    let rows: Vec<MetricsRow> = serde_json::from_str(st.meta("rows")?)
+        .map_err(|e| ck(&path, format!("metrics rows: {e}")))?;
+    Trainer::from_parts(
+        cfg,
+        world,
+        map,
+        agent,
+        replay,
+        SplitMix64::from_state(st.meta_parse("rng_state")?),
+        step,
+        st.meta_parse("episode")?,
+        hidden,
+        comm_hidden_in,
+        current,
+        recent.into(),
+        st.meta_parse("wall_time_s")?,
+        rows,
+    )
+}

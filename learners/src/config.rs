@@ -1,0 +1,365 @@
+//! The training configuration: one typed struct, every field documented,
+//! loaded from TOML (`[world]` holds the env-core world config), overridable
+//! key by key with `--set`, and validated field by field.
+
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+use env_core::WorldConfig;
+
+use crate::error::{LearnError, Result};
+
+/// Which learner to train.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Algo {
+    /// Learned messages plus the mutual-information reward (rho > 0).
+    Concomm,
+    /// ConComm with rho = 0: messages, no MI reward.
+    ConcommNomi,
+    /// Independent DDPG: no messages.
+    Ddpg,
+}
+
+impl Algo {
+    /// Whether vehicles exchange messages.
+    pub fn communicates(self) -> bool {
+        self != Algo::Ddpg
+    }
+    /// Name used in files and logs.
+    pub fn name(self) -> &'static str {
+        match self {
+            Algo::Concomm => "concomm",
+            Algo::ConcommNomi => "concomm-nomi",
+            Algo::Ddpg => "ddpg",
+        }
+    }
+}
+
+/// Every training parameter. Defaults follow the paper (section 6.1) where
+/// it gives a value; `docs/choices.md` lists the others with their reasons.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    /// Learner. Default `concomm`.
+    pub algo: Algo,
+    /// Seed of weights, exploration, replay sampling and episodes.
+    pub seed: u64,
+    /// Environment steps to train for. Default 20,000: a few minutes on one
+    /// core, enough to see learning; the paper trains 100,000+.
+    pub total_steps: u64,
+    /// Hidden width of every network. Paper: 64.
+    pub hidden: usize,
+    /// Message size k. Paper: 6.
+    pub message_dim: usize,
+    /// Weight rho of the MI reward (eq. 12). Paper: 0.5. Forced to 0 for
+    /// `concomm-nomi` and unused by `ddpg`.
+    pub rho: f64,
+    /// Discount factor. Not given by the paper; 0.99 (a 100-step horizon):
+    /// a battery cycle of the default world lasts 13 to 40 steps, and with
+    /// 0.95 the learners did not learn to recharge in our runs.
+    pub gamma: f64,
+    /// Target-network averaging rate. Not given; 0.01 as in common DDPG setups.
+    pub tau: f64,
+    /// Learning rate of the moving actor.
+    pub actor_lr: f64,
+    /// Learning rate of the communication actor.
+    pub comm_lr: f64,
+    /// Learning rate of the critic.
+    pub critic_lr: f64,
+    /// Learning rate of the variation network q.
+    pub variation_lr: f64,
+    /// Gradients of each network are scaled to at most this global L2 norm
+    /// (0 = off). Not in the paper; 10 keeps early critic errors from
+    /// throwing the actors into saturated sigmoids.
+    pub max_grad_norm: f64,
+    /// Weight of lambda * mean(logits^2) added to the actors' losses, so
+    /// that their sigmoid outputs do not saturate (the MADDPG reference
+    /// implementation uses 1e-3; without it our actors got stuck at 0 or 1).
+    pub preact_penalty: f64,
+    /// Minibatch size K. Paper: 256.
+    pub batch_size: usize,
+    /// Replay capacity in vehicle transitions. Paper: 100,000.
+    pub replay_capacity: usize,
+    /// Environment steps of uniform random moves before learning starts.
+    pub warmup_steps: u64,
+    /// Standard deviation of the Gaussian exploration noise added to the
+    /// actor's outputs in [0, 1] (speed clipped, angle wrapped).
+    pub exploration_std: f64,
+    /// Length of the replayed sequences the GRUs are trained on, starting
+    /// from the stored hidden state (1 = the stored state only). Default 1:
+    /// it met the speed target and learned as well as 4 in our runs.
+    pub seq_len: usize,
+    /// Rewards are multiplied by this before the critic sees them, so that
+    /// Q-values stay near 1 in magnitude (rewards here are tens per step).
+    pub reward_scale: f64,
+    /// Environment steps between evaluations. Paper: 200.
+    pub eval_every: u64,
+    /// Seeds of the evaluation episodes (execution phase), fixed so that
+    /// every evaluation and every algorithm sees the same episodes.
+    pub eval_seeds: Vec<u64>,
+    /// Steps of each evaluation episode.
+    pub eval_steps: u32,
+    /// Environment steps between checkpoints (0: only at the end).
+    pub checkpoint_every: u64,
+    /// Worker threads for evaluation episodes (results do not depend on it).
+    pub threads: usize,
+    /// The world.
+    pub world: WorldConfig,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            algo: Algo::Concomm,
+            seed: 0,
+            total_steps: 20_000,
+            hidden: 64,
+            message_dim: 6,
+            rho: 0.5,
+            gamma: 0.99,
+            tau: 0.01,
+            actor_lr: 1e-4,
+            comm_lr: 1e-4,
+            critic_lr: 1e-3,
+            variation_lr: 1e-3,
+            max_grad_norm: 10.0,
+            preact_penalty: 1e-3,
+            batch_size: 256,
+            replay_capacity: 100_000,
+            warmup_steps: 1_000,
+            exploration_std: 0.1,
+            seq_len: 1,
+            reward_scale: 0.1,
+            eval_every: 200,
+            eval_seeds: vec![1000, 1001, 1002],
+            eval_steps: 200,
+            checkpoint_every: 5_000,
+            threads: 2,
+            world: WorldConfig::paper(),
+        }
+    }
+}
+
+impl TrainConfig {
+    /// Parses TOML text: every key overrides the defaults; `[world]` may
+    /// name a `scenario`.
+    pub fn from_toml_str(text: &str) -> Result<Self> {
+        let v: Value = toml::from_str(text).map_err(|e| LearnError::Config(e.to_string()))?;
+        Self::from_value(v)
+    }
+
+    /// Builds a config from a JSON-like tree over the defaults.
+    pub fn from_value(mut v: Value) -> Result<Self> {
+        let world = match v.as_object_mut().and_then(|o| o.remove("world")) {
+            None => WorldConfig::paper(),
+            Some(w) => WorldConfig::from_value(w)?,
+        };
+        let mut tree = Self::default().to_value();
+        if let (Some(t), Some(o)) = (tree.as_object_mut(), v.as_object()) {
+            for (k, val) in o {
+                t.insert(k.clone(), val.clone());
+            }
+            t.insert("world".into(), world.to_value());
+        }
+        let cfg: Self =
+            serde_json::from_value(tree).map_err(|e| LearnError::Config(e.to_string()))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// The config as a JSON tree.
+    pub fn to_value(&self) -> Value {
+        serde_json::to_value(self).expect("TrainConfig always serialises")
+    }
+
+    /// The config as TOML text (the `config.toml` of a run).
+    pub fn to_toml_string(&self) -> String {
+        toml::to_string(self).expect("TrainConfig always serialises to TOML")
+    }
+
+    /// Sets one dotted key from a TOML value (`world.comm.dropout=0.1`).
+    pub fn set(&mut self, key: &str, value: &str) -> Result<()> {
+        if let Some(rest) = key.strip_prefix("world.") {
+            let mut w = self.world.clone();
+            w.set(rest, value)?;
+            self.world = w;
+            return Ok(());
+        }
+        let parsed: Value = match toml::from_str::<toml::Table>(&format!("v = {value}")) {
+            Ok(mut t) => {
+                serde_json::to_value(t.remove("v").unwrap_or(toml::Value::String(value.into())))
+                    .map_err(|e| LearnError::Config(e.to_string()))?
+            }
+            Err(_) => Value::String(value.to_string()),
+        };
+        let mut tree = self.to_value();
+        let known = tree
+            .as_object()
+            .map(|o| o.contains_key(key) && key != "world")
+            .unwrap_or(false);
+        if !known {
+            let mut keys: Vec<String> = tree
+                .as_object()
+                .map(|o| o.keys().cloned().collect())
+                .unwrap_or_default();
+            keys.retain(|k| k != "world");
+            return Err(LearnError::Config(format!(
+                "unknown config key `{key}`; known keys: {}, and world.* (see `concomm keys`)",
+                keys.join(", ")
+            )));
+        }
+        tree[key] = parsed;
+        let cfg: Self = serde_json::from_value(tree)
+            .map_err(|e| LearnError::Config(format!("`{key}`: {e}")))?;
+        cfg.validate()?;
+        *self = cfg;
+        Ok(())
+    }
+
+    /// Checks every field; the error names the first bad one.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field: &str, msg: String| {
+            Err(LearnError::InvalidConfig {
+                field: field.into(),
+                message: msg,
+            })
+        };
+        let in_range = |field: &str, v: f64, lo: f64, hi: f64, lo_open: bool| -> Result<()> {
+            let ok = v.is_finite() && v <= hi && if lo_open { v > lo } else { v >= lo };
+            if ok {
+                Ok(())
+            } else {
+                bad(
+                    field,
+                    format!(
+                        "expected a number in {}{lo}, {hi}], got {v}",
+                        if lo_open { "(" } else { "[" }
+                    ),
+                )
+            }
+        };
+        let int_in = |field: &str, v: u64, lo: u64, hi: u64| -> Result<()> {
+            if (lo..=hi).contains(&v) {
+                Ok(())
+            } else {
+                bad(
+                    field,
+                    format!("expected an integer in [{lo}, {hi}], got {v}"),
+                )
+            }
+        };
+        int_in("total_steps", self.total_steps, 1, 1 << 40)?;
+        int_in("hidden", self.hidden as u64, 1, 4096)?;
+        int_in("message_dim", self.message_dim as u64, 1, 256)?;
+        in_range("rho", self.rho, 0.0, 1.0, false)?;
+        in_range("gamma", self.gamma, 0.0, 1.0, false)?;
+        if self.gamma >= 1.0 {
+            return bad(
+                "gamma",
+                format!("expected a number in [0, 1), got {}", self.gamma),
+            );
+        }
+        in_range("tau", self.tau, 0.0, 1.0, true)?;
+        in_range("actor_lr", self.actor_lr, 0.0, 1.0, true)?;
+        in_range("comm_lr", self.comm_lr, 0.0, 1.0, true)?;
+        in_range("critic_lr", self.critic_lr, 0.0, 1.0, true)?;
+        in_range("variation_lr", self.variation_lr, 0.0, 1.0, true)?;
+        in_range("preact_penalty", self.preact_penalty, 0.0, 1e3, false)?;
+        in_range("max_grad_norm", self.max_grad_norm, 0.0, 1e9, false)?;
+        int_in("batch_size", self.batch_size as u64, 1, 1 << 16)?;
+        int_in("seq_len", self.seq_len as u64, 1, 64)?;
+        let n = self.world.num_vehicles;
+        let min_capacity = (self.seq_len + 1) * n;
+        if self.replay_capacity < min_capacity.max(self.batch_size)
+            || self.replay_capacity > 100_000_000
+        {
+            return bad(
+                "replay_capacity",
+                format!(
+                    "expected at least max(batch_size, (seq_len + 1) * num_vehicles) = {} transitions and at most 1e8, got {}",
+                    min_capacity.max(self.batch_size),
+                    self.replay_capacity
+                ),
+            );
+        }
+        int_in("warmup_steps", self.warmup_steps, 0, 1 << 40)?;
+        in_range("exploration_std", self.exploration_std, 0.0, 10.0, false)?;
+        in_range("reward_scale", self.reward_scale, 0.0, 1e6, true)?;
+        int_in("eval_every", self.eval_every, 1, 1 << 40)?;
+        if self.eval_seeds.is_empty() || self.eval_seeds.len() > 1000 {
+            return bad(
+                "eval_seeds",
+                format!("expected 1 to 1000 seeds, got {}", self.eval_seeds.len()),
+            );
+        }
+        int_in("eval_steps", self.eval_steps as u64, 1, 1 << 24)?;
+        int_in("threads", self.threads as u64, 1, 256)?;
+        self.world.validate()?;
+        Ok(())
+    }
+
+    /// Message size actually used (0 for DDPG).
+    pub fn effective_message_dim(&self) -> usize {
+        if self.algo.communicates() {
+            self.message_dim
+        } else {
+            0
+        }
+    }
+
+    /// MI weight actually used (0 unless ConComm).
+    pub fn effective_rho(&self) -> f64 {
+        if self.algo == Algo::Concomm {
+            self.rho
+        } else {
+            0.0
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_valid_and_round_trip_through_toml() {
+        let c = TrainConfig::default();
+        c.validate().unwrap();
+        let back = TrainConfig::from_toml_str(&c.to_toml_string()).unwrap();
+        assert_eq!(back, c);
+    }
+
+    #[test]
+    fn world_scenario_and_overrides_in_toml() {
+        let c = TrainConfig::from_toml_str(
+            "algo = \"ddpg\"\n[world]\nscenario = \"scale\"\nnum_vehicles = 9\n",
+        )
+        .unwrap();
+        assert_eq!(c.algo, Algo::Ddpg);
+        assert_eq!((c.world.width, c.world.num_vehicles), (80, 9));
+    }
+
+    #[test]
+    fn bad_values_and_unknown_keys_name_the_field() {
+        let mut c = TrainConfig::default();
+        for (key, value, want) in [
+            ("gamma", "1.0", "gamma"),
+            ("rho", "-0.1", "rho"),
+            ("batch_size", "0", "batch_size"),
+            ("seq_len", "0", "seq_len"),
+            ("tau", "0", "tau"),
+            ("eval_seeds", "[]", "eval_seeds"),
+            ("world.num_vehicles", "0", "num_vehicles"),
+            ("learning_rate", "0.1", "unknown config key `learning_rate`"),
+            ("algo", "\"ppo\"", "unknown variant `ppo`"),
+        ] {
+            let err = c.set(key, value).unwrap_err().to_string();
+            assert!(err.contains(want), "{key}={value}: {err}");
+        }
+        let err = TrainConfig::from_toml_str("gama = 0.9")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("gama"), "{err}");
+    }
+}

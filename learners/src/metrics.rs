@@ -1,0 +1,89 @@
+//! The metrics file of a run, `metrics.csv`: one row per evaluation. The
+//! schema is shared with the Python baselines (docs/metrics.md); keep both
+//! in step when it changes.
+
+/// Column names, in order.
+pub const COLUMNS: [&str; 13] = [
+    "step",
+    "wall_time_s",
+    "sensing",
+    "penalty",
+    "avg_reward",
+    "coverage",
+    "train_reward",
+    "critic_loss",
+    "actor_loss",
+    "variation_loss",
+    "cross_entropy",
+    "mutual_information",
+    "updates",
+];
+
+/// One evaluation row.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct MetricsRow {
+    /// Environment steps trained so far.
+    pub step: u64,
+    /// Seconds since the run started (summed over resumed segments).
+    pub wall_time_s: f64,
+    /// Evaluation sensing reward per vehicle and step.
+    pub sensing: f64,
+    /// Evaluation battery penalty per vehicle and step.
+    pub penalty: f64,
+    /// Evaluation average step reward per vehicle (sensing - penalty).
+    pub avg_reward: f64,
+    /// Evaluation mean coverage fraction.
+    pub coverage: f64,
+    /// Mean reward per vehicle and step during training since the last row.
+    pub train_reward: f64,
+    /// Mean critic loss since the last row.
+    pub critic_loss: f64,
+    /// Mean actor loss since the last row.
+    pub actor_loss: f64,
+    /// Mean variation-network loss since the last row (0 without messages).
+    pub variation_loss: f64,
+    /// Mean cross entropy E[-log q(m_g | traj)] in nats since the last row.
+    pub cross_entropy: f64,
+    /// Mean MI estimate in nats since the last row.
+    pub mutual_information: f64,
+    /// Updates done so far.
+    pub updates: u64,
+}
+
+impl MetricsRow {
+    /// The CSV header line (with newline).
+    pub fn header() -> String {
+        format!("{}\n", COLUMNS.join(","))
+    }
+
+    /// The row as a CSV line (with newline).
+    pub fn to_csv(&self) -> String {
+        format!(
+            "{},{:.3},{},{},{},{},{},{},{},{},{},{},{}\n",
+            self.step,
+            self.wall_time_s,
+            self.sensing,
+            self.penalty,
+            self.avg_reward,
+            self.coverage,
+            self.train_reward,
+            self.critic_loss,
+            self.actor_loss,
+            self.variation_loss,
+            self.cross_entropy,
+            self.mutual_information,
+            self.updates
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn row_has_one_value_per_column() {
+        let line = MetricsRow::default().to_csv();
+        assert_eq!(line.trim_end().split(',').count(), COLUMNS.len());
+    }
+}

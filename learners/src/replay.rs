@@ -1,0 +1,239 @@
+//! The replay buffer: time-major, one slot per environment step holding the
+//! transitions of all N vehicles, so that short sequences of one vehicle can
+//! be replayed for the GRUs. Capacity counts vehicle transitions (the
+//! paper's 10^5).
+
+use env_core::rng::SplitMix64;
+
+/// Sizes of one transition.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Dims {
+    /// Vehicles per step.
+    pub vehicles: usize,
+    /// Observation length.
+    pub obs: usize,
+    /// Message length k (0 without messages).
+    pub msg: usize,
+    /// Hidden width of the GRUs.
+    pub hidden: usize,
+}
+
+/// The recurrent networks whose hidden states are stored.
+pub const NETS: usize = 3;
+/// Index of the communication actor's hidden state.
+pub const COMM: usize = 0;
+/// Index of the moving actor's hidden state.
+pub const ACTOR: usize = 1;
+/// Index of the critic's hidden state.
+pub const CRITIC: usize = 2;
+
+/// One environment step of all vehicles, as slices `[N, ...]`.
+pub struct StepRecord<'a> {
+    /// Observations before the step.
+    pub obs: &'a [f32],
+    /// Moves taken, in the actor's [0, 1] units.
+    pub actions: &'a [f32],
+    /// Own messages m_i.
+    pub messages: &'a [f32],
+    /// Received aggregates m_g.
+    pub received: &'a [f32],
+    /// Each receiver's weight on its own message.
+    pub self_weight: &'a [f32],
+    /// Rewards r_i.
+    pub rewards: &'a [f32],
+    /// Observations after the step (before any reset).
+    pub next_obs: &'a [f32],
+    /// Aggregates the vehicles receive at the next step.
+    pub next_received: &'a [f32],
+    /// 1 where the vehicle's episode ended by termination (no bootstrap).
+    pub done: &'a [f32],
+    /// Hidden states before the step, per net.
+    pub hidden_in: [&'a [f32]; NETS],
+    /// Hidden states after the step, per net.
+    pub hidden_out: [&'a [f32]; NETS],
+    /// Episode counter, so sequences never cross a reset.
+    pub episode: u64,
+}
+
+/// The buffer. Fields are public for checkpoints; `[slot, vehicle, ...]`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Replay {
+    /// Sizes.
+    pub dims: Dims,
+    /// Number of slots (steps).
+    pub slots: usize,
+    /// Next slot to write.
+    pub head: usize,
+    /// Slots written so far (at most `slots`).
+    pub len: usize,
+    /// Observations.
+    pub obs: Vec<f32>,
+    /// Actions in [0, 1].
+    pub actions: Vec<f32>,
+    /// Own messages.
+    pub messages: Vec<f32>,
+    /// Received aggregates.
+    pub received: Vec<f32>,
+    /// Self weights.
+    pub self_weight: Vec<f32>,
+    /// Rewards.
+    pub rewards: Vec<f32>,
+    /// Next observations.
+    pub next_obs: Vec<f32>,
+    /// Next received aggregates.
+    pub next_received: Vec<f32>,
+    /// Termination flags.
+    pub done: Vec<f32>,
+    /// Hidden states before, per net.
+    pub hidden_in: [Vec<f32>; NETS],
+    /// Hidden states after, per net.
+    pub hidden_out: [Vec<f32>; NETS],
+    /// Episode counter per slot.
+    pub episode: Vec<f64>,
+}
+
+impl Replay {
+    /// A buffer of `capacity` vehicle transitions (rounded down to whole steps).
+    pub fn new(capacity: usize, dims: Dims) -> Self {
+        let slots = (capacity / dims.vehicles).max(2);
+        let per = |w: usize| vec![0.0f32; slots * dims.vehicles * w];
+        Self {
+            dims,
+            slots,
+            head: 0,
+            len: 0,
+            obs: per(dims.obs),
+            actions: per(2),
+            messages: per(dims.msg),
+            received: per(dims.msg),
+            self_weight: per(1),
+            rewards: per(1),
+            next_obs: per(dims.obs),
+            next_received: per(dims.msg),
+            done: per(1),
+            hidden_in: [per(dims.hidden), per(dims.hidden), per(dims.hidden)],
+            hidden_out: [per(dims.hidden), per(dims.hidden), per(dims.hidden)],
+            episode: vec![0.0; slots],
+        }
+    }
+
+    /// Vehicle transitions stored.
+    pub fn transitions(&self) -> usize {
+        self.len * self.dims.vehicles
+    }
+
+    /// Appends one step, overwriting the oldest when full.
+    pub fn push(&mut self, r: &StepRecord) {
+        let s = self.head;
+        let n = self.dims.vehicles;
+        let put = |dst: &mut Vec<f32>, src: &[f32]| {
+            let w = src.len() / n;
+            dst[s * n * w..(s + 1) * n * w].copy_from_slice(src);
+        };
+        put(&mut self.obs, r.obs);
+        put(&mut self.actions, r.actions);
+        put(&mut self.messages, r.messages);
+        put(&mut self.received, r.received);
+        put(&mut self.self_weight, r.self_weight);
+        put(&mut self.rewards, r.rewards);
+        put(&mut self.next_obs, r.next_obs);
+        put(&mut self.next_received, r.next_received);
+        put(&mut self.done, r.done);
+        for k in 0..NETS {
+            put(&mut self.hidden_in[k], r.hidden_in[k]);
+            put(&mut self.hidden_out[k], r.hidden_out[k]);
+        }
+        self.episode[s] = r.episode as f64;
+        self.head = (self.head + 1) % self.slots;
+        self.len = (self.len + 1).min(self.slots);
+    }
+
+    /// Samples the last slot of a `seq_len`-step sequence of one vehicle
+    /// that does not cross an episode boundary: returns (first slot, last
+    /// slot, vehicle). Needs `len >= seq_len`.
+    pub fn sample(&self, rng: &mut SplitMix64, seq_len: usize) -> (usize, usize, usize) {
+        let n = self.dims.vehicles;
+        let oldest = (self.head + self.slots - self.len) % self.slots;
+        for attempt in 0..64 {
+            // Offset of the last slot from the oldest one, leaving room for the sequence.
+            let span = self.len - (seq_len - 1);
+            let off = rng.below(span as u64) as usize + (seq_len - 1);
+            let last = (oldest + off) % self.slots;
+            let first = (last + self.slots - (seq_len - 1)) % self.slots;
+            let v = rng.below(n as u64) as usize;
+            if self.episode[first] == self.episode[last] || attempt == 63 {
+                return (first, last, v);
+            }
+        }
+        unreachable!("the loop returns on its last attempt")
+    }
+
+    /// Changes one stored reward (tools and tests, e.g. injecting a NaN).
+    pub fn set_reward(&mut self, slot: usize, vehicle: usize, value: f32) {
+        self.rewards[slot * self.dims.vehicles + vehicle] = value;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn record(v: f32, n: usize, d: Dims, episode: u64) -> Vec<Vec<f32>> {
+        let w = |k: usize| vec![v; n * k];
+        vec![
+            w(d.obs),
+            w(2),
+            w(d.msg),
+            w(d.msg),
+            w(1),
+            w(1),
+            w(d.obs),
+            w(d.msg),
+            w(1),
+            w(d.hidden),
+        ]
+        .into_iter()
+        .chain(std::iter::once(vec![episode as f32]))
+        .collect()
+    }
+
+    #[test]
+    fn ring_overwrites_the_oldest_and_sequences_stay_in_one_episode() {
+        let d = Dims {
+            vehicles: 2,
+            obs: 3,
+            msg: 1,
+            hidden: 2,
+        };
+        let mut r = Replay::new(10, d); // 5 slots
+        for step in 0..8u64 {
+            let f = record(step as f32, 2, d, step / 3);
+            let h = &f[9];
+            r.push(&StepRecord {
+                obs: &f[0],
+                actions: &f[1],
+                messages: &f[2],
+                received: &f[3],
+                self_weight: &f[4],
+                rewards: &f[5],
+                next_obs: &f[6],
+                next_received: &f[7],
+                done: &f[8],
+                hidden_in: [h, h, h],
+                hidden_out: [h, h, h],
+                episode: step / 3,
+            });
+        }
+        assert_eq!((r.len, r.transitions()), (5, 10));
+        // Slots hold steps 5, 6, 7 (head wrapped) and 3, 4.
+        let mut rng = SplitMix64::new(1);
+        for _ in 0..200 {
+            let (first, last, v) = r.sample(&mut rng, 2);
+            assert!(v < 2);
+            let (a, b) = (r.obs[first * 6], r.obs[last * 6]);
+            assert_eq!(b, a + 1.0, "consecutive steps");
+            assert!(a >= 3.0, "never the overwritten steps 0..3");
+            assert_eq!(r.episode[first], r.episode[last]);
+        }
+    }
+}
