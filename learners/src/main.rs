@@ -15,7 +15,7 @@ use learners::{Algo, LearnError, TrainConfig};
 /// docs/metrics.md), checkpoint.safetensors + replay.safetensors (resume
 /// exactly with --resume) and summary.json.
 #[derive(Parser)]
-#[command(name = "concomm", version, about, long_about = None)]
+#[command(name = "concomm", version)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

@@ -352,6 +352,13 @@ impl Trainer {
     /// Trains until `cfg.total_steps`, evaluating, writing metrics and
     /// checkpoints into `out` (if given). Shows progress on stderr.
     pub fn run(&mut self, out: Option<&Path>, progress: bool) -> Result<()> {
+        if let Some(dir) = out {
+            std::fs::create_dir_all(dir).map_err(|source| LearnError::Io {
+                action: "could not create run folder",
+                path: dir.to_path_buf(),
+                source,
+            })?;
+        }
         let started = Instant::now();
         let total = self.cfg.total_steps;
         let mut bar = Progress::new(progress, self.step, total, self.cfg.algo.name());

@@ -1,0 +1,190 @@
+//! Determinism, checkpoint round trips, exact resume, and clear errors for
+//! missing, corrupted or future-version checkpoints.
+
+mod common;
+
+use learners::checkpoint::{self, CHECKPOINT_FILE};
+use learners::train::Trainer;
+use learners::{Algo, LearnError, TrainConfig};
+
+fn small(dir: &std::path::Path, algo: Algo, steps: u64, threads: usize) -> TrainConfig {
+    let mut c = common::tiny_config(dir, algo, steps);
+    c.warmup_steps = 50;
+    c.batch_size = 16;
+    c.eval_every = 40;
+    c.checkpoint_every = 60;
+    c.threads = threads;
+    c
+}
+
+fn weights(t: &Trainer) -> Vec<u32> {
+    t.agent
+        .nets
+        .named()
+        .iter()
+        .flat_map(|(_, p)| {
+            (0..p.tensor_count())
+                .flat_map(|k| p.tensor(k).iter().map(|v| v.to_bits()).collect::<Vec<_>>())
+        })
+        .collect()
+}
+
+fn rows_without_wall_time(t: &Trainer) -> Vec<String> {
+    t.rows
+        .iter()
+        .map(|r| {
+            let mut r = r.clone();
+            r.wall_time_s = 0.0;
+            r.to_csv()
+        })
+        .collect()
+}
+
+#[test]
+fn same_seed_same_run_with_one_or_two_threads() {
+    for algo in [Algo::Concomm, Algo::Ddpg] {
+        let dir = common::temp_dir(&format!("det-{}", algo.name()));
+        let mut a = Trainer::new(small(&dir, algo, 150, 1)).unwrap();
+        a.run(None, false).unwrap();
+        let mut b = Trainer::new(small(&dir, algo, 150, 2)).unwrap();
+        b.run(None, false).unwrap();
+        assert_eq!(weights(&a), weights(&b), "{}: weights differ", algo.name());
+        assert_eq!(rows_without_wall_time(&a), rows_without_wall_time(&b));
+        assert!(a.agent.updates > 50);
+        let mut c = Trainer::new(TrainConfig {
+            seed: 9,
+            ..small(&dir, algo, 150, 1)
+        })
+        .unwrap();
+        c.run(None, false).unwrap();
+        assert_ne!(
+            weights(&a),
+            weights(&c),
+            "another seed must give another run"
+        );
+    }
+}
+
+#[test]
+fn resumed_run_equals_an_uninterrupted_one_bit_for_bit() {
+    for algo in [Algo::Concomm, Algo::ConcommNomi, Algo::Ddpg] {
+        let dir = common::temp_dir(&format!("resume-{}", algo.name()));
+        let (full_dir, part_dir) = (dir.join("full"), dir.join("part"));
+        let mut full = Trainer::new(small(&dir, algo, 180, 2)).unwrap();
+        full.run(Some(&full_dir), false).unwrap();
+        // Stop at 120 steps (after the checkpoint at 120), then resume to 180.
+        let mut part = Trainer::new(small(&dir, algo, 120, 2)).unwrap();
+        part.run(Some(&part_dir), false).unwrap();
+        drop(part);
+        let mut resumed = checkpoint::load(&part_dir).unwrap();
+        assert_eq!(resumed.step, 120);
+        resumed.cfg.total_steps = 180;
+        resumed.run(Some(&part_dir), false).unwrap();
+        assert_eq!(
+            weights(&full),
+            weights(&resumed),
+            "{}: weights differ after resume",
+            algo.name()
+        );
+        assert_eq!(
+            rows_without_wall_time(&full),
+            rows_without_wall_time(&resumed)
+        );
+        assert_eq!(full.agent.opt, resumed.agent.opt);
+        assert_eq!(full.replay, resumed.replay);
+        assert_eq!(full.rng.state(), resumed.rng.state());
+    }
+}
+
+#[test]
+fn checkpoint_round_trip_keeps_every_tensor() {
+    let dir = common::temp_dir("roundtrip");
+    let mut t = Trainer::new(small(&dir, Algo::Concomm, 100, 1)).unwrap();
+    t.run(Some(&dir.join("run")), false).unwrap();
+    let back = checkpoint::load(&dir.join("run")).unwrap();
+    assert_eq!(back.agent.nets, t.agent.nets);
+    assert_eq!(back.agent.mi, t.agent.mi);
+    assert_eq!(back.agent.updates, t.agent.updates);
+    assert_eq!(back.hidden, t.hidden);
+    assert_eq!(back.cfg, t.cfg);
+    assert_eq!(back.world.snapshot(), t.world.snapshot());
+}
+
+#[test]
+fn missing_corrupted_and_future_checkpoints_give_clear_errors() {
+    let dir = common::temp_dir("badckpt");
+    let run = dir.join("run");
+    let mut t = Trainer::new(small(&dir, Algo::Ddpg, 60, 1)).unwrap();
+    t.run(Some(&run), false).unwrap();
+    let path = run.join(CHECKPOINT_FILE);
+
+    let err = checkpoint::load(&dir.join("nowhere"))
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("could not read checkpoint"), "{err}");
+
+    let bytes = std::fs::read(&path).unwrap();
+    std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
+    let err = checkpoint::load(&run).err().unwrap();
+    assert!(matches!(err, LearnError::Checkpoint { .. }), "{err}");
+    assert!(err.to_string().contains("truncated or corrupted"), "{err}");
+
+    std::fs::write(&path, b"not a checkpoint").unwrap();
+    let err = checkpoint::load(&run).err().unwrap().to_string();
+    assert!(err.contains("header length"), "{err}");
+
+    // A future format version is refused by name.
+    std::fs::write(
+        &path,
+        replace_bytes(
+            &bytes,
+            b"\"format_version\":\"1\"",
+            b"\"format_version\":\"9\"",
+        ),
+    )
+    .unwrap();
+    let err = checkpoint::load(&run).err().unwrap().to_string();
+    assert!(
+        err.contains("format version 9") && err.contains("reads version 1"),
+        "{err}"
+    );
+
+    // A tensor of the wrong size is named.
+    std::fs::write(&path, &bytes).unwrap();
+    checkpoint::load(&run).unwrap();
+    std::fs::write(&path, replace_bytes(&bytes, b"hidden = 64", b"hidden = 32")).unwrap();
+    let err = checkpoint::load(&run).err().unwrap().to_string();
+    assert!(
+        err.contains("tensor `actor.fc.weight`") && err.contains("expected F32"),
+        "{err}"
+    );
+}
+
+/// `bytes` with the first `from` replaced by `to` (same length).
+fn replace_bytes(bytes: &[u8], from: &[u8], to: &[u8]) -> Vec<u8> {
+    assert_eq!(from.len(), to.len());
+    let at = bytes
+        .windows(from.len())
+        .position(|w| w == from)
+        .expect("pattern present");
+    let mut out = bytes.to_vec();
+    out[at..at + to.len()].copy_from_slice(to);
+    out
+}
+
+#[test]
+fn a_non_finite_loss_stops_training_and_says_where() {
+    let dir = common::temp_dir("nan");
+    let mut t = Trainer::new(small(&dir, Algo::Concomm, 200, 1)).unwrap();
+    for _ in 0..60 {
+        t.step_once().unwrap();
+    }
+    for slot in 0..t.replay.len {
+        t.replay.set_reward(slot, 0, f32::NAN);
+        t.replay.set_reward(slot, 1, f32::NAN);
+    }
+    let err = t.step_once().err().unwrap();
+    assert!(matches!(err, LearnError::NonFinite { .. }), "{err}");
+    assert!(err.to_string().contains("critic loss"), "{err}");
+}

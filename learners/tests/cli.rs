@@ -1,0 +1,187 @@
+//! The `concomm` binary end to end with tiny budgets.
+
+mod common;
+
+use std::process::Command;
+
+fn concomm(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_concomm"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into(),
+        String::from_utf8_lossy(&out.stderr).into(),
+    )
+}
+
+const TINY: [&str; 10] = [
+    "--set",
+    "warmup_steps=20",
+    "--set",
+    "batch_size=16",
+    "--set",
+    "eval_every=30",
+    "--set",
+    "replay_capacity=2000",
+    "--set",
+    "eval_steps=50",
+];
+
+#[test]
+fn train_eval_and_resume_write_the_promised_files() {
+    let dir = common::temp_dir("cli");
+    let run = dir.join("run");
+    let run_s = run.to_str().unwrap();
+    let mut args = vec![
+        "train", "--algo", "concomm", "--steps", "60", "--seed", "3", "--out", run_s, "--quiet",
+    ];
+    args.extend(TINY);
+    let (code, stdout, stderr) = concomm(&args);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("execution phase"), "{stdout}");
+    for f in [
+        "config.toml",
+        "metrics.csv",
+        "checkpoint.safetensors",
+        "replay.safetensors",
+        "summary.json",
+    ] {
+        assert!(run.join(f).exists(), "{f} missing");
+    }
+    let metrics = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    assert_eq!(
+        metrics.lines().count(),
+        3,
+        "header + rows at 30 and 60:\n{metrics}"
+    );
+    assert!(metrics.starts_with("step,wall_time_s,sensing,penalty,avg_reward"));
+    let config = std::fs::read_to_string(run.join("config.toml")).unwrap();
+    assert!(
+        config.contains("batch_size = 16") && config.contains("[world]"),
+        "{config}"
+    );
+
+    let heat = dir.join("heat.csv");
+    let (code, stdout, stderr) = concomm(&[
+        "eval",
+        "--checkpoint",
+        run.join("checkpoint.safetensors").to_str().unwrap(),
+        "--episodes",
+        "2",
+        "--heatmap",
+        heat.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("average reward"), "{stdout}");
+    let grid = std::fs::read_to_string(&heat).unwrap();
+    assert_eq!(grid.lines().count(), 40);
+    let visits: u64 = grid
+        .split([',', '\n'])
+        .filter(|s| !s.is_empty())
+        .map(|s| s.parse::<u64>().unwrap())
+        .sum();
+    assert_eq!(
+        visits,
+        2 * 50 * 12,
+        "every vehicle-step of 2 episodes x eval_steps 50 is counted once"
+    );
+
+    let (code, _, stderr) = concomm(&["train", "--resume", run_s, "--steps", "90", "--quiet"]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(
+        stderr.contains("resuming") && stderr.contains("at step 60"),
+        "{stderr}"
+    );
+    let metrics = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    assert_eq!(metrics.lines().count(), 4, "{metrics}");
+
+    // Training again into the same folder is refused, not overwritten.
+    let (code, _, stderr) = concomm(&["train", "--steps", "10", "--out", run_s]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("already holds a run"), "{stderr}");
+}
+
+#[test]
+fn bad_input_gives_a_clear_error_and_exit_code_2() {
+    let dir = common::temp_dir("cli-bad");
+    let out = dir.join("x");
+    let out_s = out.to_str().unwrap();
+    for (args, want) in [
+        (
+            vec!["train", "--set", "gama=0.9", "--out", out_s],
+            "unknown config key `gama`",
+        ),
+        (
+            vec!["train", "--set", "gamma=1.5", "--out", out_s],
+            "invalid config field `gamma`",
+        ),
+        (
+            vec!["train", "--set", "world.comm.dropout=2", "--out", out_s],
+            "comm.dropout",
+        ),
+        (
+            vec!["train", "--set", "gamma", "--out", out_s],
+            "expected KEY=VALUE",
+        ),
+        (
+            vec!["train", "--scenario", "huge", "--out", out_s],
+            "unknown scenario `huge`",
+        ),
+        (
+            vec![
+                "train",
+                "--map",
+                "nowhere.csv",
+                "--steps",
+                "5",
+                "--out",
+                out_s,
+            ],
+            "could not read street graph",
+        ),
+        (
+            vec!["train", "--config", "/no/such.toml", "--out", out_s],
+            "could not read config",
+        ),
+        (
+            vec!["train", "--resume", "/no/such/run"],
+            "could not read checkpoint",
+        ),
+        (
+            vec!["eval", "--checkpoint", "/no/such.safetensors"],
+            "could not read checkpoint",
+        ),
+    ] {
+        let (code, _, stderr) = concomm(&args);
+        assert_eq!(code, 2, "{args:?}: {stderr}");
+        assert!(stderr.contains(want), "{args:?}: {stderr}");
+        assert!(!stderr.contains("panicked"), "{stderr}");
+    }
+    let (code, _, stderr) = concomm(&["train", "--steps", "0"]);
+    assert_ne!(code, 0);
+    assert!(stderr.contains("total_steps"), "{stderr}");
+}
+
+#[test]
+fn help_explains_the_commands() {
+    let (code, stdout, _) = concomm(&["--help"]);
+    assert_eq!(code, 0);
+    for word in ["train", "eval", "keys", "metrics.csv"] {
+        assert!(
+            stdout.contains(word),
+            "{word} missing from --help:\n{stdout}"
+        );
+    }
+    let (_, stdout, _) = concomm(&["train", "--help"]);
+    assert!(
+        stdout.contains("--resume") && stdout.contains("--map"),
+        "{stdout}"
+    );
+    let (_, stdout, _) = concomm(&["keys"]);
+    assert!(
+        stdout.contains("rho = 0.5") && stdout.contains("world.comm.dropout = 0.0"),
+        "{stdout}"
+    );
+}
