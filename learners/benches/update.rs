@@ -1,1 +1,54 @@
-fn main() {}
+//! One full ConComm training update (all four networks, batch 256) and one
+//! acting step for 12 vehicles (communication actor, aggregation, moving
+//! actor). `scripts/bench_learners.py` runs the PyTorch peer in the same run.
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use env_core::rng::SplitMix64;
+use learners::train::Trainer;
+use learners::{Algo, TrainConfig};
+
+fn trainer(algo: Algo) -> Trainer {
+    let cfg = TrainConfig { algo, warmup_steps: 300, total_steps: 1_000_000, ..TrainConfig::default() };
+    let mut t = Trainer::new(cfg).unwrap();
+    for _ in 0..300 {
+        t.step_once().unwrap();
+    }
+    t
+}
+
+fn update(c: &mut Criterion) {
+    for algo in [Algo::Concomm, Algo::Ddpg] {
+        let mut t = trainer(algo);
+        let mut rng = SplitMix64::new(1);
+        c.bench_function(&format!("update/{}/batch256", algo.name()), |b| {
+            b.iter(|| t.agent.update(&t.replay, &mut rng).unwrap())
+        });
+    }
+}
+
+fn acting(c: &mut Criterion) {
+    let mut t = trainer(Algo::Concomm);
+    let n = t.world.num_vehicles();
+    let k = t.agent.nets.message_dim();
+    let obs = t.world.observations().to_vec();
+    let (mut h1, mut h2) = (t.hidden[0].clone(), t.hidden[1].clone());
+    let (mut msgs, mut received, mut unit) = (vec![0.0; n * k], vec![0.0; n * k], vec![0.0; 2 * n]);
+    c.bench_function("act/concomm/12 vehicles", |b| {
+        b.iter(|| {
+            t.agent.acting.messages(&t.agent.nets, &obs, &mut h1, &mut msgs);
+            t.world.aggregate_messages(&msgs, k, &mut received).unwrap();
+            t.agent.acting.act(&t.agent.nets, &obs, &received, &mut h2, &mut unit);
+        })
+    });
+}
+
+fn training_loop(c: &mut Criterion) {
+    let mut t = trainer(Algo::Concomm);
+    let mut group = c.benchmark_group("training loop");
+    group.sample_size(20);
+    group.bench_function("concomm/paper/env step + update", |b| b.iter(|| t.step_once().unwrap()));
+    group.finish();
+}
+
+criterion_group!(benches, update, acting, training_loop);
+criterion_main!(benches);
