@@ -45,8 +45,9 @@ pub struct TrainConfig {
     pub algo: Algo,
     /// Seed of weights, exploration, replay sampling and episodes.
     pub seed: u64,
-    /// Environment steps to train for. Default 20,000: a few minutes on one
-    /// core, enough to see learning; the paper trains 100,000+.
+    /// Environment steps to train for. Default 30,000: about three minutes
+    /// here, where the learners on the paper world have learned to recharge
+    /// (16,000 to 20,000 steps in our runs); the paper trains 100,000+.
     pub total_steps: u64,
     /// Hidden width of every network. Paper: 64.
     pub hidden: usize,
@@ -88,7 +89,8 @@ pub struct TrainConfig {
     pub exploration_std: f64,
     /// Length of the replayed sequences the GRUs are trained on, starting
     /// from the stored hidden state (1 = the stored state only). Default 1:
-    /// it met the speed target and learned as well as 4 in our runs.
+    /// on the tiny test world it learned on both seeds tried, 4 on one of
+    /// them at a third of the speed (docs/choices.md).
     pub seq_len: usize,
     /// Rewards are multiplied by this before the critic sees them, so that
     /// Q-values stay near 1 in magnitude (rewards here are tens per step).
@@ -113,14 +115,14 @@ impl Default for TrainConfig {
         Self {
             algo: Algo::Concomm,
             seed: 0,
-            total_steps: 20_000,
+            total_steps: 30_000,
             hidden: 64,
             message_dim: 6,
             rho: 0.5,
             gamma: 0.99,
             tau: 0.01,
-            actor_lr: 1e-4,
-            comm_lr: 1e-4,
+            actor_lr: 1e-3,
+            comm_lr: 1e-3,
             critic_lr: 1e-3,
             variation_lr: 1e-3,
             max_grad_norm: 10.0,

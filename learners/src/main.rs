@@ -49,7 +49,7 @@ struct TrainArgs {
     /// a saved map .json.
     #[arg(long)]
     map: Option<String>,
-    /// Environment steps to train for (default 20000, a few minutes here).
+    /// Environment steps to train for (default 30000, about three minutes here).
     #[arg(long)]
     steps: Option<u64>,
     /// Seed of everything random in the run.
