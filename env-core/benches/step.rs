@@ -3,7 +3,7 @@
 //! (criterion's "elements").
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-use env_core::{StepInfo, VecStepOut, VecWorld, World, WorldConfig};
+use env_core::{VecStepBuffers, VecWorld, World, WorldConfig};
 
 fn actions(n: usize, t: u64) -> Vec<f32> {
     (0..n)
@@ -50,12 +50,8 @@ fn vec_world_step(c: &mut Criterion) {
             let cfg = WorldConfig::scenario(name).unwrap();
             let n = cfg.num_vehicles;
             let mut vw = VecWorld::new(cfg, m, Some(threads)).unwrap();
-            let d = vw.worlds()[0].obs_dim();
-            let (mut obs, mut fin) = (vec![0.0; m * n * d], vec![0.0; m * n * d]);
-            let mut rew = vec![0.0; m * n];
-            let (mut term, mut trunc) = (vec![false; m], vec![false; m]);
-            let mut infos = vec![StepInfo::default(); m];
-            vw.reset(0, &mut obs).unwrap();
+            let mut out = VecStepBuffers::new(&vw);
+            vw.reset(0, &mut out.observations).unwrap();
             let batch: Vec<Vec<f32>> = (0..16).map(|t| actions(m * n, t)).collect();
             group.throughput(Throughput::Elements((m * n) as u64));
             let mut t = 0usize;
@@ -64,18 +60,7 @@ fn vec_world_step(c: &mut Criterion) {
                 |b| {
                     b.iter(|| {
                         t += 1;
-                        vw.step_into(
-                            &batch[t % 16],
-                            VecStepOut {
-                                observations: &mut obs,
-                                final_observations: &mut fin,
-                                rewards: &mut rew,
-                                terminated: &mut term,
-                                truncated: &mut trunc,
-                                infos: &mut infos,
-                            },
-                        )
-                        .unwrap()
+                        vw.step_into(&batch[t % 16], out.out()).unwrap()
                     })
                 },
             );

@@ -43,5 +43,5 @@ pub use config::{CommConfig, Depletion, MapConfig, MapSource, Receivers, StartHo
 pub use error::{EnvError, Result};
 pub use map::EventMap;
 pub use observation::ObservationLayout;
-pub use vec_world::{VecStepOut, VecWorld, VecWorldSnapshot};
+pub use vec_world::{VecStepBuffers, VecStepOut, VecWorld, VecWorldSnapshot};
 pub use world::{StepInfo, World, WorldSnapshot};

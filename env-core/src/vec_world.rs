@@ -32,6 +32,52 @@ pub struct VecStepOut<'a> {
     pub infos: &'a mut [StepInfo],
 }
 
+/// Owned output buffers sized for one [`VecWorld`], for Rust callers that
+/// do not bring their own arrays.
+pub struct VecStepBuffers {
+    /// `[M, N, obs_dim]`.
+    pub observations: Vec<f32>,
+    /// `[M, N, obs_dim]`.
+    pub final_observations: Vec<f32>,
+    /// `[M, N]`.
+    pub rewards: Vec<f32>,
+    /// `[M]`.
+    pub terminated: Vec<bool>,
+    /// `[M]`.
+    pub truncated: Vec<bool>,
+    /// `[M]`.
+    pub infos: Vec<StepInfo>,
+}
+
+impl VecStepBuffers {
+    /// Buffers for `vw`.
+    pub fn new(vw: &VecWorld) -> Self {
+        let m = vw.num_envs();
+        let n = vw.worlds[0].num_vehicles();
+        let obs = m * vw.per_world_obs();
+        Self {
+            observations: vec![0.0; obs],
+            final_observations: vec![0.0; obs],
+            rewards: vec![0.0; m * n],
+            terminated: vec![false; m],
+            truncated: vec![false; m],
+            infos: vec![StepInfo::default(); m],
+        }
+    }
+
+    /// The buffers as a [`VecStepOut`].
+    pub fn out(&mut self) -> VecStepOut<'_> {
+        VecStepOut {
+            observations: &mut self.observations,
+            final_observations: &mut self.final_observations,
+            rewards: &mut self.rewards,
+            terminated: &mut self.terminated,
+            truncated: &mut self.truncated,
+            infos: &mut self.infos,
+        }
+    }
+}
+
 /// A batch of worlds on one shared map.
 pub struct VecWorld {
     worlds: Vec<World>,

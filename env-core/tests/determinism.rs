@@ -2,37 +2,21 @@
 
 mod common;
 
-use env_core::{StepInfo, VecStepOut, VecWorld, World, WorldConfig};
+use env_core::{VecStepBuffers, VecWorld, World, WorldConfig};
 
 fn vec_trace(threads: usize, cfg: &WorldConfig, m: usize, steps: u32) -> Vec<u32> {
     let mut vw = VecWorld::new(cfg.clone(), m, Some(threads)).unwrap();
     let n = cfg.num_vehicles;
-    let d = vw.worlds()[0].obs_dim();
-    let mut obs = vec![0.0; m * n * d];
-    let mut fin = vec![0.0; m * n * d];
-    let mut rew = vec![0.0; m * n];
-    let (mut term, mut trunc) = (vec![false; m], vec![false; m]);
-    let mut infos = vec![StepInfo::default(); m];
-    vw.reset(99, &mut obs).unwrap();
-    let mut trace: Vec<u32> = obs.iter().map(|v| v.to_bits()).collect();
+    let mut b = VecStepBuffers::new(&vw);
+    vw.reset(99, &mut b.observations).unwrap();
+    let mut trace: Vec<u32> = b.observations.iter().map(|v| v.to_bits()).collect();
     for t in 0..steps {
         let actions: Vec<f32> = (0..m)
             .flat_map(|k| common::actions_for(t * 7 + k as u32, n, 2.0))
             .collect();
-        vw.step_into(
-            &actions,
-            VecStepOut {
-                observations: &mut obs,
-                final_observations: &mut fin,
-                rewards: &mut rew,
-                terminated: &mut term,
-                truncated: &mut trunc,
-                infos: &mut infos,
-            },
-        )
-        .unwrap();
-        trace.extend(obs.iter().chain(&rew).map(|v| v.to_bits()));
-        trace.extend(trunc.iter().map(|&b| b as u32));
+        vw.step_into(&actions, b.out()).unwrap();
+        trace.extend(b.observations.iter().chain(&b.rewards).map(|v| v.to_bits()));
+        trace.extend(b.truncated.iter().map(|&x| x as u32));
     }
     trace
 }
@@ -71,12 +55,8 @@ fn vec_world_matches_separately_stepped_worlds_with_auto_reset() {
     let (m, n) = (3, cfg.num_vehicles);
     let mut vw = VecWorld::new(cfg.clone(), m, Some(2)).unwrap();
     let d = vw.worlds()[0].obs_dim();
-    let mut obs = vec![0.0; m * n * d];
-    let mut fin = vec![0.0; m * n * d];
-    let mut rew = vec![0.0; m * n];
-    let (mut term, mut trunc) = (vec![false; m], vec![false; m]);
-    let mut infos = vec![StepInfo::default(); m];
-    vw.reset(5, &mut obs).unwrap();
+    let mut b = VecStepBuffers::new(&vw);
+    vw.reset(5, &mut b.observations).unwrap();
     let mut singles: Vec<World> = (0..m)
         .map(|k| {
             let mut w = World::new(cfg.clone()).unwrap();
@@ -89,18 +69,14 @@ fn vec_world_matches_separately_stepped_worlds_with_auto_reset() {
         let actions: Vec<f32> = (0..m)
             .flat_map(|k| common::actions_for(t + 100 * k as u32, n, 2.0))
             .collect();
-        vw.step_into(
-            &actions,
-            VecStepOut {
-                observations: &mut obs,
-                final_observations: &mut fin,
-                rewards: &mut rew,
-                terminated: &mut term,
-                truncated: &mut trunc,
-                infos: &mut infos,
-            },
-        )
-        .unwrap();
+        vw.step_into(&actions, b.out()).unwrap();
+        let (obs, fin, rew, trunc, infos) = (
+            &b.observations,
+            &b.final_observations,
+            &b.rewards,
+            &b.truncated,
+            &b.infos,
+        );
         for (k, w) in singles.iter_mut().enumerate() {
             let mut r = vec![0.0; n];
             let info = w
@@ -137,25 +113,8 @@ fn vec_world_rejects_bad_actions_before_moving_any_world() {
     let before: Vec<_> = vw.worlds().iter().map(|w| w.positions().to_vec()).collect();
     let mut actions = vec![0.5; 2 * 12 * 2];
     actions[2 * 12 + 5] = f32::NAN; // world 1, vehicle 2, angle
-    let d = vw.worlds()[0].obs_dim();
-    let (mut obs, mut fin) = (vec![0.0; 2 * 12 * d], vec![0.0; 2 * 12 * d]);
-    let mut rew = vec![0.0; 24];
-    let (mut term, mut trunc) = (vec![false; 2], vec![false; 2]);
-    let mut infos = vec![StepInfo::default(); 2];
-    let err = vw
-        .step_into(
-            &actions,
-            VecStepOut {
-                observations: &mut obs,
-                final_observations: &mut fin,
-                rewards: &mut rew,
-                terminated: &mut term,
-                truncated: &mut trunc,
-                infos: &mut infos,
-            },
-        )
-        .unwrap_err()
-        .to_string();
+    let mut b = VecStepBuffers::new(&vw);
+    let err = vw.step_into(&actions, b.out()).unwrap_err().to_string();
     assert!(
         err.contains("vehicle 2") && err.contains("world 1"),
         "{err}"

@@ -8,7 +8,12 @@ use learners::train::Trainer;
 use learners::{Algo, TrainConfig};
 
 fn trainer(algo: Algo) -> Trainer {
-    let cfg = TrainConfig { algo, warmup_steps: 300, total_steps: 1_000_000, ..TrainConfig::default() };
+    let cfg = TrainConfig {
+        algo,
+        warmup_steps: 300,
+        total_steps: 1_000_000,
+        ..TrainConfig::default()
+    };
     let mut t = Trainer::new(cfg).unwrap();
     for _ in 0..300 {
         t.step_once().unwrap();
@@ -35,9 +40,13 @@ fn acting(c: &mut Criterion) {
     let (mut msgs, mut received, mut unit) = (vec![0.0; n * k], vec![0.0; n * k], vec![0.0; 2 * n]);
     c.bench_function("act/concomm/12 vehicles", |b| {
         b.iter(|| {
-            t.agent.acting.messages(&t.agent.nets, &obs, &mut h1, &mut msgs);
+            t.agent
+                .acting
+                .messages(&t.agent.nets, &obs, &mut h1, &mut msgs);
             t.world.aggregate_messages(&msgs, k, &mut received).unwrap();
-            t.agent.acting.act(&t.agent.nets, &obs, &received, &mut h2, &mut unit);
+            t.agent
+                .acting
+                .act(&t.agent.nets, &obs, &received, &mut h2, &mut unit);
         })
     });
 }
@@ -46,7 +55,9 @@ fn training_loop(c: &mut Criterion) {
     let mut t = trainer(Algo::Concomm);
     let mut group = c.benchmark_group("training loop");
     group.sample_size(20);
-    group.bench_function("concomm/paper/env step + update", |b| b.iter(|| t.step_once().unwrap()));
+    group.bench_function("concomm/paper/env step + update", |b| {
+        b.iter(|| t.step_once().unwrap())
+    });
     group.finish();
 }
 

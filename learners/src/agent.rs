@@ -426,6 +426,12 @@ impl Agent {
 
     /// One update of every network from a minibatch of `replay`.
     pub fn update(&mut self, replay: &Replay, rng: &mut SplitMix64) -> Result<UpdateStats> {
+        if replay.len < self.seq_len {
+            return Err(LearnError::Config(format!(
+                "the replay holds {} steps; an update needs at least seq_len = {}",
+                replay.len, self.seq_len
+            )));
+        }
         self.updates += 1;
         let u = self.updates;
         let nets = &mut self.nets;

@@ -4,7 +4,9 @@
 //! reproduce them. Tolerances: 1e-10 in f64, 2e-5 (relative to the value's
 //! scale) in f32, where our activations use a fast exp.
 
-use learners::nn::{Activation, Adam, Init, Mlp, MlpCache, Params, Real, RecurrentCache, RecurrentNet};
+use learners::nn::{
+    Activation, Adam, Init, Mlp, MlpCache, Params, Real, RecurrentCache, RecurrentNet,
+};
 use ndarray::Array2;
 use serde_json::Value;
 
@@ -14,7 +16,11 @@ fn load(name: &str) -> Value {
 }
 
 fn nums(v: &Value) -> Vec<f64> {
-    v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect()
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
 }
 
 fn close<T: Real>(got: &[T], want: &[f64], tol: f64, what: &str) {
@@ -22,12 +28,20 @@ fn close<T: Real>(got: &[T], want: &[f64], tol: f64, what: &str) {
     let scale = want.iter().fold(1.0f64, |m, v| m.max(v.abs()));
     for (k, (g, w)) in got.iter().zip(want).enumerate() {
         let g = g.to_f64().unwrap();
-        assert!((g - w).abs() <= tol * scale, "{what}[{k}]: rust {g} vs torch {w}");
+        assert!(
+            (g - w).abs() <= tol * scale,
+            "{what}[{k}]: rust {g} vs torch {w}"
+        );
     }
 }
 
 fn check_recurrent<T: Real>(case: &Value, tol: f64) {
-    let d: Vec<usize> = case["dims"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap() as usize).collect();
+    let d: Vec<usize> = case["dims"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_u64().unwrap() as usize)
+        .collect();
     let (b, i, h, o, seq) = (d[0], d[1], d[2], d[3], d[4]);
     let act = match case["activation"].as_str().unwrap() {
         "identity" => Activation::Identity,
@@ -38,26 +52,46 @@ fn check_recurrent<T: Real>(case: &Value, tol: f64) {
     for k in 0..net.tensor_count() {
         let name = net.tensor_name(k);
         let values = nums(&case["weights"][name]);
-        net.tensor_mut(k).iter_mut().zip(&values).for_each(|(p, &v)| *p = T::of(v));
+        net.tensor_mut(k)
+            .iter_mut()
+            .zip(&values)
+            .for_each(|(p, &v)| *p = T::of(v));
     }
     let mut cache = RecurrentCache::new(&net, b, seq);
     for (t, x) in case["inputs"].as_array().unwrap().iter().enumerate() {
         let v: Vec<T> = nums(x).into_iter().map(T::of).collect();
         cache.x[t].assign(&Array2::from_shape_vec((b, i), v).unwrap());
     }
-    let h0 = Array2::from_shape_vec((b, h), nums(&case["h0"]).into_iter().map(T::of).collect()).unwrap();
+    let h0 =
+        Array2::from_shape_vec((b, h), nums(&case["h0"]).into_iter().map(T::of).collect()).unwrap();
     net.forward(&mut cache, h0.view());
     let what = format!("{} {}", case["dtype"], case["activation"]);
-    close(cache.y.as_slice().unwrap(), &nums(&case["output"]), tol, &format!("{what} output"));
-    let w = Array2::from_shape_vec((b, o), nums(&case["w"]).into_iter().map(T::of).collect()).unwrap();
+    close(
+        cache.y.as_slice().unwrap(),
+        &nums(&case["output"]),
+        tol,
+        &format!("{what} output"),
+    );
+    let w =
+        Array2::from_shape_vec((b, o), nums(&case["w"]).into_iter().map(T::of).collect()).unwrap();
     cache.dy.assign(&w);
     let mut grad = net.zeros_like();
     net.backward(&mut cache, &mut grad, true);
     for k in 0..net.tensor_count() {
         let name = net.tensor_name(k);
-        close(grad.tensor(k), &nums(&case["grads"][name]), tol, &format!("{what} grad {name}"));
+        close(
+            grad.tensor(k),
+            &nums(&case["grads"][name]),
+            tol,
+            &format!("{what} grad {name}"),
+        );
     }
-    close(cache.dx.as_slice().unwrap(), &nums(&case["dx_last"]), tol, &format!("{what} dx"));
+    close(
+        cache.dx.as_slice().unwrap(),
+        &nums(&case["dx_last"]),
+        tol,
+        &format!("{what} dx"),
+    );
 }
 
 #[test]
@@ -74,21 +108,40 @@ fn recurrent_net_matches_pytorch() {
 #[test]
 fn mlp_matches_pytorch() {
     let case = load("mlp.json");
-    let widths: Vec<usize> = case["widths"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap() as usize).collect();
+    let widths: Vec<usize> = case["widths"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_u64().unwrap() as usize)
+        .collect();
     let mut net = Mlp::<f64>::new(&widths, Activation::Identity, &mut Init::new(0));
     for k in 0..net.tensor_count() {
         let values = nums(&case["weights"][net.tensor_name(k)]);
         net.tensor_mut(k).copy_from_slice(&values);
     }
     let mut cache = MlpCache::new(&net, 4);
-    cache.x.assign(&Array2::from_shape_vec((4, widths[0]), nums(&case["x"])).unwrap());
+    cache
+        .x
+        .assign(&Array2::from_shape_vec((4, widths[0]), nums(&case["x"])).unwrap());
     net.forward(&mut cache);
-    close(cache.y().as_slice().unwrap(), &nums(&case["output"]), 1e-10, "mlp output");
-    cache.dy.assign(&Array2::from_shape_vec((4, 3), nums(&case["w"])).unwrap());
+    close(
+        cache.y().as_slice().unwrap(),
+        &nums(&case["output"]),
+        1e-10,
+        "mlp output",
+    );
+    cache
+        .dy
+        .assign(&Array2::from_shape_vec((4, 3), nums(&case["w"])).unwrap());
     let mut grad = net.zeros_like();
     net.backward(&mut cache, &mut grad);
     for k in 0..net.tensor_count() {
-        close(grad.tensor(k), &nums(&case["grads"][net.tensor_name(k)]), 1e-10, net.tensor_name(k));
+        close(
+            grad.tensor(k),
+            &nums(&case["grads"][net.tensor_name(k)]),
+            1e-10,
+            net.tensor_name(k),
+        );
     }
 }
 

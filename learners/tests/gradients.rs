@@ -19,6 +19,24 @@ fn assert_close(analytic: f64, numeric: f64, what: &str) {
     );
 }
 
+/// Compares every parameter gradient in `grad` with central differences of `loss`.
+fn check_params<P: Params<f64> + Clone>(net: &P, grad: &P, loss: impl Fn(&P) -> f64, label: &str) {
+    for k in 0..net.tensor_count() {
+        for j in 0..net.tensor(k).len() {
+            let mut plus = net.clone();
+            plus.tensor_mut(k)[j] += EPS;
+            let mut minus = net.clone();
+            minus.tensor_mut(k)[j] -= EPS;
+            let numeric = (loss(&plus) - loss(&minus)) / (2.0 * EPS);
+            assert_close(
+                grad.tensor(k)[j],
+                numeric,
+                &format!("{label} {}[{j}]", net.tensor_name(k)),
+            );
+        }
+    }
+}
+
 /// Checks every parameter and the last-step input of a recurrent net for
 /// the loss L = sum(y * w).
 fn check_recurrent(act: Activation, seq: usize) {
@@ -43,20 +61,7 @@ fn check_recurrent(act: Activation, seq: usize) {
     cache.dy.assign(&w);
     let mut grad = net.zeros_like();
     net.backward(&mut cache, &mut grad, true);
-    for k in 0..net.tensor_count() {
-        for j in 0..net.tensor(k).len() {
-            let mut plus = net.clone();
-            plus.tensor_mut(k)[j] += EPS;
-            let mut minus = net.clone();
-            minus.tensor_mut(k)[j] -= EPS;
-            let numeric = (loss(&plus, &xs) - loss(&minus, &xs)) / (2.0 * EPS);
-            assert_close(
-                grad.tensor(k)[j],
-                numeric,
-                &format!("{act:?} L={seq} {}[{j}]", net.tensor_name(k)),
-            );
-        }
-    }
+    check_params(&net, &grad, |n| loss(n, &xs), &format!("{act:?} L={seq}"));
     for (bi, ii) in [(0, 0), (1, 3), (2, 4)] {
         let mut plus = xs.clone();
         plus[seq - 1][[bi, ii]] += EPS;
@@ -103,20 +108,7 @@ fn mlp_gradients() {
         cache.dy.assign(&w);
         let mut grad = net.zeros_like();
         net.backward(&mut cache, &mut grad);
-        for k in 0..net.tensor_count() {
-            for j in 0..net.tensor(k).len() {
-                let mut plus = net.clone();
-                plus.tensor_mut(k)[j] += EPS;
-                let mut minus = net.clone();
-                minus.tensor_mut(k)[j] -= EPS;
-                let numeric = (loss(&plus) - loss(&minus)) / (2.0 * EPS);
-                assert_close(
-                    grad.tensor(k)[j],
-                    numeric,
-                    &format!("mlp {act:?} {}[{j}]", net.tensor_name(k)),
-                );
-            }
-        }
+        check_params(&net, &grad, loss, &format!("mlp {act:?}"));
     }
 }
 
