@@ -12,7 +12,8 @@ const STOPS: [(f32, [f32; 3]); 5] = [
     (1.0, [252.0, 244.0, 130.0]),
 ];
 
-fn heat(x: f32) -> [u8; 3] {
+/// Heat-map colour of x in [0, 1] (dark to bright).
+pub fn heat(x: f32) -> [u8; 3] {
     let x = x.clamp(0.0, 1.0);
     let k = STOPS
         .iter()

@@ -19,6 +19,7 @@ pub mod eval;
 pub mod metrics;
 pub mod mi;
 pub mod nn;
+pub mod plot;
 pub mod replay;
 pub mod train;
 

@@ -13,7 +13,7 @@ use learners::{Algo, LearnError, TrainConfig};
 /// evaluate saved policies. Every run folder holds config.toml (the full
 /// resolved config), metrics.csv (one row per evaluation; schema in
 /// docs/metrics.md), checkpoint.safetensors + replay.safetensors (resume
-/// exactly with --resume) and summary.json.
+/// exactly with --resume), summary.json, learning_curve.png and visits.png.
 #[derive(Parser)]
 #[command(name = "concomm", version)]
 struct Cli {
@@ -226,10 +226,20 @@ fn train(a: TrainArgs) -> Result<(), LearnError> {
         out.display()
     );
     trainer.run(Some(&out), !a.quiet)?;
-    let summary = trainer.summary()?;
+    let (summary, eval) = trainer.summary()?;
     let text = serde_json::to_string_pretty(&summary).unwrap_or_default();
     env_core::map::write_atomically(&out.join("summary.json"), text.as_bytes())?;
+    let (w, h) = (trainer.cfg.world.width, trainer.cfg.world.height);
+    env_core::map::write_atomically(
+        &out.join("visits.png"),
+        &learners::plot::heatmap_png(&eval.visits, w, h, 8),
+    )?;
     print_summary(&summary);
+    println!(
+        "  pictures: {} and {}",
+        out.join("learning_curve.png").display(),
+        out.join("visits.png").display()
+    );
     Ok(())
 }
 
@@ -277,7 +287,16 @@ fn eval(a: EvalArgs) -> Result<(), LearnError> {
     );
     if let Some(path) = a.heatmap {
         write_heatmap(&path, &r.visits, cfg.world.width, cfg.world.height)?;
-        println!("  visit counts written to {}", path.display());
+        let png = path.with_extension("png");
+        env_core::map::write_atomically(
+            &png,
+            &learners::plot::heatmap_png(&r.visits, cfg.world.width, cfg.world.height, 8),
+        )?;
+        println!(
+            "  visit counts written to {} (picture: {})",
+            path.display(),
+            png.display()
+        );
     }
     Ok(())
 }

@@ -379,6 +379,7 @@ impl Trainer {
                 if (every > 0 && self.step % every == 0) || self.step == total {
                     let wall = self.wall_time_before + started.elapsed().as_secs_f64();
                     crate::checkpoint::save(self, dir, wall)?;
+                    write_learning_curve(dir, &self.rows)?;
                 }
             }
             bar.tick(self.step);
@@ -387,10 +388,11 @@ impl Trainer {
         Ok(())
     }
 
-    /// Final evaluation summary (also written as `summary.json`).
-    pub fn summary(&self) -> Result<serde_json::Value> {
+    /// Final evaluation summary (written as `summary.json`) and the
+    /// evaluation it came from (its visit counts make `visits.png`).
+    pub fn summary(&self) -> Result<(serde_json::Value, EvalResult)> {
         let eval = self.evaluate()?;
-        Ok(serde_json::json!({
+        let json = serde_json::json!({
             "algo": self.cfg.algo.name(),
             "steps": self.step,
             "updates": self.agent.updates,
@@ -400,7 +402,8 @@ impl Trainer {
             "avg_reward_per_vehicle_step": eval.avg_reward,
             "coverage": eval.coverage,
             "note": "our world and maps; these are not the paper's numbers",
-        }))
+        });
+        Ok((json, eval))
     }
 }
 
@@ -411,6 +414,27 @@ pub fn write_metrics(dir: &Path, rows: &[MetricsRow]) -> Result<()> {
         text.push_str(&r.to_csv());
     }
     env_core::map::write_atomically(&dir.join("metrics.csv"), text.as_bytes())?;
+    Ok(())
+}
+
+/// Writes `dir/learning_curve.png`: execution-phase average reward (blue),
+/// sensing (green) and penalty (red) per vehicle and step against steps.
+pub fn write_learning_curve(dir: &Path, rows: &[MetricsRow]) -> Result<()> {
+    let series = |f: fn(&MetricsRow) -> f64| {
+        rows.iter()
+            .map(|r| (r.step as f64, f(r)))
+            .collect::<Vec<_>>()
+    };
+    let png = crate::plot::line_chart_png(
+        &[
+            (series(|r| r.sensing), [40, 160, 60]),
+            (series(|r| r.penalty), [210, 50, 40]),
+            (series(|r| r.avg_reward), [30, 80, 200]),
+        ],
+        800,
+        400,
+    );
+    env_core::map::write_atomically(&dir.join("learning_curve.png"), &png)?;
     Ok(())
 }
 
