@@ -230,6 +230,40 @@ impl VecWorld {
         Ok(())
     }
 
+    /// Resets world m with exactly `seeds[m]`, as [`World::reset`] does (the
+    /// native learners' evaluation protocol seeds worlds this way), and
+    /// writes the observations. Later auto-resets continue from `seeds[0]`.
+    pub fn reset_with_seeds(&mut self, seeds: &[u64], observations: &mut [f32]) -> Result<()> {
+        let per = self.per_world_obs();
+        let m = self.worlds.len();
+        if seeds.len() != m {
+            return Err(EnvError::Shape {
+                what: "seeds",
+                expected: m,
+                got: seeds.len(),
+            });
+        }
+        if observations.len() != per * m {
+            return Err(EnvError::Shape {
+                what: "observations",
+                expected: per * m,
+                got: observations.len(),
+            });
+        }
+        self.base_seed = seeds[0];
+        for ((w, &s), o) in self
+            .worlds
+            .iter_mut()
+            .zip(seeds)
+            .zip(observations.chunks_exact_mut(per))
+        {
+            w.reset(s);
+            w.observe(o)?;
+        }
+        self.episodes.fill(0);
+        Ok(())
+    }
+
     fn per_world_obs(&self) -> usize {
         self.worlds[0].num_vehicles() * self.worlds[0].obs_dim()
     }

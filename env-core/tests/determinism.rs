@@ -122,3 +122,22 @@ fn vec_world_rejects_bad_actions_before_moving_any_world() {
     let after: Vec<_> = vw.worlds().iter().map(|w| w.positions().to_vec()).collect();
     assert_eq!(before, after);
 }
+
+#[test]
+fn reset_with_seeds_seeds_each_world_exactly_like_world_reset() {
+    let cfg = WorldConfig::paper();
+    let mut vw = VecWorld::new(cfg.clone(), 2, Some(1)).unwrap();
+    let mut b = VecStepBuffers::new(&vw);
+    vw.reset_with_seeds(&[1000, 1001], &mut b.observations)
+        .unwrap();
+    for (k, seed) in [1000u64, 1001].into_iter().enumerate() {
+        let mut w = World::new(cfg.clone()).unwrap();
+        w.reset(seed);
+        assert_eq!(vw.worlds()[k].positions(), w.positions());
+        assert_eq!(
+            &b.observations[k * 12 * 33..(k + 1) * 12 * 33],
+            w.observations()
+        );
+    }
+    assert!(vw.reset_with_seeds(&[1], &mut b.observations).is_err());
+}

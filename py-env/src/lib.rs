@@ -305,6 +305,21 @@ impl Batch {
         array3(py, &out, [self.num_envs, self.n, self.full_obs_dim()])
     }
 
+    /// Resets world m with exactly `seeds[m]` (the native evaluation seeding).
+    fn reset_with_seeds<'py>(
+        &mut self,
+        py: Python<'py>,
+        seeds: Vec<u64>,
+    ) -> PyResult<Bound<'py, PyArray3<f32>>> {
+        self.received.fill(0.0);
+        self.inner
+            .reset_with_seeds(&seeds, &mut self.obs)
+            .map_err(value_error)?;
+        let mut out = vec![0.0; self.num_envs * self.n * self.full_obs_dim()];
+        self.assemble(&self.obs, &vec![true; self.num_envs], &mut out);
+        array3(py, &out, [self.num_envs, self.n, self.full_obs_dim()])
+    }
+
     /// Steps with unit-box actions `[M, N, 2 + comm_dim]` (float32,
     /// C-contiguous). Returns (obs, rewards, terminated, truncated,
     /// final_obs, info) with the GIL released while the worlds step.

@@ -61,7 +61,14 @@ class VectorEnv:
         self._shape = (self.num_envs, self.num_vehicles, self.act_dim)
         self._rng: np.random.Generator | None = None
 
-    def reset(self, seed: int | None = None) -> np.ndarray:
+    def reset(self, seed: int | None = None, *, world_seeds: list[int] | None = None) -> np.ndarray:
+        """Observations ``[M, N, obs_dim]``. ``world_seeds`` resets world m with
+        exactly ``world_seeds[m]``, as the native learners' evaluation does."""
+        if world_seeds is not None:
+            seeds = [check_int("world_seeds[]", s, 0, 2**64 - 1) for s in world_seeds]
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"world_seeds has {len(seeds)} seeds, expected num_envs = {self.num_envs}")
+            return self._batch.reset_with_seeds(seeds)
         if seed is None:
             if self._rng is None:
                 self._rng = np.random.default_rng()

@@ -1,0 +1,68 @@
+"""``python -m concomm_baselines train|eval ...``: the baselines from the shell,
+writing the same run folder as ``concomm train`` (docs/metrics.md)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tomllib
+
+import mobile_sensing as ms
+
+from . import MADDPG, MAPPO
+
+ALGOS = {"maddpg": MADDPG, "mappo": MAPPO}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m concomm_baselines", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+    t = sub.add_parser("train", help="train MADDPG or MAPPO")
+    t.add_argument("--algo", choices=sorted(ALGOS), required=True)
+    t.add_argument("--steps", type=int, default=30_000, help="environment steps, summed over the vector env's worlds")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--out", default=None, help="run folder (default results/ALGO)")
+    t.add_argument("--config", default=None, help="TOML file: hyperparameters, and the world under [world]")
+    t.add_argument("--num-envs", type=int, default=8, help="worlds stepped together")
+    t.add_argument("--tensorboard", default=None, help="also log to TensorBoard in this folder (needs tensorboard)")
+    t.add_argument("--quiet", action="store_true", help="no progress bar")
+    e = sub.add_parser("eval", help="execution phase of a saved model")
+    e.add_argument("--checkpoint", required=True)
+    a = p.parse_args(argv)
+    try:
+        if a.command == "train":
+            hp, world = {}, {}
+            if a.config:
+                with open(a.config, "rb") as f:
+                    tree = tomllib.load(f)
+                world = tree.pop("world", {})
+                tree.pop("algo", None)
+                hp = tree
+            hp["seed"] = a.seed
+            env = ms.VectorEnv(a.num_envs, world.pop("scenario", "paper"), config=world)
+            model = ALGOS[a.algo](env, **hp)
+            if a.tensorboard:
+                from stable_baselines3.common.logger import configure
+
+                model.logger = configure(a.tensorboard, ["tensorboard"])
+            model.learn(a.steps, progress_bar=not a.quiet, out=a.out or f"results/{a.algo}")
+            print(json.dumps(model.rows[-1] if model.rows else {}, indent=2))
+        else:
+            import torch
+
+            algo = (
+                torch.load(a.checkpoint, map_location="cpu", weights_only=False).get("algo") if a.checkpoint else None
+            )
+            cls = ALGOS.get(algo)
+            if cls is None:
+                raise ValueError(f"{a.checkpoint!r} is not a baselines checkpoint (algo {algo!r})")
+            print(json.dumps(cls.load(a.checkpoint).evaluate(), indent=2))
+    except (ValueError, TypeError, OSError, tomllib.TOMLDecodeError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

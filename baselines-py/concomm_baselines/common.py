@@ -1,0 +1,312 @@
+"""What MADDPG and MAPPO share: hyperparameter checks, seeding, the
+execution-phase evaluation protocol of the native learners, the run folder
+(config.toml, metrics.csv in the schema of docs/metrics.md, checkpoint),
+atomic checkpoints and a progress bar."""
+
+from __future__ import annotations
+
+import abc
+import io
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from stable_baselines3.common.utils import set_random_seed
+
+import mobile_sensing as ms
+
+FORMAT_VERSION = 1
+METRICS_COLUMNS = [
+    "step", "wall_time_s", "sensing", "penalty", "avg_reward", "coverage", "train_reward",
+    "critic_loss", "actor_loss", "variation_loss", "cross_entropy", "mutual_information", "updates",
+]  # fmt: skip
+
+
+def check(name: str, value: Any, kind: type, lo: float, hi: float, *, lo_open: bool = False) -> Any:
+    """``value`` if it is a ``kind`` in the range, else a ValueError naming ``name``."""
+    ok_type = isinstance(value, (int, float)) if kind is float else isinstance(value, int)
+    if isinstance(value, bool) or not ok_type:
+        raise ValueError(f"{name} must be a{'n integer' if kind is int else ' number'}, got {value!r}")
+    v = kind(value)
+    bad = not math.isfinite(v) or v > hi or (v <= lo if lo_open else v < lo)
+    if bad:
+        raise ValueError(f"{name} must be in {'(' if lo_open else '['}{lo}, {hi}], got {value!r}")
+    return v
+
+
+def world_toml(config: dict) -> str:
+    """The world config as the ``[world]`` part of a run's config.toml."""
+    text = ms.config_toml(None, config=config)
+    out = ["[world]"]
+    for line in text.splitlines():
+        if line.startswith("[") and line.endswith("]"):
+            line = f"[world.{line[1:-1]}]"
+        out.append(line)
+    return "\n".join(out) + "\n"
+
+
+def toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
+    return repr(v)
+
+
+def write_atomically(path: Path, data: bytes) -> None:
+    """temp file, fsync, rename: a crash leaves the old file or the new one."""
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+class Progress:
+    """One line on a terminal, redrawn in place; a line per tenth otherwise."""
+
+    def __init__(self, on: bool, total: int, name: str) -> None:
+        self.on, self.total, self.name = on, total, name
+        self.tty = sys.stderr.isatty()
+        self.start = time.perf_counter()
+        self.last = 0.0
+        self.next_line = 0
+        self.reward: float | None = None
+
+    def update(self, step: int, force: bool = False) -> None:
+        if not self.on:
+            return
+        now = time.perf_counter()
+        if self.tty and (force or now - self.last > 0.2) or (not self.tty and (force or step >= self.next_line)):
+            rate = step / max(now - self.start, 1e-9)
+            eta = (self.total - step) / rate if rate > 0 else 0.0
+            bar = "#" * int(24 * step / self.total)
+            extra = f"  eval reward {self.reward:.2f}" if self.reward is not None else ""
+            line = f"{self.name:<8}[{bar:<24}] {step}/{self.total} steps  {rate:.0f} steps/s  ETA {eta:.0f}s{extra}"
+            print(("\r" if self.tty else "") + line, end="" if self.tty else "\n", file=sys.stderr, flush=True)
+            self.last = now
+            self.next_line = step + max(self.total // 10, 1)
+
+    def close(self) -> None:
+        if self.on:
+            self.update(self.total, force=True)
+            if self.tty:
+                print(file=sys.stderr)
+
+
+class BaseAlgorithm(abc.ABC):
+    """Shared machinery; subclasses set ``algo`` and ``DEFAULTS`` and
+    implement ``_setup``, ``_train_steps``, ``_act`` and the state dicts."""
+
+    algo = "base"
+    DEFAULTS: dict[str, Any] = {}
+
+    def __init__(self, env: ms.VectorEnv, **hyperparameters: Any) -> None:
+        if not isinstance(env, ms.VectorEnv):
+            raise TypeError(f"env must be a mobile_sensing.VectorEnv, got {type(env).__name__}")
+        if env.comm_dim != 0:
+            raise ValueError(
+                f"{self.algo} does not communicate: make the VectorEnv with comm_dim=0, got {env.comm_dim}"
+            )
+        unknown = sorted(set(hyperparameters) - set(self.DEFAULTS))
+        if unknown:
+            raise ValueError(f"unknown hyperparameter {unknown[0]!r}; expected one of {sorted(self.DEFAULTS)}")
+        self.hp = {**self.DEFAULTS, **hyperparameters}
+        self._validate()
+        self.env = env
+        self.n, self.obs_dim, self.state_dim = env.num_vehicles, env.obs_dim, env.state_dim
+        self.num_timesteps = 0
+        self.updates = 0
+        #: An SB3 logger (``stable_baselines3.common.logger.configure``); each
+        #: metrics row is recorded to it when set (e.g. TensorBoard).
+        self.logger = None
+        self.rows: list[dict] = []
+        self._recent: dict[str, float] = {}
+        self._wall_before = 0.0
+        self.seed(self.hp["seed"])
+        self._setup()
+
+    # ----- validation -------------------------------------------------------
+    def _validate(self) -> None:
+        h = self.hp
+        check("seed", h["seed"], int, 0, 2**63 - 1)
+        if h["policy"] not in ("gru", "mlp"):
+            raise ValueError(f"policy must be 'gru' or 'mlp', got {h['policy']!r}")
+        check("hidden", h["hidden"], int, 1, 4096)
+        check("gamma", h["gamma"], float, 0.0, 0.999999)
+        check("max_grad_norm", h["max_grad_norm"], float, 0.0, 1e9)
+        check("eval_every", h["eval_every"], int, 1, 2**40)
+        check("eval_steps", h["eval_steps"], int, 1, 2**24)
+        seeds = h["eval_seeds"]
+        if not isinstance(seeds, (list, tuple)) or not seeds or not all(isinstance(s, int) and s >= 0 for s in seeds):
+            raise ValueError(f"eval_seeds must be a non-empty list of non-negative integers, got {seeds!r}")
+
+    def seed(self, seed: int) -> None:
+        set_random_seed(seed)
+        torch.use_deterministic_algorithms(True)
+        self.rng = np.random.default_rng(seed)
+
+    # ----- evaluation (docs/metrics.md) -------------------------------------
+    def evaluate(self) -> dict:
+        """The native execution phase: no exploration, world m reset with
+        ``eval_seeds[m]``, ``eval_steps`` steps, means per vehicle and step."""
+        seeds, steps = list(self.hp["eval_seeds"]), self.hp["eval_steps"]
+        cfg = dict(self.env.config)
+        cfg["episode_steps"] = max(steps, 1)
+        venv = ms.VectorEnv(len(seeds), None, config=cfg, threads=1)
+        obs = venv.reset(world_seeds=seeds)
+        state = None
+        sensing = penalty = coverage = 0.0
+        alive = np.ones(len(seeds), bool)
+        for _ in range(steps):
+            actions, state = self.predict(obs, state=state, deterministic=True)
+            obs, _, terminated, _, info = venv.step(actions)
+            sensing += float((info["sensing"].sum(axis=1) * alive).sum())
+            penalty += float((info["penalty_total"] * alive).sum())
+            coverage += float((info["coverage_fraction"] * alive).sum())
+            alive &= ~terminated
+        per = len(seeds) * steps
+        s, p = sensing / (per * self.n), penalty / (per * self.n)
+        return {"sensing": s, "penalty": p, "avg_reward": s - p, "coverage": coverage / per}
+
+    # ----- learning loop ----------------------------------------------------
+    def learn(
+        self, total_timesteps: int, callback=None, progress_bar: bool = True, out: str | os.PathLike | None = None
+    ):
+        """Trains until ``total_timesteps`` environment steps (summed over the
+        vector env's worlds), evaluating every ``eval_every`` steps. With
+        ``out``, writes the run folder. ``callback(locals, globals)``
+        returning False stops early (SB3's old-style callback)."""
+        total = check("total_timesteps", total_timesteps, int, 1, 2**40)
+        out_dir = Path(out) if out is not None else None
+        if out_dir is not None:
+            out_dir.mkdir(parents=True, exist_ok=True)
+            (out_dir / "config.toml").write_text(self.config_toml())
+        bar = Progress(progress_bar, total, self.algo)
+        started = time.perf_counter()
+        next_eval = (self.num_timesteps // self.hp["eval_every"] + 1) * self.hp["eval_every"]
+        while self.num_timesteps < total:
+            self._train_steps(min(next_eval, total))
+            if self.num_timesteps >= next_eval or self.num_timesteps >= total:
+                row = {"step": self.num_timesteps, "wall_time_s": self._wall_before + time.perf_counter() - started}
+                row.update(self.evaluate())
+                row.update(self._pop_recent())
+                row["updates"] = self.updates
+                self.rows.append(row)
+                bar.reward = row["avg_reward"]
+                if self.logger is not None:
+                    for key, value in row.items():
+                        self.logger.record(f"{self.algo}/{key}", value)
+                    self.logger.dump(self.num_timesteps)
+                next_eval += self.hp["eval_every"]
+                if out_dir is not None:
+                    self._write_metrics(out_dir)
+            bar.update(self.num_timesteps)
+            if callback is not None and callback(locals(), globals()) is False:
+                break
+        bar.close()
+        self._wall_before += time.perf_counter() - started
+        if out_dir is not None:
+            self.save(out_dir / "checkpoint.pt")
+            summary = {
+                "algo": self.algo,
+                "steps": self.num_timesteps,
+                "eval_seeds": self.hp["eval_seeds"],
+                **self.evaluate(),
+            }
+            summary["note"] = "our world and maps; these are not the paper's numbers"
+            (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+        return self
+
+    def _add_recent(self, **values: float) -> None:
+        for k, v in values.items():
+            s, c = self._recent.get(k, (0.0, 0))
+            self._recent[k] = (s + float(v), c + 1)
+
+    def _pop_recent(self) -> dict:
+        row = {k: 0.0 for k in ("train_reward", "critic_loss", "actor_loss")}
+        row.update({k: s / max(c, 1) for k, (s, c) in self._recent.items()})
+        row.update(variation_loss=0.0, cross_entropy=0.0, mutual_information=0.0)
+        self._recent = {}
+        return row
+
+    def _write_metrics(self, out_dir: Path) -> None:
+        lines = [",".join(METRICS_COLUMNS)]
+        for r in self.rows:
+            lines.append(",".join(f"{r[c]:.3f}" if c == "wall_time_s" else str(r[c]) for c in METRICS_COLUMNS))
+        write_atomically(out_dir / "metrics.csv", ("\n".join(lines) + "\n").encode())
+
+    def config_toml(self) -> str:
+        head = [f"algo = {toml_value(self.algo)}"] + [f"{k} = {toml_value(v)}" for k, v in sorted(self.hp.items())]
+        return "\n".join(head) + "\n\n" + world_toml(self.env.config)
+
+    # ----- saving -----------------------------------------------------------
+    def save(self, path: str | os.PathLike) -> None:
+        """Weights, optimisers, hyperparameters, world config and step, atomically."""
+        blob = {
+            "format_version": FORMAT_VERSION,
+            "algo": self.algo,
+            "hyperparameters": self.hp,
+            "world_config": self.env.config,
+            "num_timesteps": self.num_timesteps,
+            "updates": self.updates,
+            "rows": self.rows,
+            "state": self._state_dict(),
+        }
+        buf = io.BytesIO()
+        torch.save(blob, buf)
+        write_atomically(Path(path), buf.getvalue())
+
+    @classmethod
+    def load(cls, path: str | os.PathLike, env: ms.VectorEnv | None = None):
+        """A saved model; ``env`` defaults to a 1-world VectorEnv of the saved world config."""
+        try:
+            blob = torch.load(Path(path), map_location="cpu", weights_only=False)
+        except FileNotFoundError:
+            raise ValueError(f"checkpoint {os.fspath(path)!r} does not exist") from None
+        except Exception as e:  # noqa: BLE001 - any unpickling failure means a corrupted file
+            raise ValueError(f"checkpoint {os.fspath(path)!r} is corrupted or not a checkpoint: {e}") from None
+        if not isinstance(blob, dict) or "format_version" not in blob:
+            raise ValueError(f"checkpoint {os.fspath(path)!r} is not a {cls.__name__} checkpoint")
+        if blob["format_version"] != FORMAT_VERSION:
+            raise ValueError(
+                f"checkpoint {os.fspath(path)!r} has format version {blob['format_version']}; this build reads {FORMAT_VERSION}"
+            )
+        if blob["algo"] != cls.algo:
+            raise ValueError(f"checkpoint {os.fspath(path)!r} holds a {blob['algo']} model, not {cls.algo}")
+        if env is None:
+            env = ms.VectorEnv(1, None, config=blob["world_config"])
+        model = cls(env, **blob["hyperparameters"])
+        model._load_state_dict(blob["state"])
+        model.num_timesteps, model.updates, model.rows = blob["num_timesteps"], blob["updates"], blob["rows"]
+        return model
+
+    # ----- what each algorithm provides -------------------------------------
+    @abc.abstractmethod
+    def _setup(self) -> None:
+        """Builds networks, optimisers and buffers."""
+
+    @abc.abstractmethod
+    def _train_steps(self, until: int) -> None:
+        """Collects and learns until ``num_timesteps >= until`` (or a little past)."""
+
+    @abc.abstractmethod
+    def predict(self, obs: np.ndarray, state=None, deterministic: bool = True):
+        """Actions ``[M, N, 2]`` for observations ``[M, N, obs_dim]``, and the next recurrent state."""
+
+    @abc.abstractmethod
+    def _state_dict(self) -> dict:
+        """Everything to save."""
+
+    @abc.abstractmethod
+    def _load_state_dict(self, state: dict) -> None:
+        """Restores ``_state_dict`` output."""

@@ -1,0 +1,204 @@
+"""MADDPG and MAPPO (baselines-py): smoke runs writing the shared run folder,
+save/load, determinism, learning on a tiny world, and bad input."""
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import mobile_sensing as ms
+from concomm_baselines import MADDPG, MAPPO
+
+ROOT = Path(__file__).resolve().parent.parent
+FAST = {MADDPG: dict(learning_starts=40, batch_size=32), MAPPO: dict(n_steps=16, n_epochs=2)}
+
+
+def tiny_world(tmp_path: Path) -> dict:
+    """10 x 10, 2 vehicles, one bright corner with the station in it (as the native learning test)."""
+    levels = np.zeros((24, 10, 10), np.uint8)
+    levels[:, 6:10, 6:10] = 4
+    path = tmp_path / "tiny_map.json"
+    map_file = {
+        "format_version": 1,
+        "width": 10,
+        "height": 10,
+        "levels": levels.ravel().tolist(),
+        "stations": [[7.5, 7.5]],
+        "provenance": "tiny test map: one bright corner",
+    }
+    path.write_text(json.dumps(map_file))
+    return dict(
+        width=10,
+        height=10,
+        num_vehicles=2,
+        stations=[[7.5, 7.5]],
+        charge_radius=2.5,
+        episode_steps=100,
+        map={"source": "file", "path": str(path)},
+    )
+
+
+def small_env(num_envs=2):
+    return ms.VectorEnv(num_envs, num_vehicles=3, width=12, height=12, stations=[[6, 6]], episode_steps=30)
+
+
+def documented_columns() -> list[str]:
+    text = (ROOT / "docs" / "metrics.md").read_text()
+    section = text.split("## metrics.csv", 1)[1].split("##", 1)[0]
+    return re.findall(r"^\| `(\w+)` \|", section, flags=re.M)
+
+
+@pytest.mark.parametrize("cls", [MADDPG, MAPPO])
+def test_smoke_run_writes_the_shared_run_folder(cls, tmp_path):
+    model = cls(small_env(), eval_every=60, eval_steps=20, **FAST[cls])
+    model.learn(120, progress_bar=False, out=tmp_path / "run")
+    run = tmp_path / "run"
+    for name in ("config.toml", "metrics.csv", "checkpoint.pt", "summary.json"):
+        assert (run / name).exists(), name
+    lines = (run / "metrics.csv").read_text().splitlines()
+    assert lines[0].split(",") == documented_columns()
+    # MAPPO collects whole rollouts, so it may pass the budget by less than one.
+    assert len(lines) == 3 and 120 <= int(lines[2].split(",")[0]) < 120 + 2 * 16
+    config = (run / "config.toml").read_text()
+    assert f'algo = "{cls.algo}"' in config and "[world]" in config and "[world.comm]" in config
+    assert model.updates > 0
+
+
+@pytest.mark.parametrize("cls", [MADDPG, MAPPO])
+def test_save_load_round_trip_gives_identical_actions(cls, tmp_path):
+    model = cls(small_env(), eval_every=10_000, **FAST[cls])
+    model.learn(80, progress_bar=False)
+    model.save(tmp_path / "m.pt")
+    loaded = cls.load(tmp_path / "m.pt", env=small_env())
+    obs = small_env().reset(seed=3)
+    a, h = model.predict(obs, deterministic=True)
+    b, g = loaded.predict(obs, deterministic=True)
+    np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(h, g)
+    assert loaded.num_timesteps == model.num_timesteps
+    # Loading without an env builds one from the saved world config.
+    c, _ = cls.load(tmp_path / "m.pt").predict(obs, deterministic=True)
+    np.testing.assert_array_equal(a, c)
+
+
+@pytest.mark.parametrize("cls", [MADDPG, MAPPO])
+def test_same_seed_same_training(cls):
+    def run(seed):
+        model = cls(small_env(), seed=seed, eval_every=50, eval_steps=10, **FAST[cls])
+        model.learn(100, progress_bar=False)
+        return [p.detach().clone() for p in model.actor.parameters()], model.rows
+
+    (pa, ra), (pb, rb) = run(4), run(4)
+    assert all(torch.equal(x, y) for x, y in zip(pa, pb, strict=True))
+    strip = [{k: v for k, v in r.items() if k != "wall_time_s"} for r in ra]
+    assert strip == [{k: v for k, v in r.items() if k != "wall_time_s"} for r in rb]
+    pc, _ = run(5)
+    assert not all(torch.equal(x, y) for x, y in zip(pa, pc, strict=True))
+
+
+def random_baseline(model) -> float:
+    """The execution protocol with uniformly random moves."""
+    rng = np.random.default_rng(0)
+    model.predict = lambda obs, state=None, deterministic=True: (
+        rng.uniform(-1, 1, (obs.shape[0], obs.shape[1], 2)).astype(np.float32),
+        None,
+    )
+    return model.evaluate()["avg_reward"]
+
+
+@pytest.mark.parametrize(
+    "cls, steps, extra",
+    [
+        (MADDPG, 16_000, dict(learning_starts=800, batch_size=128, train_freq=2)),
+        (MAPPO, 30_000, dict(n_steps=64)),
+    ],
+)
+def test_beats_random_moves_on_a_tiny_world(cls, steps, extra, tmp_path):
+    env = ms.VectorEnv(8, config=tiny_world(tmp_path))
+    model = cls(env, policy="mlp", eval_every=steps, eval_steps=100, eval_seeds=[11, 12, 13], **extra)
+    model.learn(steps, progress_bar=False)
+    trained = model.rows[-1]["avg_reward"]
+    random = random_baseline(model)
+    assert trained > random + 15.0, f"{cls.algo}: trained {trained:.2f} vs random {random:.2f} per vehicle-step"
+
+
+@pytest.mark.parametrize(
+    "cls, kwargs, message",
+    [
+        (MADDPG, dict(batch_size=0), r"batch_size must be in \[1, 65536\], got 0"),
+        (MADDPG, dict(tau=0.0), r"tau must be in \(0.0, 1.0\], got 0.0"),
+        (MADDPG, dict(actor_lr="fast"), "actor_lr must be a number, got 'fast'"),
+        (MADDPG, dict(gamma=1.0), "gamma must be in"),
+        (MADDPG, dict(policy="lstm"), "policy must be 'gru' or 'mlp', got 'lstm'"),
+        (MAPPO, dict(clip_range=-1.0), "clip_range must be in"),
+        (MAPPO, dict(n_steps=2.5), "n_steps must be an integer, got 2.5"),
+        (MAPPO, dict(eval_seeds=[]), "eval_seeds must be a non-empty list"),
+        (MAPPO, dict(learning_rate=1e-3), "unknown hyperparameter 'learning_rate'"),
+    ],
+)
+def test_bad_hyperparameters_name_the_field(cls, kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        cls(small_env(), **kwargs)
+
+
+def test_bad_env_and_corrupted_checkpoints(tmp_path):
+    with pytest.raises(TypeError, match="env must be a mobile_sensing.VectorEnv, got dict"):
+        MADDPG({})
+    with pytest.raises(ValueError, match="comm_dim=0"):
+        MAPPO(ms.VectorEnv(1, comm_dim=2))
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="corrupted or not a checkpoint"):
+        MAPPO.load(bad)
+    with pytest.raises(ValueError, match="does not exist"):
+        MAPPO.load(tmp_path / "missing.pt")
+    model = MAPPO(small_env(), **FAST[MAPPO])
+    model.save(tmp_path / "mappo.pt")
+    with pytest.raises(ValueError, match="holds a mappo model, not maddpg"):
+        MADDPG.load(tmp_path / "mappo.pt")
+
+
+def test_sb3_logger_receives_every_metrics_row(tmp_path):
+    from stable_baselines3.common.logger import configure
+
+    model = MAPPO(small_env(), eval_every=32, eval_steps=5, **FAST[MAPPO])
+    model.logger = configure(str(tmp_path / "log"), ["csv"])
+    model.learn(96, progress_bar=False)
+    logged = (tmp_path / "log" / "progress.csv").read_text().splitlines()
+    assert len(logged) == 1 + len(model.rows) == 4
+    assert "mappo/avg_reward" in logged[0]
+
+
+def test_cli_train_and_eval(tmp_path):
+    from concomm_baselines.__main__ import main
+
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(
+        "n_steps = 16\neval_every = 40\neval_steps = 10\n[world]\nnum_vehicles = 3\nwidth = 12\nheight = 12\nstations = [[6.0, 6.0]]\n"
+    )
+    out = tmp_path / "run"
+    assert (
+        main(
+            [
+                "train",
+                "--algo",
+                "mappo",
+                "--steps",
+                "80",
+                "--num-envs",
+                "2",
+                "--config",
+                str(cfg),
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    assert (out / "metrics.csv").read_text().count("\n") == 3
+    assert main(["eval", "--checkpoint", str(out / "checkpoint.pt")]) == 0
+    assert main(["train", "--algo", "maddpg", "--steps", "10", "--config", str(tmp_path / "none.toml")]) == 2
