@@ -87,13 +87,12 @@ fn label(v: f64) -> String {
     }
 }
 
+/// One line of a chart: its (x, y) points and RGB colour.
+pub type Series = (Vec<(f64, f64)>, [u8; 3]);
+
 /// A line chart of several series `(points, colour)` sharing axes, as PNG.
 /// The x axis is labelled at its ends, the y axis at its ends and at 0.
-pub fn line_chart_png(
-    series: &[(Vec<(f64, f64)>, [u8; 3])],
-    width: usize,
-    height: usize,
-) -> Vec<u8> {
+pub fn line_chart_png(series: &[Series], width: usize, height: usize) -> Vec<u8> {
     let mut c = Canvas::new(width, height);
     let pts = series.iter().flat_map(|s| s.0.iter());
     let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, 0.0f64, 0.0f64);
