@@ -64,6 +64,9 @@ struct TrainArgs {
     /// Continue the run in this folder exactly where it stopped (--steps may raise its length).
     #[arg(long, value_name = "DIR")]
     resume: Option<PathBuf>,
+    /// Replace a finished or stopped run already in --out.
+    #[arg(long)]
+    overwrite: bool,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -199,11 +202,28 @@ fn train(a: TrainArgs) -> Result<(), LearnError> {
         None => {
             let cfg = build_config(&a)?;
             if a.out.join(checkpoint::CHECKPOINT_FILE).exists() {
-                return Err(LearnError::Config(format!(
-                    "{} already holds a run; continue it with --resume {} or choose another --out",
-                    a.out.display(),
-                    a.out.display()
-                )));
+                if !a.overwrite {
+                    return Err(LearnError::Config(format!(
+                        "{} already holds a run; continue it with --resume {}, replace it with --overwrite, or choose another --out",
+                        a.out.display(),
+                        a.out.display()
+                    )));
+                }
+                for f in [
+                    checkpoint::CHECKPOINT_FILE,
+                    checkpoint::REPLAY_FILE,
+                    "metrics.csv",
+                    "summary.json",
+                ] {
+                    let path = a.out.join(f);
+                    if path.exists() {
+                        std::fs::remove_file(&path).map_err(|source| LearnError::Io {
+                            action: "could not remove",
+                            path,
+                            source,
+                        })?;
+                    }
+                }
             }
             std::fs::create_dir_all(&a.out).map_err(|source| LearnError::Io {
                 action: "could not create",

@@ -100,7 +100,28 @@ fn train_eval_and_resume_write_the_promised_files() {
     // Training again into the same folder is refused, not overwritten.
     let (code, _, stderr) = concomm(&["train", "--steps", "10", "--out", run_s]);
     assert_eq!(code, 2);
-    assert!(stderr.contains("already holds a run"), "{stderr}");
+    assert!(
+        stderr.contains("already holds a run") && stderr.contains("--overwrite"),
+        "{stderr}"
+    );
+    let mut again = vec![
+        "train",
+        "--steps",
+        "30",
+        "--out",
+        run_s,
+        "--overwrite",
+        "--quiet",
+    ];
+    again.extend(TINY);
+    let (code, _, stderr) = concomm(&again);
+    assert_eq!(code, 0, "{stderr}");
+    let metrics = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    assert_eq!(
+        metrics.lines().count(),
+        2,
+        "a fresh run of 30 steps:\n{metrics}"
+    );
 }
 
 #[test]
