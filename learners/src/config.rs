@@ -71,8 +71,8 @@ pub struct TrainConfig {
     /// Learning rate of the variation network q.
     pub variation_lr: f64,
     /// Gradients of each network are scaled to at most this global L2 norm
-    /// (0 = off). Not in the paper; 10 keeps early critic errors from
-    /// throwing the actors into saturated sigmoids.
+    /// (0 = off). Not in the paper; a guard against single huge updates
+    /// (added while tuning, not measured on its own).
     pub max_grad_norm: f64,
     /// Weight of lambda * mean(logits^2) added to the actors' losses, so
     /// that their sigmoid outputs do not saturate (the MADDPG reference
