@@ -345,14 +345,7 @@ impl WorldConfig {
     /// value (`0.1`, `"hard"`, `[[1,2]]`; a bare word is taken as a string),
     /// then re-validates the whole config.
     pub fn set(&mut self, key: &str, value: &str) -> Result<()> {
-        let parsed: Value = match toml::from_str::<toml::Table>(&format!("v = {value}")) {
-            Ok(mut t) => {
-                let v = t.remove("v").unwrap_or(toml::Value::String(value.into()));
-                serde_json::to_value(v).map_err(|e| EnvError::ConfigParse(e.to_string()))?
-            }
-            Err(_) => Value::String(value.to_string()),
-        };
-        self.set_value(key, parsed)
+        self.set_value(key, parse_override_value(value)?)
     }
 
     /// Sets one dotted key to a JSON value, then re-validates.
@@ -509,6 +502,19 @@ impl WorldConfig {
             ));
         }
         Ok(())
+    }
+}
+
+/// Reads the text of a `--set key=value` override as a TOML value (`0.1`,
+/// `"hard"`, `[[1, 2]]`); text that is no TOML value (a bare word) is
+/// taken as a string. Shared by every config that takes overrides.
+pub fn parse_override_value(value: &str) -> Result<Value> {
+    match toml::from_str::<toml::Table>(&format!("v = {value}")) {
+        Ok(mut t) => {
+            let v = t.remove("v").unwrap_or(toml::Value::String(value.into()));
+            serde_json::to_value(v).map_err(|e| EnvError::ConfigParse(e.to_string()))
+        }
+        Err(_) => Ok(Value::String(value.to_string())),
     }
 }
 

@@ -188,13 +188,7 @@ impl TrainConfig {
             self.world = w;
             return Ok(());
         }
-        let parsed: Value = match toml::from_str::<toml::Table>(&format!("v = {value}")) {
-            Ok(mut t) => {
-                serde_json::to_value(t.remove("v").unwrap_or(toml::Value::String(value.into())))
-                    .map_err(|e| LearnError::Config(e.to_string()))?
-            }
-            Err(_) => Value::String(value.to_string()),
-        };
+        let parsed = env_core::config::parse_override_value(value)?;
         let mut tree = self.to_value();
         let known = tree
             .as_object()
