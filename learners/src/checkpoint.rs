@@ -173,8 +173,11 @@ impl SafeTensors {
                 (Some(s), Some(e)) => (s as usize, e as usize),
                 _ => return Err(ck(path, format!("tensor `{name}` has bad data_offsets"))),
             };
-            let count: usize = shape.iter().product();
-            if s > e || e > data.len() || e - s != count * size {
+            // A corrupted header may hold absurd shapes: multiply without overflow.
+            let bytes = shape
+                .iter()
+                .try_fold(size as usize, |acc: usize, &d| acc.checked_mul(d));
+            if s > e || e > data.len() || bytes != Some(e - s) {
                 return Err(ck(
                     path,
                     format!("tensor `{name}`: offsets [{s}, {e}) do not fit shape {shape:?} in {} data bytes: truncated or corrupted", data.len()),
