@@ -52,6 +52,44 @@ impl Recent {
     }
 }
 
+/// Per-step buffers of [`Trainer::step_once`], allocated once (no state:
+/// every step overwrites them, so checkpoints need not save them).
+struct StepScratch {
+    obs: Vec<f32>,
+    unit: Vec<f32>,
+    physical: Vec<f32>,
+    rewards: Vec<f32>,
+    done: Vec<f32>,
+    messages: Vec<f32>,
+    received: Vec<f32>,
+    self_weight: Vec<f32>,
+    hidden_in: [Array2<f32>; NETS],
+    comm_out: Array2<f32>,
+}
+
+impl StepScratch {
+    fn new(n: usize, obs_dim: usize, k: usize, hidden: usize) -> Self {
+        let h = || Array2::zeros((n, hidden));
+        Self {
+            obs: vec![0.0; n * obs_dim],
+            unit: vec![0.0; 2 * n],
+            physical: vec![0.0; 2 * n],
+            rewards: vec![0.0; n],
+            done: vec![0.0; n],
+            messages: vec![0.0; n * k],
+            received: vec![0.0; n * k],
+            self_weight: vec![0.0; n],
+            hidden_in: [h(), h(), h()],
+            comm_out: h(),
+        }
+    }
+}
+
+/// A hidden state as a flat slice (our arrays are always contiguous).
+fn flat(a: &Array2<f32>) -> &[f32] {
+    a.as_slice().expect("hidden states are contiguous")
+}
+
 /// Everything a run holds; checkpoints save and restore all of it.
 pub struct Trainer {
     /// The resolved config.
@@ -87,6 +125,7 @@ pub struct Trainer {
     /// Metrics rows written so far.
     pub rows: Vec<MetricsRow>,
     pool: rayon::ThreadPool,
+    scratch: StepScratch,
 }
 
 /// Seed of training episode `e`.
@@ -103,7 +142,8 @@ impl Trainer {
         world.reset(episode_seed(cfg.seed, 0));
         let n = world.num_vehicles();
         let k = cfg.effective_message_dim();
-        let agent = Agent::new(&cfg, world.obs_dim(), n);
+        let world_obs_dim = world.obs_dim();
+        let agent = Agent::new(&cfg, world_obs_dim, n);
         let replay = Replay::new(
             cfg.replay_capacity,
             Dims {
@@ -139,6 +179,7 @@ impl Trainer {
             wall_time_before: 0.0,
             rows: Vec::new(),
             pool,
+            scratch: StepScratch::new(n, world_obs_dim, k, hidden),
         };
         t.compute_messages()?;
         Ok(t)
@@ -172,6 +213,12 @@ impl Trainer {
     ) -> Result<Self> {
         let pool = Self::pool_for(cfg.threads)?;
         let (messages, received, self_weight) = current;
+        let scratch = StepScratch::new(
+            cfg.world.num_vehicles,
+            world.obs_dim(),
+            agent.nets.message_dim(),
+            cfg.hidden,
+        );
         Ok(Self {
             cfg,
             world,
@@ -190,6 +237,7 @@ impl Trainer {
             wall_time_before,
             rows,
             pool,
+            scratch,
         })
     }
 
@@ -201,10 +249,9 @@ impl Trainer {
             self.self_weight.fill(1.0);
             return Ok(());
         }
-        let obs = self.world.observations().to_vec();
         self.agent.acting.messages(
             &self.agent.nets,
-            &obs,
+            self.world.observations(),
             &mut self.hidden[COMM],
             &mut self.messages,
         );
@@ -221,81 +268,74 @@ impl Trainer {
     pub fn step_once(&mut self) -> Result<Option<UpdateStats>> {
         let n = self.world.num_vehicles();
         let s_max = self.cfg.world.max_speed;
+        let sc = &mut self.scratch;
         // observation (messages and aggregates were computed for it already)
-        let obs = self.world.observations().to_vec();
-        let hidden_in = [
-            self.comm_hidden_in.clone(),
-            self.hidden[ACTOR].clone(),
-            self.hidden[CRITIC].clone(),
-        ];
-        let comm_out = self.hidden[COMM].clone();
+        sc.obs.copy_from_slice(self.world.observations());
+        sc.hidden_in[COMM].assign(&self.comm_hidden_in);
+        sc.hidden_in[ACTOR].assign(&self.hidden[ACTOR]);
+        sc.hidden_in[CRITIC].assign(&self.hidden[CRITIC]);
+        sc.comm_out.assign(&self.hidden[COMM]);
         // action
-        let mut unit = vec![0.0f32; 2 * n];
+        let nets = &self.agent.nets;
         self.agent.acting.act(
-            &self.agent.nets,
-            &obs,
+            nets,
+            &sc.obs,
             &self.received,
             &mut self.hidden[ACTOR],
-            &mut unit,
+            &mut sc.unit,
         );
         if self.step < self.cfg.warmup_steps {
-            for u in unit.iter_mut() {
+            for u in sc.unit.iter_mut() {
                 *u = self.rng.next_f64() as f32;
             }
         } else {
             let std = self.cfg.exploration_std;
-            for a in unit.chunks_exact_mut(2) {
+            for a in sc.unit.chunks_exact_mut(2) {
                 a[0] = (a[0] + (std * self.rng.normal()) as f32).clamp(0.0, 1.0);
                 a[1] = (a[1] + (std * self.rng.normal()) as f32).rem_euclid(1.0);
             }
         }
         self.agent.acting.track_critic(
-            &self.agent.nets,
-            &obs,
-            &unit,
+            nets,
+            &sc.obs,
+            &sc.unit,
             &self.received,
             &mut self.hidden[CRITIC],
         );
         // reward
-        let mut physical = vec![0.0f32; 2 * n];
-        to_physical(&unit, s_max, &mut physical);
-        let mut rewards = vec![0.0f32; n];
-        let info = self.world.step(&physical, &mut rewards)?;
-        self.recent.reward += rewards.iter().map(|&r| r as f64).sum::<f64>() / n as f64;
+        to_physical(&sc.unit, s_max, &mut sc.physical);
+        let info = self.world.step(&sc.physical, &mut sc.rewards)?;
+        self.recent.reward += sc.rewards.iter().map(|&r| r as f64).sum::<f64>() / n as f64;
         self.recent.steps += 1;
         // next messages, from the observation after the step
-        let (messages, received, self_weight) = (
-            self.messages.clone(),
-            self.received.clone(),
-            self.self_weight.clone(),
-        );
+        sc.messages.copy_from_slice(&self.messages);
+        sc.received.copy_from_slice(&self.received);
+        sc.self_weight.copy_from_slice(&self.self_weight);
         self.compute_messages()?;
-        let done: Vec<f32> = self
-            .world
-            .alive()
-            .iter()
-            .map(|&a| if a { 0.0 } else { 1.0 })
-            .collect();
+        let sc = &mut self.scratch;
+        for (d, &alive) in sc.done.iter_mut().zip(self.world.alive()) {
+            *d = if alive { 0.0 } else { 1.0 };
+        }
         // replay
         self.replay.push(&StepRecord {
-            obs: &obs,
-            actions: &unit,
-            messages: &messages,
-            received: &received,
-            self_weight: &self_weight,
-            rewards: &rewards,
+            obs: &sc.obs,
+            actions: &sc.unit,
+            messages: &sc.messages,
+            received: &sc.received,
+            self_weight: &sc.self_weight,
+            rewards: &sc.rewards,
             next_obs: self.world.observations(),
             next_received: &self.received,
-            done: &done,
+            done: &sc.done,
             hidden_in: [
-                hidden_in[COMM].as_slice().unwrap_or(&[]),
-                hidden_in[ACTOR].as_slice().unwrap_or(&[]),
-                hidden_in[CRITIC].as_slice().unwrap_or(&[]),
+                flat(&sc.hidden_in[COMM]),
+                flat(&sc.hidden_in[ACTOR]),
+                flat(&sc.hidden_in[CRITIC]),
             ],
             hidden_out: [
-                comm_out.as_slice().unwrap_or(&[]),
-                self.hidden[ACTOR].as_slice().unwrap_or(&[]),
-                self.hidden[CRITIC].as_slice().unwrap_or(&[]),
+                flat(&sc.comm_out),
+                flat(&self.hidden[ACTOR]),
+                flat(&self.hidden[CRITIC]),
             ],
             episode: self.episode,
         });
