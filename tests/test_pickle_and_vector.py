@@ -20,12 +20,14 @@ def test_pickle_round_trip_continues_identically():
         acts = random_actions(env, rng)
         a = env.step(acts)
         b = clone.step(acts)
+        # obs, rewards, terminations, truncations, infos: the same keys and values.
         for da, db in zip(a, b, strict=True):
+            assert da.keys() == db.keys()
             for k in da:
-                np.testing.assert_array_equal(
-                    np.asarray(da[k]) if not isinstance(da[k], dict) else list(da[k].values()),
-                    np.asarray(db[k]) if not isinstance(db[k], dict) else list(db[k].values()),
-                )
+                if isinstance(da[k], dict):
+                    assert da[k] == db[k]
+                else:
+                    np.testing.assert_array_equal(da[k], db[k])
     # The seed sequence survives too.
     oa, _ = env.reset()
     ob, _ = clone.reset()
