@@ -33,7 +33,7 @@ def test_state():
 
 def test_metadata_and_names():
     env = ms.parallel_env()
-    assert env.metadata["name"] == "mobile_sensing_v0"
+    assert env.metadata["name"] == "mobile_sensing_v1"
     assert env.metadata["is_parallelizable"]
     assert set(env.metadata["render_modes"]) == {"rgb_array", "human"}
     assert env.possible_agents == [f"vehicle_{i}" for i in range(12)]
@@ -60,7 +60,7 @@ def rollout(env, seed, steps, action_seed=7):
 def test_same_seed_gives_identical_full_rollouts(kwargs):
     a = rollout(ms.parallel_env(**kwargs), seed=42, steps=250)
     b = rollout(ms.parallel_env(**kwargs), seed=42, steps=250)
-    assert len(a) == len(b) and len(a) > 60  # hard mode: every vehicle stops within ~30 steps
+    assert len(a) == len(b) and len(a) > 45  # hard mode: random velocities stop every vehicle in ~17 steps
     for x, y in zip(a, b, strict=True):
         np.testing.assert_array_equal(x, y)
     c = rollout(ms.parallel_env(**kwargs), seed=43, steps=250)

@@ -25,6 +25,34 @@ pub enum Depletion {
     Hard,
 }
 
+/// How an action in the unit box [-1, 1]^2 (the Python action space; the
+/// native actors' (0, 1)^2 outputs u map to 2 u - 1) becomes (speed, angle).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ActionMapping {
+    /// The paper's projection: speed = (u0 + 1) / 2 S_max, angle = (u1 + 1)
+    /// pi. The angle has a seam: u1 = -1 and u1 = 1 are the same direction,
+    /// so a gradient step never carries a policy across north, and a
+    /// saturated output sticks there.
+    Polar,
+    /// A velocity: v = S_max u with its length capped at S_max; speed = |v|,
+    /// angle = atan2(v_x, v_y) (x = sin phi, y = cos phi). Every direction
+    /// and standing still (u = 0) are reachable without a seam.
+    Cartesian,
+}
+
+/// What the event patch of an observation shows.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PatchValues {
+    /// The intensity tau_e of every covered event (v0 observations).
+    Intensity,
+    /// The vehicle's share tau_e / k of every covered event, where k
+    /// vehicles cover it: exactly the terms of its reward (eq. 7), so a
+    /// vehicle sees when it shares a hotspot with others.
+    Share,
+}
+
 /// Who hears a vehicle's broadcast.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -208,6 +236,21 @@ pub struct WorldConfig {
     /// When positive, place this many stations uniformly at random on grid
     /// points, drawn from `map.seed` (the paper's scale experiment: 16).
     pub random_stations: usize,
+    /// How unit-box actions become (speed, angle): `cartesian` (a velocity,
+    /// seam-free; the default since v1) or `polar` (the paper's projection).
+    pub action_mapping: ActionMapping,
+    /// Scale of the observed offset to the nearest station: (dx, dy) /
+    /// `station_offset_cells`, clipped to [-1, 1]. 0 divides by the map's
+    /// sides (W - 1, H - 1) instead (v0 observations), which makes a station
+    /// 3 cells away an input of about 0.08 on the paper's map. Default 8
+    /// (since v1): a full battery lasts 13 to 40 steps, so the stations that
+    /// matter are within a few cells, and a station within charging reach is
+    /// an input of about 0.1 or more.
+    pub station_offset_cells: f32,
+    /// What the observed event patch shows: `share` (tau_e / k, the reward's
+    /// terms, so a vehicle sees when others crowd its spot; the default since
+    /// v1) or `intensity` (tau_e, v0).
+    pub patch_values: PatchValues,
     /// How the event map is built.
     pub map: MapConfig,
     /// The message channel.
@@ -251,6 +294,9 @@ impl WorldConfig {
                 [20.0, 20.0],
             ],
             random_stations: 0,
+            action_mapping: ActionMapping::Cartesian,
+            station_offset_cells: 8.0,
+            patch_values: PatchValues::Share,
             map: MapConfig::default(),
             comm: CommConfig::default(),
         }
@@ -427,6 +473,12 @@ impl WorldConfig {
         finite_in("charge_radius", self.charge_radius as f64, 0.0, 1e6)?;
         finite_in("depletion_penalty", self.depletion_penalty as f64, 0.0, 1e9)?;
         finite_in("noise_scale", self.noise_scale as f64, 0.0, 1e6)?;
+        finite_in(
+            "station_offset_cells",
+            self.station_offset_cells as f64,
+            0.0,
+            1e6,
+        )?;
         int_in("steps_per_hour", self.steps_per_hour as u64, 1, 1_000_000)?;
         int_in(
             "episode_steps",

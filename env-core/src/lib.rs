@@ -39,9 +39,12 @@ pub mod rng;
 pub mod vec_world;
 pub mod world;
 
-pub use config::{CommConfig, Depletion, MapConfig, MapSource, Receivers, StartHour, WorldConfig};
+pub use config::{
+    ActionMapping, CommConfig, Depletion, MapConfig, MapSource, PatchValues, Receivers, StartHour,
+    WorldConfig,
+};
 pub use error::{EnvError, Result};
 pub use map::EventMap;
 pub use observation::ObservationLayout;
-pub use vec_world::{VecStepBuffers, VecStepOut, VecWorld, VecWorldSnapshot};
+pub use vec_world::{VecStepBuffers, VecStepOut, VecWorld, VecWorldSnapshot, VehicleStep};
 pub use world::{StepInfo, World, WorldSnapshot};

@@ -7,8 +7,8 @@
 //! | 0 | 2 | position: 2 x / (W-1) - 1, 2 y / (H-1) - 1 | [-1, 1] |
 //! | 2 | 3 | last action: v / S_max, sin phi, cos phi (zeros and cos = 1 after reset) | [-1, 1] |
 //! | 5 | 1 | battery / b_max | [0, 1] |
-//! | 6 | 2 | offset to the nearest station: dx / (W-1), dy / (H-1) | [-1, 1] |
-//! | 8 | P | event patch: P = (2 ceil(l) + 1)^2 intensities tau / (MAX_LEVEL + noise_scale), row-major over dy then dx, centred on the vehicle's nearest grid point; 0 outside the sensing disk, outside the map, or for a stopped vehicle | [0, 1] |
+//! | 6 | 2 | offset to the nearest station: dx / s, dy / s clipped, s = `station_offset_cells` (or W-1, H-1 when it is 0) | [-1, 1] |
+//! | 8 | P | event patch: P = (2 ceil(l) + 1)^2 intensities tau / (MAX_LEVEL + noise_scale), row-major over dy then dx, centred on the vehicle's nearest grid point; 0 outside the sensing disk, outside the map, or for a stopped vehicle. With `patch_values = "share"` each value is divided by the number of vehicles covering that point | [0, 1] |
 //!
 //! The patch holds exactly the events the vehicle covers at this step, with
 //! the intensities its reward was computed from.

@@ -24,15 +24,20 @@ pub fn greedy_actions(world: &World, obs: &[f32], seed: u64, out: &mut [f32]) {
     let c = world.config();
     let layout = world.layout();
     let d = layout.obs_dim;
-    let (w, h) = ((c.width - 1) as f32, (c.height - 1) as f32);
     let key = stream_key(seed ^ 0x6772_6565, world.step_count() as u64);
     let cost_per_cell = c.battery_per_speed + c.battery_idle / c.max_speed;
     for (v, a) in out.chunks_exact_mut(2).enumerate() {
         let o = &obs[v * d..(v + 1) * d];
-        let (sx, sy) = (
-            o[ObservationLayout::STATION] * w,
-            o[ObservationLayout::STATION + 1] * h,
-        );
+        // The unclipped offset to the nearest station: what the observation's
+        // station offset shows, whatever its scale.
+        let [x, y] = world.positions()[v];
+        let (sx, sy) = world
+            .map()
+            .stations
+            .iter()
+            .map(|s| (s[0] - x, s[1] - y))
+            .min_by(|a, b| (a.0 * a.0 + a.1 * a.1).total_cmp(&(b.0 * b.0 + b.1 * b.1)))
+            .unwrap_or((0.0, 0.0));
         let dist = (sx * sx + sy * sy).sqrt();
         let battery = world.batteries()[v];
         let charging =

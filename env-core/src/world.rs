@@ -21,7 +21,7 @@
 
 use std::sync::Arc;
 
-use crate::config::{Depletion, Receivers, StartHour, WorldConfig};
+use crate::config::{Depletion, PatchValues, Receivers, StartHour, WorldConfig};
 use crate::error::{EnvError, Result};
 use crate::map::{profile::MAX_LEVEL, EventMap};
 use crate::math::sin_cos;
@@ -114,6 +114,8 @@ pub struct World {
     /// vehicle v's run is `covered[covered_start[v]..covered_start[v + 1]]`.
     covered: Vec<u32>,
     covered_start: Vec<u32>,
+    /// The patch cell of each entry of `covered`, for `patch_values = share`.
+    covered_slot: Vec<u16>,
     /// The current observations, written by every step and reset.
     obs: Vec<f32>,
     info: StepInfo,
@@ -178,6 +180,7 @@ impl World {
             ],
             covered: vec![0; n * layout.patch_side * layout.patch_side],
             covered_start: vec![0; n + 1],
+            covered_slot: vec![0; n * layout.patch_side * layout.patch_side],
             obs: vec![0.0; n * layout.obs_dim],
             info: StepInfo::default(),
         };
@@ -366,8 +369,13 @@ impl World {
                     best = (d2, dx, dy);
                 }
             }
-            o[6] = best.1 / w;
-            o[7] = best.2 / h;
+            let (sx, sy) = if c.station_offset_cells > 0.0 {
+                (c.station_offset_cells, c.station_offset_cells)
+            } else {
+                (w, h)
+            };
+            o[6] = (best.1 / sx).clamp(-1.0, 1.0);
+            o[7] = (best.2 / sy).clamp(-1.0, 1.0);
             let patch = &mut o[ObservationLayout::PATCH..];
             patch.fill(0.0);
             if !self.alive[v] {
@@ -399,13 +407,28 @@ impl World {
                         covered_points += 1;
                     }
                     p.cover += 1;
-                    patch[((dj + r) as usize) * side + (di + r) as usize] = p.tau * scale;
+                    let slot = ((dj + r) as usize) * side + (di + r) as usize;
+                    patch[slot] = p.tau * scale;
                     self.covered[next] = idx as u32;
+                    self.covered_slot[next] = slot as u16;
                     next += 1;
                 }
             }
         }
         self.covered_start[self.obs.len() / d] = next as u32;
+        if c.patch_values == PatchValues::Share {
+            // Cover counts are final only now that every vehicle has sensed.
+            for (v, o) in self.obs.chunks_exact_mut(d).enumerate() {
+                let (a, b) = (
+                    self.covered_start[v] as usize,
+                    self.covered_start[v + 1] as usize,
+                );
+                let patch = &mut o[ObservationLayout::PATCH..];
+                for (&idx, &slot) in self.covered[a..b].iter().zip(&self.covered_slot[a..b]) {
+                    patch[slot as usize] /= self.points[idx as usize].cover as f32;
+                }
+            }
+        }
         (team, covered_points)
     }
 

@@ -54,6 +54,11 @@ fn trace(cfg: &WorldConfig) -> Vec<u32> {
             info.team_sensing_reward.to_bits(),
         ]);
     }
+    // What unit-box actions (the Python action space) become.
+    for u in [[0.3f32, -0.6], [-0.9, 0.2]] {
+        let p = env_core::action::unit_to_physical(u, cfg.max_speed, cfg.action_mapping);
+        out.extend(p.map(f32::to_bits));
+    }
     let mut grid = vec![0.0; cfg.width * cfg.height];
     w.intensity_grid(&mut grid).unwrap();
     out.extend(grid.iter().map(|v| v.to_bits()));
@@ -125,6 +130,9 @@ fn every_config_field_has_an_effect() {
         (&base, "comm.receivers", "\"range\"".into()),
         (&ranged, "comm.range", "3.0".into()),
         (&base, "comm.dropout", "0.5".into()),
+        (&base, "action_mapping", "\"polar\"".into()),
+        (&base, "station_offset_cells", "3.0".into()),
+        (&base, "patch_values", "\"intensity\"".into()),
     ];
     let mut tested: Vec<String> = cases.iter().map(|c| c.1.to_string()).collect();
     tested.sort();

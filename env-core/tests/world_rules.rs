@@ -271,11 +271,55 @@ fn observation_patch_holds_exactly_the_sensed_intensities() {
     assert!((obs[0] - (2.0 * 17.4 / 39.0 - 1.0)).abs() < 1e-5);
     assert_eq!(&obs[2..5], &[0.0, 0.0, 1.0]);
     assert_eq!(obs[5], 39.0 / 40.0);
-    // Nearest station is (8, 8).
-    assert!(
-        (obs[6] - (8.0 - 17.4) / 39.0).abs() < 1e-5 && (obs[7] - (8.0 - 9.7) / 39.0).abs() < 1e-5
-    );
+    // Nearest station is (8, 8): the offset in units of 8 cells, clipped.
+    assert!(obs[6] == -1.0 && (obs[7] - (8.0 - 9.7) / 8.0).abs() < 1e-5);
     assert!(obs.iter().all(|v| (-1.0..=1.0).contains(v)));
+}
+
+#[test]
+fn station_offset_scale_zero_divides_by_the_map_side_as_in_v0() {
+    let mut w = World::new(WorldConfig {
+        station_offset_cells: 0.0,
+        ..one_vehicle()
+    })
+    .unwrap();
+    w.place_vehicle(0, 17.4, 9.7).unwrap();
+    let o = w.observations();
+    assert!((o[6] - (8.0 - 17.4) / 39.0).abs() < 1e-5 && (o[7] - (8.0 - 9.7) / 39.0).abs() < 1e-5);
+}
+
+#[test]
+fn share_patch_divides_each_event_among_the_vehicles_covering_it() {
+    let two = WorldConfig {
+        num_vehicles: 2,
+        ..one_vehicle()
+    };
+    let observe = |patch_values| {
+        let mut w = World::new(WorldConfig {
+            patch_values,
+            ..two.clone()
+        })
+        .unwrap();
+        w.reset(3);
+        // Vehicle 1 sits one cell east of vehicle 0: they share part of the disk.
+        w.place_vehicle(0, 17.0, 10.0).unwrap();
+        w.place_vehicle(1, 18.0, 10.0).unwrap();
+        let mut r = [0.0; 2];
+        w.step(&[0.0; 4], &mut r).unwrap();
+        (w.observations()[..w.obs_dim()].to_vec(), r[0])
+    };
+    let (share, reward) = observe(env_core::PatchValues::Share);
+    let (full, _) = observe(env_core::PatchValues::Intensity);
+    let p = ObservationLayout::PATCH;
+    // The centre (17, 10) and its east neighbour are covered twice, the far
+    // west cell (15, 10) once.
+    assert!((share[p + 12] - full[p + 12] / 2.0).abs() < 1e-6);
+    assert!((share[p + 13] - full[p + 13] / 2.0).abs() < 1e-6);
+    assert_eq!(share[p + 10], full[p + 10]);
+    // The shares add up to the reward, exactly the terms of eq. 7.
+    let scale = 4.0 + two.noise_scale;
+    let total: f32 = share[p..].iter().sum::<f32>() * scale;
+    assert!((total - reward).abs() < 1e-3, "{total} vs {reward}");
 }
 
 #[test]

@@ -130,7 +130,7 @@ impl Batch {
         let s_max = self.config.max_speed;
         let k = self.comm_dim;
         for (idx, u) in actions.chunks_exact(a).enumerate() {
-            let p = unit_to_physical([u[0], u[1]], s_max);
+            let p = unit_to_physical([u[0], u[1]], s_max, self.config.action_mapping);
             self.physical[2 * idx..2 * idx + 2].copy_from_slice(&p);
             for (dst, &src) in self.messages[idx * k..(idx + 1) * k]
                 .iter_mut()
@@ -369,11 +369,12 @@ impl Batch {
         let mut sensing = Vec::with_capacity(m * n);
         let mut penalty = Vec::with_capacity(m * n);
         let mut alive = Vec::with_capacity(m * n);
-        for w in self.inner.worlds() {
-            batteries.extend_from_slice(w.batteries());
-            sensing.extend_from_slice(w.last_sensing());
-            penalty.extend_from_slice(w.last_penalty());
-            alive.extend_from_slice(w.alive());
+        // From the step itself, not from worlds that auto-reset after it.
+        for v in self.inner.last_step() {
+            batteries.push(v.battery);
+            sensing.push(v.sensing);
+            penalty.push(v.penalty);
+            alive.push(v.alive);
         }
         let info = info_dict(py, &self.infos, batteries, sensing, penalty, n)?;
         let alive = PyArray1::from_vec(py, alive)

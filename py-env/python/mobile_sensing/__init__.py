@@ -1,15 +1,15 @@
 """mobile_sensing: the ConComm mobile-sensing world for Python MARL libraries.
 
-- ``parallel_env(**config)``: the PettingZoo parallel environment ``mobile_sensing_v0``.
+- ``parallel_env(**config)``: the PettingZoo parallel environment ``mobile_sensing_v1``.
 - ``env(**config)``: its AEC version.
 - ``VectorEnv(num_envs, **config)``: M worlds stepped in Rust at once.
 
-See ``help(mobile_sensing.mobile_sensing_v0)`` for the full documentation.
+See ``help(mobile_sensing.mobile_sensing_v1)`` for the full documentation.
 """
 
-from . import mobile_sensing_v0
+from . import mobile_sensing_v1
 from ._core import __version__
-from .mobile_sensing_v0 import MobileSensingParallelEnv, config_toml, default_config, env, parallel_env, raw_env
+from .mobile_sensing_v1 import MobileSensingParallelEnv, config_toml, default_config, env, parallel_env, raw_env
 from .vector import VectorEnv
 
 __all__ = [
@@ -19,7 +19,7 @@ __all__ = [
     "config_toml",
     "default_config",
     "env",
-    "mobile_sensing_v0",
+    "mobile_sensing_v1",
     "parallel_env",
     "raw_env",
 ]

@@ -1,4 +1,4 @@
-"""mobile_sensing_v0: cooperative mobile sensing with battery-powered vehicles.
+"""mobile_sensing_v1: cooperative mobile sensing with battery-powered vehicles.
 
 A fleet of ``N`` vehicles moves over a ``W x H`` grid of event points (a city)
 whose intensities follow an hour-of-day traffic profile plus fresh noise. Each
@@ -31,9 +31,12 @@ Action space
 ------------
 ``a = (u_speed, u_angle, m_1 .. m_k)`` in ``[-1, 1]``; out-of-range finite
 values are clipped (as Gymnasium does), NaN or infinite values raise
-``ValueError``. Mapping: speed ``v = (u_speed + 1) / 2 * max_speed`` in
-``[0, max_speed]``, angle ``phi = (u_angle + 1) * pi`` in ``[0, 2 pi]``; the
-vehicle moves by ``(v sin phi, v cos phi)`` (x east, y north).
+``ValueError``. Mapping (``action_mapping``): ``"cartesian"`` (default) reads
+``(u_east, u_north)`` as a velocity, ``v = max_speed * min(|u|, 1)``, angle
+``phi = atan2(u_east, u_north)``, so ``u = 0`` stands still and no direction
+has a seam; ``"polar"`` is the paper's projection, speed
+``v = (u_speed + 1) / 2 * max_speed``, angle ``phi = (u_angle + 1) * pi``.
+The vehicle moves by ``(v sin phi, v cos phi)`` (x east, y north).
 The ``k = comm_dim`` message values (only when ``comm_dim > 0``) are broadcast
 before the vehicles move and aggregated by the world (mean over the vehicles
 each one hears: everybody by default, see ``comm``).
@@ -48,10 +51,15 @@ offset  size   content
 0       2      position ``2 x / (W-1) - 1``, ``2 y / (H-1) - 1``
 2       3      last action: ``v / max_speed``, ``sin phi``, ``cos phi``
 5       1      battery / capacity, in [0, 1]
-6       2      offset to the nearest charging station, ``dx / (W-1)``, ``dy / (H-1)``
-8       P      event patch, ``P = (2 ceil(l) + 1)^2`` (25 for ``l = 2``): intensities
-               ``tau / (4 + noise_scale)`` around the vehicle's nearest grid point,
-               row-major (dy, then dx), 0 outside the sensing disk or the map
+6       2      offset to the nearest charging station, ``dx / s``, ``dy / s`` clipped to
+               [-1, 1], ``s = station_offset_cells`` (default 8; 0 divides by
+               ``W-1``, ``H-1`` as in v0)
+8       P      event patch, ``P = (2 ceil(l) + 1)^2`` (25 for ``l = 2``): the vehicle's
+               share ``tau / k / (4 + noise_scale)`` of each event covered by ``k``
+               vehicles (``patch_values="share"``, default: the terms of its reward)
+               or the intensity ``tau / (4 + noise_scale)`` (``"intensity"``, v0),
+               around the vehicle's nearest grid point, row-major (dy, then dx),
+               0 outside the sensing disk or the map
 8 + P   k      (``comm_dim > 0``) the aggregated message this vehicle received at
                the *previous* step; zeros after reset
 ======  =====  ===============================================================
@@ -119,6 +127,11 @@ real Vienna street graph of the paper's area.
 
 Version history
 ---------------
+- v1: seam-free ``"cartesian"`` action mapping, station offset in units of 8
+  cells, event patch showing the vehicle's share of each event. Each raised
+  the execution reward of the native learners (``docs/results.md``);
+  ``action_mapping="polar"``, ``station_offset_cells=0``,
+  ``patch_values="intensity"`` give v0's dynamics and observations.
 - v0: first release.
 """
 
@@ -153,7 +166,7 @@ class MobileSensingParallelEnv(ParallelEnv):
     """The mobile-sensing world as a PettingZoo parallel environment (see the module docs)."""
 
     metadata = {
-        "name": "mobile_sensing_v0",
+        "name": "mobile_sensing_v1",
         "render_modes": ["rgb_array", "human"],
         "is_parallelizable": True,
         "render_fps": 10,
@@ -300,7 +313,7 @@ class MobileSensingParallelEnv(ParallelEnv):
                 "render_mode='human' draws with matplotlib, which is not installed: pip install matplotlib"
             ) from None
         if self._fig is None:
-            self._fig = plt.figure("mobile_sensing_v0")
+            self._fig = plt.figure("mobile_sensing_v1")
         self._fig.clf()
         ax = self._fig.add_subplot()
         ax.imshow(img)
@@ -341,10 +354,10 @@ class MobileSensingParallelEnv(ParallelEnv):
             self._rng.bit_generator.state = state["rng"]
 
     def __repr__(self) -> str:
-        return f"mobile_sensing_v0(num_vehicles={len(self.possible_agents)}, comm_dim={self.comm_dim})"
+        return f"mobile_sensing_v1(num_vehicles={len(self.possible_agents)}, comm_dim={self.comm_dim})"
 
     def __str__(self) -> str:
-        return "mobile_sensing_v0"
+        return "mobile_sensing_v1"
 
 
 def parallel_env(scenario: str | None = "paper", **kwargs: Any) -> MobileSensingParallelEnv:

@@ -35,8 +35,13 @@ class ReferenceWorld:
     # --- eq. and section 3: actions, movement, battery -----------------------
     def unit_to_physical(self, u: np.ndarray) -> np.ndarray:
         u = np.clip(np.asarray(u, F), -1, 1)
-        speed = (u[..., 0] + F(1)) * F(0.5) * F(self.c["max_speed"])
-        angle = (u[..., 1] + F(1)) * F(np.pi)
+        s_max = F(self.c["max_speed"])
+        if self.c.get("action_mapping", "cartesian") == "polar":
+            speed = (u[..., 0] + F(1)) * F(0.5) * s_max
+            angle = (u[..., 1] + F(1)) * F(np.pi)
+        else:  # a velocity, capped at max_speed
+            speed = np.minimum(np.sqrt(u[..., 0] * u[..., 0] + u[..., 1] * u[..., 1]), F(1)) * s_max
+            angle = np.mod(np.arctan2(u[..., 0], u[..., 1]), F(2 * np.pi)).astype(F)
         return np.stack([speed, angle], axis=-1)
 
     def move(self, pos: np.ndarray, physical: np.ndarray, alive: np.ndarray) -> np.ndarray:
@@ -98,11 +103,18 @@ class ReferenceWorld:
         obs[:, 5] = np.clip(battery / F(c["battery_capacity"]), -1, 1)
         d = self.stations[None, :, :] - pos.astype(F)[:, None, :]
         k = np.argmin((d**2).sum(axis=2), axis=1)
-        obs[:, 6] = d[np.arange(n), k, 0] / w1
-        obs[:, 7] = d[np.arange(n), k, 1] / h1
+        cells = F(c.get("station_offset_cells", 8.0))
+        sx, sy = (cells, cells) if cells > 0 else (w1, h1)
+        obs[:, 6] = np.clip(d[np.arange(n), k, 0] / sx, -1, 1)
+        obs[:, 7] = np.clip(d[np.arange(n), k, 1] / sy, -1, 1)
         flat, mask = self.coverage(pos, alive)
         scale = F(1) / (F(4) + F(c["noise_scale"]))
-        obs[:, 8:] = np.where(mask, tau.reshape(-1)[flat] * scale, 0)
+        patch = np.where(mask, tau.reshape(-1)[flat] * scale, 0)
+        if c.get("patch_values", "share") == "share":
+            # Each vehicle's share of an event covered by k vehicles (eq. 7's terms).
+            count = np.bincount(flat[mask], minlength=self.w * self.h)
+            patch = np.where(mask, patch / np.maximum(count[flat], 1), 0)
+        obs[:, 8:] = patch
         return obs
 
     # --- messages ------------------------------------------------------------

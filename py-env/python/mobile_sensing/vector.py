@@ -29,7 +29,7 @@ class VectorEnv:
       ``final_observation`` ([M, N, obs_dim]), the observation before any
       auto-reset.
 
-    Actions, observations and messages follow ``mobile_sensing_v0`` exactly
+    Actions, observations and messages follow ``mobile_sensing_v1`` exactly
     (see its docs); world m's episode e is seeded from (seed, m, e).
     ``threads``: worker threads (default: all cores); results do not depend
     on it.
