@@ -101,3 +101,21 @@ def test_vector_env_first_observation_after_auto_reset_has_no_messages():
     assert trunc.all()
     np.testing.assert_array_equal(o[..., -3:], 0.0)
     np.testing.assert_allclose(info["final_observation"][..., -3:], 1.0)
+
+
+def test_vector_info_reports_the_last_step_of_an_episode_not_the_reset_world():
+    # Regression: after an auto-reset, info["sensing"/"penalty"/"battery"] came
+    # from the fresh world, so every episode's last step read as 0 sensing.
+    vec = ms.VectorEnv(3, num_vehicles=4, width=12, height=12, stations=[[6, 6]], episode_steps=7)
+    vec.reset(seed=1)
+    rng = np.random.default_rng(0)
+    truncated_steps = 0
+    for _ in range(15):
+        _, rewards, _, truncated, info = vec.step(rng.uniform(-1, 1, (3, 4, 2)).astype(np.float32))
+        np.testing.assert_allclose(rewards, info["sensing"] - info["penalty"], rtol=1e-6, atol=1e-6)
+        if truncated.any():
+            truncated_steps += 1
+            assert (info["sensing"][truncated].sum(axis=1) > 0).all()
+            # A fresh world would report full batteries; the finished one has used some.
+            assert (info["battery"][truncated] < 40).any(axis=1).all()
+    assert truncated_steps == 2

@@ -78,8 +78,25 @@ impl VecStepBuffers {
     }
 }
 
+/// One vehicle at the end of the last [`VecWorld::step_into`], read before
+/// an auto-reset replaces its world, so that a finished episode's last step
+/// is reported like every other.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct VehicleStep {
+    /// Sensing share of the step.
+    pub sensing: f32,
+    /// Battery penalty of the step.
+    pub penalty: f32,
+    /// Battery after the step.
+    pub battery: f32,
+    /// Whether the vehicle still runs after the step.
+    pub alive: bool,
+}
+
 /// A batch of worlds on one shared map.
 pub struct VecWorld {
+    /// Per vehicle (`[M * N]`), the last step before any auto-reset.
+    last_step: Vec<VehicleStep>,
     worlds: Vec<World>,
     episodes: Vec<u64>,
     base_seed: u64,
@@ -137,9 +154,11 @@ impl VecWorld {
             }
         };
         let first = World::with_map(config, map)?;
+        let first_n = first.num_vehicles();
         let mut worlds = vec![first; num_envs];
         worlds.shrink_to_fit();
         let mut vw = Self {
+            last_step: vec![VehicleStep::default(); num_envs * first_n],
             worlds,
             episodes: vec![0; num_envs],
             base_seed: 0,
@@ -324,12 +343,24 @@ impl VecWorld {
             .zip(out.rewards.par_chunks_mut(n))
             .zip(out.terminated.par_iter_mut())
             .zip(out.truncated.par_iter_mut())
-            .zip(out.infos.par_iter_mut());
+            .zip(out.infos.par_iter_mut())
+            .zip(self.last_step.par_chunks_mut(n));
         let run = || {
             work.try_for_each(
-                |((((((((k, (world, episode)), act), obs), fin), rew), term), trunc), info)| {
+                |(
+                    ((((((((k, (world, episode)), act), obs), fin), rew), term), trunc), info),
+                    last,
+                )| {
                     let i = world.step(act, rew)?;
                     world.observe(fin)?;
+                    for (v, l) in last.iter_mut().enumerate() {
+                        *l = VehicleStep {
+                            sensing: world.last_sensing()[v],
+                            penalty: world.last_penalty()[v],
+                            battery: world.batteries()[v],
+                            alive: world.alive()[v],
+                        };
+                    }
                     *info = i;
                     *term = i.terminated;
                     *trunc = i.truncated;
@@ -345,6 +376,13 @@ impl VecWorld {
             )
         };
         in_pool(&self.pool, run)
+    }
+
+    /// Every vehicle at the end of the last step (`[M * N]`, world-major),
+    /// read before auto-resets: a finished world's vehicles report their
+    /// final step here, not the fresh episode.
+    pub fn last_step(&self) -> &[VehicleStep] {
+        &self.last_step
     }
 
     /// Aggregates messages for every world: `messages` and `out` are
