@@ -250,6 +250,12 @@ impl ActingCaches {
         nets.critic.forward(&mut self.critic, h.view());
         h.assign(self.critic.hidden());
     }
+
+    /// Q(o_i, a_i, m_g) of every vehicle from the last [`Self::track_critic`]
+    /// (scaled reward units, `[N]`).
+    pub fn critic_values(&self) -> &[f32] {
+        self.critic.y.as_slice().expect("contiguous")
+    }
 }
 
 /// Losses and diagnostics of one update.

@@ -85,7 +85,7 @@ pub struct TrainConfig {
     /// Environment steps of uniform random moves before learning starts.
     pub warmup_steps: u64,
     /// Standard deviation of the Gaussian exploration noise added to the
-    /// actor's outputs in [0, 1] (speed clipped, angle wrapped).
+    /// actor's outputs in [0, 1] (clipped; the polar angle wraps instead).
     pub exploration_std: f64,
     /// Length of the replayed sequences the GRUs are trained on, starting
     /// from the stored hidden state (1 = the stored state only). Default 1:

@@ -2,6 +2,13 @@
 //! parameters, no exploration, a fixed set of evaluation seeds. Episodes run
 //! in parallel; results are summed in seed order, so they do not depend on
 //! the thread count.
+//!
+//! Besides the paper's sensing / penalty / average reward, every evaluation
+//! measures the diagnostics a researcher needs to see why a policy is stuck
+//! (charging and station use, speed and heading, the spread of rewards over
+//! vehicles, the critic's Q against the returns it predicts, and message
+//! statistics), and can run with the messages zeroed or shuffled to measure
+//! how much of the reward they carry.
 
 use std::sync::Arc;
 
@@ -11,7 +18,97 @@ use rayon::prelude::*;
 use env_core::{EventMap, World, WorldConfig};
 
 use crate::agent::{ActingCaches, Networks};
-use crate::error::Result;
+use crate::config::TrainConfig;
+use crate::error::{LearnError, Result};
+
+/// Number of heading bins in [`EvalResult::heading_hist`] (45 degrees each,
+/// bin 0 centred on north, clockwise).
+pub const HEADING_BINS: usize = 8;
+
+/// What the moving actors receive as m_g during an evaluation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MessageMode {
+    /// The aggregate of this step's messages (the normal channel).
+    Normal,
+    /// All zeros: the channel is cut.
+    Zero,
+    /// The aggregate the same vehicle received T/2 steps away in a normal
+    /// run of the same episode: in-distribution values that say nothing
+    /// about the present.
+    Shuffle,
+}
+
+impl MessageMode {
+    /// Parses `normal`, `zero` or `shuffle`.
+    pub fn parse(s: &str) -> Result<Self> {
+        match s {
+            "normal" => Ok(Self::Normal),
+            "zero" => Ok(Self::Zero),
+            "shuffle" => Ok(Self::Shuffle),
+            other => Err(LearnError::Config(format!(
+                "--messages `{other}`: expected normal, zero or shuffle"
+            ))),
+        }
+    }
+    /// Name in files and logs.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Normal => "normal",
+            Self::Zero => "zero",
+            Self::Shuffle => "shuffle",
+        }
+    }
+}
+
+/// A reference fleet that needs no learning.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ReferenceFleet {
+    /// Uniformly random moves: the floor every learner must beat.
+    Random,
+    /// The greedy heuristic of `env_core::policy` (recharge when needed,
+    /// else climb to the brightest observed cell, 30% random wandering).
+    Greedy,
+}
+
+/// The protocol of one evaluation: world, episodes and how actions and
+/// messages are produced. Build it from a run's config with
+/// [`EvalSetup::from_config`].
+#[derive(Clone, Debug)]
+pub struct EvalSetup {
+    /// The world of every episode.
+    pub world: WorldConfig,
+    /// Its event map.
+    pub map: Arc<EventMap>,
+    /// One episode per seed.
+    pub seeds: Vec<u64>,
+    /// Steps per episode.
+    pub steps: u32,
+    /// What the actors receive as m_g.
+    pub messages: MessageMode,
+    /// Discount of the returns that Q is compared with.
+    pub gamma: f64,
+    /// Reward scale of the critic (Q is reported in reward units).
+    pub reward_scale: f64,
+    /// Weight of the task reward in the critic's reward, 1 - rho.
+    pub task_weight: f64,
+}
+
+impl EvalSetup {
+    /// The execution-phase protocol of a run: its eval seeds and steps,
+    /// normal messages.
+    pub fn from_config(cfg: &TrainConfig, map: Arc<EventMap>) -> Self {
+        Self {
+            world: cfg.world.clone(),
+            map,
+            seeds: cfg.eval_seeds.clone(),
+            steps: cfg.eval_steps,
+            messages: MessageMode::Normal,
+            gamma: cfg.gamma,
+            reward_scale: cfg.reward_scale,
+            task_weight: 1.0 - cfg.effective_rho(),
+        }
+    }
+}
 
 /// Per-vehicle, per-step means over all evaluation episodes.
 #[derive(Clone, Debug, PartialEq)]
@@ -24,148 +121,401 @@ pub struct EvalResult {
     pub avg_reward: f64,
     /// Mean share of event points covered.
     pub coverage: f64,
+    /// Share of vehicle-steps that end within `charge_radius` of a station.
+    pub charging_share: f64,
+    /// Per station (map order), its share of all charging vehicle-steps.
+    pub station_use: Vec<f64>,
+    /// Stations that hold at least 5% of the charging vehicle-steps.
+    pub stations_used: usize,
+    /// Mean speed as a share of S_max.
+    pub mean_speed: f64,
+    /// Share of moving steps (speed above 10% of S_max) per heading bin.
+    pub heading_hist: [f64; HEADING_BINS],
+    /// Standard deviation over vehicles of each vehicle's mean reward per
+    /// step (averaged over episodes): 0 when every vehicle earns the same.
+    pub reward_spread: f64,
+    /// Mean critic value Q / reward_scale over the first half of each
+    /// episode, in reward units (0 for reference fleets).
+    pub q_mean: f64,
+    /// The discounted return the critic should predict at those steps:
+    /// (1 - rho) times the observed rewards to the episode's end, plus a
+    /// tail of the episode's mean reward / (1 - gamma). For ConComm the
+    /// critic also values the MI reward, which this leaves out.
+    pub return_mean: f64,
+    /// Mean over steps and message dimensions of the standard deviation of
+    /// m_i across vehicles (0 without messages).
+    pub message_std_vehicles: f64,
+    /// Mean over vehicles and dimensions of the standard deviation of the
+    /// received m_g over time (0 without messages).
+    pub message_std_time: f64,
     /// Visits per grid point, `[H * W]` row-major (the paper's Fig. 7).
     pub visits: Vec<u64>,
 }
 
-/// Physical (speed, angle) from the actor's (0, 1)^2 output.
-pub fn to_physical(unit: &[f32], max_speed: f32, out: &mut [f32]) {
-    for (o, u) in out.chunks_exact_mut(2).zip(unit.chunks_exact(2)) {
-        o[0] = u[0] * max_speed;
-        o[1] = u[1] * std::f32::consts::TAU;
-    }
-}
-
 /// Which moves an evaluation episode makes.
+#[derive(Clone, Copy)]
 enum Mover<'a> {
     Policy(&'a Networks),
-    Random(u64),
+    Reference(ReferenceFleet),
 }
 
+/// Sums of one episode.
 struct Episode {
     sensing: f64,
     penalty: f64,
     coverage: f64,
+    charging: f64,
+    station_use: Vec<f64>,
+    speed: f64,
+    heading: [f64; HEADING_BINS],
+    vehicle_reward: Vec<f64>,
+    q: f64,
+    ret: f64,
+    q_count: f64,
+    msg_std_vehicles: f64,
+    msg_std_time: f64,
     visits: Vec<u64>,
+    /// The m_g each vehicle received per step, `[steps, N, k]` (for shuffle).
+    received_log: Vec<f32>,
+}
+
+fn nearest_station_within(stations: &[[f32; 2]], p: [f32; 2], r: f32) -> Option<usize> {
+    stations
+        .iter()
+        .map(|s| (s[0] - p[0]).powi(2) + (s[1] - p[1]).powi(2))
+        .enumerate()
+        .filter(|&(_, d2)| d2 <= r * r)
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(k, _)| k)
+}
+
+fn std_dev(values: impl Iterator<Item = f64> + Clone) -> f64 {
+    let n = values.clone().count() as f64;
+    if n < 2.0 {
+        return 0.0;
+    }
+    let mean = values.clone().sum::<f64>() / n;
+    (values.map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt()
 }
 
 fn run_episode(
-    mover: &Mover,
-    cfg: &WorldConfig,
-    map: Arc<EventMap>,
+    mover: Mover,
+    setup: &EvalSetup,
     seed: u64,
-    steps: u32,
+    shuffled: Option<&[f32]>,
 ) -> Result<Episode> {
-    let mut world = World::with_map(cfg.clone(), map)?;
+    let cfg = &setup.world;
+    let mut world = World::with_map(cfg.clone(), setup.map.clone())?;
     world.reset(seed);
     let n = world.num_vehicles();
-    let random_nets;
-    let nets = match mover {
-        Mover::Policy(nets) => *nets,
-        Mover::Random(_) => {
-            random_nets = Networks::new(world.obs_dim(), 0, 1, 0);
-            &random_nets
-        }
+    let steps = setup.steps as usize;
+    let (k, h) = match mover {
+        Mover::Policy(nets) => (nets.message_dim(), nets.hidden()),
+        Mover::Reference(_) => (0, 1),
     };
-    let (k, h) = (nets.message_dim(), nets.hidden());
-    let mut caches = ActingCaches::new(nets, n);
-    let (mut h_comm, mut h_actor) = (Array2::zeros((n, h)), Array2::zeros((n, h)));
+    let mut caches = match mover {
+        Mover::Policy(nets) => Some(ActingCaches::new(nets, n)),
+        Mover::Reference(_) => None,
+    };
+    let zeros = || Array2::zeros((n, h));
+    let (mut h_comm, mut h_actor, mut h_critic) = (zeros(), zeros(), zeros());
     let (mut msgs, mut received) = (vec![0.0; n * k], vec![0.0; n * k]);
     let (mut unit, mut physical, mut rewards) = (vec![0.0; 2 * n], vec![0.0; 2 * n], vec![0.0; n]);
-    let obs_len = n * world.obs_dim();
-    let mut obs = vec![0.0; obs_len];
+    let mut obs = vec![0.0; n * world.obs_dim()];
+    let stations = world.map().stations.clone();
     let mut ep = Episode {
         sensing: 0.0,
         penalty: 0.0,
         coverage: 0.0,
+        charging: 0.0,
+        station_use: vec![0.0; stations.len()],
+        speed: 0.0,
+        heading: [0.0; HEADING_BINS],
+        vehicle_reward: vec![0.0; n],
+        q: 0.0,
+        ret: 0.0,
+        q_count: 0.0,
+        msg_std_vehicles: 0.0,
+        msg_std_time: 0.0,
         visits: vec![0; cfg.width * cfg.height],
+        received_log: Vec::with_capacity(steps * n * k),
     };
-    for _ in 0..steps {
+    // Q and reward per step and vehicle, for the return comparison.
+    let mut q_log = Vec::with_capacity(steps * n);
+    let mut r_log = Vec::with_capacity(steps * n);
+    let mut taken = 0usize;
+    for t in 0..steps {
         obs.copy_from_slice(world.observations());
-        if k > 0 {
-            caches.messages(nets, &obs, &mut h_comm, &mut msgs);
-            world.aggregate_messages(&msgs, k, &mut received)?;
-        }
-        match mover {
-            Mover::Policy(_) => {
-                caches.act(nets, &obs, &received, &mut h_actor, &mut unit);
-                to_physical(&unit, cfg.max_speed, &mut physical);
+        match (mover, caches.as_mut()) {
+            (Mover::Policy(nets), Some(c)) => {
+                if k > 0 {
+                    c.messages(nets, &obs, &mut h_comm, &mut msgs);
+                    world.aggregate_messages(&msgs, k, &mut received)?;
+                    ep.received_log.extend_from_slice(&received);
+                    ep.msg_std_vehicles += (0..k)
+                        .map(|j| std_dev((0..n).map(|v| msgs[v * k + j] as f64)))
+                        .sum::<f64>()
+                        / k as f64;
+                    match (setup.messages, shuffled) {
+                        (MessageMode::Normal, _) => {}
+                        (MessageMode::Zero, _) => received.fill(0.0),
+                        (MessageMode::Shuffle, Some(log)) => {
+                            let from = ((t + steps / 2) % steps) * n * k;
+                            if log.len() >= from + n * k {
+                                received.copy_from_slice(&log[from..from + n * k]);
+                            }
+                        }
+                        (MessageMode::Shuffle, None) => {}
+                    }
+                }
+                c.act(nets, &obs, &received, &mut h_actor, &mut unit);
+                c.track_critic(nets, &obs, &unit, &received, &mut h_critic);
+                q_log.extend(c.critic_values().iter().map(|&q| q as f64));
+                crate::action::to_physical(cfg, &unit, &mut physical);
             }
-            Mover::Random(s) => env_core::policy::random_actions(&world, *s ^ seed, &mut physical),
+            (Mover::Reference(ReferenceFleet::Random), _) => {
+                env_core::policy::random_actions(&world, 0x72616e64 ^ seed, &mut physical)
+            }
+            (Mover::Reference(ReferenceFleet::Greedy), _) => {
+                env_core::policy::greedy_actions(&world, &obs, seed, &mut physical)
+            }
+            (Mover::Policy(_), None) => unreachable!("a policy mover always has caches"),
         }
         let info = world.step(&physical, &mut rewards)?;
+        taken += 1;
         ep.sensing += world.last_sensing().iter().map(|&s| s as f64).sum::<f64>();
         ep.penalty += info.penalty_total as f64;
         ep.coverage += info.coverage_fraction as f64;
-        for p in world.positions() {
+        for (v, &r) in rewards.iter().enumerate() {
+            ep.vehicle_reward[v] += r as f64;
+        }
+        r_log.extend(rewards.iter().map(|&r| r as f64));
+        for (v, p) in world.positions().iter().enumerate() {
             let (i, j) = ((p[0] + 0.5) as usize, (p[1] + 0.5) as usize);
             ep.visits[j.min(cfg.height - 1) * cfg.width + i.min(cfg.width - 1)] += 1;
+            if let Some(s) = nearest_station_within(&stations, *p, cfg.charge_radius) {
+                ep.charging += 1.0;
+                ep.station_use[s] += 1.0;
+            }
+            let speed = physical[2 * v].clamp(0.0, cfg.max_speed);
+            ep.speed += (speed / cfg.max_speed) as f64;
+            if speed > 0.1 * cfg.max_speed {
+                let turns =
+                    physical[2 * v + 1].rem_euclid(std::f32::consts::TAU) / std::f32::consts::TAU;
+                let bin = ((turns * HEADING_BINS as f32 + 0.5) as usize) % HEADING_BINS;
+                ep.heading[bin] += 1.0;
+            }
         }
         if info.terminated {
             break;
         }
     }
+    if k > 0 && taken > 1 {
+        let log = &ep.received_log;
+        let mut sum = 0.0;
+        for v in 0..n {
+            for j in 0..k {
+                sum += std_dev((0..taken).map(|t| log[(t * n + v) * k + j] as f64));
+            }
+        }
+        ep.msg_std_time = sum / (n * k) as f64;
+    }
+    if !q_log.is_empty() && taken > 0 {
+        // Discounted returns to the episode's end, plus a stationary tail.
+        let g = setup.gamma;
+        let w = setup.task_weight;
+        let mean_r = r_log.iter().sum::<f64>() / r_log.len() as f64;
+        let tail = w * mean_r / (1.0 - g);
+        for v in 0..n {
+            let mut ret = tail;
+            let mut returns = vec![0.0; taken];
+            for t in (0..taken).rev() {
+                ret = w * r_log[t * n + v] + g * ret;
+                returns[t] = ret;
+            }
+            for (t, ret_t) in returns.iter().enumerate().take(taken.div_ceil(2)) {
+                ep.q += q_log[t * n + v] / setup.reward_scale;
+                ep.ret += ret_t;
+                ep.q_count += 1.0;
+            }
+        }
+    }
     Ok(ep)
 }
 
-/// Runs one deterministic episode per seed and averages them.
+/// Runs one deterministic episode per seed of `setup` with the policy
+/// `nets` and averages them.
 pub fn evaluate(
     nets: &Networks,
-    cfg: &WorldConfig,
-    map: &Arc<EventMap>,
-    seeds: &[u64],
-    steps: u32,
+    setup: &EvalSetup,
     pool: &rayon::ThreadPool,
 ) -> Result<EvalResult> {
-    evaluate_mover(&Mover::Policy(nets), cfg, map, seeds, steps, pool)
+    evaluate_mover(Mover::Policy(nets), setup, pool)
 }
 
-/// The same protocol with uniformly random moves: the floor a learner must beat.
-pub fn evaluate_random(
-    cfg: &WorldConfig,
-    map: &Arc<EventMap>,
-    seeds: &[u64],
-    steps: u32,
+/// The same protocol with a reference fleet (random or greedy moves).
+pub fn evaluate_reference(
+    fleet: ReferenceFleet,
+    setup: &EvalSetup,
     pool: &rayon::ThreadPool,
 ) -> Result<EvalResult> {
-    evaluate_mover(&Mover::Random(0x72616e64), cfg, map, seeds, steps, pool)
+    evaluate_mover(Mover::Reference(fleet), setup, pool)
 }
 
-fn evaluate_mover(
-    mover: &Mover,
-    cfg: &WorldConfig,
-    map: &Arc<EventMap>,
-    seeds: &[u64],
-    steps: u32,
-    pool: &rayon::ThreadPool,
-) -> Result<EvalResult> {
+fn evaluate_mover(mover: Mover, setup: &EvalSetup, pool: &rayon::ThreadPool) -> Result<EvalResult> {
+    let shuffle = setup.messages == MessageMode::Shuffle
+        && matches!(mover, Mover::Policy(nets) if nets.message_dim() > 0);
     let episodes: Vec<Result<Episode>> = pool.install(|| {
-        seeds
+        setup
+            .seeds
             .par_iter()
-            .map(|&s| run_episode(mover, cfg, map.clone(), s, steps))
+            .map(|&s| {
+                if shuffle {
+                    let normal = EvalSetup {
+                        messages: MessageMode::Normal,
+                        ..setup.clone()
+                    };
+                    let log = run_episode(mover, &normal, s, None)?.received_log;
+                    run_episode(mover, setup, s, Some(&log))
+                } else {
+                    run_episode(mover, setup, s, None)
+                }
+            })
             .collect()
     });
+    let cfg = &setup.world;
     let n = cfg.num_vehicles as f64;
-    let total_steps = seeds.len() as f64 * steps as f64;
+    let total_steps = setup.seeds.len() as f64 * setup.steps as f64;
     let mut out = EvalResult {
         sensing: 0.0,
         penalty: 0.0,
         avg_reward: 0.0,
         coverage: 0.0,
+        charging_share: 0.0,
+        station_use: Vec::new(),
+        stations_used: 0,
+        mean_speed: 0.0,
+        heading_hist: [0.0; HEADING_BINS],
+        reward_spread: 0.0,
+        q_mean: 0.0,
+        return_mean: 0.0,
+        message_std_vehicles: 0.0,
+        message_std_time: 0.0,
         visits: vec![0; cfg.width * cfg.height],
     };
+    let (mut q_count, mut spread) = (0.0, 0.0);
     for ep in episodes {
         let ep = ep?;
         out.sensing += ep.sensing;
         out.penalty += ep.penalty;
         out.coverage += ep.coverage;
+        out.charging_share += ep.charging;
+        if out.station_use.is_empty() {
+            out.station_use = vec![0.0; ep.station_use.len()];
+        }
+        for (a, b) in out.station_use.iter_mut().zip(&ep.station_use) {
+            *a += b;
+        }
+        out.mean_speed += ep.speed;
+        for (a, b) in out.heading_hist.iter_mut().zip(&ep.heading) {
+            *a += b;
+        }
+        spread += std_dev(ep.vehicle_reward.iter().map(|r| r / setup.steps as f64));
+        out.q_mean += ep.q;
+        out.return_mean += ep.ret;
+        q_count += ep.q_count;
+        out.message_std_vehicles += ep.msg_std_vehicles;
+        out.message_std_time += ep.msg_std_time;
         for (a, b) in out.visits.iter_mut().zip(&ep.visits) {
             *a += b;
         }
     }
+    let episodes = setup.seeds.len() as f64;
     out.sensing /= n * total_steps;
     out.penalty /= n * total_steps;
     out.coverage /= total_steps;
     out.avg_reward = out.sensing - out.penalty;
+    let charging = out.charging_share;
+    out.charging_share /= n * total_steps;
+    for s in out.station_use.iter_mut() {
+        *s = if charging > 0.0 { *s / charging } else { 0.0 };
+    }
+    out.stations_used = out.station_use.iter().filter(|&&s| s >= 0.05).count();
+    out.mean_speed /= n * total_steps;
+    let moving: f64 = out.heading_hist.iter().sum();
+    if moving > 0.0 {
+        out.heading_hist.iter_mut().for_each(|b| *b /= moving);
+    }
+    out.reward_spread = spread / episodes;
+    if q_count > 0.0 {
+        out.q_mean /= q_count;
+        out.return_mean /= q_count;
+    }
+    out.message_std_vehicles /= total_steps;
+    out.message_std_time /= episodes;
     Ok(out)
+}
+
+/// The diagnostics of an evaluation as JSON (summary.json, `concomm eval --json`).
+pub fn diagnostics_json(r: &EvalResult) -> serde_json::Value {
+    serde_json::json!({
+        "charging_share": r.charging_share,
+        "station_use": r.station_use,
+        "stations_used": r.stations_used,
+        "mean_speed": r.mean_speed,
+        "heading_hist": r.heading_hist,
+        "reward_spread": r.reward_spread,
+        "q_mean": r.q_mean,
+        "return_mean": r.return_mean,
+        "message_std_vehicles": r.message_std_vehicles,
+        "message_std_time": r.message_std_time,
+    })
+}
+
+/// The diagnostics of an evaluation as indented lines for a terminal.
+pub fn diagnostics_text(r: &EvalResult) -> String {
+    let pct = |v: &[f64]| {
+        v.iter()
+            .map(|x| format!("{:.0}%", 100.0 * x))
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
+    format!(
+        "  charging {:.1}% of vehicle-steps; stations used {} of {} (share per station: {})\n  \
+         mean speed {:.2} S_max; headings N NE E SE S SW W NW: {}\n  \
+         reward spread over vehicles (std) {:.3}\n  \
+         critic Q {:.2} against the discounted return {:.2} (reward units, first half of each episode)\n  \
+         message std across vehicles {:.4}, over time {:.4}",
+        100.0 * r.charging_share,
+        r.stations_used,
+        r.station_use.len(),
+        pct(&r.station_use),
+        r.mean_speed,
+        pct(&r.heading_hist),
+        r.reward_spread,
+        r.q_mean,
+        r.return_mean,
+        r.message_std_vehicles,
+        r.message_std_time,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn message_modes_parse_and_reject_unknown_names() {
+        for m in [MessageMode::Normal, MessageMode::Zero, MessageMode::Shuffle] {
+            assert_eq!(MessageMode::parse(m.name()).unwrap(), m);
+        }
+        let err = MessageMode::parse("loud").unwrap_err().to_string();
+        assert!(err.contains("normal, zero or shuffle"), "{err}");
+    }
+
+    #[test]
+    fn std_dev_of_constant_values_is_zero() {
+        assert_eq!(std_dev([2.0, 2.0, 2.0].into_iter()), 0.0);
+        assert!((std_dev([0.0, 2.0].into_iter()) - 1.0).abs() < 1e-12);
+    }
 }

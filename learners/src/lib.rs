@@ -11,6 +11,7 @@
 //! ([`replay`]) -> update ([`agent::Agent::update`]), driven by
 //! [`train::train`].
 
+pub mod action;
 pub mod agent;
 pub mod checkpoint;
 pub mod config;

@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 use learners::checkpoint;
+use learners::eval::{EvalResult, EvalSetup, MessageMode, ReferenceFleet};
 use learners::train::Trainer;
 use learners::{Algo, LearnError, TrainConfig};
 
@@ -27,6 +28,9 @@ enum Command {
     Train(TrainArgs),
     /// Run the execution phase of a saved policy: no exploration, fixed seeds.
     Eval(EvalArgs),
+    /// Run a reference fleet (greedy or random, no learning) through the
+    /// execution-phase protocol of a config: the numbers a learner must beat.
+    Reference(ReferenceArgs),
     /// List every config key with its default value.
     Keys,
     /// Time one training update and one acting step (JSON on stdout).
@@ -86,6 +90,37 @@ struct EvalArgs {
     /// Write the vehicle visit counts per grid point as CSV (rows north to south).
     #[arg(long)]
     heatmap: Option<PathBuf>,
+    /// What the moving actors receive as m_g: `normal`, `zero` (channel
+    /// cut) or `shuffle` (the aggregate of a step T/2 away in a normal run
+    /// of the same episode). Several, comma-separated, compares them.
+    #[arg(long, default_value = "normal", value_delimiter = ',')]
+    messages: Vec<String>,
+    /// Print one JSON object per message mode on stdout instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(clap::Args)]
+struct ReferenceArgs {
+    /// Reference fleet: `greedy` (recharge when needed, else climb to the
+    /// brightest observed cell) or `random` moves.
+    #[arg(long, default_value = "greedy")]
+    fleet: String,
+    /// TOML config file (as for `train`; only the world and eval fields matter).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// World scenario: paper or scale.
+    #[arg(long)]
+    scenario: Option<String>,
+    /// Event map, as for `train`.
+    #[arg(long)]
+    map: Option<String>,
+    /// Override one config key, as for `train`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    sets: Vec<String>,
+    /// Print one JSON object on stdout instead of text.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(clap::Args)]
@@ -285,19 +320,59 @@ fn eval(a: EvalArgs) -> Result<(), LearnError> {
     if a.episodes == 0 {
         return Err(LearnError::Config("--episodes must be at least 1".into()));
     }
+    if a.steps == Some(0) {
+        return Err(LearnError::Config("--steps must be at least 1".into()));
+    }
+    let modes = a
+        .messages
+        .iter()
+        .map(|m| MessageMode::parse(m.trim()))
+        .collect::<Result<Vec<_>, _>>()?;
     let (cfg, nets, _) = checkpoint::load_networks(&a.checkpoint)?;
     let map = std::sync::Arc::new(env_core::EventMap::build(&cfg.world)?);
-    let seeds: Vec<u64> = (0..a.episodes)
+    let mut setup = EvalSetup::from_config(&cfg, map);
+    setup.seeds = (0..a.episodes)
         .map(|i| cfg.eval_seeds.get(i).copied().unwrap_or(10_000 + i as u64))
         .collect();
-    let steps = a.steps.unwrap_or(cfg.eval_steps);
+    setup.steps = a.steps.unwrap_or(cfg.eval_steps);
     let pool = Trainer::pool_for(cfg.threads)?;
-    let r = learners::eval::evaluate(&nets, &cfg.world, &map, &seeds, steps, &pool)?;
-    println!(
-        "{} policy, {} episodes x {steps} steps, no exploration (per vehicle and step):",
-        cfg.algo.name(),
-        seeds.len()
-    );
+    let mut first = None;
+    for mode in modes {
+        setup.messages = mode;
+        let r = learners::eval::evaluate(&nets, &setup, &pool)?;
+        if a.json {
+            println!("{}", eval_json(cfg.algo.name(), mode.name(), &setup, &r));
+        } else {
+            println!(
+                "{} policy, {} episodes x {} steps, no exploration, messages {} (per vehicle and step):",
+                cfg.algo.name(),
+                setup.seeds.len(),
+                setup.steps,
+                mode.name()
+            );
+            print_eval(&r);
+        }
+        first.get_or_insert(r);
+    }
+    if let (Some(path), Some(r)) = (a.heatmap, first) {
+        write_heatmap(&path, &r.visits, cfg.world.width, cfg.world.height)?;
+        let png = path.with_extension("png");
+        env_core::map::write_atomically(
+            &png,
+            &learners::plot::heatmap_png(&r.visits, cfg.world.width, cfg.world.height, 8),
+        )?;
+        if !a.json {
+            println!(
+                "  visit counts written to {} (picture: {})",
+                path.display(),
+                png.display()
+            );
+        }
+    }
+    Ok(())
+}
+
+fn print_eval(r: &EvalResult) {
     println!(
         "  sensing {:.3}   penalty {:.3}   average reward {:.3}   coverage {:.1}%",
         r.sensing,
@@ -305,18 +380,61 @@ fn eval(a: EvalArgs) -> Result<(), LearnError> {
         r.avg_reward,
         100.0 * r.coverage
     );
-    if let Some(path) = a.heatmap {
-        write_heatmap(&path, &r.visits, cfg.world.width, cfg.world.height)?;
-        let png = path.with_extension("png");
-        env_core::map::write_atomically(
-            &png,
-            &learners::plot::heatmap_png(&r.visits, cfg.world.width, cfg.world.height, 8),
-        )?;
+    println!("{}", learners::eval::diagnostics_text(r));
+}
+
+fn eval_json(algo: &str, messages: &str, setup: &EvalSetup, r: &EvalResult) -> serde_json::Value {
+    serde_json::json!({
+        "algo": algo,
+        "messages": messages,
+        "episodes": setup.seeds.len(),
+        "steps": setup.steps,
+        "sensing_per_vehicle_step": r.sensing,
+        "penalty_per_vehicle_step": r.penalty,
+        "avg_reward_per_vehicle_step": r.avg_reward,
+        "coverage": r.coverage,
+        "diagnostics": learners::eval::diagnostics_json(r),
+    })
+}
+
+fn reference(a: ReferenceArgs) -> Result<(), LearnError> {
+    let fleet = match a.fleet.as_str() {
+        "greedy" => ReferenceFleet::Greedy,
+        "random" => ReferenceFleet::Random,
+        other => {
+            return Err(LearnError::Config(format!(
+                "--fleet `{other}`: expected greedy or random"
+            )))
+        }
+    };
+    let train_args = TrainArgs {
+        algo: None,
+        config: a.config,
+        scenario: a.scenario,
+        map: a.map,
+        steps: None,
+        seed: None,
+        out: PathBuf::new(),
+        sets: a.sets,
+        resume: None,
+        overwrite: false,
+        quiet: true,
+    };
+    let cfg = build_config(&train_args)?;
+    let map = std::sync::Arc::new(env_core::EventMap::build(&cfg.world)?);
+    let setup = EvalSetup::from_config(&cfg, map);
+    let pool = Trainer::pool_for(cfg.threads)?;
+    let r = learners::eval::evaluate_reference(fleet, &setup, &pool)?;
+    if a.json {
+        println!("{}", eval_json(&a.fleet, "none", &setup, &r));
+    } else {
         println!(
-            "  visit counts written to {} (picture: {})",
-            path.display(),
-            png.display()
+            "{} fleet, {} episodes x {} steps (per vehicle and step):",
+            a.fleet,
+            setup.seeds.len(),
+            setup.steps
         );
+        print_eval(&r);
     }
     Ok(())
 }
@@ -404,6 +522,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Train(a) => train(a),
         Command::Eval(a) => eval(a),
+        Command::Reference(a) => reference(a),
         Command::Keys => {
             keys();
             Ok(())

@@ -3,7 +3,7 @@
 //! in step when it changes.
 
 /// Column names, in order.
-pub const COLUMNS: [&str; 13] = [
+pub const COLUMNS: [&str; 20] = [
     "step",
     "wall_time_s",
     "sensing",
@@ -17,10 +17,18 @@ pub const COLUMNS: [&str; 13] = [
     "cross_entropy",
     "mutual_information",
     "updates",
+    "charging_share",
+    "stations_used",
+    "mean_speed",
+    "reward_spread",
+    "q_mean",
+    "return_mean",
+    "message_std",
 ];
 
 /// One evaluation row.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct MetricsRow {
     /// Environment steps trained so far.
     pub step: u64,
@@ -48,6 +56,20 @@ pub struct MetricsRow {
     pub mutual_information: f64,
     /// Updates done so far.
     pub updates: u64,
+    /// Evaluation share of vehicle-steps spent at a station.
+    pub charging_share: f64,
+    /// Evaluation stations holding at least 5% of the charging steps.
+    pub stations_used: u64,
+    /// Evaluation mean speed as a share of S_max.
+    pub mean_speed: f64,
+    /// Evaluation standard deviation of the vehicles' mean rewards.
+    pub reward_spread: f64,
+    /// Evaluation mean critic value in reward units (NaN without a critic).
+    pub q_mean: f64,
+    /// Evaluation discounted return that `q_mean` estimates.
+    pub return_mean: f64,
+    /// Evaluation standard deviation of messages across vehicles.
+    pub message_std: f64,
 }
 
 impl MetricsRow {
@@ -59,7 +81,7 @@ impl MetricsRow {
     /// The row as a CSV line (with newline).
     pub fn to_csv(&self) -> String {
         format!(
-            "{},{:.3},{},{},{},{},{},{},{},{},{},{},{}\n",
+            "{},{:.3},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
             self.step,
             self.wall_time_s,
             self.sensing,
@@ -72,7 +94,14 @@ impl MetricsRow {
             self.variation_loss,
             self.cross_entropy,
             self.mutual_information,
-            self.updates
+            self.updates,
+            self.charging_share,
+            self.stations_used,
+            self.mean_speed,
+            self.reward_spread,
+            self.q_mean,
+            self.return_mean,
+            self.message_std,
         )
     }
 }

@@ -16,7 +16,7 @@ use env_core::{EventMap, World};
 use crate::agent::{Agent, UpdateStats};
 use crate::config::TrainConfig;
 use crate::error::{LearnError, Result};
-use crate::eval::{evaluate, to_physical, EvalResult};
+use crate::eval::{evaluate, EvalResult, EvalSetup};
 use crate::metrics::MetricsRow;
 use crate::replay::{Dims, Replay, StepRecord, ACTOR, COMM, CRITIC, NETS};
 
@@ -267,7 +267,6 @@ impl Trainer {
     /// One environment step and (after warm-up) one update of all networks.
     pub fn step_once(&mut self) -> Result<Option<UpdateStats>> {
         let n = self.world.num_vehicles();
-        let s_max = self.cfg.world.max_speed;
         let sc = &mut self.scratch;
         // observation (messages and aggregates were computed for it already)
         sc.obs.copy_from_slice(self.world.observations());
@@ -284,6 +283,7 @@ impl Trainer {
             &mut self.hidden[ACTOR],
             &mut sc.unit,
         );
+        let mapping = self.cfg.world.action_mapping;
         if self.step < self.cfg.warmup_steps {
             for u in sc.unit.iter_mut() {
                 *u = self.rng.next_f64() as f32;
@@ -291,8 +291,7 @@ impl Trainer {
         } else {
             let std = self.cfg.exploration_std;
             for a in sc.unit.chunks_exact_mut(2) {
-                a[0] = (a[0] + (std * self.rng.normal()) as f32).clamp(0.0, 1.0);
-                a[1] = (a[1] + (std * self.rng.normal()) as f32).rem_euclid(1.0);
+                crate::action::explore(mapping, a, std, &mut self.rng);
             }
         }
         self.agent.acting.track_critic(
@@ -303,7 +302,7 @@ impl Trainer {
             &mut self.hidden[CRITIC],
         );
         // reward
-        to_physical(&sc.unit, s_max, &mut sc.physical);
+        crate::action::to_physical(&self.cfg.world, &sc.unit, &mut sc.physical);
         let info = self.world.step(&sc.physical, &mut sc.rewards)?;
         self.recent.reward += sc.rewards.iter().map(|&r| r as f64).sum::<f64>() / n as f64;
         self.recent.steps += 1;
@@ -357,14 +356,8 @@ impl Trainer {
 
     /// Evaluates the current policy on the fixed seeds.
     pub fn evaluate(&self) -> Result<EvalResult> {
-        evaluate(
-            &self.agent.nets,
-            &self.cfg.world,
-            &self.map,
-            &self.cfg.eval_seeds,
-            self.cfg.eval_steps,
-            &self.pool,
-        )
+        let setup = EvalSetup::from_config(&self.cfg, self.map.clone());
+        evaluate(&self.agent.nets, &setup, &self.pool)
     }
 
     fn metrics_row(&mut self, eval: &EvalResult, wall: f64) -> MetricsRow {
@@ -384,6 +377,13 @@ impl Trainer {
             cross_entropy: per(r.cross_entropy, r.updates),
             mutual_information: per(r.mutual_information, r.updates),
             updates: self.agent.updates,
+            charging_share: eval.charging_share,
+            stations_used: eval.stations_used as u64,
+            mean_speed: eval.mean_speed,
+            reward_spread: eval.reward_spread,
+            q_mean: eval.q_mean,
+            return_mean: eval.return_mean,
+            message_std: eval.message_std_vehicles,
         };
         self.recent = Recent::default();
         row
@@ -441,6 +441,7 @@ impl Trainer {
             "penalty_per_vehicle_step": eval.penalty,
             "avg_reward_per_vehicle_step": eval.avg_reward,
             "coverage": eval.coverage,
+            "diagnostics": crate::eval::diagnostics_json(&eval),
             "note": "our world and maps; these are not the paper's numbers",
         });
         Ok((json, eval))

@@ -1,9 +1,9 @@
 //! On a tiny world (2 vehicles, 10 x 10, one bright corner) every learner
-//! beats random moves clearly within a small budget.
+//! beats random moves clearly within a small budget, and learns to recharge.
 
 mod common;
 
-use learners::eval::{evaluate, evaluate_random};
+use learners::eval::{evaluate, evaluate_reference, EvalSetup, ReferenceFleet};
 use learners::train::Trainer;
 use learners::Algo;
 
@@ -13,9 +13,13 @@ fn learns(algo: Algo) {
     let mut t = Trainer::new(cfg.clone()).unwrap();
     t.run(None, false).unwrap();
     let pool = Trainer::pool_for(2).unwrap();
-    let seeds = [11, 12, 13];
-    let trained = evaluate(&t.agent.nets, &cfg.world, &t.map, &seeds, 100, &pool).unwrap();
-    let random = evaluate_random(&cfg.world, &t.map, &seeds, 100, &pool).unwrap();
+    let setup = EvalSetup {
+        seeds: vec![11, 12, 13],
+        steps: 100,
+        ..EvalSetup::from_config(&cfg, t.map.clone())
+    };
+    let trained = evaluate(&t.agent.nets, &setup, &pool).unwrap();
+    let random = evaluate_reference(ReferenceFleet::Random, &setup, &pool).unwrap();
     eprintln!(
         "{}: trained {:?} random {:?}",
         algo.name(),
@@ -28,6 +32,16 @@ fn learns(algo: Algo) {
         algo.name(),
         trained.avg_reward,
         random.avg_reward
+    );
+    // Random moves run dry often on this map; a learned policy recharges
+    // (40 is the penalty of one empty step, so this is under one empty step
+    // in 40 vehicle-steps).
+    assert!(
+        trained.penalty < 1.0 && random.penalty > 5.0,
+        "{}: penalty per vehicle-step trained {:.2}, random {:.2}",
+        algo.name(),
+        trained.penalty,
+        random.penalty
     );
     std::fs::remove_dir_all(&dir).ok();
 }
