@@ -62,9 +62,25 @@ def test_smoke_run_writes_the_shared_run_folder(cls, tmp_path):
     assert lines[0].split(",") == documented_columns()
     # MAPPO collects whole rollouts, so it may pass the budget by less than one.
     assert len(lines) == 3 and 120 <= int(lines[2].split(",")[0]) < 120 + 2 * 16
+    steps = [int(line.split(",")[0]) for line in lines[1:]]
+    assert len(set(steps)) == len(steps), f"a step was evaluated twice: {steps}"
+    summary = json.loads((run / "summary.json").read_text())
+    for key in ("sensing_per_vehicle_step", "penalty_per_vehicle_step", "avg_reward_per_vehicle_step", "updates"):
+        assert key in summary, key
+    assert 0.0 <= summary["diagnostics"]["charging_share"] <= 1.0
     config = (run / "config.toml").read_text()
     assert f'algo = "{cls.algo}"' in config and "[world]" in config and "[world.comm]" in config
     assert model.updates > 0
+
+
+def test_mappo_rollouts_that_pass_several_eval_points_write_one_row_each(tmp_path):
+    # Regression: a 32-step rollout passed three 10-step eval points and wrote
+    # the same step three times.
+    model = MAPPO(small_env(), eval_every=10, eval_steps=5, **FAST[MAPPO])
+    model.learn(96, progress_bar=False, out=tmp_path / "run")
+    lines = (tmp_path / "run" / "metrics.csv").read_text().splitlines()[1:]
+    steps = [int(line.split(",")[0]) for line in lines]
+    assert steps == [32, 64, 96]
 
 
 @pytest.mark.parametrize("cls", [MADDPG, MAPPO])
@@ -93,8 +109,12 @@ def test_same_seed_same_training(cls):
 
     (pa, ra), (pb, rb) = run(4), run(4)
     assert all(torch.equal(x, y) for x, y in zip(pa, pb, strict=True))
-    strip = [{k: v for k, v in r.items() if k != "wall_time_s"} for r in ra]
-    assert strip == [{k: v for k, v in r.items() if k != "wall_time_s"} for r in rb]
+
+    def strip(rows):
+        # NaN marks a diagnostic that is not measured (q_mean of MAPPO); NaN != NaN.
+        return [{k: ("nan" if v != v else v) for k, v in r.items() if k != "wall_time_s"} for r in rows]
+
+    assert strip(ra) == strip(rb)
     pc, _ = run(5)
     assert not all(torch.equal(x, y) for x, y in zip(pa, pc, strict=True))
 

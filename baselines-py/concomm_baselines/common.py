@@ -25,6 +25,7 @@ FORMAT_VERSION = 1
 METRICS_COLUMNS = [
     "step", "wall_time_s", "sensing", "penalty", "avg_reward", "coverage", "train_reward",
     "critic_loss", "actor_loss", "variation_loss", "cross_entropy", "mutual_information", "updates",
+    "charging_share", "stations_used", "mean_speed", "reward_spread", "q_mean", "return_mean", "message_std",
 ]  # fmt: skip
 
 
@@ -165,18 +166,45 @@ class BaseAlgorithm(abc.ABC):
         venv = ms.VectorEnv(len(seeds), None, config=cfg, threads=1)
         obs = venv.reset(world_seeds=seeds)
         state = None
-        sensing = penalty = coverage = 0.0
+        sensing = penalty = coverage = speed = charging = 0.0
         alive = np.ones(len(seeds), bool)
+        vehicle_reward = np.zeros((len(seeds), self.n))
+        charge_r = float(cfg.get("charge_radius", 1.0))
+        stations = [venv.world_state(m)["stations"] for m in range(len(seeds))]
+        station_use = np.zeros(len(stations[0]))
         for _ in range(steps):
             actions, state = self.predict(obs, state=state, deterministic=True)
             obs, _, terminated, _, info = venv.step(actions)
             sensing += float((info["sensing"].sum(axis=1) * alive).sum())
             penalty += float((info["penalty_total"] * alive).sum())
             coverage += float((info["coverage_fraction"] * alive).sum())
+            vehicle_reward += (info["sensing"] - info["penalty"]) * alive[:, None]
+            # The native diagnostics (learners/src/eval.rs): unit speed (u0 + 1) / 2, stations in reach.
+            speed += float(((np.clip(actions[..., 0], -1, 1) + 1) / 2 * alive[:, None]).sum())
+            for m in range(len(seeds)):
+                pos = venv.world_state(m)["positions"]
+                d2 = ((pos[:, None, :] - stations[m][None, :, :]) ** 2).sum(axis=2)
+                near = d2.min(axis=1) <= charge_r**2
+                charging += float(near.sum()) * alive[m]
+                np.add.at(station_use, d2.argmin(axis=1)[near], float(alive[m]))
             alive &= ~terminated
         per = len(seeds) * steps
         s, p = sensing / (per * self.n), penalty / (per * self.n)
-        return {"sensing": s, "penalty": p, "avg_reward": s - p, "coverage": coverage / per}
+        share = station_use / max(station_use.sum(), 1.0)
+        return {
+            "sensing": s,
+            "penalty": p,
+            "avg_reward": s - p,
+            "coverage": coverage / per,
+            "charging_share": charging / (per * self.n),
+            "stations_used": int((share >= 0.05).sum()),
+            "mean_speed": speed / (per * self.n),
+            "reward_spread": float((vehicle_reward / steps).std(axis=1).mean()),
+            # No Q-function evaluated here (MAPPO has none) and no messages: not measured.
+            "q_mean": float("nan"),
+            "return_mean": float("nan"),
+            "message_std": 0.0,
+        }
 
     # ----- learning loop ----------------------------------------------------
     def learn(
@@ -207,7 +235,8 @@ class BaseAlgorithm(abc.ABC):
                     for key, value in row.items():
                         self.logger.record(f"{self.algo}/{key}", value)
                     self.logger.dump(self.num_timesteps)
-                next_eval += self.hp["eval_every"]
+                # A rollout may pass several eval points at once: one row, then the next point ahead.
+                next_eval = (self.num_timesteps // self.hp["eval_every"] + 1) * self.hp["eval_every"]
                 if out_dir is not None:
                     self._write_metrics(out_dir)
             bar.update(self.num_timesteps)
@@ -217,11 +246,18 @@ class BaseAlgorithm(abc.ABC):
         self._wall_before += time.perf_counter() - started
         if out_dir is not None:
             self.save(out_dir / "checkpoint.pt")
+            result = self.evaluate()
+            # The native summary.json keys (learners/src/train.rs), so one reader serves every run.
             summary = {
                 "algo": self.algo,
                 "steps": self.num_timesteps,
+                "updates": self.updates,
                 "eval_seeds": self.hp["eval_seeds"],
-                **self.evaluate(),
+                "sensing_per_vehicle_step": result.pop("sensing"),
+                "penalty_per_vehicle_step": result.pop("penalty"),
+                "avg_reward_per_vehicle_step": result.pop("avg_reward"),
+                "coverage": result.pop("coverage"),
+                "diagnostics": {k: v for k, v in result.items() if v == v},  # NaN: not measured
             }
             summary["note"] = "our world and maps; these are not the paper's numbers"
             (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
