@@ -88,6 +88,46 @@ fn train_eval_and_resume_write_the_promised_files() {
         "every vehicle-step of 2 episodes x eval_steps 50 is counted once"
     );
 
+    // Every message mode in one call, as JSON lines; the diagnostics come along.
+    let ckpt = run.join("checkpoint.safetensors");
+    let (code, stdout, stderr) = concomm(&[
+        "eval",
+        "--checkpoint",
+        ckpt.to_str().unwrap(),
+        "--messages",
+        "normal,zero,shuffle",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    let modes: Vec<serde_json::Value> = stdout
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(modes.len(), 3, "{stdout}");
+    for (m, want) in modes.iter().zip(["normal", "zero", "shuffle"]) {
+        assert_eq!(m["messages"], want);
+        assert!(m["diagnostics"]["stations_used"].is_u64(), "{m}");
+    }
+    // Regression: --steps 0 printed NaN metrics and exited 0.
+    let (code, _, stderr) = concomm(&[
+        "eval",
+        "--checkpoint",
+        ckpt.to_str().unwrap(),
+        "--steps",
+        "0",
+    ]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("--steps must be at least 1"), "{stderr}");
+    let (code, _, stderr) = concomm(&[
+        "eval",
+        "--checkpoint",
+        ckpt.to_str().unwrap(),
+        "--messages",
+        "loud",
+    ]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("normal, zero or shuffle"), "{stderr}");
+
     let (code, _, stderr) = concomm(&["train", "--resume", run_s, "--steps", "90", "--quiet"]);
     assert_eq!(code, 0, "{stderr}");
     assert!(
@@ -122,6 +162,31 @@ fn train_eval_and_resume_write_the_promised_files() {
         2,
         "a fresh run of 30 steps:\n{metrics}"
     );
+}
+
+#[test]
+fn reference_fleets_run_the_execution_protocol() {
+    let (code, stdout, stderr) = concomm(&[
+        "reference",
+        "--fleet",
+        "greedy",
+        "--set",
+        "eval_steps=30",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    let greedy: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(greedy["algo"], "greedy");
+    assert_eq!(greedy["steps"], 30);
+    let (code, stdout, _) = concomm(&["reference", "--fleet", "random", "--set", "eval_steps=30"]);
+    assert_eq!(code, 0);
+    assert!(
+        stdout.contains("random fleet") && stdout.contains("average reward"),
+        "{stdout}"
+    );
+    let (code, _, stderr) = concomm(&["reference", "--fleet", "lazy"]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("expected greedy or random"), "{stderr}");
 }
 
 #[test]
