@@ -11,6 +11,7 @@ import torch
 
 import mobile_sensing as ms
 from concomm_baselines import MADDPG, MAPPO
+from concomm_baselines.__main__ import main as cli_main
 
 ROOT = Path(__file__).resolve().parent.parent
 FAST = {MADDPG: dict(learning_starts=40, batch_size=32), MAPPO: dict(n_steps=16, n_epochs=2)}
@@ -171,7 +172,7 @@ def test_bad_env_and_corrupted_checkpoints(tmp_path):
         MAPPO(ms.VectorEnv(1, comm_dim=2))
     bad = tmp_path / "bad.pt"
     bad.write_bytes(b"not a checkpoint")
-    with pytest.raises(ValueError, match="corrupted or not a checkpoint"):
+    with pytest.raises(ValueError, match="corrupted, not a checkpoint"):
         MAPPO.load(bad)
     with pytest.raises(ValueError, match="does not exist"):
         MAPPO.load(tmp_path / "missing.pt")
@@ -222,3 +223,27 @@ def test_cli_train_and_eval(tmp_path):
     assert (out / "metrics.csv").read_text().count("\n") == 3
     assert main(["eval", "--checkpoint", str(out / "checkpoint.pt")]) == 0
     assert main(["train", "--algo", "maddpg", "--steps", "10", "--config", str(tmp_path / "none.toml")]) == 2
+
+
+class _CreatesAFile:
+    """Unpickling this calls ``Path.touch`` on the target: a stand-in for any code in a crafted file."""
+
+    def __init__(self, target: Path) -> None:
+        self.target = target
+
+    def __reduce__(self):
+        return (Path.touch, (self.target,))
+
+
+@pytest.mark.parametrize("loader", ["api", "cli"])
+def test_loading_a_crafted_pickle_runs_no_code(loader, tmp_path):
+    # Regression: torch.load(weights_only=False) executed pickled payloads.
+    target = tmp_path / "pwned"
+    evil = tmp_path / "evil.pt"
+    torch.save({"format_version": 1, "algo": "mappo", "payload": _CreatesAFile(target)}, evil)
+    if loader == "api":
+        with pytest.raises(ValueError, match="refused without running it"):
+            MAPPO.load(evil)
+    else:
+        assert cli_main(["eval", "--checkpoint", str(evil)]) == 2
+    assert not target.exists(), "loading the checkpoint ran the code inside it"

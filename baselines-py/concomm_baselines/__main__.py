@@ -11,6 +11,7 @@ import tomllib
 import mobile_sensing as ms
 
 from . import MADDPG, MAPPO
+from .common import read_checkpoint
 
 ALGOS = {"maddpg": MADDPG, "mappo": MAPPO}
 
@@ -49,11 +50,7 @@ def main(argv: list[str] | None = None) -> int:
             model.learn(a.steps, progress_bar=not a.quiet, out=a.out or f"results/{a.algo}")
             print(json.dumps(model.rows[-1] if model.rows else {}, indent=2))
         else:
-            import torch
-
-            algo = (
-                torch.load(a.checkpoint, map_location="cpu", weights_only=False).get("algo") if a.checkpoint else None
-            )
+            algo = read_checkpoint(a.checkpoint).get("algo")
             cls = ALGOS.get(algo)
             if cls is None:
                 raise ValueError(f"{a.checkpoint!r} is not a baselines checkpoint (algo {algo!r})")

@@ -72,6 +72,23 @@ def write_atomically(path: Path, data: bytes) -> None:
     os.replace(tmp, path)
 
 
+def read_checkpoint(path: str | os.PathLike) -> dict:
+    """The dict saved by ``BaseAlgorithm.save``, read with ``weights_only=True``:
+    tensors and plain data only, so a crafted file cannot run code on load."""
+    try:
+        blob = torch.load(Path(path), map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise ValueError(f"checkpoint {os.fspath(path)!r} does not exist") from None
+    except Exception as e:  # noqa: BLE001 - any unpickling failure means a corrupted or unsafe file
+        raise ValueError(
+            f"checkpoint {os.fspath(path)!r} is corrupted, not a checkpoint, or holds more than tensors "
+            f"and plain data (refused without running it): {e}"
+        ) from None
+    if not isinstance(blob, dict):
+        raise ValueError(f"checkpoint {os.fspath(path)!r} holds a {type(blob).__name__}, expected a dict")
+    return blob
+
+
 class Progress:
     """One line on a terminal, redrawn in place; a line per tenth otherwise."""
 
@@ -185,7 +202,7 @@ class BaseAlgorithm(abc.ABC):
                 pos = venv.world_state(m)["positions"]
                 d2 = ((pos[:, None, :] - stations[m][None, :, :]) ** 2).sum(axis=2)
                 near = d2.min(axis=1) <= charge_r**2
-                charging += float(near.sum()) * alive[m]
+                charging += float(near.sum() * alive[m])
                 np.add.at(station_use, d2.argmin(axis=1)[near], float(alive[m]))
             alive &= ~terminated
         per = len(seeds) * steps
@@ -305,13 +322,8 @@ class BaseAlgorithm(abc.ABC):
     @classmethod
     def load(cls, path: str | os.PathLike, env: ms.VectorEnv | None = None):
         """A saved model; ``env`` defaults to a 1-world VectorEnv of the saved world config."""
-        try:
-            blob = torch.load(Path(path), map_location="cpu", weights_only=False)
-        except FileNotFoundError:
-            raise ValueError(f"checkpoint {os.fspath(path)!r} does not exist") from None
-        except Exception as e:  # noqa: BLE001 - any unpickling failure means a corrupted file
-            raise ValueError(f"checkpoint {os.fspath(path)!r} is corrupted or not a checkpoint: {e}") from None
-        if not isinstance(blob, dict) or "format_version" not in blob:
+        blob = read_checkpoint(path)
+        if "format_version" not in blob:
             raise ValueError(f"checkpoint {os.fspath(path)!r} is not a {cls.__name__} checkpoint")
         if blob["format_version"] != FORMAT_VERSION:
             raise ValueError(

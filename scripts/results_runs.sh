@@ -1,0 +1,51 @@
+#!/usr/bin/env bash
+# Regenerates every run behind docs/results.md: 3 seeds of each variant,
+# two runs at a time (one per core), each run's log beside its folder.
+# Finished runs (summary.json present) are skipped, so an interrupted sweep
+# resumes where it stopped. Then:
+#   python3 scripts/summarize_runs.py RUNS          # the tables
+#   .venv/bin/python scripts/plot_runs.py RUNS ...  # the pictures
+#
+#   scripts/results_runs.sh [RUNS]     (default runs/results; about 3 hours on 2 cores)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+runs="${1:-runs/results}"
+cargo build --release -q --bin concomm
+bin="$PWD/target/release/concomm"
+py="${CONCOMM_VENV:-.venv}/bin/python"
+v0="--set world.action_mapping=\"polar\" --set world.station_offset_cells=0 --set world.patch_values=\"intensity\""
+jobs=$(mktemp)
+native() { # variant algo steps extra-args
+  for s in 0 1 2; do
+    printf '%s\t%s\n' "$runs/$1/$2/$s" \
+      "$bin train --algo $2 --seed $s --steps $3 --out $runs/$1/$2/$s --quiet --overwrite --set threads=1 $4" >>"$jobs"
+  done
+}
+native v0 concomm 30000 "$v0"
+native v0 ddpg 30000 "$v0"
+for algo in concomm concomm-nomi ddpg; do native v1 "$algo" 30000 ""; done
+native v1-vienna concomm 30000 "--map vienna"
+native v1-minus-share concomm 30000 "--set world.patch_values=\"intensity\""
+native v1-minus-cartesian concomm 30000 "--set world.action_mapping=\"polar\""
+native v1-minus-station concomm 30000 "--set world.station_offset_cells=0"
+native v1-range8 concomm 30000 "--set world.comm.receivers=\"range\" --set world.comm.range=8"
+native v1-100k concomm 100000 ""
+native v1-vienna-100k concomm 100000 "--map vienna"
+baseline() { # variant algo steps extra-args
+  for s in 0 1 2; do
+    printf '%s\t%s\n' "$runs/$1/$2/$s" \
+      "OMP_NUM_THREADS=1 $py -m concomm_baselines train --algo $2 --seed $s --steps $3 --out $runs/$1/$2/$s --quiet $4" >>"$jobs"
+  done
+}
+utd=$(mktemp) && echo "train_freq = 8" >"$utd"
+baseline v1-baselines maddpg 30000 ""
+baseline v1-baselines-utd1 maddpg 30000 "--config $utd"
+baseline v1-baselines mappo 100000 ""
+echo "$(wc -l <"$jobs") runs into $runs (logs: RUN.log); finished ones are skipped"
+# shellcheck disable=SC2016
+xargs -P 2 -d '\n' -n 1 bash -c '
+  out="${0%%	*}"; cmd="${0#*	}"
+  [ -f "$out/summary.json" ] && exit 0
+  mkdir -p "$(dirname "$out")"
+  echo "start $out"; eval "$cmd" >"$out.log" 2>&1 && echo "done  $out" || echo "FAILED $out (see $out.log)"
+' <"$jobs"
