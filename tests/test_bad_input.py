@@ -227,3 +227,12 @@ def test_random_arrays_never_crash_step(arr):
         v.step(arr)
     except (ValueError, TypeError) as e:
         assert "actions" in str(e), str(e)
+
+
+def test_vector_step_before_reset_is_an_error_like_the_parallel_env():
+    # Regression: VectorEnv(2).step(...) before reset() returned rewards.
+    v = ms.VectorEnv(2, num_vehicles=3)
+    with pytest.raises(RuntimeError, match=r"before reset\(\); call reset\(\) first"):
+        v.step(np.zeros((2, 3, 2), np.float32))
+    v.reset(seed=0)
+    v.step(np.zeros((2, 3, 2), np.float32))

@@ -485,12 +485,45 @@ impl World {
             s.sensing.len(),
             s.penalty.len(),
         ];
-        if sizes.iter().any(|&k| k != n) {
+        let names = [
+            "snapshot positions",
+            "snapshot batteries",
+            "snapshot last_actions",
+            "snapshot alive",
+            "snapshot sensing",
+            "snapshot penalty",
+        ];
+        // Name the list that is wrong (regression: a short battery list said
+        // "expected 12 values, got 12", the length of the positions).
+        if let Some((what, &got)) = names.iter().zip(&sizes).find(|(_, &k)| k != n) {
             return Err(EnvError::Shape {
-                what: "snapshot vehicles",
+                what,
                 expected: n,
-                got: sizes[0],
+                got,
             });
+        }
+        let cap = self.config.battery_capacity;
+        if let Some((v, b)) = s
+            .batteries
+            .iter()
+            .enumerate()
+            .find(|(_, b)| !(b.is_finite() && (0.0..=cap).contains(*b)))
+        {
+            return Err(EnvError::config(
+                "snapshot batteries",
+                format!("vehicle {v} has battery {b}, expected a number in [0, {cap}] (battery_capacity)"),
+            ));
+        }
+        let s_max = self.config.max_speed;
+        if let Some((v, a)) =
+            s.last_actions.iter().enumerate().find(|(_, a)| {
+                !(a[0].is_finite() && a[1].is_finite() && (0.0..=s_max).contains(&a[0]))
+            })
+        {
+            return Err(EnvError::config(
+                "snapshot last_actions",
+                format!("vehicle {v} has last action {a:?}, expected a speed in [0, {s_max}] and a finite angle"),
+            ));
         }
         let (w, h) = (
             (self.config.width - 1) as f32,
@@ -502,10 +535,10 @@ impl World {
                 && (0.0..=w).contains(&p[0])
                 && (0.0..=h).contains(&p[1]))
             {
-                return Err(EnvError::InvalidAction {
-                    vehicle: v,
-                    message: format!("snapshot position {p:?} lies outside the map"),
-                });
+                return Err(EnvError::config(
+                    "snapshot positions",
+                    format!("vehicle {v} is at {p:?}, expected a point inside [0, {w}] x [0, {h}]"),
+                ));
             }
         }
         if s.start_hour >= 24 {

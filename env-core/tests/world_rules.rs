@@ -452,3 +452,47 @@ fn message_dropout_loses_about_the_configured_share() {
     let share = heard / (20.0 * 40.0 * 39.0);
     assert!((share - 0.7).abs() < 0.03, "heard {share}");
 }
+
+#[test]
+fn restoring_a_snapshot_checks_every_vehicle_field_and_names_the_bad_one() {
+    let mut w = World::new(WorldConfig::paper()).unwrap();
+    w.reset(2);
+    let good = w.snapshot();
+    // Regression: batteries of 1e30 or -1e6 restored without complaint.
+    for bad in [1e30f32, -1e6, f32::NAN] {
+        let mut s = good.clone();
+        s.batteries[3] = bad;
+        let err = w.restore(&s).unwrap_err().to_string();
+        assert!(
+            err.contains("snapshot batteries")
+                && err.contains("vehicle 3")
+                && err.contains("[0, 40]"),
+            "{bad}: {err}"
+        );
+    }
+    // Regression: a short list said "expected 12 values, got 12".
+    let mut s = good.clone();
+    s.batteries.pop();
+    let err = w.restore(&s).unwrap_err().to_string();
+    assert!(
+        err.contains("snapshot batteries") && err.contains("12") && err.contains("11"),
+        "{err}"
+    );
+    let mut s = good.clone();
+    s.positions[0] = [-3.0, 5.0];
+    let err = w.restore(&s).unwrap_err().to_string();
+    assert!(
+        err.contains("snapshot positions") && err.contains("vehicle 0"),
+        "{err}"
+    );
+    let mut s = good.clone();
+    s.last_actions[1] = [7.0, 0.0];
+    let err = w.restore(&s).unwrap_err().to_string();
+    assert!(
+        err.contains("snapshot last_actions") && err.contains("vehicle 1"),
+        "{err}"
+    );
+    // A failed restore leaves the world as it was, and a good snapshot restores.
+    assert_eq!(w.snapshot(), good);
+    w.restore(&good).unwrap();
+}

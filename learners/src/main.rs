@@ -60,8 +60,10 @@ struct TrainArgs {
     #[arg(long)]
     seed: Option<u64>,
     /// Run folder.
-    #[arg(long, default_value = "results/concomm")]
-    out: PathBuf,
+    /// Run folder (default results/concomm; not with --resume, which writes
+    /// into the folder it continues).
+    #[arg(long)]
+    out: Option<PathBuf>,
     /// Override one config key, e.g. --set rho=0.25 --set world.comm.dropout=0.1.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     sets: Vec<String>,
@@ -216,6 +218,14 @@ fn train(a: TrainArgs) -> Result<(), LearnError> {
                     "--resume continues a run with its own config; only --steps and --quiet may be given with it".into(),
                 ));
             }
+            if let Some(out) = &a.out {
+                // Regression: --out was silently ignored and the run continued in DIR.
+                return Err(LearnError::Config(format!(
+                    "--resume {} continues in that folder; --out {} cannot be given with it (copy the folder first to continue elsewhere)",
+                    dir.display(),
+                    out.display()
+                )));
+            }
             let mut t = checkpoint::load(dir)?;
             if let Some(s) = a.steps {
                 if s < t.step {
@@ -236,12 +246,16 @@ fn train(a: TrainArgs) -> Result<(), LearnError> {
         }
         None => {
             let cfg = build_config(&a)?;
-            if a.out.join(checkpoint::CHECKPOINT_FILE).exists() {
+            let out = a
+                .out
+                .clone()
+                .unwrap_or_else(|| PathBuf::from("results/concomm"));
+            if out.join(checkpoint::CHECKPOINT_FILE).exists() {
                 if !a.overwrite {
                     return Err(LearnError::Config(format!(
                         "{} already holds a run; continue it with --resume {}, replace it with --overwrite, or choose another --out",
-                        a.out.display(),
-                        a.out.display()
+                        out.display(),
+                        out.display()
                     )));
                 }
                 for f in [
@@ -250,7 +264,7 @@ fn train(a: TrainArgs) -> Result<(), LearnError> {
                     "metrics.csv",
                     "summary.json",
                 ] {
-                    let path = a.out.join(f);
+                    let path = out.join(f);
                     if path.exists() {
                         std::fs::remove_file(&path).map_err(|source| LearnError::Io {
                             action: "could not remove",
@@ -260,12 +274,12 @@ fn train(a: TrainArgs) -> Result<(), LearnError> {
                     }
                 }
             }
-            std::fs::create_dir_all(&a.out).map_err(|source| LearnError::Io {
+            std::fs::create_dir_all(&out).map_err(|source| LearnError::Io {
                 action: "could not create",
-                path: a.out.clone(),
+                path: out.clone(),
                 source,
             })?;
-            (Trainer::new(cfg)?, a.out.clone())
+            (Trainer::new(cfg)?, out)
         }
     };
     env_core::map::write_atomically(
@@ -414,7 +428,7 @@ fn reference(a: ReferenceArgs) -> Result<(), LearnError> {
         map: a.map,
         steps: None,
         seed: None,
-        out: PathBuf::new(),
+        out: None,
         sets: a.sets,
         resume: None,
         overwrite: false,

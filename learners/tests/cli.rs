@@ -128,6 +128,14 @@ fn train_eval_and_resume_write_the_promised_files() {
     assert_eq!(code, 2);
     assert!(stderr.contains("normal, zero or shuffle"), "{stderr}");
 
+    // Regression: --out beside --resume was silently ignored.
+    let other = dir.join("other");
+    let (code, _, stderr) =
+        concomm(&["train", "--resume", run_s, "--out", other.to_str().unwrap()]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("cannot be given with it"), "{stderr}");
+    assert!(!other.exists());
+
     let (code, _, stderr) = concomm(&["train", "--resume", run_s, "--steps", "90", "--quiet"]);
     assert_eq!(code, 0, "{stderr}");
     assert!(

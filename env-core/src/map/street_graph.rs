@@ -120,6 +120,13 @@ pub fn parse_segments(text: &str, grid: GridBox) -> std::result::Result<Vec<Segm
             }
         };
         let length_m = num(1)?;
+        if length_m <= 0.0 {
+            // A zero or negative length would add nothing or subtract from a street score.
+            return Err(format!(
+                "line {}: column `length_m` is {length_m}, expected a length above 0 metres",
+                n + 1
+            ));
+        }
         let p = grid.to_grid(num(2)?, num(3)?);
         let q = grid.to_grid(num(4)?, num(5)?);
         if grid.touches(p, q) {
@@ -166,6 +173,24 @@ mod tests {
         // 1 km east is 4 cells of 250 m.
         let east = grid().to_grid(16.33 + 1.0 / (111.320 * 48.16f64.to_radians().cos()), 48.16);
         assert!((east[0] - c[0] - 4.0).abs() < 1e-6, "{east:?}");
+    }
+
+    #[test]
+    fn non_positive_and_nan_lengths_are_rejected_with_the_line() {
+        // Regression: length_m = -5 was accepted and subtracted from street scores.
+        let head = "edgecategory,length_m,lon1,lat1,lon2,lat2\n";
+        for (len, want) in [
+            ("-5", "expected a length above 0"),
+            ("0", "above 0"),
+            ("NaN", "expected a number"),
+        ] {
+            let csv = format!("{head}G,{len},16.33,48.16,16.331,48.161\n");
+            let err = parse_segments(&csv, grid()).unwrap_err();
+            assert!(
+                err.contains("line 2") && err.contains("length_m") && err.contains(want),
+                "{len}: {err}"
+            );
+        }
     }
 
     #[test]

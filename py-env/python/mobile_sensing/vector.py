@@ -60,6 +60,7 @@ class VectorEnv:
         self.action_space = Box(-1.0, 1.0, (self.act_dim,), np.float32)
         self._shape = (self.num_envs, self.num_vehicles, self.act_dim)
         self._rng: np.random.Generator | None = None
+        self._was_reset = False
 
     def reset(self, seed: int | None = None, *, world_seeds: list[int] | None = None) -> np.ndarray:
         """Observations ``[M, N, obs_dim]``. ``world_seeds`` resets world m with
@@ -68,16 +69,23 @@ class VectorEnv:
             seeds = [check_int("world_seeds[]", s, 0, 2**64 - 1) for s in world_seeds]
             if len(seeds) != self.num_envs:
                 raise ValueError(f"world_seeds has {len(seeds)} seeds, expected num_envs = {self.num_envs}")
-            return self._batch.reset_with_seeds(seeds)
+            obs = self._batch.reset_with_seeds(seeds)
+            self._was_reset = True
+            return obs
         if seed is None:
             if self._rng is None:
                 self._rng = np.random.default_rng()
             seed = int(self._rng.integers(0, 2**63))
         else:
             seed = check_int("seed", seed, 0, 2**64 - 1)
-        return self._batch.reset(seed)
+        obs = self._batch.reset(seed)
+        self._was_reset = True
+        return obs
 
     def step(self, actions: Any):
+        if not self._was_reset:
+            # As the parallel env: rewards before any reset would come from unseeded worlds.
+            raise RuntimeError("VectorEnv.step() called before reset(); call reset() first")
         acts = as_batch_actions(actions, self._shape)
         obs, rewards, terminated, truncated, final, infos = self._batch.step(acts)
         infos["final_observation"] = final
