@@ -1,24 +1,38 @@
 //! `World::step`, `observe` and `aggregate_messages` allocate nothing:
-//! counted with a global counting allocator.
+//! counted with a counting allocator, per thread, so that the test harness's
+//! own threads (which may allocate at any time on a loaded machine) do not
+//! count. The world spawns no threads, so this thread sees all of its work.
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::cell::Cell;
 
 use env_core::{World, WorldConfig};
 
 struct Counting;
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+thread_local! {
+    // Const-initialised: reading it never allocates, so it is safe inside alloc.
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn count() {
+    ALLOCATIONS.with(|c| c.set(c.get() + 1));
+}
+
+fn allocations() -> usize {
+    ALLOCATIONS.with(Cell::get)
+}
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        count();
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        count();
         unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
@@ -38,14 +52,14 @@ fn stepping_observing_and_messaging_do_not_allocate() {
         let msgs = vec![0.5; n * 6];
         let mut agg = vec![0.0; n * 6];
         world.reset(1);
-        let before = ALLOCATIONS.load(Ordering::SeqCst);
+        let before = allocations();
         for _ in 0..300 {
             world.aggregate_messages(&msgs, 6, &mut agg).unwrap();
             world.step(&actions, &mut rewards).unwrap();
             world.observe(&mut obs).unwrap();
         }
         world.reset(2);
-        let after = ALLOCATIONS.load(Ordering::SeqCst);
+        let after = allocations();
         assert_eq!(after - before, 0, "allocations inside the hot path");
     }
 }

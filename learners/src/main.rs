@@ -53,7 +53,7 @@ struct TrainArgs {
     /// a saved map .json.
     #[arg(long)]
     map: Option<String>,
-    /// Environment steps to train for (default 30000, about three minutes here).
+    /// Environment steps to train for (default 30000, about four minutes here).
     #[arg(long)]
     steps: Option<u64>,
     /// Seed of everything random in the run.
