@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Regenerates every run behind docs/results.md: 3 seeds of each variant,
+# Regenerates every run behind docs/results.md (and the two it lists as not
+# done: ConComm on Vienna at 100k, MADDPG at one update per env step): 3 seeds of each variant,
 # two runs at a time (one per core), each run's log beside its folder.
 # Finished runs (summary.json present) are skipped, so an interrupted sweep
 # resumes where it stopped. Then:
