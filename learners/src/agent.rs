@@ -31,6 +31,10 @@ pub struct Networks {
     pub actor_target: RecurrentNet<f32>,
     /// Target critic.
     pub critic_target: RecurrentNet<f32>,
+    /// Second critic for clipped double Q (`twin_critics`), and its target.
+    /// It reads the first critic's tracked memory, so the replay needs no
+    /// hidden-state stream of its own.
+    pub twin: Option<(RecurrentNet<f32>, RecurrentNet<f32>)>,
 }
 
 impl Networks {
@@ -55,7 +59,23 @@ impl Networks {
             actor,
             critic,
             variation,
+            twin: None,
         }
+    }
+
+    /// Adds the second critic of clipped double Q (TD3), with weights of its
+    /// own from `seed`, and its target.
+    pub fn add_twin_critic(&mut self, seed: u64) {
+        let mut init = Init::new(seed);
+        let c = &self.critic;
+        let twin = RecurrentNet::new(
+            c.fc.inputs(),
+            c.gru.hidden(),
+            1,
+            Activation::Identity,
+            &mut init,
+        );
+        self.twin = Some((twin.clone(), twin));
     }
 
     /// Message size k.
@@ -87,6 +107,10 @@ impl Networks {
         if let Some(q) = &self.variation {
             v.push(("variation", q));
         }
+        if let Some((c2, c2t)) = &self.twin {
+            v.push(("critic2", c2));
+            v.push(("critic2_target", c2t));
+        }
         v
     }
 
@@ -104,6 +128,10 @@ impl Networks {
         if let Some(q) = &mut self.variation {
             v.push(("variation", q));
         }
+        if let Some((c2, c2t)) = &mut self.twin {
+            v.push(("critic2", c2));
+            v.push(("critic2_target", c2t));
+        }
         v
     }
 }
@@ -119,6 +147,8 @@ pub struct Optimizers {
     pub critic: Adam<f32>,
     /// Of the variation network.
     pub variation: Option<Adam<f32>>,
+    /// Of the second critic (`twin_critics`).
+    pub critic2: Option<Adam<f32>>,
 }
 
 impl Optimizers {
@@ -132,6 +162,10 @@ impl Optimizers {
                 .variation
                 .as_ref()
                 .map(|q| Adam::new(q, cfg.variation_lr)),
+            critic2: nets
+                .twin
+                .as_ref()
+                .map(|(c2, _)| Adam::new(c2, cfg.critic_lr)),
         }
     }
 
@@ -144,6 +178,9 @@ impl Optimizers {
         if let Some(q) = &self.variation {
             v.push(("variation", q));
         }
+        if let Some(c2) = &self.critic2 {
+            v.push(("critic2", c2));
+        }
         v
     }
 
@@ -155,6 +192,9 @@ impl Optimizers {
         }
         if let Some(q) = &mut self.variation {
             v.push(("variation", q));
+        }
+        if let Some(c2) = &mut self.critic2 {
+            v.push(("critic2", c2));
         }
         v
     }
@@ -281,6 +321,8 @@ struct TrainBuffers {
     actor_target: RecurrentCache<f32>,
     critic_target: RecurrentCache<f32>,
     variation: Option<MlpCache<f32>>,
+    /// Second critic and its target (`twin_critics`).
+    twin: Option<(RecurrentCache<f32>, RecurrentCache<f32>)>,
     h0: [Array2<f32>; 3],
     h_next: [Array2<f32>; 2],
     received_last: Array2<f32>,
@@ -300,6 +342,7 @@ struct Grads {
     critic: RecurrentNet<f32>,
     critic_discard: RecurrentNet<f32>,
     variation: Option<Mlp<f32>>,
+    critic2: Option<RecurrentNet<f32>>,
 }
 
 /// Networks, optimisers, MI moments and all buffers of the learner.
@@ -351,12 +394,16 @@ impl Agent {
     /// A fresh agent for `n` vehicles with observation length `obs`.
     pub fn new(cfg: &TrainConfig, obs: usize, n: usize) -> Self {
         let k = cfg.effective_message_dim();
-        let nets = Networks::new(
+        let mut nets = Networks::new(
             obs,
             k,
             cfg.hidden,
             env_core::rng::stream_key(cfg.seed, 0x6e6574),
         ); // "net"
+        if cfg.twin_critics {
+            nets.add_twin_critic(env_core::rng::stream_key(cfg.seed, 0x7477_696e));
+            // "twin"
+        }
         let opt = Optimizers::new(&nets, cfg);
         Self::from_parts(cfg, nets, opt, (k > 0).then(|| MiEstimator::new(k)), 0, n)
     }
@@ -391,6 +438,12 @@ impl Agent {
             actor_target: RecurrentCache::new(&nets.actor_target, b, 1),
             critic_target: RecurrentCache::new(&nets.critic_target, b, 1),
             variation: nets.variation.as_ref().map(|q| MlpCache::new(q, b)),
+            twin: nets.twin.as_ref().map(|(c2, c2t)| {
+                (
+                    RecurrentCache::new(c2, b, l),
+                    RecurrentCache::new(c2t, b, 1),
+                )
+            }),
             h0: [
                 Array2::zeros((b, h)),
                 Array2::zeros((b, h)),
@@ -412,6 +465,7 @@ impl Agent {
             critic: nets.critic.zeros_like(),
             critic_discard: nets.critic.zeros_like(),
             variation: nets.variation.as_ref().map(Mlp::zeros_like),
+            critic2: nets.twin.as_ref().map(|(c2, _)| c2.zeros_like()),
         };
         Self {
             acting: ActingCaches::new(&nets, n),
@@ -565,6 +619,16 @@ impl Agent {
         }
         nets.critic_target
             .forward(&mut buf.critic_target, buf.h_next[1].view());
+        // Clipped double Q: the smaller of the two target critics' values.
+        if let (Some((_, c2t)), Some((_, c2tc))) = (&nets.twin, &mut buf.twin) {
+            c2tc.x[0].assign(&buf.critic_target.x[0]);
+            c2t.forward(c2tc, buf.h_next[1].view());
+            for row in 0..b {
+                let q2 = c2tc.y[[row, 0]];
+                let q = &mut buf.critic_target.y[[row, 0]];
+                *q = q.min(q2);
+            }
+        }
         for row in 0..b {
             let r_hat = (1.0 - self.rho) * buf.reward[row] + self.rho * buf.mi[row];
             let next_q = buf.critic_target.y[[row, 0]];
@@ -589,6 +653,29 @@ impl Agent {
         check_grads(u, &g.critic, "critic")?;
         clip_grad_norm(&mut g.critic, self.max_grad_norm);
         self.opt.critic.update(&mut nets.critic, &g.critic);
+        if let (Some((c2, _)), Some((c2c, _)), Some(g2), Some(opt2)) = (
+            &mut nets.twin,
+            &mut buf.twin,
+            &mut g.critic2,
+            &mut self.opt.critic2,
+        ) {
+            for t in 0..l {
+                c2c.x[t].assign(&buf.critic.x[t]);
+            }
+            c2.forward(c2c, buf.h0[CRITIC].view());
+            let mut loss2 = 0.0f64;
+            for row in 0..b {
+                let e = c2c.y[[row, 0]] - buf.target[row];
+                loss2 += (e * e) as f64;
+                c2c.dy[[row, 0]] = 2.0 * e / b as f32;
+            }
+            check_finite(u, loss2 / b as f64, "second critic loss (TD error)")?;
+            g2.zero();
+            c2.backward(c2c, g2, false);
+            check_grads(u, g2, "critic2")?;
+            clip_grad_norm(g2, self.max_grad_norm);
+            opt2.update(c2, g2);
+        }
 
         // ---- actors (eqs. 9 and 10) -----------------------------------------
         // m_g_new = m_g + w_self * (mu_m(o) - m_i): the receiver's share of
@@ -649,6 +736,9 @@ impl Agent {
         // ---- targets ----------------------------------------------------------
         soft_update(&mut nets.actor_target, &nets.actor, self.tau);
         soft_update(&mut nets.critic_target, &nets.critic, self.tau);
+        if let Some((c2, c2t)) = &mut nets.twin {
+            soft_update(c2t, c2, self.tau);
+        }
         Ok(stats)
     }
 

@@ -455,6 +455,9 @@ pub fn load_networks(path: &Path) -> Result<(TrainConfig, Networks, SafeTensors)
         .map_err(|e| ck(path, format!("stored config is invalid: {e}")))?;
     let obs = env_core::ObservationLayout::new(cfg.world.sensing_radius).obs_dim;
     let mut nets = Networks::new(obs, cfg.effective_message_dim(), cfg.hidden, 0);
+    if cfg.twin_critics {
+        nets.add_twin_critic(0); // every weight is then read from the file
+    }
     for (prefix, net) in nets.named_mut() {
         for k in 0..net.tensor_count() {
             let len = net.tensor(k).len();

@@ -78,6 +78,11 @@ pub struct TrainConfig {
     /// that their sigmoid outputs do not saturate (the MADDPG reference
     /// implementation uses 1e-3; without it our actors got stuck at 0 or 1).
     pub preact_penalty: f64,
+    /// Clipped double Q (TD3): train a second critic and bootstrap from the
+    /// smaller of the two target values, against the over-estimation the
+    /// evaluation diagnostics measure (Q about 1.3 to 1.45 times the
+    /// return). Not in the paper; default off until measured to help.
+    pub twin_critics: bool,
     /// Minibatch size K. Paper: 256.
     pub batch_size: usize,
     /// Replay capacity in vehicle transitions. Paper: 100,000.
@@ -127,6 +132,7 @@ impl Default for TrainConfig {
             variation_lr: 1e-3,
             max_grad_norm: 10.0,
             preact_penalty: 1e-3,
+            twin_critics: false,
             batch_size: 256,
             replay_capacity: 100_000,
             warmup_steps: 1_000,

@@ -37,11 +37,10 @@ enum Command {
     BenchUpdate(BenchArgs),
 }
 
+/// Where a run's config comes from: defaults, then a file, then the
+/// scenario, map and `--set` flags (shared by `train` and `reference`).
 #[derive(clap::Args)]
-struct TrainArgs {
-    /// Learner to train.
-    #[arg(long, value_enum)]
-    algo: Option<Algo>,
+struct ConfigArgs {
     /// TOML config file (training fields, and the world under [world]).
     #[arg(long)]
     config: Option<PathBuf>,
@@ -53,20 +52,37 @@ struct TrainArgs {
     /// a saved map .json.
     #[arg(long)]
     map: Option<String>,
+    /// Override one config key, e.g. --set rho=0.25 --set world.comm.dropout=0.1.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    sets: Vec<String>,
+}
+
+impl ConfigArgs {
+    fn given(&self) -> bool {
+        self.config.is_some()
+            || self.scenario.is_some()
+            || self.map.is_some()
+            || !self.sets.is_empty()
+    }
+}
+
+#[derive(clap::Args)]
+struct TrainArgs {
+    /// Learner to train.
+    #[arg(long, value_enum)]
+    algo: Option<Algo>,
+    #[command(flatten)]
+    source: ConfigArgs,
     /// Environment steps to train for (default 30000, about four minutes here).
     #[arg(long)]
     steps: Option<u64>,
     /// Seed of everything random in the run.
     #[arg(long)]
     seed: Option<u64>,
-    /// Run folder.
     /// Run folder (default results/concomm; not with --resume, which writes
     /// into the folder it continues).
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Override one config key, e.g. --set rho=0.25 --set world.comm.dropout=0.1.
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    sets: Vec<String>,
     /// Continue the run in this folder exactly where it stopped (--steps may raise its length).
     #[arg(long, value_name = "DIR")]
     resume: Option<PathBuf>,
@@ -108,18 +124,9 @@ struct ReferenceArgs {
     /// brightest observed cell) or `random` moves.
     #[arg(long, default_value = "greedy")]
     fleet: String,
-    /// TOML config file (as for `train`; only the world and eval fields matter).
-    #[arg(long)]
-    config: Option<PathBuf>,
-    /// World scenario: paper or scale.
-    #[arg(long)]
-    scenario: Option<String>,
-    /// Event map, as for `train`.
-    #[arg(long)]
-    map: Option<String>,
-    /// Override one config key, as for `train`.
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    sets: Vec<String>,
+    /// The world and eval fields of a config, as for `train`.
+    #[command(flatten)]
+    source: ConfigArgs,
     /// Print one JSON object on stdout instead of text.
     #[arg(long)]
     json: bool,
@@ -165,7 +172,12 @@ fn apply_map(cfg: &mut TrainConfig, map: &str) -> Result<(), LearnError> {
     cfg.set("world.map.source", &format!("\"{source}\""))
 }
 
-fn build_config(a: &TrainArgs) -> Result<TrainConfig, LearnError> {
+fn build_config(
+    a: &ConfigArgs,
+    algo: Option<Algo>,
+    steps: Option<u64>,
+    seed: Option<u64>,
+) -> Result<TrainConfig, LearnError> {
     let mut cfg = match &a.config {
         Some(p) => {
             let text = std::fs::read_to_string(p).map_err(|source| LearnError::Io {
@@ -185,13 +197,13 @@ fn build_config(a: &TrainArgs) -> Result<TrainConfig, LearnError> {
     if let Some(m) = &a.map {
         apply_map(&mut cfg, m)?;
     }
-    if let Some(algo) = a.algo {
+    if let Some(algo) = algo {
         cfg.algo = algo;
     }
-    if let Some(s) = a.steps {
+    if let Some(s) = steps {
         cfg.set("total_steps", &s.to_string())?;
     }
-    if let Some(s) = a.seed {
+    if let Some(s) = seed {
         cfg.seed = s;
     }
     for kv in &a.sets {
@@ -207,13 +219,7 @@ fn build_config(a: &TrainArgs) -> Result<TrainConfig, LearnError> {
 fn train(a: TrainArgs) -> Result<(), LearnError> {
     let (mut trainer, out) = match &a.resume {
         Some(dir) => {
-            if a.algo.is_some()
-                || a.config.is_some()
-                || a.scenario.is_some()
-                || a.map.is_some()
-                || a.seed.is_some()
-                || !a.sets.is_empty()
-            {
+            if a.algo.is_some() || a.source.given() || a.seed.is_some() {
                 return Err(LearnError::Config(
                     "--resume continues a run with its own config; only --steps and --quiet may be given with it".into(),
                 ));
@@ -245,7 +251,7 @@ fn train(a: TrainArgs) -> Result<(), LearnError> {
             (t, dir.clone())
         }
         None => {
-            let cfg = build_config(&a)?;
+            let cfg = build_config(&a.source, a.algo, a.steps, a.seed)?;
             let out = a
                 .out
                 .clone()
@@ -421,20 +427,7 @@ fn reference(a: ReferenceArgs) -> Result<(), LearnError> {
             )))
         }
     };
-    let train_args = TrainArgs {
-        algo: None,
-        config: a.config,
-        scenario: a.scenario,
-        map: a.map,
-        steps: None,
-        seed: None,
-        out: None,
-        sets: a.sets,
-        resume: None,
-        overwrite: false,
-        quiet: true,
-    };
-    let cfg = build_config(&train_args)?;
+    let cfg = build_config(&a.source, None, None, None)?;
     let map = std::sync::Arc::new(env_core::EventMap::build(&cfg.world)?);
     let setup = EvalSetup::from_config(&cfg, map);
     let pool = Trainer::pool_for(cfg.threads)?;

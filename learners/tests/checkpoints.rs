@@ -188,3 +188,38 @@ fn a_non_finite_loss_stops_training_and_says_where() {
     assert!(matches!(err, LearnError::NonFinite { .. }), "{err}");
     assert!(err.to_string().contains("critic loss"), "{err}");
 }
+
+#[test]
+fn twin_critics_resume_bit_for_bit_and_change_training() {
+    let dir = common::temp_dir("resume-twin");
+    let twin = |steps| TrainConfig {
+        twin_critics: true,
+        ..small(&dir, Algo::Concomm, steps, 1)
+    };
+    let (full_dir, part_dir) = (dir.join("full"), dir.join("part"));
+    let mut full = Trainer::new(twin(180)).unwrap();
+    full.run(Some(&full_dir), false).unwrap();
+    let names: Vec<&str> = full.agent.nets.named().iter().map(|(n, _)| *n).collect();
+    assert!(
+        names.contains(&"critic2") && names.contains(&"critic2_target"),
+        "{names:?}"
+    );
+    let mut part = Trainer::new(twin(120)).unwrap();
+    part.run(Some(&part_dir), false).unwrap();
+    drop(part);
+    let mut resumed = checkpoint::load(&part_dir).unwrap();
+    assert!(resumed.cfg.twin_critics && resumed.agent.nets.twin.is_some());
+    resumed.cfg.total_steps = 180;
+    resumed.run(Some(&part_dir), false).unwrap();
+    assert_eq!(
+        weights(&full),
+        weights(&resumed),
+        "weights differ after resume"
+    );
+    assert_eq!(full.agent.opt, resumed.agent.opt);
+    // The clipped target changes what the first critic learns.
+    let mut single = Trainer::new(small(&dir, Algo::Concomm, 180, 1)).unwrap();
+    single.run(None, false).unwrap();
+    assert_ne!(full.agent.nets.critic, single.agent.nets.critic);
+    std::fs::remove_dir_all(&dir).ok();
+}
