@@ -363,6 +363,14 @@ pub fn evaluate_reference(
 }
 
 fn evaluate_mover(mover: Mover, setup: &EvalSetup, pool: &rayon::ThreadPool) -> Result<EvalResult> {
+    if setup.seeds.is_empty() || setup.steps == 0 {
+        // Means over no steps would be NaN.
+        return Err(LearnError::Config(format!(
+            "an evaluation needs at least one seed and one step, got {} seeds x {} steps",
+            setup.seeds.len(),
+            setup.steps
+        )));
+    }
     let shuffle = setup.messages == MessageMode::Shuffle
         && matches!(mover, Mover::Policy(nets) if nets.message_dim() > 0);
     let episodes: Vec<Result<Episode>> = pool.install(|| {
@@ -511,6 +519,28 @@ mod tests {
         }
         let err = MessageMode::parse("loud").unwrap_err().to_string();
         assert!(err.contains("normal, zero or shuffle"), "{err}");
+    }
+
+    #[test]
+    fn an_empty_evaluation_is_an_error_not_nan() {
+        let cfg = TrainConfig::default();
+        let map = Arc::new(EventMap::build(&cfg.world).unwrap());
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        for (seeds, steps) in [(vec![], 10), (vec![1], 0)] {
+            let setup = EvalSetup {
+                seeds,
+                steps,
+                ..EvalSetup::from_config(&cfg, map.clone())
+            };
+            let err = evaluate_reference(ReferenceFleet::Random, &setup, &pool).unwrap_err();
+            assert!(
+                err.to_string().contains("at least one seed and one step"),
+                "{err}"
+            );
+        }
     }
 
     #[test]
