@@ -45,7 +45,7 @@ pub struct TrainConfig {
     pub algo: Algo,
     /// Seed of weights, exploration, replay sampling and episodes.
     pub seed: u64,
-    /// Environment steps to train for. Default 30,000: about four minutes
+    /// Environment steps to train for. Default 30,000: about three minutes
     /// here; with env v1 our runs learn to recharge by about 8,000 steps and
     /// level off from about 15,000 (docs/results.md); the paper trains 100,000+.
     pub total_steps: u64,

@@ -73,7 +73,7 @@ struct TrainArgs {
     algo: Option<Algo>,
     #[command(flatten)]
     source: ConfigArgs,
-    /// Environment steps to train for (default 30000, about four minutes here).
+    /// Environment steps to train for (default 30000, about three minutes here).
     #[arg(long)]
     steps: Option<u64>,
     /// Seed of everything random in the run.
