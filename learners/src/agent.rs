@@ -378,6 +378,19 @@ fn check_finite(update: u64, value: f64, what: &str) -> Result<()> {
     }
 }
 
+/// Mean squared TD error of a critic's outputs (`cache.y`, `[B, 1]`)
+/// against `target`, writing its gradient into `cache.dy` (eq. 11).
+fn td_loss(cache: &mut RecurrentCache<f32>, target: &[f32]) -> f64 {
+    let b = target.len();
+    let mut loss = 0.0f64;
+    for (row, &t) in target.iter().enumerate() {
+        let e = cache.y[[row, 0]] - t;
+        loss += (e * e) as f64;
+        cache.dy[[row, 0]] = 2.0 * e / b as f32;
+    }
+    loss / b as f64
+}
+
 fn check_grads(update: u64, grads: &dyn Params<f32>, net: &str) -> Result<()> {
     for k in 0..grads.tensor_count() {
         if let Some(bad) = grads.tensor(k).iter().find(|v| !v.is_finite()) {
@@ -636,13 +649,7 @@ impl Agent {
                 self.reward_scale * r_hat + self.gamma * (1.0 - buf.done[row]) * next_q;
         }
         nets.critic.forward(&mut buf.critic, buf.h0[CRITIC].view());
-        let mut loss = 0.0f64;
-        for row in 0..b {
-            let e = buf.critic.y[[row, 0]] - buf.target[row];
-            loss += (e * e) as f64;
-            buf.critic.dy[[row, 0]] = 2.0 * e / b as f32;
-        }
-        stats.critic_loss = loss / b as f64;
+        stats.critic_loss = td_loss(&mut buf.critic, &buf.target);
         check_finite(
             u,
             stats.critic_loss,
@@ -663,13 +670,8 @@ impl Agent {
                 c2c.x[t].assign(&buf.critic.x[t]);
             }
             c2.forward(c2c, buf.h0[CRITIC].view());
-            let mut loss2 = 0.0f64;
-            for row in 0..b {
-                let e = c2c.y[[row, 0]] - buf.target[row];
-                loss2 += (e * e) as f64;
-                c2c.dy[[row, 0]] = 2.0 * e / b as f32;
-            }
-            check_finite(u, loss2 / b as f64, "second critic loss (TD error)")?;
+            let loss2 = td_loss(c2c, &buf.target);
+            check_finite(u, loss2, "second critic loss (TD error)")?;
             g2.zero();
             c2.backward(c2c, g2, false);
             check_grads(u, g2, "critic2")?;

@@ -213,9 +213,10 @@ fn run_episode(
         Mover::Policy(nets) => (nets.message_dim(), nets.hidden()),
         Mover::Reference(_) => (0, 1),
     };
-    let mut caches = match mover {
-        Mover::Policy(nets) => Some(ActingCaches::new(nets, n)),
-        Mover::Reference(_) => None,
+    // A policy acts through its networks' buffers; a reference fleet needs none.
+    let mut acting = match mover {
+        Mover::Policy(nets) => Ok((nets, ActingCaches::new(nets, n))),
+        Mover::Reference(fleet) => Err(fleet),
     };
     let zeros = || Array2::zeros((n, h));
     let (mut h_comm, mut h_actor, mut h_critic) = (zeros(), zeros(), zeros());
@@ -246,8 +247,9 @@ fn run_episode(
     let mut taken = 0usize;
     for t in 0..steps {
         obs.copy_from_slice(world.observations());
-        match (mover, caches.as_mut()) {
-            (Mover::Policy(nets), Some(c)) => {
+        match &mut acting {
+            Ok((nets, c)) => {
+                let nets = *nets;
                 if k > 0 {
                     c.messages(nets, &obs, &mut h_comm, &mut msgs);
                     world.aggregate_messages(&msgs, k, &mut received)?;
@@ -259,12 +261,13 @@ fn run_episode(
                     match (setup.messages, shuffled) {
                         (MessageMode::Normal, _) => {}
                         (MessageMode::Zero, _) => received.fill(0.0),
-                        (MessageMode::Shuffle, Some(log)) => {
-                            let from = ((t + steps / 2) % steps) * n * k;
-                            if log.len() >= from + n * k {
-                                received.copy_from_slice(&log[from..from + n * k]);
-                            }
+                        (MessageMode::Shuffle, Some(log)) if log.len() >= n * k => {
+                            // Half the normal run away (it may be shorter in hard mode).
+                            let logged = log.len() / (n * k);
+                            let from = ((t + logged / 2) % logged) * n * k;
+                            received.copy_from_slice(&log[from..from + n * k]);
                         }
+                        (MessageMode::Shuffle, Some(_)) => {}
                         (MessageMode::Shuffle, None) => {}
                     }
                 }
@@ -273,13 +276,12 @@ fn run_episode(
                 q_log.extend(c.critic_values().iter().map(|&q| q as f64));
                 crate::action::to_physical(cfg, &unit, &mut physical);
             }
-            (Mover::Reference(ReferenceFleet::Random), _) => {
+            Err(ReferenceFleet::Random) => {
                 env_core::policy::random_actions(&world, 0x72616e64 ^ seed, &mut physical)
             }
-            (Mover::Reference(ReferenceFleet::Greedy), _) => {
+            Err(ReferenceFleet::Greedy) => {
                 env_core::policy::greedy_actions(&world, &obs, seed, &mut physical)
             }
-            (Mover::Policy(_), None) => unreachable!("a policy mover always has caches"),
         }
         let info = world.step(&physical, &mut rewards)?;
         taken += 1;
@@ -326,9 +328,9 @@ fn run_episode(
         let w = setup.task_weight;
         let mean_r = r_log.iter().sum::<f64>() / r_log.len() as f64;
         let tail = w * mean_r / (1.0 - g);
+        let mut returns = vec![0.0; taken];
         for v in 0..n {
             let mut ret = tail;
-            let mut returns = vec![0.0; taken];
             for t in (0..taken).rev() {
                 ret = w * r_log[t * n + v] + g * ret;
                 returns[t] = ret;
