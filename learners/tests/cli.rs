@@ -90,14 +90,12 @@ fn train_eval_and_resume_write_the_promised_files() {
 
     // Every message mode in one call, as JSON lines; the diagnostics come along.
     let ckpt = run.join("checkpoint.safetensors");
-    let (code, stdout, stderr) = concomm(&[
-        "eval",
-        "--checkpoint",
-        ckpt.to_str().unwrap(),
-        "--messages",
-        "normal,zero,shuffle",
-        "--json",
-    ]);
+    let eval_with = |extra: &[&str]| {
+        let mut args = vec!["eval", "--checkpoint", ckpt.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        concomm(&args)
+    };
+    let (code, stdout, stderr) = eval_with(&["--messages", "normal,zero,shuffle", "--json"]);
     assert_eq!(code, 0, "{stderr}");
     let modes: Vec<serde_json::Value> = stdout
         .lines()
@@ -109,22 +107,10 @@ fn train_eval_and_resume_write_the_promised_files() {
         assert!(m["diagnostics"]["stations_used"].is_u64(), "{m}");
     }
     // Regression: --steps 0 printed NaN metrics and exited 0.
-    let (code, _, stderr) = concomm(&[
-        "eval",
-        "--checkpoint",
-        ckpt.to_str().unwrap(),
-        "--steps",
-        "0",
-    ]);
+    let (code, _, stderr) = eval_with(&["--steps", "0"]);
     assert_eq!(code, 2);
     assert!(stderr.contains("--steps must be at least 1"), "{stderr}");
-    let (code, _, stderr) = concomm(&[
-        "eval",
-        "--checkpoint",
-        ckpt.to_str().unwrap(),
-        "--messages",
-        "loud",
-    ]);
+    let (code, _, stderr) = eval_with(&["--messages", "loud"]);
     assert_eq!(code, 2);
     assert!(stderr.contains("normal, zero or shuffle"), "{stderr}");
 
