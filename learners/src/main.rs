@@ -113,6 +113,11 @@ struct EvalArgs {
     /// of the same episode). Several, comma-separated, compares them.
     #[arg(long, default_value = "normal", value_delimiter = ',')]
     messages: Vec<String>,
+    /// Evaluate with this battery penalty c instead of the run's own (the
+    /// paper's Fig. 9 trains with c in {0, 20, 40, 80} and evaluates every
+    /// policy with c = 40). Only the reward changes, not what vehicles see.
+    #[arg(long)]
+    penalty: Option<f32>,
     /// Print one JSON object per message mode on stdout instead of text.
     #[arg(long)]
     json: bool,
@@ -348,7 +353,15 @@ fn eval(a: EvalArgs) -> Result<(), LearnError> {
         .iter()
         .map(|m| MessageMode::parse(m.trim()))
         .collect::<Result<Vec<_>, _>>()?;
-    let (cfg, nets, _) = checkpoint::load_networks(&a.checkpoint)?;
+    let (mut cfg, nets, _) = checkpoint::load_networks(&a.checkpoint)?;
+    if let Some(c) = a.penalty {
+        if !c.is_finite() || c < 0.0 {
+            return Err(LearnError::Config(format!(
+                "--penalty: expected a finite battery penalty >= 0, got {c}"
+            )));
+        }
+        cfg.set("world.depletion_penalty", &c.to_string())?;
+    }
     let map = std::sync::Arc::new(env_core::EventMap::build(&cfg.world)?);
     let mut setup = EvalSetup::from_config(&cfg, map);
     setup.seeds = (0..a.episodes)

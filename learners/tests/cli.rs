@@ -114,6 +114,28 @@ fn train_eval_and_resume_write_the_promised_files() {
     assert_eq!(code, 2);
     assert!(stderr.contains("normal, zero or shuffle"), "{stderr}");
 
+    // --penalty re-prices the same moves: sensing stays, the penalty scales with c.
+    let at = |c: &str| -> serde_json::Value {
+        let (code, stdout, stderr) = eval_with(&["--json", "--penalty", c]);
+        assert_eq!(code, 0, "{stderr}");
+        serde_json::from_str(stdout.trim()).unwrap()
+    };
+    let (free, c40, c80) = (at("0"), at("40"), at("80"));
+    assert_eq!(free["penalty_per_vehicle_step"], 0.0);
+    assert_eq!(
+        free["sensing_per_vehicle_step"],
+        c80["sensing_per_vehicle_step"]
+    );
+    let p40 = c40["penalty_per_vehicle_step"].as_f64().unwrap();
+    let p80 = c80["penalty_per_vehicle_step"].as_f64().unwrap();
+    assert!(p40 > 0.0, "an untrained fleet runs flat: {c40}");
+    assert!((p80 - 2.0 * p40).abs() < 1e-6 * p80, "{p40} {p80}");
+    for bad in ["-1", "NaN", "inf"] {
+        let (code, _, stderr) = eval_with(&[&format!("--penalty={bad}")]);
+        assert_eq!(code, 2, "{bad}");
+        assert!(stderr.contains("--penalty: expected a finite"), "{stderr}");
+    }
+
     // Regression: --out beside --resume was silently ignored.
     let other = dir.join("other");
     let (code, _, stderr) =
