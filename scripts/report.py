@@ -1,0 +1,543 @@
+"""Write ``RESULTS/REPORT.md`` and its figures from the run folders alone.
+
+    python scripts/report.py [--results results] [--budget quick] [--experiments 1,4]
+
+``scripts/reproduce`` calls this after its runs; calling it again re-reads
+every ``metrics.csv``, ``summary.json`` and ``eval.jsonl`` and rewrites the
+report, so a changed run changes the report. For every experiment: the
+figure (PNG and SVG), a table with the mean and standard deviation over
+seeds, the paper's claim beside ours, and one sentence, computed from the
+numbers, on whether the claim holds here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import statistics
+import sys
+import tempfile
+import tomllib
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+LAST = 10  # metrics rows averaged for "last 10 evaluations"
+
+
+# ------------------------------------------------------------ reading runs
+
+
+def read_rows(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    with path.open() as f:
+        return [{k: float(v) for k, v in r.items() if v not in ("", None)} for r in csv.DictReader(f)]
+
+
+def read_json_lines(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def seeds_of(folder: Path) -> list[Path]:
+    if not folder.is_dir():
+        return []
+    return sorted((p for p in folder.iterdir() if p.is_dir() and p.name.isdigit()), key=lambda p: int(p.name))
+
+
+def variant_runs(results: Path, exp: dict, variant: dict) -> list[dict]:
+    """Finished runs of one variant: {seed, rows, summary}."""
+    from reproduce import run_folder
+
+    runs = []
+    for run in seeds_of(run_folder(results, exp, variant)):
+        summary_path = run / "summary.json"
+        if summary_path.exists():
+            runs.append(
+                {
+                    "seed": int(run.name),
+                    "path": run,
+                    "rows": read_rows(run / "metrics.csv"),
+                    "summary": json.loads(summary_path.read_text()),
+                }
+            )
+    return runs
+
+
+def mean_std(values: list[float]) -> tuple[float, float]:
+    values = [v for v in values if v == v]
+    if not values:
+        return float("nan"), float("nan")
+    return statistics.fmean(values), (statistics.pstdev(values) if len(values) > 1 else 0.0)
+
+
+def fmt(values: list[float]) -> str:
+    m, s = mean_std(values)
+    return "-" if m != m else f"{m:.2f} ± {s:.2f}"
+
+
+def final(run: dict, key: str) -> float:
+    return float(run["summary"].get(f"{key}_per_vehicle_step", float("nan")))
+
+
+def last_mean(run: dict, key: str = "avg_reward") -> float:
+    rows = run["rows"][-LAST:]
+    return statistics.fmean(r[key] for r in rows) if rows else final(run, key)
+
+
+def save(fig, figures: Path, name: str) -> str:
+    figures.mkdir(parents=True, exist_ok=True)
+    for ext in ("png", "svg"):
+        fig.savefig(figures / f"{name}.{ext}", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return f"figures/{name}.png"
+
+
+# -------------------------------------------------------------- sections
+
+
+def learner_table(results: Path, exp: dict, variants: list[dict]) -> tuple[str, dict]:
+    lines = [
+        "| variant | seeds | avg reward (final) | avg reward (last 10 evals) | sensing | penalty | steps |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    stats = {}
+    for v in variants:
+        runs = variant_runs(results, exp, v)
+        if not runs:
+            lines.append(f"| {v['label']} | 0 | - | - | - | - | - |")
+            continue
+        stats[v["name"]] = {
+            "final": [final(r, "avg_reward") for r in runs],
+            "last": [last_mean(r) for r in runs],
+            "sensing": [final(r, "sensing") for r in runs],
+            "penalty": [final(r, "penalty") for r in runs],
+            "kind": v["kind"],
+            "label": v["label"],
+        }
+        st = stats[v["name"]]
+        last = fmt(st["last"]) if v["kind"] != "reference" else "-"
+        steps = max(int(r["summary"].get("steps", 0)) for r in runs)
+        lines.append(
+            f"| {v['label']} | {len(runs)} | {fmt(st['final'])} | {last} | {fmt(st['sensing'])} | "
+            f"{fmt(st['penalty'])} | {steps} |"
+        )
+    return "\n".join(lines), stats
+
+
+def best_learner(stats: dict, key: str = "last") -> tuple[str, float]:
+    learners = {n: mean_std(s[key])[0] for n, s in stats.items() if s["kind"] != "reference"}
+    learners = {n: m for n, m in learners.items() if m == m}
+    if not learners:
+        return "", float("nan")
+    name = max(learners, key=learners.get)
+    return name, learners[name]
+
+
+def curve_figure(results: Path, exp: dict, variants: list[dict], figures: Path, key: str, ylabel: str, name: str):
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for v in variants:
+        runs = variant_runs(results, exp, v)
+        if not runs:
+            continue
+        if v["kind"] == "reference":
+            m, _ = mean_std([final(r, "avg_reward") for r in runs])
+            ax.axhline(m, ls="--", lw=1, color="grey" if v["algo"] == "random" else "black", label=v["label"])
+            continue
+        n = min(len(r["rows"]) for r in runs)
+        if n == 0:
+            continue
+        steps = np.array([row["step"] for row in runs[0]["rows"][:n]])
+        ys = np.array([[row.get(key, np.nan) for row in r["rows"][:n]] for r in runs])
+        m, s = ys.mean(0), ys.std(0)
+        ax.plot(steps, m, label=f"{v['label']} ({len(runs)} seeds)")
+        ax.fill_between(steps, m - s, m + s, alpha=0.2)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return save(fig, figures, name)
+
+
+def section_convergence(ctx: dict, exp: dict) -> tuple[str, str]:
+    variants = exp["variants"]
+    table, stats = learner_table(ctx["results"], exp, variants)
+    fig = curve_figure(
+        ctx["results"],
+        exp,
+        variants,
+        ctx["figures"],
+        "avg_reward",
+        "execution-phase average step reward per vehicle",
+        exp["name"],
+    )
+    best, best_m = best_learner(stats)
+    concomm = mean_std(stats.get("concomm", {}).get("last", []))[0]
+    greedy = mean_std(stats.get("greedy", {}).get("final", []))[0]
+    if best == "":
+        verdict = "No finished learner runs: nothing to judge."
+    elif best == "concomm":
+        verdict = (
+            f"Holds in part: ConComm has the highest mean over its last {LAST} evaluations ({concomm:.2f}); "
+            f"the greedy heuristic reaches {greedy:.2f}."
+        )
+    else:
+        verdict = (
+            f"Does not hold: {stats[best]['label']} is highest over the last {LAST} evaluations "
+            f"({best_m:.2f}) against ConComm's {concomm:.2f}; the greedy heuristic reaches {greedy:.2f}."
+        )
+    return f"![{exp['title']}]({fig})\n\n{table}", verdict
+
+
+def section_execution(ctx: dict, exp: dict) -> tuple[str, str]:
+    source = ctx["by_name"][exp["from"]]
+    variants = source["variants"]
+    table, stats = learner_table(ctx["results"], source, variants)
+    names = [v["name"] for v in variants if v["name"] in stats]
+    if not names:
+        return table, "No finished runs: nothing to judge."
+    fig, ax = plt.subplots(figsize=(8, 4))
+    x = np.arange(len(names))
+    sensing = [mean_std(stats[n]["sensing"]) for n in names]
+    penalty = [mean_std(stats[n]["penalty"]) for n in names]
+    avg = [mean_std(stats[n]["final"]) for n in names]
+    ax.bar(x - 0.2, [s[0] for s in sensing], 0.4, color="tab:red", label="sensing reward (bar) = average + penalty")
+    ax.bar(
+        x - 0.2,
+        [a[0] for a in avg],
+        0.4,
+        yerr=[a[1] for a in avg],
+        color="tab:blue",
+        capsize=3,
+        label="average reward (blue part)",
+    )
+    ax.bar(x + 0.2, [p[0] for p in penalty], 0.4, yerr=[p[1] for p in penalty], color="tab:orange", capsize=3)
+    ax.bar(x + 0.2, [0] * len(names), 0.4, color="tab:orange", label="battery penalty")
+    ax.set_xticks(x, [stats[n]["label"] for n in names], rotation=20, fontsize=8)
+    ax.set_ylabel("per vehicle and step")
+    ax.axhline(0, color="black", lw=0.5)
+    ax.legend(fontsize=8)
+    path = save(fig, ctx["figures"], exp["name"])
+    best, best_m = best_learner(stats, "final")
+    concomm = mean_std(stats.get("concomm", {}).get("final", []))[0]
+    if best == "concomm":
+        verdict = f"Holds: ConComm has the highest final execution-phase average reward ({concomm:.2f})."
+    else:
+        verdict = (
+            f"Does not hold: {stats[best]['label']} has the highest final average reward ({best_m:.2f}) "
+            f"against ConComm's {concomm:.2f}."
+        )
+    return f"![{exp['title']}]({path})\n\n{table}", verdict
+
+
+def mean_intensity(config_toml: Path) -> np.ndarray | None:
+    """The map's event level per cell, mean over the 24 hours, north up."""
+    try:
+        import mobile_sensing._core as core
+    except ImportError:
+        return None
+    with config_toml.open("rb") as f:
+        world = tomllib.load(f).get("world", {})
+    with tempfile.TemporaryDirectory() as tmp:
+        core.save_map(json.dumps(world), str(Path(tmp) / "map.json"))
+        m = json.loads((Path(tmp) / "map.json").read_text())
+    levels = np.array(m["levels"], dtype=float).reshape(24, m["height"], m["width"]).mean(0)
+    return levels[::-1]
+
+
+def section_visits(ctx: dict, exp: dict) -> tuple[str, str]:
+    source = ctx["by_name"][exp["from"]]
+    grids, configs = [], []
+    for run in seeds_of(ctx["results"] / exp["name"] / "concomm"):
+        path = run / "visits.csv"
+        if path.exists():
+            grid = np.loadtxt(path, delimiter=",", ndmin=2)
+            grids.append(grid / max(grid.sum(), 1.0))
+            configs.append(ctx["results"] / source["name"] / "concomm" / run.name / "config.toml")
+    if not grids:
+        return "", "No heat maps were written: nothing to judge."
+    visits = np.mean(grids, 0)
+    intensity = mean_intensity(configs[0]) if configs[0].exists() else None
+    fig, axes = plt.subplots(1, 2, figsize=(9, 4))
+    im = axes[0].imshow(visits, cmap="jet")
+    axes[0].set_title(f"ConComm visits, {len(grids)} seeds (share)")
+    fig.colorbar(im, ax=axes[0], fraction=0.046)
+    corr = float("nan")
+    if intensity is not None and intensity.shape == visits.shape:
+        im = axes[1].imshow(intensity, cmap="jet")
+        axes[1].set_title("mean event level over 24 h")
+        fig.colorbar(im, ax=axes[1], fraction=0.046)
+        corr = float(np.corrcoef(visits.ravel(), intensity.ravel())[0, 1])
+    for ax in axes:
+        ax.set_xlabel("x (grid points, east)")
+        ax.set_ylabel("y (north up)")
+    path = save(fig, ctx["figures"], exp["name"])
+    stations = [
+        r["summary"].get("diagnostics", {}).get("stations_used")
+        for r in variant_runs(ctx["results"], source, {"name": "concomm"})
+    ]
+    stations = [s for s in stations if s is not None]
+    used = f"{statistics.fmean(stations):.1f}" if stations else "?"
+    top = np.sort(visits.ravel())[::-1]
+    top_share = float(top[: max(1, top.size // 20)].sum())
+    verdict = (
+        f"{'Holds' if corr > 0.2 else 'Does not hold'} for intensity: visits correlate with the mean event "
+        f"level at r = {corr:.2f}; the busiest 5% of grid points hold {100 * top_share:.0f}% of the visits, "
+        f"and the fleet charges at {used} of the stations on average."
+    )
+    table = "| quantity | value |\n|---|---|\n"
+    table += f"| correlation of visits with mean event level | {corr:.3f} |\n"
+    table += f"| share of visits in the busiest 5% of points | {100 * top_share:.1f}% |\n"
+    table += f"| stations used (final evaluation, mean over seeds) | {used} |"
+    return f"![{exp['title']}]({path})\n\n{table}", verdict
+
+
+def section_bars(ctx: dict, exp: dict, stats: dict, names: list[str], xlabel: str) -> str:
+    fig, ax = plt.subplots(figsize=(7, 4))
+    x = np.arange(len(names))
+    for offset, key, color, label in (
+        (-0.27, "sensing", "tab:red", "sensing"),
+        (0.0, "penalty", "tab:blue", "battery penalty"),
+        (0.27, "final", "tab:orange", "average reward"),
+    ):
+        ms = [mean_std(stats[n][key]) for n in names]
+        ax.bar(x + offset, [m for m, _ in ms], 0.27, yerr=[s for _, s in ms], color=color, capsize=3, label=label)
+    ax.set_xticks(x, [stats[n]["label"] for n in names], fontsize=8)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("per vehicle and step")
+    ax.axhline(0, color="black", lw=0.5)
+    ax.legend(fontsize=8)
+    return save(fig, ctx["figures"], exp["name"])
+
+
+def section_mi_weight(ctx: dict, exp: dict) -> tuple[str, str]:
+    table, stats = learner_table(ctx["results"], exp, exp["variants"])
+    names = [v["name"] for v in exp["variants"] if v["name"] in stats]
+    if not names:
+        return table, "No finished runs: nothing to judge."
+    path = section_bars(ctx, exp, stats, names, "MI weight")
+    last = {n: mean_std(stats[n]["last"])[0] for n in names}
+    zero, one = last.get("rho-0"), last.get("rho-1")
+    middle = {n: m for n, m in last.items() if n not in ("rho-0", "rho-1")}
+    if zero is None or one is None or not middle:
+        return f"![{exp['title']}]({path})\n\n{table}", "Not every rho finished: nothing to judge."
+    best = max(middle, key=middle.get)
+    holds = middle[best] > zero and middle[best] > one
+    verdict = (
+        f"{'Holds' if holds else 'Does not hold'}: best intermediate weight {stats[best]['label']} at "
+        f"{middle[best]:.2f} (last {LAST} evaluations) against rho = 0 at {zero:.2f} and rho = 1 at {one:.2f}."
+    )
+    return f"![{exp['title']}]({path})\n\n{table}", verdict
+
+
+def section_cross_entropy(ctx: dict, exp: dict) -> tuple[str, str]:
+    source = ctx["by_name"][exp["from"]]
+    variants = [v for v in source["variants"] if v["name"] in ("concomm", "concomm-nomi")]
+    path = curve_figure(
+        ctx["results"], source, variants, ctx["figures"], "cross_entropy", "cross entropy (nats)", exp["name"]
+    )
+    lines = ["| variant | seeds | first evaluation with updates | last 10 evaluations |", "|---|---|---|---|"]
+    ends = {}
+    for v in variants:
+        runs = variant_runs(ctx["results"], source, v)
+        first = [
+            next((r["cross_entropy"] for r in run["rows"] if r.get("updates", 0) > 0), float("nan")) for run in runs
+        ]
+        last = [last_mean(run, "cross_entropy") for run in runs]
+        ends[v["name"]] = (mean_std(first)[0], mean_std(last)[0])
+        lines.append(f"| {v['label']} | {len(runs)} | {fmt(first)} | {fmt(last)} |")
+    first, last = ends.get("concomm", (float("nan"), float("nan")))
+    nomi = ends.get("concomm-nomi", (float("nan"), float("nan")))[1]
+    holds = last < first and last < nomi
+    verdict = (
+        f"{'Holds' if holds else 'Does not hold'}: ConComm's cross entropy goes from {first:.2f} to {last:.2f} "
+        f"nats (ConComm without MI ends at {nomi:.2f}); the paper reports a fall to about 1.0."
+    )
+    return f"![{exp['title']}]({path})\n\n" + "\n".join(lines), verdict
+
+
+def eval_stats(ctx: dict, exp: dict, variants: list[dict], mode: str = "normal") -> dict:
+    stats = {}
+    for v in variants:
+        rows = []
+        for run in seeds_of(ctx["results"] / exp["name"] / v["name"]):
+            rows += [r for r in read_json_lines(run / "eval.jsonl") if r.get("messages", "normal") == mode]
+        if rows:
+            stats[v["name"]] = {
+                "label": v["label"],
+                "kind": v["kind"],
+                "final": [r["avg_reward_per_vehicle_step"] for r in rows],
+                "sensing": [r["sensing_per_vehicle_step"] for r in rows],
+                "penalty": [r["penalty_per_vehicle_step"] for r in rows],
+            }
+    return stats
+
+
+def eval_table(stats: dict, names: list[str], heading: str) -> str:
+    lines = [f"| {heading} | seeds | sensing | penalty | avg reward |", "|---|---|---|---|---|"]
+    for n in names:
+        s = stats[n]
+        lines.append(
+            f"| {s['label']} | {len(s['final'])} | {fmt(s['sensing'])} | {fmt(s['penalty'])} | {fmt(s['final'])} |"
+        )
+    return "\n".join(lines)
+
+
+def section_penalty(ctx: dict, exp: dict) -> tuple[str, str]:
+    stats = eval_stats(ctx, exp, exp["variants"])
+    names = [v["name"] for v in exp["variants"] if v["name"] in stats]
+    if not names:
+        return "", "No evaluations were written: nothing to judge."
+    path = section_bars(ctx, exp, stats, names, "battery penalty c in training (evaluated with c = 40)")
+    table = eval_table(stats, names, "trained with")
+    sensing = [mean_std(stats[n]["sensing"])[0] for n in names]
+    penalty = [mean_std(stats[n]["penalty"])[0] for n in names]
+    falling = all(a >= b for a, b in zip(penalty, penalty[1:], strict=False))
+    sensing_falls = sensing[0] >= sensing[-1]
+    holds = falling and sensing_falls
+    verdict = (
+        f"{'Holds' if holds else 'Does not hold'}: from {stats[names[0]]['label']} to {stats[names[-1]]['label']} "
+        f"the penalty at c = 40 goes {penalty[0]:.2f} -> {penalty[-1]:.2f} "
+        f"({'falling' if falling else 'not falling'} throughout) and sensing {sensing[0]:.2f} -> {sensing[-1]:.2f}."
+    )
+    return f"![{exp['title']}]({path})\n\n{table}", verdict
+
+
+def section_scale(ctx: dict, exp: dict) -> tuple[str, str]:
+    return section_convergence(ctx, exp)
+
+
+def section_messages(ctx: dict, exp: dict) -> tuple[str, str]:
+    parts, verdicts = [], []
+    ablation = next((ev for ev in exp.get("evals", []) if "messages" in ev), None)
+    if ablation is not None:
+        v = {"name": ablation["variant"], "label": "ConComm", "kind": "native"}
+        modes = ablation["messages"].split(",")
+        stats = {m: eval_stats(ctx, exp, [v], m).get(v["name"]) for m in modes}
+        stats = {m: s for m, s in stats.items() if s}
+        if "normal" in stats:
+            lines = ["| messages | seeds | avg reward | drop from normal |", "|---|---|---|---|"]
+            base = stats["normal"]["final"]
+            for m, s in stats.items():
+                drops = [a - b for a, b in zip(base, s["final"], strict=False)]
+                lines.append(f"| {m} | {len(s['final'])} | {fmt(s['final'])} | {fmt(drops)} |")
+            parts.append("Execution-phase ablation of experiment 1's ConComm policies:\n\n" + "\n".join(lines))
+            if "shuffle" in stats:
+                drops = [a - b for a, b in zip(base, stats["shuffle"]["final"], strict=False)]
+                m, s = mean_std(drops)
+                verdicts.append(
+                    f"shuffling the messages costs {m:.2f} ± {s:.2f} reward per vehicle-step "
+                    f"({'the content matters' if m > 2 * s and m > 0.1 else 'their content carries little'})"
+                )
+    trained = exp.get("variants", [])
+    if trained:
+        table, stats = learner_table(ctx["results"], exp, trained)
+        names = [v["name"] for v in trained if v["name"] in stats]
+        if names:
+            path = section_bars(ctx, exp, stats, names, "communication setting (training and execution)")
+            parts.append(f"Training with a limited range or dropout:\n\n![{exp['title']}]({path})\n\n{table}")
+            last = {n: mean_std(stats[n]["last"])[0] for n in names}
+            verdicts.append(
+                "over the last evaluations the communication settings span "
+                f"{min(last.values()):.2f} to {max(last.values()):.2f} per vehicle-step"
+            )
+    verdict = ("Beyond the paper: " + "; ".join(verdicts) + ".") if verdicts else "No runs finished: nothing to judge."
+    return "\n\n".join(parts), verdict
+
+
+SECTIONS = {
+    "convergence": section_convergence,
+    "execution": section_execution,
+    "visits": section_visits,
+    "mi_weight": section_mi_weight,
+    "cross_entropy": section_cross_entropy,
+    "penalty": section_penalty,
+    "scale": section_scale,
+    "messages": section_messages,
+}
+
+DIFFERENCES = """\
+- **Data.** The paper's Google traffic data is not available anywhere; these runs use the real
+  Vienna street graph in `../shared/data/` (same 10 km box around (48.16, 16.33)), turned into
+  event levels 0-4 by street class and length and a published hourly profile (docs/choices.md).
+  These are our numbers on our world, never the paper's.
+- **Choices the paper leaves open** (charging radius, observation layout, episode length, the MI
+  estimator, the action mapping, ...) are the defaults of docs/choices.md (env `mobile_sensing_v1`).
+- **Budget.** Steps per run and seeds are the budget's (above); the paper trains 50k+ steps with
+  N = 12 and 600k+ with 128 vehicles.
+- **Hyperparameters** are each learner's defaults; no per-algorithm tuning has been run yet.
+"""
+
+
+def write_report(results: Path, experiments: dict, all_experiments: dict, budget: dict, failed: list[str]) -> Path:
+    results = Path(results)
+    ctx = {
+        "results": results,
+        "figures": results / "figures",
+        "by_name": {e["name"]: e for e in all_experiments.values()},
+    }
+    steps = f"{budget['steps']:,} env steps per run with 12 vehicles, {budget['scale_steps']:,} with 128"
+    out = [
+        "# ConComm experiments: report",
+        "",
+        f"Written by `scripts/reproduce --budget {budget['name']}` from the run folders under this folder; "
+        "every number and figure below is read from the runs' `metrics.csv`, `summary.json` and "
+        "`eval.jsonl` files (`python scripts/report.py` rewrites it).",
+        "",
+        f"- **Budget `{budget['name']}`:** {steps}; training seeds {budget['seeds']}; "
+        "execution-phase evaluation on seeds 1000-1002 (docs/metrics.md), mean ± standard deviation over seeds.",
+        "- **Map:** the Vienna street graph (`map = vienna`), `paper` scenario (12 vehicles, 40 x 40, 5 stations) "
+        "unless an experiment says `scale` (128 vehicles, 80 x 80, 16 random stations).",
+        "",
+        "## Differences from the paper's setup",
+        "",
+        DIFFERENCES,
+    ]
+    if failed:
+        out += ["## Runs that failed", ""] + [f"- {line}" for line in failed] + [""]
+    for number, exp in experiments.items():
+        body, verdict = SECTIONS[exp["name"]](ctx, exp)
+        out += [
+            f"## {number}. {exp['title']}",
+            "",
+            f"*Config:* `experiments/{exp['file']}`.",
+            "",
+            f"**Paper's claim:** {exp['claim']}",
+            "",
+            f"**Here:** {verdict}",
+            "",
+            body,
+            "",
+        ]
+    path = results / "REPORT.md"
+    results.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name("REPORT.md.tmp")
+    tmp.write_text("\n".join(out))
+    tmp.replace(path)
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from reproduce import load_budget, load_experiments, select
+
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--results", default="results")
+    p.add_argument("--budget", default="quick")
+    p.add_argument("--experiments", default=None, help="comma-separated numbers (default: all)")
+    a = p.parse_args(argv)
+    all_experiments = load_experiments()
+    wanted = [int(x) for x in a.experiments.split(",")] if a.experiments else None
+    print(write_report(Path(a.results), select(all_experiments, wanted), all_experiments, load_budget(a.budget), []))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
