@@ -30,6 +30,7 @@
 pub mod action;
 pub mod config;
 pub mod error;
+pub mod files;
 pub mod map;
 pub mod math;
 pub mod observation;

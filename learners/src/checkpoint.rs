@@ -1,8 +1,17 @@
 //! Checkpoints: `checkpoint.safetensors` (weights, optimiser state, MI
 //! moments, hidden states, RNG state, step, format version and the config in
-//! the metadata) and `replay.safetensors` (the replay buffer), both in the
-//! safetensors format and written atomically (temp file, fsync, rename).
-//! Loading checks every size and names what is wrong.
+//! the metadata) and `replay-STEP.safetensors` (the replay buffer at that
+//! step), both in the safetensors format and written atomically (temp file,
+//! fsync, rename).
+//!
+//! The pair is one unit: the replay is written first under a step-stamped
+//! name, then the checkpoint, which names its replay file, is renamed into
+//! place; that rename is the commit. Older replays are deleted only after it.
+//! A kill or a full disk at any point leaves the last complete checkpoint and
+//! the replay it names, so `--resume` always works. Both files carry the
+//! run's id and a CRC-32 of their tensor data; loading checks the checksum,
+//! every size, that weights are finite and that the replay belongs to the
+//! checkpoint's run, and names what is wrong.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -23,12 +32,46 @@ use crate::mi::MiEstimator;
 use crate::replay::{Dims, Replay, NETS};
 use crate::train::{Recent, Trainer};
 
-/// Version of the checkpoint layout; bump when it changes.
-pub const FORMAT_VERSION: u32 = 1;
+/// Version of the checkpoint layout; bump when it changes. Version 2 added
+/// the step-stamped replay file, run ids and data checksums.
+pub const FORMAT_VERSION: u32 = 2;
 /// File name of the checkpoint inside a run folder.
 pub const CHECKPOINT_FILE: &str = "checkpoint.safetensors";
-/// File name of the replay buffer inside a run folder.
-pub const REPLAY_FILE: &str = "replay.safetensors";
+
+/// File name of the replay buffer saved at `step` (the checkpoint of that
+/// step names it in its `replay_file` metadata).
+pub fn replay_file(step: u64) -> String {
+    format!("replay-{step}.safetensors")
+}
+
+/// Whether `name` is a replay file of a run folder (this layout's or
+/// version 1's `replay.safetensors`).
+pub fn is_replay_file(name: &str) -> bool {
+    name == "replay.safetensors" || (name.starts_with("replay-") && name.ends_with(".safetensors"))
+}
+
+/// Fault injection for the crash tests (learners/tests/crash_safety.rs):
+/// `CONCOMM_FAILPOINT=NAME@STEP` makes the checkpoint save of step STEP abort
+/// the process at point NAME (`before_replay`, `after_replay`,
+/// `checkpoint_temp_written`, `after_checkpoint`), or fail as a full disk
+/// would (`enospc_replay`, `enospc_checkpoint`). Never set in normal use.
+fn failpoint(name: &str, step: u64) -> Result<()> {
+    let Ok(spec) = std::env::var("CONCOMM_FAILPOINT") else {
+        return Ok(());
+    };
+    if spec != format!("{name}@{step}") {
+        return Ok(());
+    }
+    if name.starts_with("enospc") {
+        return Err(LearnError::Io {
+            action: "could not write (simulated full disk)",
+            path: PathBuf::from(name),
+            source: std::io::Error::other("no space left on device (ENOSPC)"),
+        });
+    }
+    eprintln!("CONCOMM_FAILPOINT {spec}: aborting");
+    std::process::abort();
+}
 
 /// Borrowed tensor data to write.
 pub enum Data<'a> {
@@ -47,9 +90,11 @@ pub fn write_safetensors(
     metadata: &BTreeMap<String, String>,
 ) -> Result<()> {
     let mut header = serde_json::Map::new();
+    let mut metadata = metadata.clone();
+    metadata.insert("data_crc32".into(), format!("{:08x}", data_crc32(tensors)));
     header.insert(
         "__metadata__".into(),
-        serde_json::to_value(metadata).unwrap_or(Value::Null),
+        serde_json::to_value(&metadata).unwrap_or(Value::Null),
     );
     let mut offset = 0usize;
     for (name, shape, data) in tensors {
@@ -81,8 +126,20 @@ pub fn write_safetensors(
                 .for_each(|v| out.extend_from_slice(&v.to_le_bytes())),
         }
     }
-    env_core::map::write_atomically(path, &out)?;
+    env_core::files::write_atomically(path, &out)?;
     Ok(())
+}
+
+/// CRC-32 of the tensors' data bytes in file order (the file's body).
+fn data_crc32(tensors: &[(String, Vec<usize>, Data)]) -> u32 {
+    let mut h = crc32fast::Hasher::new();
+    for (_, _, data) in tensors {
+        match data {
+            Data::F32(d) => d.iter().for_each(|v| h.update(&v.to_le_bytes())),
+            Data::F64(d) => d.iter().for_each(|v| h.update(&v.to_le_bytes())),
+        }
+    }
+    h.finalize()
 }
 
 fn ck(path: &Path, message: impl Into<String>) -> LearnError {
@@ -184,6 +241,29 @@ impl SafeTensors {
                 ));
             }
             tensors.insert(name.clone(), (dtype, shape, data[s..e].to_vec()));
+        }
+        if let Some(want) = metadata.get("data_crc32") {
+            // The body in file order: the tensors sorted by their offsets.
+            let mut h = crc32fast::Hasher::new();
+            let mut order: Vec<(usize, &Vec<u8>)> = obj
+                .iter()
+                .filter(|(k, _)| k.as_str() != "__metadata__")
+                .filter_map(|(k, e)| {
+                    let start = e["data_offsets"][0].as_u64()? as usize;
+                    tensors.get(k).map(|t| (start, &t.2))
+                })
+                .collect();
+            order.sort_by_key(|(start, _)| *start);
+            for (_, b) in order {
+                h.update(b);
+            }
+            let got = format!("{:08x}", h.finalize());
+            if &got != want {
+                return Err(ck(
+                    path,
+                    format!("tensor data checksum is {got}, the file says {want}: the file is corrupted (a flipped byte or a partial copy)"),
+                ));
+            }
         }
         Ok(Self {
             path: path.to_path_buf(),
@@ -309,14 +389,73 @@ pub fn save(t: &Trainer, dir: &Path, wall_time: f64) -> Result<()> {
     meta.insert("world".into(), json(&t.world.snapshot()));
     meta.insert("recent".into(), json(&RecentJson::from(&t.recent)));
     meta.insert("rows".into(), json(&t.rows));
+    let replay_name = replay_file(t.step);
+    meta.insert("replay_file".into(), replay_name.clone());
+    meta.insert("run_id".into(), t.run_id.clone());
     std::fs::create_dir_all(dir).map_err(|source| LearnError::Io {
         action: "could not create run folder",
         path: dir.to_path_buf(),
         source,
     })?;
-    // Replay first: a checkpoint never points at a replay that is not there.
-    save_replay(&t.replay, &dir.join(REPLAY_FILE), t.step)?;
-    write_safetensors(&dir.join(CHECKPOINT_FILE), &tensors, &meta)
+    // Replay first, under its own name: the checkpoint in place still names
+    // the previous replay, which stays until the new checkpoint lands.
+    failpoint("before_replay", t.step)?;
+    failpoint("enospc_replay", t.step)?;
+    save_replay(&t.replay, &dir.join(&replay_name), t.step, &t.run_id)?;
+    failpoint("after_replay", t.step)?;
+    failpoint("enospc_checkpoint", t.step)?;
+    if std::env::var("CONCOMM_FAILPOINT").as_deref()
+        == Ok(&format!("checkpoint_temp_written@{}", t.step))
+    {
+        // A kill after the temp file is written, before its rename.
+        write_safetensors(
+            &env_core::files::temp_path(&dir.join(CHECKPOINT_FILE)),
+            &tensors,
+            &meta,
+        )?;
+        failpoint("checkpoint_temp_written", t.step)?;
+    }
+    write_safetensors(&dir.join(CHECKPOINT_FILE), &tensors, &meta)?;
+    failpoint("after_checkpoint", t.step)?;
+    remove_stale_files(dir, &replay_name)
+}
+
+/// Removes what a crash or an older save left in a run folder: replays that
+/// the checkpoint does not name, and temporary files of the checkpoint
+/// files. Called after every save and before a resumed run continues.
+pub fn remove_stale_files(dir: &Path, current_replay: &str) -> Result<()> {
+    let entries = std::fs::read_dir(dir).map_err(|source| LearnError::Io {
+        action: "could not list run folder",
+        path: dir.to_path_buf(),
+        source,
+    })?;
+    for entry in entries.flatten() {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let temp_of_ours = name.starts_with('.')
+            && name.ends_with(".safetensors.tmp")
+            && (name.starts_with(".replay") || name.starts_with(".checkpoint"));
+        if (is_replay_file(&name) && name != current_replay) || temp_of_ours {
+            std::fs::remove_file(entry.path()).map_err(|source| LearnError::Io {
+                action: "could not remove stale file",
+                path: entry.path(),
+                source,
+            })?;
+        }
+    }
+    Ok(())
+}
+
+/// The replay file a checkpoint names; only a bare file name is accepted,
+/// so a crafted checkpoint cannot point outside its run folder.
+pub fn replay_name(st: &SafeTensors) -> Result<String> {
+    let name = st.meta("replay_file")?;
+    if !is_replay_file(name) || name.contains(['/', '\\']) {
+        return Err(ck(
+            &st.path,
+            format!("metadata `replay_file` = `{name}`; expected a file name like replay-STEP.safetensors"),
+        ));
+    }
+    Ok(name.to_string())
 }
 
 fn json<T: serde::Serialize>(v: &T) -> String {
@@ -361,7 +500,7 @@ impl From<RecentJson> for Recent {
     }
 }
 
-fn save_replay(r: &Replay, path: &Path, step: u64) -> Result<()> {
+fn save_replay(r: &Replay, path: &Path, step: u64, run_id: &str) -> Result<()> {
     let mut tensors = vec![
         f32_tensor("obs", &r.obs),
         f32_tensor("actions", &r.actions),
@@ -387,12 +526,26 @@ fn save_replay(r: &Replay, path: &Path, step: u64) -> Result<()> {
     meta.insert("head".into(), r.head.to_string());
     meta.insert("len".into(), r.len.to_string());
     meta.insert("step".into(), step.to_string());
+    meta.insert("run_id".into(), run_id.to_string());
     write_safetensors(path, &tensors, &meta)
 }
 
-fn load_replay(path: &Path, capacity: usize, dims: Dims, step: u64) -> Result<Replay> {
+fn load_replay(
+    path: &Path,
+    capacity: usize,
+    dims: Dims,
+    step: u64,
+    run_id: &str,
+) -> Result<Replay> {
     let st = SafeTensors::read(path)?;
     check_version(&st)?;
+    let replay_run = st.meta("run_id")?;
+    if replay_run != run_id {
+        return Err(ck(
+            path,
+            format!("replay belongs to run {replay_run}, the checkpoint beside it to run {run_id}: files of two runs are mixed"),
+        ));
+    }
     let saved_step: u64 = st.meta_parse("step")?;
     if saved_step != step {
         return Err(ck(
@@ -444,7 +597,21 @@ fn check_version(st: &SafeTensors) -> Result<()> {
             format!("written in checkpoint format version {v}; this build reads version {FORMAT_VERSION} (use a matching concomm build)"),
         ));
     }
+    // SafeTensors::read verified the checksum where there is one; this
+    // version always writes one, so a file without it was tampered with.
+    st.meta("data_crc32")?;
     Ok(())
+}
+
+/// Refuses NaN or infinite values, naming the tensor and the first bad index.
+fn check_finite(path: &Path, name: &str, values: &[f32]) -> Result<()> {
+    match values.iter().position(|v| !v.is_finite()) {
+        None => Ok(()),
+        Some(i) => Err(ck(
+            path,
+            format!("tensor `{name}` holds a non-finite value ({}) at index {i}: the weights are broken; resume from an earlier run or retrain", values[i]),
+        )),
+    }
 }
 
 /// The config and networks of a checkpoint file (enough to evaluate).
@@ -461,7 +628,9 @@ pub fn load_networks(path: &Path) -> Result<(TrainConfig, Networks, SafeTensors)
     for (prefix, net) in nets.named_mut() {
         for k in 0..net.tensor_count() {
             let len = net.tensor(k).len();
-            let values = st.f32s(&format!("{prefix}.{}", net.tensor_name(k)), len)?;
+            let name = format!("{prefix}.{}", net.tensor_name(k));
+            let values = st.f32s(&name, len)?;
+            check_finite(path, &name, &values)?;
             net.tensor_mut(k).copy_from_slice(&values);
         }
     }
@@ -478,8 +647,13 @@ pub fn load(dir: &Path) -> Result<Trainer> {
     for (prefix, adam) in opt.named_mut() {
         for k in 0..adam.m.len() {
             let len = adam.m[k].len();
-            adam.m[k] = st.f32s(&format!("adam.{prefix}.m.{k}"), len)?;
-            adam.v[k] = st.f32s(&format!("adam.{prefix}.v.{k}"), len)?;
+            for (name, slot) in [
+                (format!("adam.{prefix}.m.{k}"), &mut adam.m[k]),
+                (format!("adam.{prefix}.v.{k}"), &mut adam.v[k]),
+            ] {
+                *slot = st.f32s(&name, len)?;
+                check_finite(&path, &name, slot)?;
+            }
         }
         adam.step = st.meta_parse(&format!("adam.{prefix}.step"))?;
     }
@@ -523,7 +697,14 @@ pub fn load(dir: &Path) -> Result<Trainer> {
         msg: k,
         hidden: h,
     };
-    let replay = load_replay(&dir.join(REPLAY_FILE), cfg.replay_capacity, dims, step)?;
+    let run_id = st.meta("run_id")?.to_string();
+    let replay = load_replay(
+        &dir.join(replay_name(&st)?),
+        cfg.replay_capacity,
+        dims,
+        step,
+        &run_id,
+    )?;
     let recent: RecentJson = serde_json::from_str(st.meta("recent")?)
         .map_err(|e| ck(&path, format!("recent stats: {e}")))?;
     let rows: Vec<MetricsRow> = serde_json::from_str(st.meta("rows")?)
@@ -544,4 +725,8 @@ pub fn load(dir: &Path) -> Result<Trainer> {
         st.meta_parse("wall_time_s")?,
         rows,
     )
+    .map(|mut t| {
+        t.run_id = run_id;
+        t
+    })
 }

@@ -13,7 +13,7 @@ use learners::{Algo, LearnError, TrainConfig};
 /// Train ConComm, ConComm (no MI) or DDPG on the mobile-sensing world, and
 /// evaluate saved policies. Every run folder holds config.toml (the full
 /// resolved config), metrics.csv (one row per evaluation; schema in
-/// docs/metrics.md), checkpoint.safetensors + replay.safetensors (resume
+/// docs/metrics.md), checkpoint.safetensors + replay-STEP.safetensors (resume
 /// exactly with --resume), summary.json, learning_curve.png and visits.png.
 #[derive(Parser)]
 #[command(name = "concomm", version)]
@@ -221,6 +221,34 @@ fn build_config(
     Ok(cfg)
 }
 
+/// Regression: a checkpoint of another run (another algorithm, seed or map)
+/// dropped into a run folder was resumed, and `config.toml` silently
+/// rewritten to the other run's config.
+fn check_folder_config(dir: &Path, ckpt: &TrainConfig) -> Result<(), LearnError> {
+    let path = dir.join("config.toml");
+    let Ok(text) = std::fs::read_to_string(&path) else {
+        return Ok(()); // no config.toml yet (a kill before it was written): the checkpoint's is used
+    };
+    let folder = TrainConfig::from_toml_str(&text).map_err(|e| {
+        LearnError::Config(format!("{}: not a valid run config: {e}", path.display()))
+    })?;
+    let same = TrainConfig {
+        total_steps: ckpt.total_steps, // --steps may lengthen a run
+        ..folder.clone()
+    };
+    if &same != ckpt {
+        return Err(LearnError::Config(format!(
+            "{} (algo {}, seed {}) does not match the checkpoint beside it (algo {}, seed {}): the folder mixes two runs; resume from the run's own folder",
+            path.display(),
+            folder.algo.name(),
+            folder.seed,
+            ckpt.algo.name(),
+            ckpt.seed
+        )));
+    }
+    Ok(())
+}
+
 fn train(a: TrainArgs) -> Result<(), LearnError> {
     let (mut trainer, out) = match &a.resume {
         Some(dir) => {
@@ -238,6 +266,8 @@ fn train(a: TrainArgs) -> Result<(), LearnError> {
                 )));
             }
             let mut t = checkpoint::load(dir)?;
+            check_folder_config(dir, &t.cfg)?;
+            checkpoint::remove_stale_files(dir, &checkpoint::replay_file(t.step))?;
             if let Some(s) = a.steps {
                 if s < t.step {
                     return Err(LearnError::Config(format!(
@@ -269,12 +299,8 @@ fn train(a: TrainArgs) -> Result<(), LearnError> {
                         out.display()
                     )));
                 }
-                for f in [
-                    checkpoint::CHECKPOINT_FILE,
-                    checkpoint::REPLAY_FILE,
-                    "metrics.csv",
-                    "summary.json",
-                ] {
+                // The checkpoint first: a folder without it is never resumed.
+                for f in [checkpoint::CHECKPOINT_FILE, "metrics.csv", "summary.json"] {
                     let path = out.join(f);
                     if path.exists() {
                         std::fs::remove_file(&path).map_err(|source| LearnError::Io {
@@ -284,6 +310,7 @@ fn train(a: TrainArgs) -> Result<(), LearnError> {
                         })?;
                     }
                 }
+                checkpoint::remove_stale_files(&out, "")?;
             }
             std::fs::create_dir_all(&out).map_err(|source| LearnError::Io {
                 action: "could not create",
@@ -293,7 +320,7 @@ fn train(a: TrainArgs) -> Result<(), LearnError> {
             (Trainer::new(cfg)?, out)
         }
     };
-    env_core::map::write_atomically(
+    env_core::files::write_atomically(
         &out.join("config.toml"),
         trainer.cfg.to_toml_string().as_bytes(),
     )?;
@@ -308,9 +335,9 @@ fn train(a: TrainArgs) -> Result<(), LearnError> {
     trainer.run(Some(&out), !a.quiet)?;
     let (summary, eval) = trainer.summary()?;
     let text = serde_json::to_string_pretty(&summary).unwrap_or_default();
-    env_core::map::write_atomically(&out.join("summary.json"), text.as_bytes())?;
+    env_core::files::write_atomically(&out.join("summary.json"), text.as_bytes())?;
     let (w, h) = (trainer.cfg.world.width, trainer.cfg.world.height);
-    env_core::map::write_atomically(
+    env_core::files::write_atomically(
         &out.join("visits.png"),
         &learners::plot::heatmap_png(&eval.visits, w, h, 8),
     )?;
@@ -390,7 +417,7 @@ fn eval(a: EvalArgs) -> Result<(), LearnError> {
     if let (Some(path), Some(r)) = (a.heatmap, first) {
         write_heatmap(&path, &r.visits, cfg.world.width, cfg.world.height)?;
         let png = path.with_extension("png");
-        env_core::map::write_atomically(
+        env_core::files::write_atomically(
             &png,
             &learners::plot::heatmap_png(&r.visits, cfg.world.width, cfg.world.height, 8),
         )?;
@@ -466,7 +493,7 @@ fn write_heatmap(path: &Path, visits: &[u64], w: usize, h: usize) -> Result<(), 
         text.push_str(&row.join(","));
         text.push('\n');
     }
-    env_core::map::write_atomically(path, text.as_bytes())?;
+    env_core::files::write_atomically(path, text.as_bytes())?;
     Ok(())
 }
 

@@ -124,8 +124,23 @@ pub struct Trainer {
     pub wall_time_before: f64,
     /// Metrics rows written so far.
     pub rows: Vec<MetricsRow>,
+    /// Names this run in its checkpoint and replay files, so that files of
+    /// two runs are never mixed on resume. Not used by training (two runs
+    /// with one seed still train bit for bit alike).
+    pub run_id: String,
     pool: rayon::ThreadPool,
     scratch: StepScratch,
+}
+
+/// A fresh run id: the clock, the process and the seed, hashed to 16 hex
+/// digits (unique enough to tell runs apart; never part of training).
+fn new_run_id(seed: u64) -> String {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0);
+    let key = stream_key(nanos ^ u64::from(std::process::id()).rotate_left(40), seed);
+    format!("{key:016x}")
 }
 
 /// Seed of training episode `e`.
@@ -161,6 +176,7 @@ impl Trainer {
             .map_err(|e| {
                 LearnError::Config(format!("could not start {} threads: {e}", cfg.threads))
             })?;
+        let run_id = new_run_id(cfg.seed);
         let mut t = Self {
             rng: SplitMix64::new(stream_key(cfg.seed, 0x7270_6c79)), // "rply"
             cfg,
@@ -178,6 +194,7 @@ impl Trainer {
             recent: Recent::default(),
             wall_time_before: 0.0,
             rows: Vec::new(),
+            run_id,
             pool,
             scratch: StepScratch::new(n, world_obs_dim, k, hidden),
         };
@@ -236,6 +253,7 @@ impl Trainer {
             recent,
             wall_time_before,
             rows,
+            run_id: String::new(), // the checkpoint's, set by its loader
             pool,
             scratch,
         })
@@ -454,7 +472,7 @@ pub fn write_metrics(dir: &Path, rows: &[MetricsRow]) -> Result<()> {
     for r in rows {
         text.push_str(&r.to_csv());
     }
-    env_core::map::write_atomically(&dir.join("metrics.csv"), text.as_bytes())?;
+    env_core::files::write_atomically(&dir.join("metrics.csv"), text.as_bytes())?;
     Ok(())
 }
 
@@ -475,7 +493,7 @@ pub fn write_learning_curve(dir: &Path, rows: &[MetricsRow]) -> Result<()> {
         800,
         400,
     );
-    env_core::map::write_atomically(&dir.join("learning_curve.png"), &png)?;
+    env_core::files::write_atomically(&dir.join("learning_curve.png"), &png)?;
     Ok(())
 }
 

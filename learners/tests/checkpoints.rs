@@ -4,6 +4,7 @@
 mod common;
 
 use learners::checkpoint::{self, CHECKPOINT_FILE};
+use learners::nn::Params;
 use learners::train::Trainer;
 use learners::{Algo, LearnError, TrainConfig};
 
@@ -139,14 +140,14 @@ fn missing_corrupted_and_future_checkpoints_give_clear_errors() {
         &path,
         replace_bytes(
             &bytes,
-            b"\"format_version\":\"1\"",
+            b"\"format_version\":\"2\"",
             b"\"format_version\":\"9\"",
         ),
     )
     .unwrap();
     let err = checkpoint::load(&run).err().unwrap().to_string();
     assert!(
-        err.contains("format version 9") && err.contains("reads version 1"),
+        err.contains("format version 9") && err.contains("reads version 2"),
         "{err}"
     );
 
@@ -159,6 +160,75 @@ fn missing_corrupted_and_future_checkpoints_give_clear_errors() {
         err.contains("tensor `actor.fc.weight`") && err.contains("expected F32"),
         "{err}"
     );
+}
+
+/// Regression: a flipped byte in tensor data, or a NaN written into a
+/// weight, was accepted by `eval` and `--resume` (and the NaN saved again).
+#[test]
+fn flipped_bytes_and_non_finite_weights_are_refused_by_name() {
+    let dir = common::temp_dir("integrity");
+    let run = dir.join("run");
+    let mut t = Trainer::new(small(&dir, Algo::Concomm, 60, 1)).unwrap();
+    t.run(Some(&run), false).unwrap();
+    let path = run.join(CHECKPOINT_FILE);
+    let bytes = std::fs::read(&path).unwrap();
+    let mut flipped = bytes.clone();
+    let last = flipped.len() - 3; // inside the last tensor's data
+    flipped[last] ^= 0x10;
+    std::fs::write(&path, &flipped).unwrap();
+    for err in [
+        checkpoint::load(&run).err().unwrap().to_string(),
+        checkpoint::load_networks(&path).err().unwrap().to_string(),
+    ] {
+        assert!(
+            err.contains("checksum") && err.contains("corrupted"),
+            "{err}"
+        );
+    }
+    // The replay is checked the same way.
+    std::fs::write(&path, &bytes).unwrap();
+    let replay = run.join(checkpoint::replay_file(60));
+    let mut r = std::fs::read(&replay).unwrap();
+    let at = r.len() / 2 + 4;
+    r[at] ^= 0x01;
+    std::fs::write(&replay, &r).unwrap();
+    let err = checkpoint::load(&run).err().unwrap().to_string();
+    assert!(
+        err.contains("replay-60.safetensors") && err.contains("checksum"),
+        "{err}"
+    );
+
+    // A NaN weight with a valid checksum (saved by a broken run) is named.
+    checkpoint::load_networks(&path).unwrap();
+    let mut broken = Trainer::new(small(&dir, Algo::Concomm, 60, 1)).unwrap();
+    broken.run(None, false).unwrap();
+    broken.agent.nets.critic.tensor_mut(0)[5] = f32::NAN;
+    let nan_dir = dir.join("nan");
+    checkpoint::save(&broken, &nan_dir, 0.0).unwrap();
+    let err = checkpoint::load(&nan_dir).err().unwrap().to_string();
+    assert!(
+        err.contains("tensor `critic.") && err.contains("non-finite") && err.contains("index 5"),
+        "{err}"
+    );
+}
+
+/// Regression: another run's replay (same shapes) beside a checkpoint was
+/// accepted on resume.
+#[test]
+fn a_replay_of_another_run_is_refused() {
+    let dir = common::temp_dir("mixed");
+    let (a, b) = (dir.join("a"), dir.join("b"));
+    for (run, seed) in [(&a, 1), (&b, 2)] {
+        let cfg = TrainConfig {
+            seed,
+            ..small(&dir, Algo::Ddpg, 60, 1)
+        };
+        Trainer::new(cfg).unwrap().run(Some(run), false).unwrap();
+    }
+    let name = checkpoint::replay_file(60);
+    std::fs::copy(b.join(&name), a.join(&name)).unwrap();
+    let err = checkpoint::load(&a).err().unwrap().to_string();
+    assert!(err.contains("files of two runs are mixed"), "{err}");
 }
 
 /// `bytes` with the first `from` replaced by `to` (same length).

@@ -45,7 +45,7 @@ fn train_eval_and_resume_write_the_promised_files() {
         "config.toml",
         "metrics.csv",
         "checkpoint.safetensors",
-        "replay.safetensors",
+        "replay-60.safetensors",
         "summary.json",
     ] {
         assert!(run.join(f).exists(), "{f} missing");

@@ -113,7 +113,7 @@ fn run() -> Result<(), String> {
     }
     std::fs::create_dir_all(&args.out).map_err(|e| format!("{}: {e}", args.out.display()))?;
     let mut world = World::new(cfg.clone()).map_err(|e| e.to_string())?;
-    env_core::map::write_atomically(
+    env_core::files::write_atomically(
         &args.out.join("config.toml"),
         cfg.to_toml_string().as_bytes(),
     )
@@ -173,7 +173,7 @@ fn run() -> Result<(), String> {
             "agent_steps_per_second": per / secs.max(1e-9),
         }));
     }
-    env_core::map::write_atomically(&args.out.join("steps.csv"), csv.as_bytes())
+    env_core::files::write_atomically(&args.out.join("steps.csv"), csv.as_bytes())
         .map_err(|e| e.to_string())?;
     let text = serde_json::to_string_pretty(&serde_json::json!({
         "note": "reference policies on our world; these are not the paper's numbers",
@@ -181,7 +181,7 @@ fn run() -> Result<(), String> {
         "policies": summary,
     }))
     .map_err(|e| e.to_string())?;
-    env_core::map::write_atomically(&args.out.join("summary.json"), text.as_bytes())
+    env_core::files::write_atomically(&args.out.join("summary.json"), text.as_bytes())
         .map_err(|e| e.to_string())?;
 
     println!(

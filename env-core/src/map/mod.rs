@@ -6,7 +6,6 @@ pub mod profile;
 pub mod raster;
 pub mod street_graph;
 
-use std::io::Write;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
@@ -165,7 +164,7 @@ impl EventMap {
     /// Writes the map as JSON, atomically (temp file, fsync, rename).
     pub fn save(&self, path: &Path) -> Result<()> {
         let text = serde_json::to_string(self).map_err(|e| EnvError::Map(e.to_string()))?;
-        write_atomically(path, text.as_bytes())
+        crate::files::write_atomically(path, text.as_bytes())
     }
 
     /// Reads and validates a map written by [`EventMap::save`].
@@ -181,29 +180,6 @@ impl EventMap {
         map.validate()?;
         Ok(map)
     }
-}
-
-/// Writes `bytes` to `path` through a temporary file in the same folder, so
-/// that a crash leaves either the old file or the new one, never half.
-pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
-    let io = |action: &'static str, p: &Path| {
-        let p = p.to_path_buf();
-        move |source| EnvError::Io {
-            action,
-            path: p,
-            source,
-        }
-    };
-    let tmp = path.with_extension(format!(
-        "{}.tmp",
-        path.extension().and_then(|e| e.to_str()).unwrap_or("")
-    ));
-    let mut f = std::fs::File::create(&tmp).map_err(io("could not create", &tmp))?;
-    f.write_all(bytes).map_err(io("could not write", &tmp))?;
-    f.sync_all().map_err(io("could not sync", &tmp))?;
-    drop(f);
-    std::fs::rename(&tmp, path).map_err(io("could not rename temp file onto", path))?;
-    Ok(())
 }
 
 #[cfg(test)]
