@@ -353,8 +353,7 @@ impl WorldConfig {
 
     /// Parses TOML text (see [`WorldConfig::from_value`]).
     pub fn from_toml_str(text: &str) -> Result<Self> {
-        let v: Value = toml::from_str(text).map_err(|e| EnvError::ConfigParse(e.to_string()))?;
-        Self::from_value(v)
+        Self::from_value(toml_to_value(text)?)
     }
 
     /// Parses JSON text (see [`WorldConfig::from_value`]).
@@ -391,7 +390,7 @@ impl WorldConfig {
     /// value (`0.1`, `"hard"`, `[[1,2]]`; a bare word is taken as a string),
     /// then re-validates the whole config.
     pub fn set(&mut self, key: &str, value: &str) -> Result<()> {
-        self.set_value(key, parse_override_value(value)?)
+        self.set_value(key, parse_override_value(key, value)?)
     }
 
     /// Sets one dotted key to a JSON value, then re-validates.
@@ -560,13 +559,70 @@ impl WorldConfig {
 /// Reads the text of a `--set key=value` override as a TOML value (`0.1`,
 /// `"hard"`, `[[1, 2]]`); text that is no TOML value (a bare word) is
 /// taken as a string. Shared by every config that takes overrides.
-pub fn parse_override_value(value: &str) -> Result<Value> {
+pub fn parse_override_value(key: &str, value: &str) -> Result<Value> {
     match toml::from_str::<toml::Table>(&format!("v = {value}")) {
         Ok(mut t) => {
             let v = t.remove("v").unwrap_or(toml::Value::String(value.into()));
+            // Regression: `--set x=nan` said `invalid type: null` (JSON has no NaN).
+            if first_non_finite(&v, "").is_some() {
+                return Err(EnvError::config(
+                    key,
+                    format!("expected a finite number, got `{value}`"),
+                ));
+            }
             serde_json::to_value(v).map_err(|e| EnvError::ConfigParse(e.to_string()))
         }
+        // Regression: an integer beyond i64 fell through as a string and
+        // was reported as `invalid type: string`.
+        Err(_)
+            if !value.is_empty()
+                && value
+                    .trim_start_matches('-')
+                    .bytes()
+                    .all(|b| b.is_ascii_digit()) =>
+        {
+            Err(EnvError::config(
+                key,
+                format!("`{value}` is out of range (at most {})", i64::MAX),
+            ))
+        }
         Err(_) => Ok(Value::String(value.to_string())),
+    }
+}
+
+/// Parses TOML config text into a JSON tree, refusing NaN and infinite
+/// numbers by their dotted key (JSON cannot hold them: they would turn into
+/// `null` and be reported as a type error without the field's name).
+pub fn toml_to_value(text: &str) -> Result<Value> {
+    let table: toml::Table =
+        toml::from_str(text).map_err(|e| EnvError::ConfigParse(e.to_string()))?;
+    let tree = toml::Value::Table(table);
+    if let Some(key) = first_non_finite(&tree, "") {
+        return Err(EnvError::config(
+            key,
+            "expected a finite number, got nan or inf",
+        ));
+    }
+    serde_json::to_value(tree).map_err(|e| EnvError::ConfigParse(e.to_string()))
+}
+
+/// The dotted key of the first NaN or infinite float in `v`, if any.
+fn first_non_finite(v: &toml::Value, prefix: &str) -> Option<String> {
+    let join = |k: &str| {
+        if prefix.is_empty() {
+            k.to_string()
+        } else {
+            format!("{prefix}.{k}")
+        }
+    };
+    match v {
+        toml::Value::Float(x) if !x.is_finite() => Some(prefix.to_string()),
+        toml::Value::Table(t) => t.iter().find_map(|(k, c)| first_non_finite(c, &join(k))),
+        toml::Value::Array(a) => a
+            .iter()
+            .enumerate()
+            .find_map(|(i, c)| first_non_finite(c, &format!("{prefix}[{i}]"))),
+        _ => None,
     }
 }
 

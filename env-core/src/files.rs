@@ -63,6 +63,76 @@ fn write_and_rename(tmp: &Path, path: &Path, bytes: &[u8]) -> Result<()> {
     Ok(())
 }
 
+/// A file written in pieces (a CSV of a long rollout) that appears at its
+/// path only on [`AtomicFile::commit`]: the rows stream to a temporary file
+/// in the same folder, so memory stays flat however long the run, and a
+/// crash or an early error leaves no half-written file (dropping without
+/// commit removes the temporary file).
+pub struct AtomicFile {
+    path: PathBuf,
+    tmp: PathBuf,
+    out: Option<std::io::BufWriter<std::fs::File>>,
+}
+
+impl AtomicFile {
+    /// Starts writing what will become `path`.
+    pub fn create(path: &Path) -> Result<Self> {
+        let tmp = temp_path(path);
+        let file = std::fs::File::create(&tmp).map_err(|source| EnvError::Io {
+            action: "could not create",
+            path: tmp.clone(),
+            source,
+        })?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            tmp,
+            out: Some(std::io::BufWriter::new(file)),
+        })
+    }
+
+    /// Appends `bytes`.
+    pub fn write(&mut self, bytes: &[u8]) -> Result<()> {
+        let tmp = self.tmp.clone();
+        match self.out.as_mut() {
+            Some(out) => out.write_all(bytes).map_err(|source| EnvError::Io {
+                action: "could not write",
+                path: tmp,
+                source,
+            }),
+            None => Ok(()),
+        }
+    }
+
+    /// Flushes, fsyncs and renames the file into place.
+    pub fn commit(mut self) -> Result<()> {
+        let io = |action: &'static str, p: &Path| {
+            let p = p.to_path_buf();
+            move |source| EnvError::Io {
+                action,
+                path: p,
+                source,
+            }
+        };
+        if let Some(out) = self.out.take() {
+            let file = out
+                .into_inner()
+                .map_err(|e| e.into_error())
+                .map_err(io("could not write", &self.tmp))?;
+            file.sync_all().map_err(io("could not sync", &self.tmp))?;
+        }
+        std::fs::rename(&self.tmp, &self.path)
+            .map_err(io("could not rename temp file onto", &self.path))
+    }
+}
+
+impl Drop for AtomicFile {
+    fn drop(&mut self) {
+        if self.out.is_some() {
+            let _ = std::fs::remove_file(&self.tmp); // not committed: leave nothing behind
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -102,6 +172,26 @@ mod tests {
             .map(|e| e.unwrap().file_name())
             .collect();
         assert_eq!(names, vec![std::ffi::OsString::from("heat")]);
+    }
+
+    #[test]
+    fn a_streamed_file_appears_only_when_committed() {
+        let dir = scratch("stream");
+        let path = dir.join("steps.csv");
+        let mut f = AtomicFile::create(&path).unwrap();
+        f.write(b"a,b\n").unwrap();
+        f.write(b"1,2\n").unwrap();
+        assert!(!path.exists(), "visible before commit");
+        f.commit().unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), b"a,b\n1,2\n");
+        let mut g = AtomicFile::create(&dir.join("dropped.csv")).unwrap();
+        g.write(b"x").unwrap();
+        drop(g);
+        let names: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(names, vec![std::ffi::OsString::from("steps.csv")]);
     }
 
     #[test]

@@ -33,6 +33,7 @@ pub mod error;
 pub mod files;
 pub mod map;
 pub mod math;
+pub mod memory;
 pub mod observation;
 pub mod policy;
 pub mod render;

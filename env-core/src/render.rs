@@ -26,11 +26,18 @@ pub fn heat(x: f32) -> [u8; 3] {
 }
 
 /// Draws the world as an RGB image of `(H * cell_px) x (W * cell_px)`
-/// pixels, row-major, 3 bytes a pixel. Returns (height, width, bytes).
-pub fn render_rgb(world: &World, cell_px: usize) -> (usize, usize, Vec<u8>) {
+/// pixels, row-major, 3 bytes a pixel. Returns (height, width, bytes), or an
+/// error naming `render_cell_px` when the picture would not fit in memory
+/// (checked before allocating; `cell_px` is clamped to 1..=64).
+pub fn render_rgb(world: &World, cell_px: usize) -> crate::error::Result<(usize, usize, Vec<u8>)> {
     let c = world.config();
     let px = cell_px.clamp(1, 64);
     let (img_w, img_h) = (c.width * px, c.height * px);
+    crate::memory::check_allocation(
+        "render_cell_px",
+        &format!("a {img_w} x {img_h} picture"),
+        img_w as u128 * img_h as u128 * 3,
+    )?;
     let mut grid = vec![0.0f32; c.width * c.height];
     world
         .intensity_grid(&mut grid)
@@ -87,7 +94,7 @@ pub fn render_rgb(world: &World, cell_px: usize) -> (usize, usize, Vec<u8>) {
         }
         paint(p[0], p[1], 0.45_f32.max(1.5 / px as f32), false, fill);
     }
-    (img_h, img_w, img)
+    Ok((img_h, img_w, img))
 }
 
 /// Encodes an RGB image as a PNG file (uncompressed deflate blocks: large
@@ -155,7 +162,7 @@ mod tests {
     fn render_has_the_grid_size_and_draws_vehicles_and_stations() {
         let mut w = World::new(WorldConfig::paper()).unwrap();
         w.place_vehicle(0, 0.0, 39.0).unwrap(); // top-left corner
-        let (h, wd, img) = render_rgb(&w, 8);
+        let (h, wd, img) = render_rgb(&w, 8).unwrap();
         assert_eq!((h, wd, img.len()), (320, 320, 320 * 320 * 3));
         // Vehicle 0 at (0, 39) is drawn at the top-left cell's centre, full battery: green.
         let at = |row: usize, col: usize| &img[(row * wd + col) * 3..][..3];

@@ -155,6 +155,17 @@ impl VecWorld {
         };
         let first = World::with_map(config, map)?;
         let first_n = first.num_vehicles();
+        // Each world, its last-step record and the step buffers kept per
+        // world (observations and final observations, here and again in the
+        // Python bindings), checked before anything is allocated.
+        let per_world = first.heap_bytes()
+            + first_n * std::mem::size_of::<VehicleStep>()
+            + 4 * 4 * first_n * first.obs_dim();
+        crate::memory::check_allocation(
+            "num_envs",
+            &format!("{num_envs} worlds of {first_n} vehicles"),
+            num_envs as u128 * per_world as u128,
+        )?;
         let mut worlds = vec![first; num_envs];
         worlds.shrink_to_fit();
         let mut vw = Self {

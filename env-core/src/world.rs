@@ -133,6 +133,23 @@ struct PointCache {
 }
 
 impl World {
+    /// Bytes this world holds on the heap beyond the shared map (vehicles,
+    /// per-point caches, observations): what one more copy costs.
+    pub fn heap_bytes(&self) -> usize {
+        use std::mem::size_of;
+        self.pos.capacity() * size_of::<[f32; 2]>()
+            + self.battery.capacity() * 4
+            + self.last_action.capacity() * size_of::<[f32; 2]>()
+            + self.last_trig.capacity() * size_of::<[f32; 2]>()
+            + self.alive.capacity()
+            + (self.sensing.capacity() + self.penalty.capacity()) * 4
+            + self.points.capacity() * size_of::<PointCache>()
+            + (self.covered.capacity() + self.covered_start.capacity()) * 4
+            + self.covered_slot.capacity() * 2
+            + self.obs.capacity() * 4
+            + size_of::<Self>()
+    }
+
     /// Builds the map from `config` and resets with seed 0.
     pub fn new(config: WorldConfig) -> Result<Self> {
         config.validate()?;

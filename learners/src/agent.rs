@@ -500,7 +500,7 @@ impl Agent {
     /// One update of every network from a minibatch of `replay`.
     pub fn update(&mut self, replay: &Replay, rng: &mut SplitMix64) -> Result<UpdateStats> {
         if replay.len < self.seq_len {
-            return Err(LearnError::Config(format!(
+            return Err(LearnError::Usage(format!(
                 "the replay holds {} steps; an update needs at least seq_len = {}",
                 replay.len, self.seq_len
             )));

@@ -153,7 +153,13 @@ impl TrainConfig {
     /// Parses TOML text: every key overrides the defaults; `[world]` may
     /// name a `scenario`.
     pub fn from_toml_str(text: &str) -> Result<Self> {
-        let v: Value = toml::from_str(text).map_err(|e| LearnError::Config(e.to_string()))?;
+        let v = env_core::config::toml_to_value(text).map_err(|e| match e {
+            env_core::EnvError::ConfigParse(m) => LearnError::Config(m),
+            env_core::EnvError::InvalidConfig { field, message } => {
+                LearnError::InvalidConfig { field, message }
+            }
+            other => LearnError::Env(other),
+        })?;
         Self::from_value(v)
     }
 
@@ -194,7 +200,7 @@ impl TrainConfig {
             self.world = w;
             return Ok(());
         }
-        let parsed = env_core::config::parse_override_value(value)?;
+        let parsed = env_core::config::parse_override_value(key, value)?;
         let mut tree = self.to_value();
         let known = tree
             .as_object()

@@ -16,6 +16,11 @@ pub enum LearnError {
     /// A config could not be parsed (unknown key, wrong type).
     #[error("could not parse config: {0}")]
     Config(String),
+    /// A request that cannot be carried out as given (command-line flags
+    /// that conflict, a run folder in the way, a buffer too big for the
+    /// machine); the text says what was given and what would work.
+    #[error("{0}")]
+    Usage(String),
     /// The world rejected something.
     #[error(transparent)]
     Env(#[from] env_core::EnvError),

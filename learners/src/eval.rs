@@ -45,7 +45,7 @@ impl MessageMode {
             "normal" => Ok(Self::Normal),
             "zero" => Ok(Self::Zero),
             "shuffle" => Ok(Self::Shuffle),
-            other => Err(LearnError::Config(format!(
+            other => Err(LearnError::Usage(format!(
                 "--messages `{other}`: expected normal, zero or shuffle"
             ))),
         }
@@ -367,7 +367,7 @@ pub fn evaluate_reference(
 fn evaluate_mover(mover: Mover, setup: &EvalSetup, pool: &rayon::ThreadPool) -> Result<EvalResult> {
     if setup.seeds.is_empty() || setup.steps == 0 {
         // Means over no steps would be NaN.
-        return Err(LearnError::Config(format!(
+        return Err(LearnError::Usage(format!(
             "an evaluation needs at least one seed and one step, got {} seeds x {} steps",
             setup.seeds.len(),
             setup.steps

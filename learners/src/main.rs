@@ -166,7 +166,7 @@ fn apply_map(cfg: &mut TrainConfig, map: &str) -> Result<(), LearnError> {
         p if p.ends_with(".csv") => ("street_graph", p.to_string()),
         p if p.ends_with(".json") => ("file", p.to_string()),
         other => {
-            return Err(LearnError::Config(format!(
+            return Err(LearnError::Usage(format!(
                 "--map `{other}`: expected procedural, vienna, a street-graph .csv or a map .json"
             )))
         }
@@ -214,7 +214,7 @@ fn build_config(
     for kv in &a.sets {
         let (k, v) = kv
             .split_once('=')
-            .ok_or_else(|| LearnError::Config(format!("--set `{kv}`: expected KEY=VALUE")))?;
+            .ok_or_else(|| LearnError::Usage(format!("--set `{kv}`: expected KEY=VALUE")))?;
         cfg.set(k.trim(), v.trim())?;
     }
     cfg.validate()?;
@@ -237,7 +237,7 @@ fn check_folder_config(dir: &Path, ckpt: &TrainConfig) -> Result<(), LearnError>
         ..folder.clone()
     };
     if &same != ckpt {
-        return Err(LearnError::Config(format!(
+        return Err(LearnError::Usage(format!(
             "{} (algo {}, seed {}) does not match the checkpoint beside it (algo {}, seed {}): the folder mixes two runs; resume from the run's own folder",
             path.display(),
             folder.algo.name(),
@@ -253,13 +253,13 @@ fn train(a: TrainArgs) -> Result<(), LearnError> {
     let (mut trainer, out) = match &a.resume {
         Some(dir) => {
             if a.algo.is_some() || a.source.given() || a.seed.is_some() {
-                return Err(LearnError::Config(
+                return Err(LearnError::Usage(
                     "--resume continues a run with its own config; only --steps and --quiet may be given with it".into(),
                 ));
             }
             if let Some(out) = &a.out {
                 // Regression: --out was silently ignored and the run continued in DIR.
-                return Err(LearnError::Config(format!(
+                return Err(LearnError::Usage(format!(
                     "--resume {} continues in that folder; --out {} cannot be given with it (copy the folder first to continue elsewhere)",
                     dir.display(),
                     out.display()
@@ -270,7 +270,7 @@ fn train(a: TrainArgs) -> Result<(), LearnError> {
             checkpoint::remove_stale_files(dir, &checkpoint::replay_file(t.step))?;
             if let Some(s) = a.steps {
                 if s < t.step {
-                    return Err(LearnError::Config(format!(
+                    return Err(LearnError::Usage(format!(
                         "--steps {s} is below the {} steps already trained",
                         t.step
                     )));
@@ -291,9 +291,12 @@ fn train(a: TrainArgs) -> Result<(), LearnError> {
                 .out
                 .clone()
                 .unwrap_or_else(|| PathBuf::from("results/concomm"));
+            // The trainer first: a config that cannot run leaves no folder
+            // behind, and an old run is not removed for it.
+            let trainer = Trainer::new(cfg)?;
             if out.join(checkpoint::CHECKPOINT_FILE).exists() {
                 if !a.overwrite {
-                    return Err(LearnError::Config(format!(
+                    return Err(LearnError::Usage(format!(
                         "{} already holds a run; continue it with --resume {}, replace it with --overwrite, or choose another --out",
                         out.display(),
                         out.display()
@@ -317,7 +320,7 @@ fn train(a: TrainArgs) -> Result<(), LearnError> {
                 path: out.clone(),
                 source,
             })?;
-            (Trainer::new(cfg)?, out)
+            (trainer, out)
         }
     };
     env_core::files::write_atomically(
@@ -370,10 +373,10 @@ fn print_summary(s: &serde_json::Value) {
 
 fn eval(a: EvalArgs) -> Result<(), LearnError> {
     if a.episodes == 0 {
-        return Err(LearnError::Config("--episodes must be at least 1".into()));
+        return Err(LearnError::Usage("--episodes must be at least 1".into()));
     }
     if a.steps == Some(0) {
-        return Err(LearnError::Config("--steps must be at least 1".into()));
+        return Err(LearnError::Usage("--steps must be at least 1".into()));
     }
     let modes = a
         .messages
@@ -383,7 +386,7 @@ fn eval(a: EvalArgs) -> Result<(), LearnError> {
     let (mut cfg, nets, _) = checkpoint::load_networks(&a.checkpoint)?;
     if let Some(c) = a.penalty {
         if !c.is_finite() || c < 0.0 {
-            return Err(LearnError::Config(format!(
+            return Err(LearnError::Usage(format!(
                 "--penalty: expected a finite battery penalty >= 0, got {c}"
             )));
         }
@@ -462,7 +465,7 @@ fn reference(a: ReferenceArgs) -> Result<(), LearnError> {
         "greedy" => ReferenceFleet::Greedy,
         "random" => ReferenceFleet::Random,
         other => {
-            return Err(LearnError::Config(format!(
+            return Err(LearnError::Usage(format!(
                 "--fleet `{other}`: expected greedy or random"
             )))
         }

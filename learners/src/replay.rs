@@ -94,6 +94,14 @@ pub struct Replay {
 
 impl Replay {
     /// A buffer of `capacity` vehicle transitions (rounded down to whole steps).
+    /// Bytes [`Replay::new`] allocates for `capacity` (checked before
+    /// allocating; kept beside `new` so the two agree).
+    pub fn bytes_needed(capacity: usize, dims: Dims) -> u128 {
+        let slots = (capacity / dims.vehicles).max(2) as u128;
+        let floats_per_vehicle = 2 * dims.obs + 2 + 3 * dims.msg + 3 + 2 * NETS * dims.hidden;
+        slots * dims.vehicles as u128 * floats_per_vehicle as u128 * 4 + slots * 8
+    }
+
     pub fn new(capacity: usize, dims: Dims) -> Self {
         let slots = (capacity / dims.vehicles).max(2);
         let per = |w: usize| vec![0.0f32; slots * dims.vehicles * w];

@@ -159,22 +159,27 @@ impl Trainer {
         let k = cfg.effective_message_dim();
         let world_obs_dim = world.obs_dim();
         let agent = Agent::new(&cfg, world_obs_dim, n);
-        let replay = Replay::new(
-            cfg.replay_capacity,
-            Dims {
-                vehicles: n,
-                obs: world.obs_dim(),
-                msg: k,
-                hidden: cfg.hidden,
-            },
-        );
+        let dims = Dims {
+            vehicles: n,
+            obs: world.obs_dim(),
+            msg: k,
+            hidden: cfg.hidden,
+        };
+        // Regression: replay_capacity = 100000000 aborted the process
+        // (`memory allocation of 25.6 GB failed`) instead of naming the field.
+        env_core::memory::check_allocation(
+            "replay_capacity",
+            "the replay buffer",
+            Replay::bytes_needed(cfg.replay_capacity, dims),
+        )?;
+        let replay = Replay::new(cfg.replay_capacity, dims);
         let hidden = cfg.hidden;
         let zeros = || Array2::zeros((n, hidden));
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(cfg.threads)
             .build()
             .map_err(|e| {
-                LearnError::Config(format!("could not start {} threads: {e}", cfg.threads))
+                LearnError::Usage(format!("could not start {} threads: {e}", cfg.threads))
             })?;
         let run_id = new_run_id(cfg.seed);
         let mut t = Self {
@@ -207,7 +212,7 @@ impl Trainer {
         rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
-            .map_err(|e| LearnError::Config(format!("could not start {threads} threads: {e}")))
+            .map_err(|e| LearnError::Usage(format!("could not start {threads} threads: {e}")))
     }
 
     /// Assembles a trainer from restored parts (checkpoints).

@@ -264,6 +264,63 @@ fn bad_input_gives_a_clear_error_and_exit_code_2() {
     let (code, _, stderr) = concomm(&["train", "--steps", "0"]);
     assert_ne!(code, 0);
     assert!(stderr.contains("total_steps"), "{stderr}");
+    assert!(!out.exists(), "a refused run leaves no folder");
+
+    // Regression: these words were wrong or missing (prefix `could not parse
+    // config:` on usage errors, `invalid type: null` without the field).
+    for (args, want) in [
+        (
+            vec!["train", "--set", "rho=nan", "--out", out_s],
+            "invalid config field `rho`: expected a finite number, got `nan`",
+        ),
+        (
+            vec!["train", "--set", "world.comm.range=inf", "--out", out_s],
+            "invalid config field `comm.range`: expected a finite number",
+        ),
+        (
+            vec!["train", "--steps", "18446744073709551615", "--out", out_s],
+            "invalid config field `total_steps`: `18446744073709551615` is out of range",
+        ),
+    ] {
+        let (code, _, stderr) = concomm(&args);
+        assert_eq!(code, 2, "{args:?}: {stderr}");
+        assert!(stderr.contains(want), "{args:?}: {stderr}");
+    }
+    let nan_file = dir.join("nan.toml");
+    std::fs::write(&nan_file, "[world.comm]\nrange = nan\n").unwrap();
+    let (code, _, stderr) = concomm(&[
+        "train",
+        "--config",
+        nan_file.to_str().unwrap(),
+        "--out",
+        out_s,
+    ]);
+    assert_eq!(code, 2);
+    assert!(
+        stderr.contains("invalid config field `world.comm.range`: expected a finite number"),
+        "{stderr}"
+    );
+
+    // Regression: replay_capacity = 100000000 aborted with `memory allocation
+    // of N bytes failed`; it needs 189 GB, refused by name where that is more
+    // than half the machine's memory.
+    let (code, _, stderr) = concomm(&[
+        "train",
+        "--set",
+        "replay_capacity=100000000",
+        "--out",
+        out_s,
+    ]);
+    if env_core::memory::allocation_limit() < 189_000_000_000 {
+        assert_eq!(code, 2, "{stderr}");
+        assert!(
+            stderr.contains(
+                "invalid config field `replay_capacity`: needs 189.3 GB for the replay buffer"
+            ),
+            "{stderr}"
+        );
+        assert!(!out.exists(), "a refused run leaves no folder");
+    }
 }
 
 #[test]

@@ -464,7 +464,7 @@ impl Batch {
         cell_px: usize,
     ) -> PyResult<Bound<'py, PyArray3<u8>>> {
         let w = self.world(env)?;
-        let (h, wd, img) = render_rgb(w, cell_px);
+        let (h, wd, img) = render_rgb(w, cell_px).map_err(value_error)?;
         PyArray1::from_vec(py, img)
             .reshape([h, wd, 3])
             .map_err(|e| PyValueError::new_err(e.to_string()))
@@ -473,7 +473,7 @@ impl Batch {
     /// PNG bytes of world `env`'s picture.
     fn render_png(&self, env: usize, cell_px: usize) -> PyResult<Vec<u8>> {
         let w = self.world(env)?;
-        let (h, wd, img) = render_rgb(w, cell_px);
+        let (h, wd, img) = render_rgb(w, cell_px).map_err(value_error)?;
         Ok(encode_png(wd, h, &img))
     }
 

@@ -1,7 +1,8 @@
 //! `rollout`: builds a world, rolls out the random and the greedy reference
 //! policies, prints a summary and writes it to a results folder.
 //!
-//! Until the learners land, this is the project's main job.
+//! Rows stream to `steps.csv` as they come (memory stays flat for any
+//! `--steps`); the file appears only when the rollout finishes.
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -15,13 +16,14 @@ const HELP: &str = "\
 rollout: roll out reference policies in the mobile-sensing world
 
 USAGE: rollout [--config FILE] [--scenario paper|scale] [--steps N] [--seed S]
-               [--out DIR] [--set key=value ...]
+               [--out DIR] [--overwrite] [--set key=value ...]
 
   --config FILE     world config (TOML or JSON); default: the `paper` scenario
   --scenario NAME   base scenario before --config/--set (default paper)
   --steps N         steps per policy (default 1000)
   --seed S          reset seed (default 0)
   --out DIR         results folder (default results/rollout)
+  --overwrite       replace the results already in DIR
   --set key=value   override one config field, e.g. --set comm.dropout=0.1
   -h, --help        this text
 
@@ -34,6 +36,7 @@ struct Args {
     steps: u32,
     seed: u64,
     out: PathBuf,
+    overwrite: bool,
     sets: Vec<(String, String)>,
 }
 
@@ -44,6 +47,7 @@ fn parse_args() -> Result<Option<Args>, String> {
         steps: 1000,
         seed: 0,
         out: PathBuf::from("results/rollout"),
+        overwrite: false,
         sets: Vec::new(),
     };
     let mut it = std::env::args().skip(1);
@@ -55,9 +59,10 @@ fn parse_args() -> Result<Option<Args>, String> {
             "--scenario" => a.scenario = value("--scenario")?,
             "--steps" => {
                 let v = value("--steps")?;
-                a.steps = v
-                    .parse()
-                    .map_err(|_| format!("--steps: expected a positive integer, got `{v}`"))?;
+                a.steps =
+                    v.parse().ok().filter(|&s| s > 0).ok_or_else(|| {
+                        format!("--steps: expected a positive integer, got `{v}`")
+                    })?;
             }
             "--seed" => {
                 let v = value("--seed")?;
@@ -66,6 +71,7 @@ fn parse_args() -> Result<Option<Args>, String> {
                     .map_err(|_| format!("--seed: expected an integer, got `{v}`"))?;
             }
             "--out" => a.out = PathBuf::from(value("--out")?),
+            "--overwrite" => a.overwrite = true,
             "--set" => {
                 let v = value("--set")?;
                 let (k, x) = v
@@ -111,6 +117,12 @@ fn run() -> Result<(), String> {
     for (k, v) in &args.sets {
         cfg.set(k, v).map_err(|e| e.to_string())?;
     }
+    if args.out.join("summary.json").exists() && !args.overwrite {
+        return Err(format!(
+            "{} already holds rollout results; replace them with --overwrite or choose another --out",
+            args.out.display()
+        ));
+    }
     std::fs::create_dir_all(&args.out).map_err(|e| format!("{}: {e}", args.out.display()))?;
     let mut world = World::new(cfg.clone()).map_err(|e| e.to_string())?;
     env_core::files::write_atomically(
@@ -126,8 +138,10 @@ fn run() -> Result<(), String> {
     print_map(&world);
 
     let n = world.num_vehicles();
-    let mut csv =
-        String::from("policy,step,hour,team_sensing,penalty,avg_reward_per_vehicle,coverage\n");
+    let mut csv = env_core::files::AtomicFile::create(&args.out.join("steps.csv"))
+        .map_err(|e| e.to_string())?;
+    csv.write(b"policy,step,hour,team_sensing,penalty,avg_reward_per_vehicle,coverage\n")
+        .map_err(|e| e.to_string())?;
     let mut summary = Vec::new();
     for policy in ["random", "greedy"] {
         world.reset(args.seed);
@@ -149,14 +163,15 @@ fn run() -> Result<(), String> {
             totals.penalty += info.penalty_total as f64;
             totals.coverage += info.coverage_fraction as f64;
             let avg: f32 = rewards.iter().sum::<f32>() / n as f32;
-            csv.push_str(&format!(
+            let row = format!(
                 "{policy},{},{},{},{},{avg},{}\n",
                 t + 1,
                 info.hour,
                 info.team_sensing_reward,
                 info.penalty_total,
                 info.coverage_fraction
-            ));
+            );
+            csv.write(row.as_bytes()).map_err(|e| e.to_string())?;
             if info.truncated || info.terminated {
                 world.reset(args.seed.wrapping_add(t as u64 + 1));
             }
@@ -173,8 +188,7 @@ fn run() -> Result<(), String> {
             "agent_steps_per_second": per / secs.max(1e-9),
         }));
     }
-    env_core::files::write_atomically(&args.out.join("steps.csv"), csv.as_bytes())
-        .map_err(|e| e.to_string())?;
+    csv.commit().map_err(|e| e.to_string())?;
     let text = serde_json::to_string_pretty(&serde_json::json!({
         "note": "reference policies on our world; these are not the paper's numbers",
         "seed": args.seed,
