@@ -132,6 +132,34 @@ def learner_table(results: Path, exp: dict, variants: list[dict]) -> tuple[str, 
     return "\n".join(lines), stats
 
 
+def ranking_verdict(stats: dict, key: str, what: str) -> str:
+    """Whether ConComm leads the learners on `key`, by more than the noise:
+    it holds only when ConComm's mean beats every other learner's by more
+    than the larger of the two standard deviations over seeds."""
+    learners = {n: mean_std(s[key]) for n, s in stats.items() if s["kind"] != "reference"}
+    learners = {n: ms for n, ms in learners.items() if ms[0] == ms[0]}
+    if "concomm" not in learners or len(learners) < 2:
+        return "No finished ConComm runs to compare: nothing to judge."
+    (cm, cs) = learners["concomm"]
+    others = {n: ms for n, ms in learners.items() if n != "concomm"}
+    rival = max(others, key=lambda n: others[n][0])
+    (rm, rs) = others[rival]
+    greedy = mean_std(stats.get("greedy", {}).get("final", []))[0]
+    ref = f"; the greedy heuristic reaches {greedy:.2f}" if greedy == greedy else ""
+    label = stats[rival]["label"]
+    if cm - rm > max(cs, rs):
+        head = f"Holds: ConComm leads {what} ({cm:.2f} ± {cs:.2f}), ahead of {label} ({rm:.2f} ± {rs:.2f}) by more than the spread over seeds"
+    elif cm >= rm:
+        head = f"Not resolved: ConComm is highest {what} ({cm:.2f} ± {cs:.2f}) but within one standard deviation of {label} ({rm:.2f} ± {rs:.2f})"
+    elif rm - cm > max(cs, rs):
+        head = f"Does not hold: {label} leads {what} ({rm:.2f} ± {rs:.2f}) against ConComm's {cm:.2f} ± {cs:.2f}"
+    else:
+        head = (
+            f"Does not hold, within noise: {label} is highest {what} ({rm:.2f} ± {rs:.2f}), ConComm {cm:.2f} ± {cs:.2f}"
+        )
+    return head + ref + "."
+
+
 def best_learner(stats: dict, key: str = "last") -> tuple[str, float]:
     learners = {n: mean_std(s[key])[0] for n, s in stats.items() if s["kind"] != "reference"}
     learners = {n: m for n, m in learners.items() if m == m}
@@ -178,21 +206,7 @@ def section_convergence(ctx: dict, exp: dict) -> tuple[str, str]:
         "execution-phase average step reward per vehicle",
         exp["name"],
     )
-    best, best_m = best_learner(stats)
-    concomm = mean_std(stats.get("concomm", {}).get("last", []))[0]
-    greedy = mean_std(stats.get("greedy", {}).get("final", []))[0]
-    if best == "":
-        verdict = "No finished learner runs: nothing to judge."
-    elif best == "concomm":
-        verdict = (
-            f"Holds in part: ConComm has the highest mean over its last {LAST} evaluations ({concomm:.2f}); "
-            f"the greedy heuristic reaches {greedy:.2f}."
-        )
-    else:
-        verdict = (
-            f"Does not hold: {stats[best]['label']} is highest over the last {LAST} evaluations "
-            f"({best_m:.2f}) against ConComm's {concomm:.2f}; the greedy heuristic reaches {greedy:.2f}."
-        )
+    verdict = ranking_verdict(stats, "last", f"over the last {LAST} evaluations")
     return f"![{exp['title']}]({fig})\n\n{table}", verdict
 
 
@@ -203,53 +217,25 @@ def section_execution(ctx: dict, exp: dict) -> tuple[str, str]:
     names = [v["name"] for v in variants if v["name"] in stats]
     if not names:
         return table, "No finished runs: nothing to judge."
-    fig, ax = plt.subplots(figsize=(8, 4))
-    x = np.arange(len(names))
-    sensing = [mean_std(stats[n]["sensing"]) for n in names]
-    penalty = [mean_std(stats[n]["penalty"]) for n in names]
-    avg = [mean_std(stats[n]["final"]) for n in names]
-    ax.bar(x - 0.2, [s[0] for s in sensing], 0.4, color="tab:red", label="sensing reward (bar) = average + penalty")
-    ax.bar(
-        x - 0.2,
-        [a[0] for a in avg],
-        0.4,
-        yerr=[a[1] for a in avg],
-        color="tab:blue",
-        capsize=3,
-        label="average reward (blue part)",
-    )
-    ax.bar(x + 0.2, [p[0] for p in penalty], 0.4, yerr=[p[1] for p in penalty], color="tab:orange", capsize=3)
-    ax.bar(x + 0.2, [0] * len(names), 0.4, color="tab:orange", label="battery penalty")
-    ax.set_xticks(x, [stats[n]["label"] for n in names], rotation=20, fontsize=8)
-    ax.set_ylabel("per vehicle and step")
-    ax.axhline(0, color="black", lw=0.5)
-    ax.legend(fontsize=8)
-    path = save(fig, ctx["figures"], exp["name"])
-    best, best_m = best_learner(stats, "final")
-    concomm = mean_std(stats.get("concomm", {}).get("final", []))[0]
-    if best == "concomm":
-        verdict = f"Holds: ConComm has the highest final execution-phase average reward ({concomm:.2f})."
-    else:
-        verdict = (
-            f"Does not hold: {stats[best]['label']} has the highest final average reward ({best_m:.2f}) "
-            f"against ConComm's {concomm:.2f}."
-        )
+    path = section_bars(ctx, exp, stats, names, "fleet")
+    verdict = ranking_verdict(stats, "final", "in the final execution phase")
     return f"![{exp['title']}]({path})\n\n{table}", verdict
 
 
-def mean_intensity(config_toml: Path) -> np.ndarray | None:
-    """The map's event level per cell, mean over the 24 hours, north up."""
+def mean_intensity(config_toml: Path) -> tuple[np.ndarray, list] | tuple[None, list]:
+    """The map's event level per cell, mean over the 24 hours, north row
+    first, and its stations (x, y)."""
     try:
         import mobile_sensing._core as core
     except ImportError:
-        return None
+        return None, []
     with config_toml.open("rb") as f:
         world = tomllib.load(f).get("world", {})
     with tempfile.TemporaryDirectory() as tmp:
         core.save_map(json.dumps(world), str(Path(tmp) / "map.json"))
         m = json.loads((Path(tmp) / "map.json").read_text())
     levels = np.array(m["levels"], dtype=float).reshape(24, m["height"], m["width"]).mean(0)
-    return levels[::-1]
+    return levels[::-1], m["stations"]
 
 
 def section_visits(ctx: dict, exp: dict) -> tuple[str, str]:
@@ -264,20 +250,26 @@ def section_visits(ctx: dict, exp: dict) -> tuple[str, str]:
     if not grids:
         return "", "No heat maps were written: nothing to judge."
     visits = np.mean(grids, 0)
-    intensity = mean_intensity(configs[0]) if configs[0].exists() else None
-    fig, axes = plt.subplots(1, 2, figsize=(9, 4))
-    im = axes[0].imshow(visits, cmap="jet")
-    axes[0].set_title(f"ConComm visits, {len(grids)} seeds (share)")
+    intensity, stations = mean_intensity(configs[0]) if configs[0].exists() else (None, [])
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.2), layout="constrained")
+    h, w = visits.shape
+    extent = (-0.5, w - 0.5, -0.5, h - 0.5)  # rows are north first: y grows upwards
+    im = axes[0].imshow(visits, cmap="jet", extent=extent)
+    axes[0].set_title(f"ConComm visits, {len(grids)} seeds (share of vehicle-steps)")
     fig.colorbar(im, ax=axes[0], fraction=0.046)
     corr = float("nan")
     if intensity is not None and intensity.shape == visits.shape:
-        im = axes[1].imshow(intensity, cmap="jet")
+        im = axes[1].imshow(intensity, cmap="jet", extent=extent)
         axes[1].set_title("mean event level over 24 h")
         fig.colorbar(im, ax=axes[1], fraction=0.046)
         corr = float(np.corrcoef(visits.ravel(), intensity.ravel())[0, 1])
     for ax in axes:
+        if stations:
+            ax.scatter([p[0] for p in stations], [p[1] for p in stations], marker="x", c="white", s=40, label="station")
         ax.set_xlabel("x (grid points, east)")
-        ax.set_ylabel("y (north up)")
+        ax.set_ylabel("y (grid points, north)")
+    if stations:
+        axes[0].legend(loc="lower right", fontsize=8)
     path = save(fig, ctx["figures"], exp["name"])
     stations = [
         r["summary"].get("diagnostics", {}).get("stations_used")
@@ -287,10 +279,11 @@ def section_visits(ctx: dict, exp: dict) -> tuple[str, str]:
     used = f"{statistics.fmean(stations):.1f}" if stations else "?"
     top = np.sort(visits.ravel())[::-1]
     top_share = float(top[: max(1, top.size // 20)].sum())
+    strength = "Holds" if corr >= 0.5 else "Holds weakly" if corr >= 0.2 else "Does not hold"
     verdict = (
-        f"{'Holds' if corr > 0.2 else 'Does not hold'} for intensity: visits correlate with the mean event "
+        f"{strength} (r >= 0.5 holds, 0.2 to 0.5 weakly): visits correlate with the mean event "
         f"level at r = {corr:.2f}; the busiest 5% of grid points hold {100 * top_share:.0f}% of the visits, "
-        f"and the fleet charges at {used} of the stations on average."
+        f"and the fleet charges at {used} of the stations on average (x in the picture)."
     )
     table = "| quantity | value |\n|---|---|\n"
     table += f"| correlation of visits with mean event level | {corr:.3f} |\n"
@@ -300,7 +293,7 @@ def section_visits(ctx: dict, exp: dict) -> tuple[str, str]:
 
 
 def section_bars(ctx: dict, exp: dict, stats: dict, names: list[str], xlabel: str) -> str:
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, ax = plt.subplots(figsize=(8, 4))
     x = np.arange(len(names))
     for offset, key, color, label in (
         (-0.27, "sensing", "tab:red", "sensing"),
@@ -309,7 +302,7 @@ def section_bars(ctx: dict, exp: dict, stats: dict, names: list[str], xlabel: st
     ):
         ms = [mean_std(stats[n][key]) for n in names]
         ax.bar(x + offset, [m for m, _ in ms], 0.27, yerr=[s for _, s in ms], color=color, capsize=3, label=label)
-    ax.set_xticks(x, [stats[n]["label"] for n in names], fontsize=8)
+    ax.set_xticks(x, [stats[n]["label"] for n in names], fontsize=8, rotation=15)
     ax.set_xlabel(xlabel)
     ax.set_ylabel("per vehicle and step")
     ax.axhline(0, color="black", lw=0.5)
@@ -355,10 +348,14 @@ def section_cross_entropy(ctx: dict, exp: dict) -> tuple[str, str]:
         lines.append(f"| {v['label']} | {len(runs)} | {fmt(first)} | {fmt(last)} |")
     first, last = ends.get("concomm", (float("nan"), float("nan")))
     nomi = ends.get("concomm-nomi", (float("nan"), float("nan")))[1]
-    holds = last < first and last < nomi
+    falls = last < first
     verdict = (
-        f"{'Holds' if holds else 'Does not hold'}: ConComm's cross entropy goes from {first:.2f} to {last:.2f} "
-        f"nats (ConComm without MI ends at {nomi:.2f}); the paper reports a fall to about 1.0."
+        f"{'The fall holds' if falls else 'Does not hold'}: ConComm's cross entropy goes from {first:.2f} to "
+        f"{last:.2f} nats; but without the MI reward it ends at {nomi:.2f}, "
+        f"{'lower still' if nomi < last else 'higher'}, so the fall "
+        f"{'is not' if nomi < last else 'may be'} the MI reward's doing. Our variation network is a Gaussian "
+        "density, so these are differential entropies (they can be negative): the paper's level of 1.0 is not "
+        "comparable, only the trend."
     )
     return f"![{exp['title']}]({path})\n\n" + "\n".join(lines), verdict
 

@@ -119,7 +119,7 @@ def test_report_changes_when_a_run_changes(smoke, tmp_path):
     assert done.returncode == 0, done.stderr
     report = (copy / "REPORT.md").read_text()
     assert "| ConComm | 1 | 123.46 ± 0.00 | 77.00 ± 0.00 |" in report
-    assert "Holds in part: ConComm has the highest mean over its last 10 evaluations (77.00)" in report
+    assert "Holds: ConComm leads over the last 10 evaluations (77.00 ± 0.00)" in report
 
 
 def test_interrupted_sweep_resumes_without_rerunning_finished_trials(smoke, tmp_path):
