@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tomllib
 
@@ -20,7 +21,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m concomm_baselines", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
     t = sub.add_parser("train", help="train MADDPG or MAPPO")
-    t.add_argument("--algo", choices=sorted(ALGOS), required=True)
+    t.add_argument("--algo", choices=sorted(ALGOS), help="required unless --resume")
     t.add_argument("--steps", type=int, default=30_000, help="environment steps, summed over the vector env's worlds")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--out", default=None, help="run folder (default results/ALGO)")
@@ -28,11 +29,31 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--num-envs", type=int, default=8, help="worlds stepped together")
     t.add_argument("--tensorboard", default=None, help="also log to TensorBoard in this folder (needs tensorboard)")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
+    t.add_argument(
+        "--resume",
+        default=None,
+        metavar="DIR",
+        help="continue the run in DIR from its checkpoint.pt, exactly (--steps may raise its length)",
+    )
+    t.add_argument("--overwrite", action="store_true", help="replace a run already in --out")
     e = sub.add_parser("eval", help="execution phase of a saved model")
     e.add_argument("--checkpoint", required=True)
     a = p.parse_args(argv)
     try:
-        if a.command == "train":
+        if a.command == "train" and a.resume:
+            if a.algo or a.config or a.out or a.num_envs != 8:
+                raise ValueError("--resume continues a run with its own config; only --steps and --quiet may be given")
+            path = os.path.join(a.resume, "checkpoint.pt")
+            algo = read_checkpoint(path).get("algo")
+            model = ALGOS[algo].resume(path)
+            if a.steps < model.num_timesteps:
+                raise ValueError(f"--steps {a.steps} is below the {model.num_timesteps} steps already trained")
+            print(f"resuming {a.resume} at step {model.num_timesteps} of {a.steps}", file=sys.stderr)
+            model.learn(a.steps, progress_bar=not a.quiet, out=a.resume)
+            print(json.dumps(model.rows[-1] if model.rows else {}, indent=2))
+        elif a.command == "train":
+            if a.algo is None:
+                raise ValueError("--algo is required (maddpg or mappo) unless --resume")
             hp, world = {}, {}
             if a.config:
                 with open(a.config, "rb") as f:
@@ -47,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
                 from stable_baselines3.common.logger import configure
 
                 model.logger = configure(a.tensorboard, ["tensorboard"])
-            model.learn(a.steps, progress_bar=not a.quiet, out=a.out or f"results/{a.algo}")
+            model.learn(a.steps, progress_bar=not a.quiet, out=a.out or f"results/{a.algo}", overwrite=a.overwrite)
             print(json.dumps(model.rows[-1] if model.rows else {}, indent=2))
         else:
             algo = read_checkpoint(a.checkpoint).get("algo")
@@ -55,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
             if cls is None:
                 raise ValueError(f"{a.checkpoint!r} is not a baselines checkpoint (algo {algo!r})")
             print(json.dumps(cls.load(a.checkpoint).evaluate(), indent=2))
-    except (ValueError, TypeError, OSError, tomllib.TOMLDecodeError) as err:
+    except (ValueError, TypeError, OSError, FloatingPointError, tomllib.TOMLDecodeError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     return 0

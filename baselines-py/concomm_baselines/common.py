@@ -21,7 +21,18 @@ from stable_baselines3.common.utils import set_random_seed
 
 import mobile_sensing as ms
 
-FORMAT_VERSION = 1
+# Version 2 added the training state (replay, worlds, RNG) for exact resume.
+FORMAT_VERSION = 2
+CHECKPOINT_KEYS = (
+    "format_version",
+    "algo",
+    "hyperparameters",
+    "world_config",
+    "num_timesteps",
+    "updates",
+    "rows",
+    "state",
+)
 METRICS_COLUMNS = [
     "step", "wall_time_s", "sensing", "penalty", "avg_reward", "coverage", "train_reward",
     "critic_loss", "actor_loss", "variation_loss", "cross_entropy", "mutual_information", "updates",
@@ -64,12 +75,16 @@ def toml_value(v: Any) -> str:
 
 def write_atomically(path: Path, data: bytes) -> None:
     """temp file, fsync, rename: a crash leaves the old file or the new one."""
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def read_checkpoint(path: str | os.PathLike) -> dict:
@@ -80,12 +95,19 @@ def read_checkpoint(path: str | os.PathLike) -> dict:
     except FileNotFoundError:
         raise ValueError(f"checkpoint {os.fspath(path)!r} does not exist") from None
     except Exception as e:  # noqa: BLE001 - any unpickling failure means a corrupted or unsafe file
+        first_line = (str(e).strip().splitlines() or [type(e).__name__])[0]
         raise ValueError(
             f"checkpoint {os.fspath(path)!r} is corrupted, not a checkpoint, or holds more than tensors "
-            f"and plain data (refused without running it): {e}"
+            f"and plain data (refused without running it): {first_line}"
         ) from None
     if not isinstance(blob, dict):
         raise ValueError(f"checkpoint {os.fspath(path)!r} holds a {type(blob).__name__}, expected a dict")
+    missing = [k for k in CHECKPOINT_KEYS if k not in blob]
+    if missing:
+        raise ValueError(
+            f"checkpoint {os.fspath(path)!r} is not a baselines checkpoint: it lacks {', '.join(missing)} "
+            f"(expected the dict that MADDPG/MAPPO.save writes)"
+        )
     return blob
 
 
@@ -150,6 +172,7 @@ class BaseAlgorithm(abc.ABC):
         self.rows: list[dict] = []
         self._recent: dict[str, float] = {}
         self._wall_before = 0.0
+        self._last_checkpoint = 0
         self.seed(self.hp["seed"])
         self._setup()
 
@@ -164,6 +187,7 @@ class BaseAlgorithm(abc.ABC):
         check("max_grad_norm", h["max_grad_norm"], float, 0.0, 1e9)
         check("eval_every", h["eval_every"], int, 1, 2**40)
         check("eval_steps", h["eval_steps"], int, 1, 2**24)
+        check("checkpoint_every", h["checkpoint_every"], int, 0, 2**40)
         seeds = h["eval_seeds"]
         if not isinstance(seeds, (list, tuple)) or not seeds or not all(isinstance(s, int) and s >= 0 for s in seeds):
             raise ValueError(f"eval_seeds must be a non-empty list of non-negative integers, got {seeds!r}")
@@ -225,17 +249,36 @@ class BaseAlgorithm(abc.ABC):
 
     # ----- learning loop ----------------------------------------------------
     def learn(
-        self, total_timesteps: int, callback=None, progress_bar: bool = True, out: str | os.PathLike | None = None
+        self,
+        total_timesteps: int,
+        callback=None,
+        progress_bar: bool = True,
+        out: str | os.PathLike | None = None,
+        overwrite: bool = False,
     ):
         """Trains until ``total_timesteps`` environment steps (summed over the
         vector env's worlds), evaluating every ``eval_every`` steps. With
-        ``out``, writes the run folder. ``callback(locals, globals)``
-        returning False stops early (SB3's old-style callback)."""
+        ``out``, writes the run folder, with a checkpoint every
+        ``checkpoint_every`` steps and at the end; a folder that already
+        holds another run is refused unless ``overwrite`` (a model made by
+        :meth:`resume` continues its own folder). ``callback(locals,
+        globals)`` returning False stops early (SB3's old-style callback)."""
         total = check("total_timesteps", total_timesteps, int, 1, 2**40)
         out_dir = Path(out) if out is not None else None
         if out_dir is not None:
+            existing = out_dir / "checkpoint.pt"
+            if existing.exists() and self.num_timesteps == 0 and not overwrite:
+                # Regression: a retrain into an old folder left a config.toml of
+                # one run beside the checkpoint of another.
+                raise FileExistsError(
+                    f"{os.fspath(out_dir)} already holds a run; continue it with --resume (Model.resume), "
+                    "replace it with --overwrite (overwrite=True), or choose another folder"
+                )
             out_dir.mkdir(parents=True, exist_ok=True)
-            (out_dir / "config.toml").write_text(self.config_toml())
+            if self.num_timesteps == 0:
+                for name in ("checkpoint.pt", "metrics.csv", "summary.json"):
+                    (out_dir / name).unlink(missing_ok=True)
+            write_atomically(out_dir / "config.toml", self.config_toml().encode())
         bar = Progress(progress_bar, total, self.algo)
         started = time.perf_counter()
         next_eval = (self.num_timesteps // self.hp["eval_every"] + 1) * self.hp["eval_every"]
@@ -256,6 +299,10 @@ class BaseAlgorithm(abc.ABC):
                 next_eval = (self.num_timesteps // self.hp["eval_every"] + 1) * self.hp["eval_every"]
                 if out_dir is not None:
                     self._write_metrics(out_dir)
+                    every = self.hp["checkpoint_every"]
+                    if every and self.num_timesteps // every > self._last_checkpoint // every:
+                        self.save(out_dir / "checkpoint.pt")
+                        self._last_checkpoint = self.num_timesteps
             bar.update(self.num_timesteps)
             if callback is not None and callback(locals(), globals()) is False:
                 break
@@ -279,6 +326,14 @@ class BaseAlgorithm(abc.ABC):
             summary["note"] = "our world and maps; these are not the paper's numbers"
             (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
         return self
+
+    def _check_finite(self, what: str, loss: torch.Tensor) -> None:
+        """Stops before an optimiser step that would write NaN into the weights."""
+        if not torch.isfinite(loss):
+            raise FloatingPointError(
+                f"non-finite {self.algo} {what} loss ({loss.item()}) at update {self.updates}: "
+                "stopped before the optimiser step, so the weights are still finite"
+            )
 
     def _add_recent(self, **values: float) -> None:
         for k, v in values.items():
@@ -314,14 +369,21 @@ class BaseAlgorithm(abc.ABC):
             "updates": self.updates,
             "rows": self.rows,
             "state": self._state_dict(),
+            "training": {
+                "num_envs": self.env.num_envs,
+                "rng": self.rng.bit_generator.state,
+                "worlds": self.env.snapshot(),
+                "recent": dict(self._recent),
+                "wall_before": self._wall_before,
+                "algo": self._training_state(),
+            },
         }
         buf = io.BytesIO()
         torch.save(blob, buf)
         write_atomically(Path(path), buf.getvalue())
 
     @classmethod
-    def load(cls, path: str | os.PathLike, env: ms.VectorEnv | None = None):
-        """A saved model; ``env`` defaults to a 1-world VectorEnv of the saved world config."""
+    def _load(cls, path: str | os.PathLike, env: ms.VectorEnv | None):
         blob = read_checkpoint(path)
         if "format_version" not in blob:
             raise ValueError(f"checkpoint {os.fspath(path)!r} is not a {cls.__name__} checkpoint")
@@ -334,8 +396,38 @@ class BaseAlgorithm(abc.ABC):
         if env is None:
             env = ms.VectorEnv(1, None, config=blob["world_config"])
         model = cls(env, **blob["hyperparameters"])
-        model._load_state_dict(blob["state"])
+        try:
+            model._load_state_dict(blob["state"])
+        except (KeyError, RuntimeError, ValueError, TypeError) as e:
+            raise ValueError(f"checkpoint {os.fspath(path)!r}: its weights do not fit a {cls.__name__}: {e}") from None
         model.num_timesteps, model.updates, model.rows = blob["num_timesteps"], blob["updates"], blob["rows"]
+        model._last_checkpoint = model.num_timesteps
+        return model, blob
+
+    @classmethod
+    def load(cls, path: str | os.PathLike, env: ms.VectorEnv | None = None):
+        """A saved model; ``env`` defaults to a 1-world VectorEnv of the saved world config."""
+        return cls._load(path, env)[0]
+
+    @classmethod
+    def resume(cls, path: str | os.PathLike):
+        """A saved model with its whole training state (replay buffer, worlds,
+        random generator, hidden states), on a VectorEnv like the one it
+        trained on: ``learn`` then continues bit for bit as if never stopped."""
+        blob = read_checkpoint(path)
+        training = blob.get("training")
+        if not isinstance(training, dict):
+            raise ValueError(f"checkpoint {os.fspath(path)!r} holds no training state to resume from")
+        env = ms.VectorEnv(training["num_envs"], None, config=blob["world_config"])
+        model, _ = cls._load(path, env)
+        try:
+            env.restore(training["worlds"])
+            model.rng.bit_generator.state = training["rng"]
+            model._recent = dict(training["recent"])
+            model._wall_before = float(training["wall_before"])
+            model._load_training_state(training["algo"])
+        except (KeyError, RuntimeError, ValueError, TypeError) as e:
+            raise ValueError(f"checkpoint {os.fspath(path)!r}: its training state is broken: {e}") from None
         return model
 
     # ----- what each algorithm provides -------------------------------------
@@ -358,3 +450,12 @@ class BaseAlgorithm(abc.ABC):
     @abc.abstractmethod
     def _load_state_dict(self, state: dict) -> None:
         """Restores ``_state_dict`` output."""
+
+    @abc.abstractmethod
+    def _training_state(self) -> dict:
+        """What training needs beyond the weights to continue exactly
+        (replay, current observations and hidden states), as tensors."""
+
+    @abc.abstractmethod
+    def _load_training_state(self, state: dict) -> None:
+        """Restores ``_training_state`` output."""

@@ -26,7 +26,7 @@ class MADDPG(BaseAlgorithm):
         seed=0, policy="gru", hidden=64, gamma=0.99, tau=0.01, actor_lr=1e-3, critic_lr=1e-3,
         batch_size=256, buffer_size=100_000, learning_starts=1_000, exploration_std=0.2,
         reward_scale=0.1, preact_penalty=1e-3, max_grad_norm=10.0, train_freq=1,
-        eval_every=200, eval_steps=200, eval_seeds=[1000, 1001, 1002],
+        eval_every=200, eval_steps=200, eval_seeds=[1000, 1001, 1002], checkpoint_every=10_000,
     )  # fmt: skip
 
     def _validate(self) -> None:
@@ -146,6 +146,7 @@ class MADDPG(BaseAlgorithm):
             target = r + self.hp["gamma"] * (1.0 - t["done"][idx, agent].unsqueeze(1)) * q_next
         q, _ = self.critic(self._critic_input(t["state"], t["act"], agent), t["hc"][idx, agent])
         critic_loss = ((q - target) ** 2).mean()
+        self._check_finite("critic", critic_loss)
         self.critic_opt.zero_grad()
         critic_loss.backward()
         nn.utils.clip_grad_norm_(self.critic.parameters(), self.hp["max_grad_norm"])
@@ -156,6 +157,7 @@ class MADDPG(BaseAlgorithm):
         joint[idx, agent] = torch.tanh(logits)
         q_pi, _ = self.critic(self._critic_input(t["state"], joint, agent), t["hc"][idx, agent])
         actor_loss = -q_pi.mean() + self.hp["preact_penalty"] * (logits**2).mean()
+        self._check_finite("actor", actor_loss)
         self.actor_opt.zero_grad()
         actor_loss.backward()
         nn.utils.clip_grad_norm_(self.actor.parameters(), self.hp["max_grad_norm"])
@@ -165,10 +167,6 @@ class MADDPG(BaseAlgorithm):
             for tgt, src in ((self.actor_target, self.actor), (self.critic_target, self.critic)):
                 for pt, p in zip(tgt.parameters(), src.parameters(), strict=True):
                     pt.mul_(1 - tau).add_(tau * p)
-        if not (torch.isfinite(critic_loss) and torch.isfinite(actor_loss)):
-            raise FloatingPointError(
-                f"non-finite loss at update {self.updates}: critic {critic_loss}, actor {actor_loss}"
-            )
         self.updates += 1
         self._add_recent(critic_loss=critic_loss.item(), actor_loss=-q_pi.mean().item())
 
@@ -183,3 +181,19 @@ class MADDPG(BaseAlgorithm):
     def _load_state_dict(self, state: dict) -> None:
         for name in ("actor", "actor_target", "critic", "critic_target", "actor_opt", "critic_opt"):
             getattr(self, name).load_state_dict(state[name])
+
+    def _training_state(self) -> dict:
+        return {
+            "buffer": {k: torch.from_numpy(v.copy()) for k, v in self.buf.items()},
+            "head": self.head, "size": self.size,
+            "obs": torch.from_numpy(self._obs.copy()), "ha": torch.from_numpy(self._ha.copy()),
+            "hc": torch.from_numpy(self._hc.copy()),
+        }  # fmt: skip
+
+    def _load_training_state(self, state: dict) -> None:
+        for k, v in state["buffer"].items():
+            if self.buf[k].shape != tuple(v.shape):
+                raise ValueError(f"replay `{k}` has shape {tuple(v.shape)}, expected {self.buf[k].shape}")
+            self.buf[k][...] = v.numpy()
+        self.head, self.size = int(state["head"]), int(state["size"])
+        self._obs, self._ha, self._hc = state["obs"].numpy(), state["ha"].numpy(), state["hc"].numpy()

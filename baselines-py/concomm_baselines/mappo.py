@@ -45,6 +45,7 @@ class MAPPO(BaseAlgorithm):
         seed=0, policy="gru", hidden=64, gamma=0.99, gae_lambda=0.95, lr=5e-4, n_steps=64,
         n_epochs=5, n_minibatches=4, clip_range=0.2, ent_coef=0.01, vf_coef=0.5, log_std_init=-0.5,
         reward_scale=0.1, max_grad_norm=10.0, eval_every=200, eval_steps=200, eval_seeds=[1000, 1001, 1002],
+        checkpoint_every=10_000,
     )  # fmt: skip
 
     def _validate(self) -> None:
@@ -186,8 +187,7 @@ class MAPPO(BaseAlgorithm):
                 v_loss = ((v.squeeze(-1) - ret_n[i]) ** 2).mean()
                 entropy = dist.entropy().sum(-1).mean()
                 loss = pg + self.hp["vf_coef"] * v_loss - self.hp["ent_coef"] * entropy
-                if not torch.isfinite(loss):
-                    raise FloatingPointError(f"non-finite MAPPO loss at update {self.updates}")
+                self._check_finite("policy and value", loss)
                 self.opt.zero_grad()
                 loss.backward()
                 nn.utils.clip_grad_norm_(
@@ -210,3 +210,12 @@ class MAPPO(BaseAlgorithm):
             self.log_std.copy_(state["log_std"])
         self.opt.load_state_dict(state["opt"])
         self.norm.mean, self.norm.var, self.norm.count = state["norm"]
+
+    def _training_state(self) -> dict:
+        return {
+            "obs": torch.from_numpy(self._obs.copy()), "ha": torch.from_numpy(self._ha.copy()),
+            "hv": torch.from_numpy(self._hv.copy()),
+        }  # fmt: skip
+
+    def _load_training_state(self, state: dict) -> None:
+        self._obs, self._ha, self._hv = state["obs"].numpy(), state["ha"].numpy(), state["hv"].numpy()

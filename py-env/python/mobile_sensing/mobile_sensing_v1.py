@@ -148,6 +148,7 @@ from pettingzoo.utils import conversions
 
 from . import _core
 from ._config import as_action, check_int, config_tree, resolve
+from ._threads import OneThreadAtATime
 
 INFO_KEYS = (
     "team_sensing_reward",
@@ -196,7 +197,7 @@ class MobileSensingParallelEnv(ParallelEnv):
         self.render_mode = render_mode
         self._cell_px = check_int("render_cell_px", render_cell_px, 1, 64)
         self._config_json, self.config = resolve(config_tree(scenario, config, overrides))
-        self._batch = _core.Batch(self._config_json, 1, comm_dim, False)
+        self._batch = OneThreadAtATime(_core.Batch(self._config_json, 1, comm_dim, False))
         self.comm_dim = comm_dim
         n = self._batch.num_vehicles
         self.possible_agents = [f"vehicle_{i}" for i in range(n)]

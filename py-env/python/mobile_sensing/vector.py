@@ -14,6 +14,7 @@ from gymnasium.spaces import Box
 
 from . import _core
 from ._config import as_batch_actions, check_int, config_tree, resolve
+from ._threads import OneThreadAtATime
 
 
 class VectorEnv:
@@ -50,7 +51,7 @@ class VectorEnv:
         if threads is not None:
             threads = check_int("threads", threads, 1, 1024)
         self._config_json, self.config = resolve(config_tree(scenario, config, overrides))
-        self._batch = _core.Batch(self._config_json, self.num_envs, comm_dim, True, threads)
+        self._batch = OneThreadAtATime(_core.Batch(self._config_json, self.num_envs, comm_dim, True, threads))
         self.comm_dim = comm_dim
         self.num_vehicles = self._batch.num_vehicles
         self.obs_dim = self._batch.obs_dim
@@ -90,6 +91,19 @@ class VectorEnv:
         obs, rewards, terminated, truncated, final, infos = self._batch.step(acts)
         infos["final_observation"] = final
         return obs, rewards, terminated, truncated, infos
+
+    def snapshot(self) -> str:
+        """The dynamic state of every world (JSON text): with
+        :meth:`restore`, a training run continues exactly where it stopped."""
+        return self._batch.snapshot_json()
+
+    def restore(self, snapshot: str) -> None:
+        """Restores a :meth:`snapshot` of a VectorEnv with the same config and
+        ``num_envs``; every restored field is checked against the config."""
+        if not isinstance(snapshot, str):
+            raise TypeError(f"snapshot must be the str from VectorEnv.snapshot(), got {type(snapshot).__name__}")
+        self._batch.restore_json(snapshot)
+        self._was_reset = True
 
     def state(self) -> np.ndarray:
         """Global states ``[M, N * world_obs_dim]``."""
