@@ -202,3 +202,37 @@ fn a_checkpoint_of_another_run_in_the_folder_is_refused() {
         before
     );
 }
+
+/// Regression: a flipped byte in tensor data was accepted by `eval` and
+/// `--resume`.
+#[test]
+fn eval_and_resume_refuse_a_corrupted_checkpoint() {
+    let dir = common::temp_dir("flipped");
+    let config = config_file(&dir);
+    let run = dir.join("run");
+    assert_eq!(train(&config, &run, None).0, Some(0));
+    let path = run.join(checkpoint::CHECKPOINT_FILE);
+    let mut bytes = std::fs::read(&path).unwrap();
+    let at = bytes.len() - 7;
+    bytes[at] ^= 0x20;
+    std::fs::write(&path, bytes).unwrap();
+    let ckpt = path.to_str().unwrap();
+    for args in [
+        vec!["eval", "--checkpoint", ckpt],
+        vec![
+            "train",
+            "--resume",
+            run.to_str().unwrap(),
+            "--steps",
+            "240",
+            "--quiet",
+        ],
+    ] {
+        let (code, err) = concomm(&args, None);
+        assert_eq!(code, Some(2), "{args:?}: {err}");
+        assert!(
+            err.contains("checksum") && err.contains("corrupted"),
+            "{args:?}: {err}"
+        );
+    }
+}
