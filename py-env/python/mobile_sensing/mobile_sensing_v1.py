@@ -98,7 +98,7 @@ Every agent's info holds the same keys, all numbers: ``team_sensing_reward``,
 Arguments
 ---------
 ``parallel_env(scenario="paper", *, config=None, comm_dim=0, render_mode=None,
-render_cell_px=12, **overrides)``
+render_cell_px=12, max_cycles=None, **overrides)``
 
 - ``scenario``: ``"paper"`` (12 vehicles, 40 x 40, 5 stations) or ``"scale"``
   (128 vehicles, 80 x 80, 16 random stations).
@@ -114,8 +114,12 @@ render_cell_px=12, **overrides)``
 - ``render_mode``: ``None``, ``"rgb_array"`` (an ``H x W x 3`` uint8 picture
   drawn in Rust: heat map of intensities, white stations, vehicles coloured
   from red (empty) to green (full) with their sensing circles) or
-  ``"human"`` (the same picture in a matplotlib window; needs matplotlib).
+  ``"human"`` (the same picture in a matplotlib window; matplotlib is a
+  dependency, so every listed render mode works after a plain install).
 - ``render_cell_px``: pixels per grid cell of the picture.
+- ``max_cycles``: PettingZoo's name for ``episode_steps`` (what
+  ``pettingzoo.test.max_cycles_test`` and BenchMARL pass); giving both with
+  different values is an error.
 
 ``env.unwrapped.world_state()`` returns numpy arrays of the current world
 (positions, batteries, alive, intensities, levels, stations, step, hour,
@@ -133,6 +137,9 @@ Version history
   ``action_mapping="polar"``, ``station_offset_cells=0``,
   ``patch_values="intensity"`` give v0's dynamics and observations.
 - v0: first release.
+
+Within v1, without a change of dynamics: ``max_cycles`` accepted as the alias
+of ``episode_steps``; matplotlib became a dependency so ``"human"`` always works.
 """
 
 from __future__ import annotations
@@ -181,8 +188,17 @@ class MobileSensingParallelEnv(ParallelEnv):
         comm_dim: int = 0,
         render_mode: str | None = None,
         render_cell_px: int = 12,
+        max_cycles: int | None = None,
         **overrides: Any,
     ) -> None:
+        if max_cycles is not None:
+            max_cycles = check_int("max_cycles", max_cycles, 1, 2**31 - 1)
+            if overrides.get("episode_steps", max_cycles) != max_cycles:
+                raise ValueError(
+                    f"max_cycles={max_cycles} and episode_steps={overrides['episode_steps']} disagree; "
+                    "max_cycles is PettingZoo's name for episode_steps: give one"
+                )
+            overrides["episode_steps"] = max_cycles
         self._init_args = dict(
             scenario=scenario,
             config=config,
