@@ -392,6 +392,8 @@ pub fn save(t: &Trainer, dir: &Path, wall_time: f64) -> Result<()> {
     let replay_name = replay_file(t.step);
     meta.insert("replay_file".into(), replay_name.clone());
     meta.insert("run_id".into(), t.run_id.clone());
+    let config_crc = config_crc32(&t.cfg);
+    meta.insert("config_crc32".into(), config_crc.clone());
     std::fs::create_dir_all(dir).map_err(|source| LearnError::Io {
         action: "could not create run folder",
         path: dir.to_path_buf(),
@@ -401,7 +403,13 @@ pub fn save(t: &Trainer, dir: &Path, wall_time: f64) -> Result<()> {
     // the previous replay, which stays until the new checkpoint lands.
     failpoint("before_replay", t.step)?;
     failpoint("enospc_replay", t.step)?;
-    save_replay(&t.replay, &dir.join(&replay_name), t.step, &t.run_id)?;
+    save_replay(
+        &t.replay,
+        &dir.join(&replay_name),
+        t.step,
+        &t.run_id,
+        &config_crc,
+    )?;
     failpoint("after_replay", t.step)?;
     failpoint("enospc_checkpoint", t.step)?;
     if std::env::var("CONCOMM_FAILPOINT").as_deref()
@@ -500,7 +508,20 @@ impl From<RecentJson> for Recent {
     }
 }
 
-fn save_replay(r: &Replay, path: &Path, step: u64, run_id: &str) -> Result<()> {
+/// CRC-32 of a config's TOML text (all but `total_steps`, which `--resume
+/// --steps` may raise): stored in both files of a checkpoint pair.
+fn config_crc32(cfg: &TrainConfig) -> String {
+    let same_length = TrainConfig {
+        total_steps: 0,
+        ..cfg.clone()
+    };
+    format!(
+        "{:08x}",
+        crc32fast::hash(same_length.to_toml_string().as_bytes())
+    )
+}
+
+fn save_replay(r: &Replay, path: &Path, step: u64, run_id: &str, config_crc: &str) -> Result<()> {
     let mut tensors = vec![
         f32_tensor("obs", &r.obs),
         f32_tensor("actions", &r.actions),
@@ -527,6 +548,7 @@ fn save_replay(r: &Replay, path: &Path, step: u64, run_id: &str) -> Result<()> {
     meta.insert("len".into(), r.len.to_string());
     meta.insert("step".into(), step.to_string());
     meta.insert("run_id".into(), run_id.to_string());
+    meta.insert("config_crc32".into(), config_crc.to_string());
     write_safetensors(path, &tensors, &meta)
 }
 
@@ -536,6 +558,7 @@ fn load_replay(
     dims: Dims,
     step: u64,
     run_id: &str,
+    config_crc: &str,
 ) -> Result<Replay> {
     let st = SafeTensors::read(path)?;
     check_version(&st)?;
@@ -544,6 +567,13 @@ fn load_replay(
         return Err(ck(
             path,
             format!("replay belongs to run {replay_run}, the checkpoint beside it to run {run_id}: files of two runs are mixed"),
+        ));
+    }
+    let replay_config = st.meta("config_crc32")?;
+    if replay_config != config_crc {
+        return Err(ck(
+            path,
+            format!("replay was written under config {replay_config}, the checkpoint beside it under config {config_crc}: files of two configs are mixed"),
         ));
     }
     let saved_step: u64 = st.meta_parse("step")?;
@@ -698,12 +728,20 @@ pub fn load(dir: &Path) -> Result<Trainer> {
         hidden: h,
     };
     let run_id = st.meta("run_id")?.to_string();
+    let config_crc = config_crc32(&cfg);
+    if st.meta("config_crc32")? != config_crc {
+        return Err(ck(
+            &path,
+            "its config does not match its config checksum: the metadata was edited or corrupted",
+        ));
+    }
     let replay = load_replay(
         &dir.join(replay_name(&st)?),
         cfg.replay_capacity,
         dims,
         step,
         &run_id,
+        &config_crc,
     )?;
     let recent: RecentJson = serde_json::from_str(st.meta("recent")?)
         .map_err(|e| ck(&path, format!("recent stats: {e}")))?;
