@@ -469,7 +469,6 @@ DIFFERENCES = """\
   estimator, the action mapping, ...) are the defaults of docs/choices.md (env `mobile_sensing_v1`).
 - **Budget.** Steps per run and seeds are the budget's (above); the paper trains 50k+ steps with
   N = 12 and 600k+ with 128 vehicles.
-- **Hyperparameters** are each learner's defaults; no per-algorithm tuning has been run yet.
 """
 
 
@@ -495,7 +494,13 @@ def write_report(results: Path, experiments: dict, all_experiments: dict, budget
         "",
         "## Differences from the paper's setup",
         "",
-        DIFFERENCES,
+        DIFFERENCES.rstrip("\n"),
+        (
+            f"- **Hyperparameters** are those `scripts/tune` chose, from `{budget['tuned']}`."
+            if budget.get("tuned")
+            else "- **Hyperparameters** are each learner's defaults (no `--tuned` file was given)."
+        ),
+        "",
     ]
     if failed:
         out += ["## Runs that failed", ""] + [f"- {line}" for line in failed] + [""]

@@ -141,8 +141,23 @@ def flatten(prefix: str, tree: dict) -> list[str]:
     return out
 
 
-def plan_trials(experiments: dict[int, dict], budget: dict, results: Path, data_dir: Path) -> list[dict]:
-    """One dict per training run: everything its trial needs, JSON-able."""
+def load_tuned(path: Path | None) -> dict[str, dict]:
+    """Per algorithm, the settings `scripts/tune` chose (`[algo.settings]` of
+    its output file), or nothing without a file."""
+    if path is None:
+        return {}
+    with Path(path).open("rb") as f:
+        tree = tomllib.load(f)
+    return {algo: dict(entry.get("settings", {})) for algo, entry in tree.get("algo", {}).items()}
+
+
+def plan_trials(
+    experiments: dict[int, dict], budget: dict, results: Path, data_dir: Path, tuned: dict[str, dict] | None = None
+) -> list[dict]:
+    """One dict per training run: everything its trial needs, JSON-able.
+    `tuned` settings apply under the variant's own `set`/`hp` (a variant that
+    sets a field keeps its value)."""
+    tuned = tuned or {}
     trials = []
     for exp in experiments.values():
         for v in exp.get("variants", []):
@@ -160,9 +175,15 @@ def plan_trials(experiments: dict[int, dict], budget: dict, results: Path, data_
                         "scenario": exp["scenario"],
                         "map": exp["map"],
                         "data_dir": str(data_dir),
-                        "native_set": list(budget.get("native_set", [])) + list(v.get("set", [])),
+                        "native_set": list(budget.get("native_set", []))
+                        + (flatten("", tuned.get(v["algo"], {})) if v["kind"] == "native" else [])
+                        + list(v.get("set", [])),
                         "world": v.get("world", {}),
-                        "hp": {**budget.get("baseline_hp", {}).get(v["algo"], {}), **v.get("hp", {})},
+                        "hp": {
+                            **budget.get("baseline_hp", {}).get(v["algo"], {}),
+                            **(tuned.get(v["algo"], {}) if v["kind"] == "baseline" else {}),
+                            **v.get("hp", {}),
+                        },
                         "out": str(results / exp["name"] / v["name"] / str(seed)),
                     }
                 )
@@ -366,6 +387,12 @@ def parse_args(argv: list[str] | None):
     p.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray cluster (default: all)")
     p.add_argument("--data-dir", default=None, help="folder of vienna_street_edges.csv (default ../shared/data)")
     p.add_argument("--report-only", action="store_true", help="only rewrite REPORT.md and the figures")
+    p.add_argument(
+        "--tuned",
+        default=None,
+        help="settings chosen by scripts/tune (e.g. experiments/tuned.toml); default: each learner's defaults. "
+        "Use a fresh --results: finished runs of another setting would be skipped",
+    )
     a = p.parse_args(argv)
     if a.experiments is not None:
         try:
@@ -377,13 +404,15 @@ def parse_args(argv: list[str] | None):
     return a
 
 
-def run_sweep(trials: list[dict], a, results: Path) -> list[str]:
-    """All trials on Ray Tune; returns the ids of the trials that failed."""
+def run_sweep(trials: list[dict], name: str, address: str | None, num_cpus: int | None, storage: str) -> list[str]:
+    """All trials on Ray Tune (one CPU each); returns the ids of the trials
+    that failed twice (each is retried once)."""
     import ray
     from ray import tune
 
-    ray.init(address=a.address, num_cpus=None if a.address else a.num_cpus, include_dashboard=False)
-    storage = Path(a.storage or results / "_tune").resolve() if "://" not in str(a.storage) else a.storage
+    ray.init(address=address, num_cpus=None if address else num_cpus, include_dashboard=False)
+    if "://" not in storage:
+        storage = str(Path(storage).resolve())
     tuner = tune.Tuner(
         tune.with_resources(trial_main, {"cpu": 1}),
         param_space={"trial": tune.grid_search(trials)},
@@ -392,8 +421,8 @@ def run_sweep(trials: list[dict], a, results: Path) -> list[str]:
             trial_dirname_creator=lambda t: t.config["trial"]["id"].replace("/", "-"),
         ),
         run_config=tune.RunConfig(
-            name=f"reproduce-{a.budget}",
-            storage_path=str(storage),
+            name=name,
+            storage_path=storage,
             failure_config=tune.FailureConfig(max_failures=1),
             verbose=1,
         ),
@@ -418,7 +447,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     results = Path(a.results).resolve()
     data_dir = Path(a.data_dir or os.environ.get("CONCOMM_DATA_DIR") or ROOT.parent / "shared" / "data").resolve()
-    trials = plan_trials(experiments, budget, results, data_dir)
+    try:
+        tuned = load_tuned(a.tuned)
+    except (OSError, tomllib.TOMLDecodeError) as err:
+        print(f"error: --tuned {a.tuned}: {err}", file=sys.stderr)
+        return 2
+    trials = plan_trials(experiments, budget, results, data_dir, tuned)
     if any(t["map"] == "vienna" for t in trials) and not (data_dir / "vienna_street_edges.csv").exists():
         print(f"error: {data_dir / 'vienna_street_edges.csv'} not found (give --data-dir)", file=sys.stderr)
         return 2
@@ -429,11 +463,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"budget {a.budget}: experiments {names}")
         print(f"{len(trials)} runs, {len(trials) - len(todo)} already complete (skipped), {len(todo)} to run")
         if todo:
-            failed = run_sweep(todo, a, results)
+            storage = a.storage or str(results / "_tune")
+            failed = run_sweep(todo, f"reproduce-{a.budget}", a.address, a.num_cpus, storage)
         failed += run_evals(plan_evals(experiments, all_experiments, budget, results), data_dir)
     from report import write_report
 
-    report_path = write_report(results, experiments, all_experiments, budget, failed)
+    report_path = write_report(results, experiments, all_experiments, dict(budget, tuned=a.tuned), failed)
     print(f"report: {report_path}")
     for line in failed:
         print(f"FAILED {line}", file=sys.stderr)

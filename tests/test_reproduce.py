@@ -138,3 +138,43 @@ def test_interrupted_sweep_resumes_without_rerunning_finished_trials(smoke, tmp_
         assert (copy / "convergence" / variant / "0" / "summary.json").exists()
     log = (copy / "convergence" / "concomm-nomi" / "0.log").read_text()
     assert "--resume" in log, "a run with a checkpoint continues from it"
+
+
+def test_tuned_settings_reach_the_runs_under_the_variants_own(tmp_path):
+    tuned_file = tmp_path / "tuned.toml"
+    tuned_file.write_text(
+        "[algo.concomm]\nsettings = { actor_lr = 0.003, rho = 0.9 }\n[algo.mappo]\nsettings = { lr = 0.0015 }\n"
+    )
+    tuned = reproduce.load_tuned(tuned_file)
+    experiments = reproduce.select(reproduce.load_experiments(), [1, 4])
+    trials = {
+        t["id"]: t
+        for t in reproduce.plan_trials(experiments, reproduce.load_budget("quick"), Path("/r"), Path("/d"), tuned)
+    }
+    assert "actor_lr=0.003" in trials["convergence/concomm/0"]["native_set"]
+    assert trials["convergence/mappo/0"]["hp"]["lr"] == 0.0015
+    # A variant's own value wins: rho-0.25 sets rho after the tuned settings.
+    native_set = trials["mi_weight/rho-0.25/0"]["native_set"]
+    assert native_set.index("rho=0.25") > native_set.index("rho=0.9")
+    assert "actor_lr=0.003" not in trials["convergence/ddpg/0"]["native_set"]
+
+
+def test_tuning_gives_every_algorithm_the_same_budget_and_writes_the_choice(tmp_path):
+    import tune
+
+    space = tune.load_space()
+    budget = reproduce.load_budget("quick")
+    trials = tune.plan(space, budget, list(tune.KIND), tmp_path, Path("/d"))
+    per_algo = {a: sum(t["algo"] == a for t in trials) for a in tune.KIND}
+    assert set(per_algo.values()) == {budget["tune_trials"] * len(space["tuning_seeds"])}, per_algo
+    assert not {t["seed"] for t in trials} & {0, 1, 2}, "tuning seeds must differ from the experiments' seeds"
+    env = dict(os.environ, CONCOMM_VENV=sys.prefix)
+    out = tmp_path / "tuned.toml"
+    cmd = [str(ROOT / "scripts" / "tune"), "--budget", "smoke", "--algos", "ddpg", "--out", str(out)]
+    done = subprocess.run(
+        [*cmd, "--results", str(tmp_path / "runs"), "--num-cpus", "2"], capture_output=True, text=True, env=env
+    )
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    chosen = reproduce.load_tuned(out)
+    assert set(chosen) == {"ddpg"} and set(chosen["ddpg"]) == {"actor_lr", "critic_lr", "exploration_std"}
+    assert "trial-0" in out.read_text() and "trial-1" in out.read_text(), "every trial's score is recorded"
