@@ -14,7 +14,7 @@ use crate::nn::{
     clip_grad_norm, soft_update, Activation, Adam, Init, Mlp, MlpCache, Params, RecurrentCache,
     RecurrentNet,
 };
-use crate::replay::{Replay, ACTOR, COMM, CRITIC};
+use crate::replay::{Dims, Replay, ACTOR, COMM, CRITIC};
 
 /// The learnable state: online and target networks.
 #[derive(Clone, Debug, PartialEq)]
@@ -497,7 +497,10 @@ impl Agent {
         }
     }
 
-    /// One update of every network from a minibatch of `replay`.
+    /// One update of every network from a minibatch of `replay`, in the
+    /// paper's order: the variation network and the MI reward (eqs. 12-14),
+    /// the critic (eq. 11), the moving actor (eq. 9), the communication
+    /// actor (eq. 10), then the target networks.
     pub fn update(&mut self, replay: &Replay, rng: &mut SplitMix64) -> Result<UpdateStats> {
         if replay.len < self.seq_len {
             return Err(LearnError::Usage(format!(
@@ -506,18 +509,24 @@ impl Agent {
             )));
         }
         self.updates += 1;
-        let u = self.updates;
-        let nets = &mut self.nets;
+        let mut stats = UpdateStats::default();
+        self.gather_minibatch(replay, rng);
+        self.update_variation(replay.dims, &mut stats)?;
+        self.update_critic(replay.dims, &mut stats)?;
+        self.update_moving_actor(replay.dims, &mut stats)?;
+        self.update_communication_actor(replay.dims)?;
+        self.update_targets();
+        Ok(stats)
+    }
+
+    /// Copies a minibatch of sequences from the replay into the networks'
+    /// input buffers (and the hidden states, rewards and next inputs).
+    fn gather_minibatch(&mut self, replay: &Replay, rng: &mut SplitMix64) {
         let buf = &mut self.buf;
-        let g = &mut self.grads;
         let (d, k) = (replay.dims.obs, replay.dims.msg);
         let n = replay.dims.vehicles;
         let h = replay.dims.hidden;
         let l = self.seq_len;
-        let b = buf.reward.len();
-        let mut stats = UpdateStats::default();
-
-        // ---- gather the minibatch -------------------------------------------
         for s in buf.samples.iter_mut() {
             *s = replay.sample(rng, l);
         }
@@ -581,8 +590,15 @@ impl Agent {
                 &[&replay.hidden_out[CRITIC][i * h..(i + 1) * h]],
             );
         }
+    }
 
-        // ---- variation network and the MI reward (eqs. 12-14) --------------
+    /// The variation network q(m_g | o, a) and the Gaussian MI reward
+    /// (eqs. 12-14); nothing without messages.
+    fn update_variation(&mut self, dims: Dims, stats: &mut UpdateStats) -> Result<()> {
+        let u = self.updates;
+        let (nets, buf, g) = (&mut self.nets, &mut self.buf, &mut self.grads);
+        let k = dims.msg;
+        let b = buf.reward.len();
         buf.mi.fill(0.0);
         if let (Some(q), Some(qc), Some(qg), Some(est)) = (
             &nets.variation,
@@ -620,8 +636,17 @@ impl Agent {
         {
             opt.update(q, qg);
         }
+        Ok(())
+    }
 
-        // ---- critic (eq. 11) ------------------------------------------------
+    /// The critic's TD update against r_hat = (1 - rho) r + rho MI and the
+    /// target networks (eq. 11), with the optional twin critic.
+    fn update_critic(&mut self, dims: Dims, stats: &mut UpdateStats) -> Result<()> {
+        let u = self.updates;
+        let (nets, buf, g) = (&mut self.nets, &mut self.buf, &mut self.grads);
+        let d = dims.obs;
+        let l = self.seq_len;
+        let b = buf.reward.len();
         nets.actor_target
             .forward(&mut buf.actor_target, buf.h_next[0].view());
         for row in 0..b {
@@ -678,8 +703,17 @@ impl Agent {
             clip_grad_norm(g2, self.max_grad_norm);
             opt2.update(c2, g2);
         }
+        Ok(())
+    }
 
-        // ---- actors (eqs. 9 and 10) -----------------------------------------
+    /// The moving actor mu(o, m_g) up the critic's Q (eq. 9), with m_g
+    /// re-computed from the communication actor's current message.
+    fn update_moving_actor(&mut self, dims: Dims, stats: &mut UpdateStats) -> Result<()> {
+        let u = self.updates;
+        let (nets, buf, g) = (&mut self.nets, &mut self.buf, &mut self.grads);
+        let (d, k) = (dims.obs, dims.msg);
+        let l = self.seq_len;
+        let b = buf.reward.len();
         // m_g_new = m_g + w_self * (mu_m(o) - m_i): the receiver's share of
         // its own, re-computed message.
         let last = l - 1;
@@ -716,6 +750,17 @@ impl Agent {
         nets.actor.backward(&mut buf.actor, &mut g.actor, k > 0);
         check_grads(u, &g.actor, "actor")?;
         clip_grad_norm(&mut g.actor, self.max_grad_norm);
+        self.opt.actor.update(&mut nets.actor, &g.actor);
+        Ok(())
+    }
+
+    /// The communication actor mu_m(o) (eq. 10): the gradient of Q and of the
+    /// moving actor with respect to m_g, through the receiver's own share.
+    fn update_communication_actor(&mut self, dims: Dims) -> Result<()> {
+        let u = self.updates;
+        let (nets, buf, g) = (&mut self.nets, &mut self.buf, &mut self.grads);
+        let (d, k) = (dims.obs, dims.msg);
+        let b = buf.reward.len();
         if let (Some(comm), Some(cc), Some(cg)) = (&nets.comm, &mut buf.comm, &mut g.comm) {
             for row in 0..b {
                 let w = buf.self_weight[row];
@@ -730,18 +775,20 @@ impl Agent {
             check_grads(u, cg, "communication actor")?;
             clip_grad_norm(cg, self.max_grad_norm);
         }
-        self.opt.actor.update(&mut nets.actor, &g.actor);
         if let (Some(comm), Some(cg), Some(opt)) = (&mut nets.comm, &g.comm, &mut self.opt.comm) {
             opt.update(comm, cg);
         }
+        Ok(())
+    }
 
-        // ---- targets ----------------------------------------------------------
+    /// Polyak averaging of the target networks.
+    fn update_targets(&mut self) {
+        let nets = &mut self.nets;
         soft_update(&mut nets.actor_target, &nets.actor, self.tau);
         soft_update(&mut nets.critic_target, &nets.critic, self.tau);
         if let Some((c2, c2t)) = &mut nets.twin {
             soft_update(c2t, c2, self.tau);
         }
-        Ok(stats)
     }
 
     /// Read access to the minibatch inputs of the critic (tests).
