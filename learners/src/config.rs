@@ -10,7 +10,7 @@ use env_core::WorldConfig;
 use crate::error::{LearnError, Result};
 
 /// Which learner to train.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Algo {
     /// Learned messages plus the mutual-information reward (rho > 0).

@@ -66,11 +66,33 @@ impl ConfigArgs {
     }
 }
 
+/// The learners as the command line names them (the library's [`Algo`]
+/// stays free of CLI types).
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum AlgoArg {
+    /// Learned messages plus the mutual-information reward (rho > 0)
+    Concomm,
+    /// ConComm with rho = 0: messages, no MI reward
+    ConcommNomi,
+    /// Independent DDPG: no messages
+    Ddpg,
+}
+
+impl From<AlgoArg> for Algo {
+    fn from(a: AlgoArg) -> Self {
+        match a {
+            AlgoArg::Concomm => Algo::Concomm,
+            AlgoArg::ConcommNomi => Algo::ConcommNomi,
+            AlgoArg::Ddpg => Algo::Ddpg,
+        }
+    }
+}
+
 #[derive(clap::Args)]
 struct TrainArgs {
     /// Learner to train.
     #[arg(long, value_enum)]
-    algo: Option<Algo>,
+    algo: Option<AlgoArg>,
     #[command(flatten)]
     source: ConfigArgs,
     /// Environment steps to train for (default 30000, about three minutes here).
@@ -141,7 +163,7 @@ struct ReferenceArgs {
 struct BenchArgs {
     /// Learner.
     #[arg(long, value_enum, default_value = "concomm")]
-    algo: Algo,
+    algo: AlgoArg,
     /// Timed updates.
     #[arg(long, default_value_t = 200)]
     iters: usize,
@@ -286,7 +308,7 @@ fn train(a: TrainArgs) -> Result<(), LearnError> {
             (t, dir.clone())
         }
         None => {
-            let cfg = build_config(&a.source, a.algo, a.steps, a.seed)?;
+            let cfg = build_config(&a.source, a.algo.map(Algo::from), a.steps, a.seed)?;
             let out = a
                 .out
                 .clone()
@@ -522,7 +544,7 @@ fn keys() {
 
 fn bench(a: BenchArgs) -> Result<(), LearnError> {
     let cfg = TrainConfig {
-        algo: a.algo,
+        algo: a.algo.into(),
         warmup_steps: 300,
         total_steps: 1_000_000,
         ..TrainConfig::default()
@@ -562,7 +584,7 @@ fn bench(a: BenchArgs) -> Result<(), LearnError> {
     let loop_rate = loop_steps as f64 / start.elapsed().as_secs_f64();
     println!(
         "{}",
-        serde_json::json!({"algo": a.algo.name(), "batch": t.cfg.batch_size, "update_ms": update_s * 1e3, "act_us": act_s * 1e6, "loop_env_steps_per_s": loop_rate})
+        serde_json::json!({"algo": Algo::from(a.algo).name(), "batch": t.cfg.batch_size, "update_ms": update_s * 1e3, "act_us": act_s * 1e6, "loop_env_steps_per_s": loop_rate})
     );
     Ok(())
 }
