@@ -515,6 +515,7 @@ def write_report(results: Path, experiments: dict, all_experiments: dict, budget
             "",
             f"**Here:** {verdict}",
             "",
+            *([f"**What we checked:** {exp['checked']}", ""] if exp.get("checked") else []),
             body,
             "",
         ]

@@ -51,6 +51,48 @@ impl ObservationLayout {
     }
 }
 
+/// What a vehicle observes about itself: every part of its observation
+/// before the event patch, already scaled.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SelfState {
+    /// Position 2 x / (W-1) - 1, 2 y / (H-1) - 1.
+    pub position: [f32; 2],
+    /// Last action: v / S_max, sin phi, cos phi.
+    pub last_action: [f32; 3],
+    /// Battery / b_max.
+    pub battery: f32,
+    /// Offset to the nearest station, scaled and clipped to [-1, 1].
+    pub station: [f32; 2],
+}
+
+impl ObservationLayout {
+    /// Writes `s` into the first [`ObservationLayout::PATCH`] values of one
+    /// observation, at the named offsets.
+    pub fn write_self_state(o: &mut [f32], s: &SelfState) {
+        o[Self::POSITION..Self::POSITION + 2].copy_from_slice(&s.position);
+        o[Self::LAST_ACTION..Self::LAST_ACTION + 3].copy_from_slice(&s.last_action);
+        o[Self::BATTERY] = s.battery;
+        o[Self::STATION..Self::STATION + 2].copy_from_slice(&s.station);
+    }
+
+    /// The offset from `(x, y)` to the nearest of `stations`, divided by
+    /// `scale` (per axis) and clipped to [-1, 1]; zeros without stations.
+    pub fn station_offset(stations: &[[f32; 2]], x: f32, y: f32, scale: [f32; 2]) -> [f32; 2] {
+        let mut best = (f32::INFINITY, 0.0, 0.0);
+        for st in stations {
+            let (dx, dy) = (st[0] - x, st[1] - y);
+            let d2 = dx * dx + dy * dy;
+            if d2 < best.0 {
+                best = (d2, dx, dy);
+            }
+        }
+        [
+            (best.1 / scale[0]).clamp(-1.0, 1.0),
+            (best.2 / scale[1]).clamp(-1.0, 1.0),
+        ]
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -61,5 +103,31 @@ mod tests {
         assert_eq!((l.patch_side, l.obs_dim), (5, 33));
         assert_eq!(ObservationLayout::new(1.5).patch_side, 5);
         assert_eq!(ObservationLayout::new(0.5).patch_side, 3);
+    }
+
+    #[test]
+    fn self_state_lands_at_the_documented_offsets() {
+        let mut o = [9.0f32; 10];
+        let s = SelfState {
+            position: [0.1, 0.2],
+            last_action: [0.3, 0.4, 0.5],
+            battery: 0.6,
+            station: [0.7, 0.8],
+        };
+        ObservationLayout::write_self_state(&mut o, &s);
+        assert_eq!(o, [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 9.0, 9.0]);
+    }
+
+    #[test]
+    fn station_offset_points_at_the_nearest_station_and_clips() {
+        let stations = [[10.0, 10.0], [2.0, 3.0]];
+        let o = ObservationLayout::station_offset(&stations, 1.0, 1.0, [8.0, 8.0]);
+        assert_eq!(o, [1.0 / 8.0, 2.0 / 8.0]);
+        let far = ObservationLayout::station_offset(&[[30.0, 1.0]], 1.0, 1.0, [8.0, 8.0]);
+        assert_eq!(far, [1.0, 0.0]);
+        assert_eq!(
+            ObservationLayout::station_offset(&[], 1.0, 1.0, [8.0, 8.0]),
+            [0.0, 0.0]
+        );
     }
 }

@@ -25,7 +25,7 @@ use crate::config::{Depletion, PatchValues, Receivers, StartHour, WorldConfig};
 use crate::error::{EnvError, Result};
 use crate::map::{profile::MAX_LEVEL, EventMap};
 use crate::math::sin_cos;
-use crate::observation::ObservationLayout;
+use crate::observation::{ObservationLayout, SelfState};
 use crate::rng::{counter_uniform, stream_key, SplitMix64};
 
 const TAG_NOISE: u64 = 1;
@@ -372,27 +372,22 @@ impl World {
         for (v, o) in self.obs.chunks_exact_mut(d).enumerate() {
             self.covered_start[v] = next as u32;
             let [x, y] = self.pos[v];
-            o[0] = 2.0 * x / w - 1.0;
-            o[1] = 2.0 * y / h - 1.0;
-            o[2] = self.last_action[v][0] / c.max_speed;
-            o[3] = self.last_trig[v][0];
-            o[4] = self.last_trig[v][1];
-            o[5] = (self.battery[v] / c.battery_capacity).clamp(-1.0, 1.0);
-            let mut best = (f32::INFINITY, 0.0, 0.0);
-            for st in &self.map.stations {
-                let (dx, dy) = (st[0] - x, st[1] - y);
-                let d2 = dx * dx + dy * dy;
-                if d2 < best.0 {
-                    best = (d2, dx, dy);
-                }
-            }
-            let (sx, sy) = if c.station_offset_cells > 0.0 {
-                (c.station_offset_cells, c.station_offset_cells)
+            let station_scale = if c.station_offset_cells > 0.0 {
+                [c.station_offset_cells; 2]
             } else {
-                (w, h)
+                [w, h] // v0: the offset in units of the map's side
             };
-            o[6] = (best.1 / sx).clamp(-1.0, 1.0);
-            o[7] = (best.2 / sy).clamp(-1.0, 1.0);
+            let me = SelfState {
+                position: [2.0 * x / w - 1.0, 2.0 * y / h - 1.0],
+                last_action: [
+                    self.last_action[v][0] / c.max_speed,
+                    self.last_trig[v][0],
+                    self.last_trig[v][1],
+                ],
+                battery: (self.battery[v] / c.battery_capacity).clamp(-1.0, 1.0),
+                station: ObservationLayout::station_offset(&self.map.stations, x, y, station_scale),
+            };
+            ObservationLayout::write_self_state(o, &me);
             let patch = &mut o[ObservationLayout::PATCH..];
             patch.fill(0.0);
             if !self.alive[v] {
