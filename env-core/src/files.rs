@@ -38,15 +38,17 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
     written
 }
 
+/// An `io::Error` of `action` on `p` as an [`EnvError::Io`].
+fn io(action: &'static str, p: &Path) -> impl FnOnce(std::io::Error) -> EnvError {
+    let path = p.to_path_buf();
+    move |source| EnvError::Io {
+        action,
+        path,
+        source,
+    }
+}
+
 fn write_and_rename(tmp: &Path, path: &Path, bytes: &[u8]) -> Result<()> {
-    let io = |action: &'static str, p: &Path| {
-        let p = p.to_path_buf();
-        move |source| EnvError::Io {
-            action,
-            path: p,
-            source,
-        }
-    };
     let mut f = std::fs::File::create(tmp).map_err(io("could not create", tmp))?;
     f.write_all(bytes).map_err(io("could not write", tmp))?;
     f.sync_all().map_err(io("could not sync", tmp))?;
@@ -78,11 +80,7 @@ impl AtomicFile {
     /// Starts writing what will become `path`.
     pub fn create(path: &Path) -> Result<Self> {
         let tmp = temp_path(path);
-        let file = std::fs::File::create(&tmp).map_err(|source| EnvError::Io {
-            action: "could not create",
-            path: tmp.clone(),
-            source,
-        })?;
+        let file = std::fs::File::create(&tmp).map_err(io("could not create", &tmp))?;
         Ok(Self {
             path: path.to_path_buf(),
             tmp,
@@ -92,27 +90,16 @@ impl AtomicFile {
 
     /// Appends `bytes`.
     pub fn write(&mut self, bytes: &[u8]) -> Result<()> {
-        let tmp = self.tmp.clone();
         match self.out.as_mut() {
-            Some(out) => out.write_all(bytes).map_err(|source| EnvError::Io {
-                action: "could not write",
-                path: tmp,
-                source,
-            }),
+            Some(out) => out
+                .write_all(bytes)
+                .map_err(io("could not write", &self.tmp)),
             None => Ok(()),
         }
     }
 
     /// Flushes, fsyncs and renames the file into place.
     pub fn commit(mut self) -> Result<()> {
-        let io = |action: &'static str, p: &Path| {
-            let p = p.to_path_buf();
-            move |source| EnvError::Io {
-                action,
-                path: p,
-                source,
-            }
-        };
         if let Some(out) = self.out.take() {
             let file = out
                 .into_inner()
@@ -137,6 +124,16 @@ impl Drop for AtomicFile {
 mod tests {
     use super::*;
 
+    /// The file names in `dir`, sorted.
+    fn names(dir: &Path) -> Vec<String> {
+        let mut names: Vec<String> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        names
+    }
+
     fn scratch(name: &str) -> PathBuf {
         let dir = std::env::temp_dir().join(format!("files-{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
@@ -151,11 +148,7 @@ mod tests {
         write_atomically(&path, b"one").unwrap();
         write_atomically(&path, b"two").unwrap();
         assert_eq!(std::fs::read(&path).unwrap(), b"two");
-        let names: Vec<_> = std::fs::read_dir(&dir)
-            .unwrap()
-            .map(|e| e.unwrap().file_name())
-            .collect();
-        assert_eq!(names, vec![std::ffi::OsString::from("a.csv")]);
+        assert_eq!(names(&dir), ["a.csv"]);
     }
 
     /// Regression: `eval --heatmap DIR` on an existing folder left `DIR..tmp`
@@ -167,11 +160,7 @@ mod tests {
         std::fs::create_dir(&target).unwrap();
         let err = write_atomically(&target, b"x").unwrap_err().to_string();
         assert!(err.contains("cannot write a file over the folder"), "{err}");
-        let names: Vec<_> = std::fs::read_dir(&dir)
-            .unwrap()
-            .map(|e| e.unwrap().file_name())
-            .collect();
-        assert_eq!(names, vec![std::ffi::OsString::from("heat")]);
+        assert_eq!(names(&dir), ["heat"]);
     }
 
     #[test]
@@ -187,11 +176,7 @@ mod tests {
         let mut g = AtomicFile::create(&dir.join("dropped.csv")).unwrap();
         g.write(b"x").unwrap();
         drop(g);
-        let names: Vec<_> = std::fs::read_dir(&dir)
-            .unwrap()
-            .map(|e| e.unwrap().file_name())
-            .collect();
-        assert_eq!(names, vec![std::ffi::OsString::from("steps.csv")]);
+        assert_eq!(names(&dir), ["steps.csv"]);
     }
 
     #[test]
@@ -201,6 +186,6 @@ mod tests {
         let err = write_atomically(&dir.join("missing").join("a.csv"), b"x");
         assert!(err.is_err());
         assert!(!temp_path(&dir.join("missing").join("a.csv")).exists());
-        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0);
+        assert!(names(&dir).is_empty());
     }
 }

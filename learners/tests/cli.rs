@@ -255,20 +255,8 @@ fn bad_input_gives_a_clear_error_and_exit_code_2() {
             vec!["eval", "--checkpoint", "/no/such.safetensors"],
             "could not read checkpoint",
         ),
-    ] {
-        let (code, _, stderr) = concomm(&args);
-        assert_eq!(code, 2, "{args:?}: {stderr}");
-        assert!(stderr.contains(want), "{args:?}: {stderr}");
-        assert!(!stderr.contains("panicked"), "{stderr}");
-    }
-    let (code, _, stderr) = concomm(&["train", "--steps", "0"]);
-    assert_ne!(code, 0);
-    assert!(stderr.contains("total_steps"), "{stderr}");
-    assert!(!out.exists(), "a refused run leaves no folder");
-
-    // Regression: these words were wrong or missing (prefix `could not parse
-    // config:` on usage errors, `invalid type: null` without the field).
-    for (args, want) in [
+        // Regression: these words were wrong or missing (`invalid type: null`
+        // without the field, `invalid type: string` for a big integer).
         (
             vec!["train", "--set", "rho=nan", "--out", out_s],
             "invalid config field `rho`: expected a finite number, got `nan`",
@@ -285,7 +273,13 @@ fn bad_input_gives_a_clear_error_and_exit_code_2() {
         let (code, _, stderr) = concomm(&args);
         assert_eq!(code, 2, "{args:?}: {stderr}");
         assert!(stderr.contains(want), "{args:?}: {stderr}");
+        assert!(!stderr.contains("panicked"), "{stderr}");
     }
+    let (code, _, stderr) = concomm(&["train", "--steps", "0"]);
+    assert_ne!(code, 0);
+    assert!(stderr.contains("total_steps"), "{stderr}");
+    assert!(!out.exists(), "a refused run leaves no folder");
+
     let nan_file = dir.join("nan.toml");
     std::fs::write(&nan_file, "[world.comm]\nrange = nan\n").unwrap();
     let (code, _, stderr) = concomm(&[
