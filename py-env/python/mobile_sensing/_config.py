@@ -114,7 +114,12 @@ def as_action(name: str, value: Any, act_dim: int) -> np.ndarray:
 
 
 def as_batch_actions(value: Any, shape: tuple[int, int, int]) -> np.ndarray:
-    """A whole batch of actions [M, N, A] as a fresh C-contiguous float32 array."""
+    """A whole batch of actions [M, N, A] as a C-contiguous float32 array,
+    checked for NaN and clipped. A float32 array of the right shape passes
+    as it is: Rust checks and clips it again (then :func:`explain_bad_batch`
+    names the bad entry), so the common path copies nothing."""
+    if type(value) is np.ndarray and value.dtype == np.float32 and value.shape == shape:
+        return np.ascontiguousarray(value)
     if value is None or isinstance(value, (str, bytes, Mapping)):
         raise TypeError(f"actions must be an array of shape {shape}, got {type(value).__name__}")
     try:
@@ -127,10 +132,15 @@ def as_batch_actions(value: Any, shape: tuple[int, int, int]) -> np.ndarray:
         raise ValueError(f"actions have shape {arr.shape}, expected {shape} (num_envs, num_vehicles, act_dim)")
     if arr.dtype != np.float32:
         arr = arr.astype(np.float64)
+    explain_bad_batch(arr)
+    return np.ascontiguousarray(np.clip(arr, -1.0, 1.0), dtype=np.float32)
+
+
+def explain_bad_batch(arr: np.ndarray) -> None:
+    """Raises a ValueError naming the first non-finite entry of a batch, if any."""
     bad = ~np.isfinite(arr)
     if bad.any():
-        m, n, k = (int(i) for i in np.unravel_index(int(np.argmax(bad)), shape))
+        m, n, k = (int(i) for i in np.unravel_index(int(np.argmax(bad)), arr.shape))
         raise ValueError(
             f"actions[{m}, {n}, {k}] (env {m}, vehicle_{n}) is {arr[m, n, k]}, expected finite numbers in [-1, 1]"
         )
-    return np.ascontiguousarray(np.clip(arr, -1.0, 1.0), dtype=np.float32)

@@ -14,12 +14,12 @@ SHARED_BETWEEN_THREADS = (
 
 
 class OneThreadAtATime:
-    """Wraps the Rust batch; a borrow collision becomes a clear RuntimeError."""
-
-    __slots__ = ("_inner",)
+    """Wraps the Rust batch; a borrow collision becomes a clear RuntimeError.
+    Each method is wrapped once, on first use, so the hot path pays one
+    attribute lookup and one ``try``."""
 
     def __init__(self, inner: Any) -> None:
-        object.__setattr__(self, "_inner", inner)
+        self._inner = inner
 
     def __getattr__(self, name: str) -> Any:
         attr = getattr(self._inner, name)
@@ -34,4 +34,5 @@ class OneThreadAtATime:
                     raise RuntimeError(SHARED_BETWEEN_THREADS) from None
                 raise
 
+        self.__dict__[name] = call  # found directly from now on
         return call

@@ -277,14 +277,17 @@ class MobileSensingParallelEnv(ParallelEnv):
                 raise ValueError(f"missing action for agent {name!r}; expected one action per agent in env.agents")
             value = actions[name]
             if type(value) is np.ndarray and value.dtype == np.float32 and value.shape == (act_dim,):
-                batch[0, self._index[name]] = value  # fast path; checked for NaN below
+                batch[0, self._index[name]] = value  # fast path: Rust checks NaN and clips
             else:
                 batch[0, self._index[name]] = as_action(name, value, act_dim)
-        if not np.isfinite(batch).all():
-            bad = int(np.argwhere(~np.isfinite(batch[0]))[0, 0])
-            as_action(self.possible_agents[bad], batch[0, bad], act_dim)  # raises with the agent's name
-        np.clip(batch, -1.0, 1.0, out=batch)
-        obs, rewards, _terminated, truncated, _final, info = self._batch.step(batch)
+        try:
+            obs, rewards, _terminated, truncated, _final, info = self._batch.step(batch)
+        except ValueError:
+            # Rust refused a non-finite value: say which agent, in the wrapper's words.
+            bad = np.argwhere(~np.isfinite(batch[0]))
+            if len(bad):
+                as_action(self.possible_agents[int(bad[0, 0])], batch[0, int(bad[0, 0])], act_dim)
+            raise
         stepped = self.agents
         trunc = bool(truncated[0])
         alive = info["alive"][0].tolist()

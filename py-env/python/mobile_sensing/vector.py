@@ -13,7 +13,7 @@ import numpy as np
 from gymnasium.spaces import Box
 
 from . import _core
-from ._config import as_batch_actions, check_int, config_tree, resolve
+from ._config import as_batch_actions, check_int, config_tree, explain_bad_batch, resolve
 from ._threads import OneThreadAtATime
 
 
@@ -88,7 +88,11 @@ class VectorEnv:
             # As the parallel env: rewards before any reset would come from unseeded worlds.
             raise RuntimeError("VectorEnv.step() called before reset(); call reset() first")
         acts = as_batch_actions(actions, self._shape)
-        obs, rewards, terminated, truncated, final, infos = self._batch.step(acts)
+        try:
+            obs, rewards, terminated, truncated, final, infos = self._batch.step(acts)
+        except ValueError:
+            explain_bad_batch(acts)  # Rust refused a NaN: name its entry as the wrapper does
+            raise
         infos["final_observation"] = final
         return obs, rewards, terminated, truncated, infos
 
