@@ -236,3 +236,14 @@ def test_vector_step_before_reset_is_an_error_like_the_parallel_env():
         v.step(np.zeros((2, 3, 2), np.float32))
     v.reset(seed=0)
     v.step(np.zeros((2, 3, 2), np.float32))
+
+
+def test_a_config_files_scenario_is_kept(tmp_path):
+    # Regression: parallel_env(config=FILE) with scenario = "scale" in the file built the paper world.
+    path = tmp_path / "scale.toml"
+    path.write_text('scenario = "scale"\nnum_vehicles = 64\n')
+    assert len(ms.parallel_env(config=path).possible_agents) == 64
+    assert ms.VectorEnv(1, config=path).num_vehicles == 64
+    assert ms.parallel_env(config=path).config["width"] == 80
+    with pytest.raises(ValueError, match="scenario='paper', but the config says scenario = 'scale'"):
+        ms.parallel_env("paper", config=path)

@@ -22,6 +22,8 @@ _REAL_KINDS = "fiu"  # float, signed and unsigned integers
 
 def config_tree(scenario: str | None, config: str | os.PathLike | Mapping | None, overrides: Mapping[str, Any]) -> dict:
     """Merge a config file or dict, a scenario name and keyword overrides.
+    Without a scenario name the config's own ``scenario`` applies (else
+    ``paper``); a name that contradicts the config's is an error.
 
     Nested fields are given as dicts (``comm={"dropout": 0.1}``) or with a
     double underscore (``comm__dropout=0.1``).
@@ -57,6 +59,10 @@ def config_tree(scenario: str | None, config: str | os.PathLike | Mapping | None
     if scenario is not None:
         if not isinstance(scenario, str):
             raise TypeError(f"scenario must be a string such as 'paper' or 'scale', got {type(scenario).__name__}")
+        named = tree.get("scenario")
+        if named is not None and named != scenario:
+            # Regression: the argument's default "paper" silently replaced a file's "scale".
+            raise ValueError(f"scenario={scenario!r}, but the config says scenario = {named!r}: give one of them")
         tree["scenario"] = scenario
     return tree
 

@@ -97,11 +97,12 @@ Every agent's info holds the same keys, all numbers: ``team_sensing_reward``,
 
 Arguments
 ---------
-``parallel_env(scenario="paper", *, config=None, comm_dim=0, render_mode=None,
+``parallel_env(scenario=None, *, config=None, comm_dim=0, render_mode=None,
 render_cell_px=12, max_cycles=None, **overrides)``
 
 - ``scenario``: ``"paper"`` (12 vehicles, 40 x 40, 5 stations) or ``"scale"``
-  (128 vehicles, 80 x 80, 16 random stations).
+  (128 vehicles, 80 x 80, 16 random stations); default: the ``config``'s own
+  ``scenario``, else ``"paper"``.
 - ``config``: a TOML/JSON file or a dict of config fields applied before
   ``overrides``.
 - ``overrides``: any config field of the world, e.g. ``num_vehicles=4``,
@@ -182,7 +183,7 @@ class MobileSensingParallelEnv(ParallelEnv):
 
     def __init__(
         self,
-        scenario: str | None = "paper",
+        scenario: str | None = None,
         *,
         config: Any = None,
         comm_dim: int = 0,
@@ -380,12 +381,12 @@ class MobileSensingParallelEnv(ParallelEnv):
         return "mobile_sensing_v1"
 
 
-def parallel_env(scenario: str | None = "paper", **kwargs: Any) -> MobileSensingParallelEnv:
+def parallel_env(scenario: str | None = None, **kwargs: Any) -> MobileSensingParallelEnv:
     """The PettingZoo parallel environment (see the module docs for arguments)."""
     return MobileSensingParallelEnv(scenario, **kwargs)
 
 
-def env(scenario: str | None = "paper", **kwargs: Any):
+def env(scenario: str | None = None, **kwargs: Any):
     """The AEC version, through PettingZoo's parallel-to-AEC converter."""
     return conversions.parallel_to_aec(parallel_env(scenario, **kwargs))
 
@@ -398,7 +399,7 @@ def default_config(scenario: str = "paper") -> dict:
     return resolve({"scenario": scenario})[1]
 
 
-def config_toml(scenario: str | None = "paper", *, config: Any = None, **overrides: Any) -> str:
+def config_toml(scenario: str | None = None, *, config: Any = None, **overrides: Any) -> str:
     """The resolved config as TOML text."""
     text, _ = resolve(config_tree(scenario, config, overrides))
     return _core.config_toml(text)

@@ -39,7 +39,7 @@ class VectorEnv:
     def __init__(
         self,
         num_envs: int,
-        scenario: str | None = "paper",
+        scenario: str | None = None,
         *,
         config: Any = None,
         comm_dim: int = 0,
