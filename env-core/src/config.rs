@@ -395,6 +395,26 @@ impl WorldConfig {
 
     /// Sets one dotted key to a JSON value, then re-validates.
     pub fn set_value(&mut self, key: &str, value: Value) -> Result<()> {
+        self.set_value_unvalidated(key, value)?;
+        self.validate()
+    }
+
+    /// Applies `key=value` overrides in order and validates once, after the
+    /// last: fields that must agree (`map.source` and `map.path`) may then
+    /// be set in any order.
+    pub fn set_all<K: AsRef<str>, V: AsRef<str>>(&mut self, sets: &[(K, V)]) -> Result<()> {
+        let mut cfg = self.clone();
+        for (k, v) in sets {
+            let (k, v) = (k.as_ref(), v.as_ref());
+            cfg.set_value_unvalidated(k, parse_override_value(k, v)?)?;
+        }
+        cfg.validate()?;
+        *self = cfg;
+        Ok(())
+    }
+
+    /// Sets one dotted key (types checked, ranges not: see [`WorldConfig::set_all`]).
+    pub fn set_value_unvalidated(&mut self, key: &str, value: Value) -> Result<()> {
         let mut tree = self.to_value();
         let mut node = &mut tree;
         let parts: Vec<&str> = key.split('.').collect();
@@ -414,10 +434,8 @@ impl WorldConfig {
                 *node = value.clone();
             }
         }
-        let cfg: Self = serde_json::from_value(tree)
+        *self = serde_json::from_value(tree)
             .map_err(|e| EnvError::ConfigParse(format!("`{key}`: {e}")))?;
-        cfg.validate()?;
-        *self = cfg;
         Ok(())
     }
 

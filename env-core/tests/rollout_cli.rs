@@ -65,3 +65,43 @@ fn existing_results_are_kept_unless_overwrite() {
         .collect();
     assert!(stray.is_empty(), "{stray:?}");
 }
+
+/// Regression: each `--set` was validated alone, so the README's order
+/// (`map.source` before `map.path`) stopped with "the StreetGraph map source
+/// needs a file path"; the reverse order worked.
+#[test]
+fn overrides_are_validated_once_after_the_last() {
+    let csv = std::env::var("CONCOMM_DATA_DIR")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|_| {
+            std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data")
+        })
+        .join("vienna_street_edges.csv");
+    let out = scratch("order");
+    let path = format!("map.path={}", csv.display());
+    let (code, err) = rollout(&[
+        "--steps",
+        "5",
+        "--out",
+        out.to_str().unwrap(),
+        "--set",
+        "map.source=street_graph",
+        "--set",
+        &path,
+    ]);
+    assert_eq!(code, 0, "{err}");
+    // A range error still names its field, whatever its position.
+    let (code, err) = rollout(&[
+        "--steps",
+        "5",
+        "--out",
+        out.to_str().unwrap(),
+        "--overwrite",
+        "--set",
+        "comm.dropout=2",
+        "--set",
+        "num_vehicles=3",
+    ]);
+    assert_ne!(code, 0);
+    assert!(err.contains("comm.dropout"), "{err}");
+}

@@ -192,12 +192,29 @@ impl TrainConfig {
         toml::to_string(self).expect("TrainConfig always serialises to TOML")
     }
 
-    /// Sets one dotted key from a TOML value (`world.comm.dropout=0.1`).
+    /// Sets one dotted key from a TOML value (`world.comm.dropout=0.1`),
+    /// then validates.
     pub fn set(&mut self, key: &str, value: &str) -> Result<()> {
+        self.set_all(&[(key, value)])
+    }
+
+    /// Applies `key=value` overrides in order and validates once, after the
+    /// last (so `world.map.source` and `world.map.path` may come in either
+    /// order). On an error nothing is changed.
+    pub fn set_all<K: AsRef<str>, V: AsRef<str>>(&mut self, sets: &[(K, V)]) -> Result<()> {
+        let mut cfg = self.clone();
+        for (k, v) in sets {
+            cfg.set_unvalidated(k.as_ref(), v.as_ref())?;
+        }
+        cfg.validate()?;
+        *self = cfg;
+        Ok(())
+    }
+
+    fn set_unvalidated(&mut self, key: &str, value: &str) -> Result<()> {
         if let Some(rest) = key.strip_prefix("world.") {
-            let mut w = self.world.clone();
-            w.set(rest, value)?;
-            self.world = w;
+            let parsed = env_core::config::parse_override_value(rest, value)?;
+            self.world.set_value_unvalidated(rest, parsed)?;
             return Ok(());
         }
         let parsed = env_core::config::parse_override_value(key, value)?;
@@ -218,10 +235,8 @@ impl TrainConfig {
             )));
         }
         tree[key] = parsed;
-        let cfg: Self = serde_json::from_value(tree)
+        *self = serde_json::from_value(tree)
             .map_err(|e| LearnError::Config(format!("`{key}`: {e}")))?;
-        cfg.validate()?;
-        *self = cfg;
         Ok(())
     }
 

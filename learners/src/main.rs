@@ -233,13 +233,18 @@ fn build_config(
     if let Some(s) = seed {
         cfg.seed = s;
     }
-    for kv in &a.sets {
-        let (k, v) = kv
-            .split_once('=')
-            .ok_or_else(|| LearnError::Usage(format!("--set `{kv}`: expected KEY=VALUE")))?;
-        cfg.set(k.trim(), v.trim())?;
-    }
-    cfg.validate()?;
+    let sets = a
+        .sets
+        .iter()
+        .map(|kv| {
+            kv.split_once('=')
+                .map(|(k, v)| (k.trim(), v.trim()))
+                .ok_or_else(|| LearnError::Usage(format!("--set `{kv}`: expected KEY=VALUE")))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    // Validated once, after every override (regression: each --set was
+    // validated alone, so map.source before map.path failed).
+    cfg.set_all(&sets)?;
     Ok(cfg)
 }
 

@@ -114,9 +114,9 @@ fn run() -> Result<(), String> {
         }
         None => WorldConfig::scenario(&args.scenario).map_err(|e| e.to_string())?,
     };
-    for (k, v) in &args.sets {
-        cfg.set(k, v).map_err(|e| e.to_string())?;
-    }
+    // Validated once, after every override (regression: `--set
+    // map.source=street_graph --set map.path=...` failed on the first).
+    cfg.set_all(&args.sets).map_err(|e| e.to_string())?;
     if args.out.join("summary.json").exists() && !args.overwrite {
         return Err(format!(
             "{} already holds rollout results; replace them with --overwrite or choose another --out",
