@@ -3,7 +3,7 @@
 //! (the paper's eqs. 9 to 14). ConComm, ConComm (no MI) and DDPG are the
 //! same code: DDPG has no message part (k = 0), no-MI sets rho = 0.
 
-use ndarray::{Array2, ArrayView2};
+use ndarray::Array2;
 
 use env_core::rng::SplitMix64;
 
@@ -789,10 +789,5 @@ impl Agent {
         if let Some((c2, c2t)) = &mut nets.twin {
             soft_update(c2t, c2, self.tau);
         }
-    }
-
-    /// Read access to the minibatch inputs of the critic (tests).
-    pub fn critic_inputs(&self) -> ArrayView2<'_, f32> {
-        self.buf.critic.x[0].view()
     }
 }

@@ -5,11 +5,13 @@
 //! without MI, and independent DDPG, with parameters shared across vehicles
 //! as in the paper. No Python involved.
 //!
-//! Data flow, one module each: world (env-core) -> observation -> message
-//! ([`agent::Agent::messages`]) -> aggregate (`World::aggregate_messages`)
-//! -> action ([`agent::Agent::act`]) -> reward (`World::step`) -> replay
-//! ([`replay`]) -> update ([`agent::Agent::update`]), driven by
-//! [`train::train`].
+//! Data flow, one module each: world (env-core) -> observation
+//! (`env_core::observation`) -> message ([`agent::ActingCaches::messages`])
+//! -> aggregate (`World::aggregate_messages`) -> action
+//! ([`agent::ActingCaches::act`], mapped by [`action`]) -> reward
+//! (`World::step`) -> replay ([`replay`]) -> update
+//! ([`agent::Agent::update`]), driven by [`train::Trainer::run`]; the
+//! execution phase is [`eval`].
 
 pub mod action;
 pub mod agent;

@@ -41,7 +41,7 @@ enum Command {
 /// scenario, map and `--set` flags (shared by `train` and `reference`).
 #[derive(clap::Args)]
 struct ConfigArgs {
-    /// TOML config file (training fields, and the world under [world]).
+    /// TOML config file (training fields, and the world under `[world]`).
     #[arg(long)]
     config: Option<PathBuf>,
     /// World scenario: paper (12 vehicles, 40 x 40) or scale (128, 80 x 80).

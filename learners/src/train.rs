@@ -4,7 +4,7 @@
 //! the state that a resumed run needs to continue bit for bit.
 
 use std::io::{IsTerminal, Write};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -584,15 +584,4 @@ impl Progress {
             }
         }
     }
-}
-
-/// Where a run's files go.
-pub fn run_files(dir: &Path) -> [PathBuf; 4] {
-    [
-        "config.toml",
-        "metrics.csv",
-        "checkpoint.safetensors",
-        "summary.json",
-    ]
-    .map(|f| dir.join(f))
 }

@@ -60,19 +60,6 @@ pub trait Params<T> {
             self.tensor_mut(k).fill(T::zero());
         }
     }
-
-    /// Total number of scalars.
-    fn scalar_count(&self) -> usize {
-        (0..self.tensor_count()).map(|k| self.tensor(k).len()).sum()
-    }
-
-    /// Whether every value is finite.
-    fn all_finite(&self) -> bool
-    where
-        T: Real,
-    {
-        (0..self.tensor_count()).all(|k| self.tensor(k).iter().all(|v| v.is_finite()))
-    }
 }
 
 /// Scales `grads` so that their global L2 norm is at most `max_norm`
