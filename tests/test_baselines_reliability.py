@@ -121,3 +121,16 @@ def test_a_bad_checkpoint_file_gives_one_error_line(content, message, tmp_path, 
     assert cli_main(["eval", "--checkpoint", str(path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: ") and message in err[0], err
+
+
+def test_a_seed_from_the_config_file_is_kept_unless_seed_is_given(tmp_path):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(
+        "seed = 7\nn_steps = 16\nn_epochs = 2\neval_every = 32\neval_steps = 5\n"
+        "[world]\nnum_vehicles = 3\nwidth = 12\nheight = 12\nstations = [[6.0, 6.0]]\n"
+    )
+    base = ["train", "--algo", "mappo", "--num-envs", "2", "--config", str(cfg), "--steps", "32", "--quiet"]
+    assert cli_main([*base, "--out", str(tmp_path / "a")]) == 0
+    assert "seed = 7" in (tmp_path / "a" / "config.toml").read_text()
+    assert cli_main([*base, "--out", str(tmp_path / "b"), "--seed", "3"]) == 0
+    assert "seed = 3" in (tmp_path / "b" / "config.toml").read_text()

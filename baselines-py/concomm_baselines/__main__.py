@@ -23,7 +23,7 @@ def main(argv: list[str] | None = None) -> int:
     t = sub.add_parser("train", help="train MADDPG or MAPPO")
     t.add_argument("--algo", choices=sorted(ALGOS), help="required unless --resume")
     t.add_argument("--steps", type=int, default=30_000, help="environment steps, summed over the vector env's worlds")
-    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--seed", type=int, default=None, help="seed of the run (default: the config file's, else 0)")
     t.add_argument("--out", default=None, help="run folder (default results/ALGO)")
     t.add_argument("--config", default=None, help="TOML file: hyperparameters, and the world under [world]")
     t.add_argument("--num-envs", type=int, default=8, help="worlds stepped together")
@@ -61,7 +61,8 @@ def main(argv: list[str] | None = None) -> int:
                 world = tree.pop("world", {})
                 tree.pop("algo", None)
                 hp = tree
-            hp["seed"] = a.seed
+            if a.seed is not None:
+                hp["seed"] = a.seed  # regression: the flag's default overwrote a seed from the config file
             env = ms.VectorEnv(a.num_envs, world.pop("scenario", "paper"), config=world)
             model = ALGOS[a.algo](env, **hp)
             if a.tensorboard:
