@@ -158,22 +158,36 @@ impl Replay {
 
     /// Samples the last slot of a `seq_len`-step sequence of one vehicle
     /// that does not cross an episode boundary: returns (first slot, last
-    /// slot, vehicle). Needs `len >= seq_len`.
+    /// slot, vehicle). Needs `len >= seq_len`. Draws up to 64 times; if every
+    /// draw crossed a boundary, takes the first sequence after the last draw
+    /// that does not, and crosses one only when none is stored (every stored
+    /// episode shorter than `seq_len`).
     pub fn sample(&self, rng: &mut SplitMix64, seq_len: usize) -> (usize, usize, usize) {
         let n = self.dims.vehicles;
         let oldest = (self.head + self.slots - self.len) % self.slots;
-        for attempt in 0..64 {
+        let span = self.len - (seq_len - 1);
+        let at = |off: usize| {
             // Offset of the last slot from the oldest one, leaving room for the sequence.
-            let span = self.len - (seq_len - 1);
-            let off = rng.below(span as u64) as usize + (seq_len - 1);
-            let last = (oldest + off) % self.slots;
+            let last = (oldest + off + (seq_len - 1)) % self.slots;
             let first = (last + self.slots - (seq_len - 1)) % self.slots;
+            (first, last)
+        };
+        let mut off = 0;
+        for _ in 0..64 {
+            off = rng.below(span as u64) as usize;
+            let (first, last) = at(off);
             let v = rng.below(n as u64) as usize;
-            if self.episode[first] == self.episode[last] || attempt == 63 {
+            if self.episode[first] == self.episode[last] {
                 return (first, last, v);
             }
         }
-        unreachable!("the loop returns on its last attempt")
+        // Regression: the 64th draw was returned even when it crossed a reset.
+        let v = rng.below(n as u64) as usize;
+        let found = (1..=span)
+            .map(|step| at((off + step) % span))
+            .find(|&(first, last)| self.episode[first] == self.episode[last]);
+        let (first, last) = found.unwrap_or_else(|| at(off));
+        (first, last, v)
     }
 
     /// Changes one stored reward (tools and tests, e.g. injecting a NaN).
@@ -242,6 +256,46 @@ mod tests {
             assert_eq!(b, a + 1.0, "consecutive steps");
             assert!(a >= 3.0, "never the overwritten steps 0..3");
             assert_eq!(r.episode[first], r.episode[last]);
+        }
+    }
+
+    /// Regression: after 63 crossing draws the 64th was returned even when
+    /// it crossed an episode boundary.
+    #[test]
+    fn a_sequence_never_crosses_a_reset_while_one_fits() {
+        let d = Dims {
+            vehicles: 1,
+            obs: 1,
+            msg: 0,
+            hidden: 1,
+        };
+        let mut r = Replay::new(40, d);
+        // Episodes of 2 steps, except one of 4 (steps 20..24): with seq_len 4
+        // almost every draw crosses a reset, and only one sequence fits.
+        for step in 0..40u64 {
+            let episode = if (20..24).contains(&step) { 100 } else { step / 2 };
+            let f = record(step as f32, 1, d, episode);
+            let h = &f[9];
+            r.push(&StepRecord {
+                obs: &f[0],
+                actions: &f[1],
+                messages: &f[2],
+                received: &f[3],
+                self_weight: &f[4],
+                rewards: &f[5],
+                next_obs: &f[6],
+                next_received: &f[7],
+                done: &f[8],
+                hidden_in: [h, h, h],
+                hidden_out: [h, h, h],
+                episode,
+            });
+        }
+        let mut rng = SplitMix64::new(3);
+        for _ in 0..50 {
+            let (first, last, _) = r.sample(&mut rng, 4);
+            assert_eq!(r.episode[first], r.episode[last], "{first}..{last}");
+            assert_eq!((r.obs[first], r.obs[last]), (20.0, 23.0));
         }
     }
 }
