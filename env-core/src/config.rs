@@ -394,9 +394,13 @@ impl WorldConfig {
     }
 
     /// Sets one dotted key to a JSON value, then re-validates.
+    /// On an error the config is left as it was.
     pub fn set_value(&mut self, key: &str, value: Value) -> Result<()> {
-        self.set_value_unvalidated(key, value)?;
-        self.validate()
+        let mut cfg = self.clone();
+        cfg.set_value_unvalidated(key, value)?;
+        cfg.validate()?;
+        *self = cfg;
+        Ok(())
     }
 
     /// Applies `key=value` overrides in order and validates once, after the
