@@ -28,6 +28,7 @@
 //! ```
 
 pub mod action;
+pub mod comm;
 pub mod config;
 pub mod error;
 pub mod files;

@@ -21,7 +21,8 @@
 
 use std::sync::Arc;
 
-use crate::config::{Depletion, PatchValues, Receivers, StartHour, WorldConfig};
+use crate::comm::Channel;
+use crate::config::{Depletion, PatchValues, StartHour, WorldConfig};
 use crate::error::{EnvError, Result};
 use crate::map::{profile::MAX_LEVEL, EventMap};
 use crate::math::sin_cos;
@@ -629,84 +630,16 @@ impl World {
         messages: &[f32],
         dim: usize,
         out: &mut [f32],
-        mut self_weight: Option<&mut [f32]>,
+        self_weight: Option<&mut [f32]>,
     ) -> Result<()> {
-        let n = self.config.num_vehicles;
-        check_len("messages", n * dim, messages.len())?;
-        check_len("aggregated messages", n * dim, out.len())?;
-        if let Some(k) = messages.iter().position(|m| !m.is_finite()) {
-            return Err(EnvError::InvalidMessage {
-                vehicle: k / dim.max(1),
-                message: format!(
-                    "value {} is {}; expected a finite number",
-                    k % dim.max(1),
-                    messages[k]
-                ),
-            });
-        }
-        if dim == 0 {
-            if let Some(w) = self_weight {
-                w.fill(1.0);
-            }
-            return Ok(());
-        }
-        let comm = &self.config.comm;
-        let all_alive = self.alive.iter().all(|&a| a);
-        if comm.receivers == Receivers::All && comm.dropout == 0.0 && all_alive {
-            // Everyone hears everyone: one mean serves all receivers.
-            let (first, rest) = out.split_at_mut(dim);
-            first.fill(0.0);
-            for m in messages.chunks_exact(dim) {
-                for (acc, &x) in first.iter_mut().zip(m) {
-                    *acc += x;
-                }
-            }
-            let inv = 1.0 / n as f32;
-            first.iter_mut().for_each(|a| *a *= inv);
-            for o in rest.chunks_exact_mut(dim) {
-                o.copy_from_slice(first);
-            }
-            if let Some(w) = self_weight {
-                w.fill(inv);
-            }
-            return Ok(());
-        }
-        let range2 = comm.range * comm.range;
-        let base = self.t as u64 * n as u64;
-        for (i, o) in out.chunks_exact_mut(dim).enumerate() {
-            o.copy_from_slice(&messages[i * dim..(i + 1) * dim]);
-            let mut count = 1u32;
-            for j in 0..n {
-                if j == i || !self.alive[j] {
-                    continue;
-                }
-                if comm.receivers == Receivers::Range {
-                    let (dx, dy) = (
-                        self.pos[j][0] - self.pos[i][0],
-                        self.pos[j][1] - self.pos[i][1],
-                    );
-                    if dx * dx + dy * dy > range2 {
-                        continue;
-                    }
-                }
-                if comm.dropout > 0.0
-                    && counter_uniform(self.dropout_key, (base + i as u64) * n as u64 + j as u64)
-                        < comm.dropout
-                {
-                    continue;
-                }
-                for (acc, &x) in o.iter_mut().zip(&messages[j * dim..(j + 1) * dim]) {
-                    *acc += x;
-                }
-                count += 1;
-            }
-            let inv = 1.0 / count as f32;
-            o.iter_mut().for_each(|a| *a *= inv);
-            if let Some(w) = self_weight.as_deref_mut() {
-                w[i] = inv;
-            }
-        }
-        Ok(())
+        let channel = Channel {
+            config: &self.config.comm,
+            positions: &self.pos,
+            alive: &self.alive,
+            dropout_key: self.dropout_key,
+            step: self.t,
+        };
+        channel.aggregate(messages, dim, out, self_weight)
     }
 
     /// Writes the current intensity tau_e(t) of every event point into `out`
@@ -840,7 +773,7 @@ fn fresh_intensity(
         + c.noise_scale * counter_uniform(noise_key, t as u64 * cells + idx as u64)
 }
 
-fn check_len(what: &'static str, expected: usize, got: usize) -> Result<()> {
+pub(crate) fn check_len(what: &'static str, expected: usize, got: usize) -> Result<()> {
     if expected == got {
         Ok(())
     } else {

@@ -273,7 +273,11 @@ mod tests {
         // Episodes of 2 steps, except one of 4 (steps 20..24): with seq_len 4
         // almost every draw crosses a reset, and only one sequence fits.
         for step in 0..40u64 {
-            let episode = if (20..24).contains(&step) { 100 } else { step / 2 };
+            let episode = if (20..24).contains(&step) {
+                100
+            } else {
+                step / 2
+            };
             let f = record(step as f32, 1, d, episode);
             let h = &f[9];
             r.push(&StepRecord {
