@@ -407,6 +407,8 @@ def parse_args(argv: list[str] | None):
 def run_sweep(trials: list[dict], name: str, address: str | None, num_cpus: int | None, storage: str) -> list[str]:
     """All trials on Ray Tune (one CPU each); returns the ids of the trials
     that failed twice (each is retried once)."""
+    # No usage reports from a research sweep (and none possible offline).
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     import ray
     from ray import tune
 
