@@ -316,17 +316,27 @@ def section_mi_weight(ctx: dict, exp: dict) -> tuple[str, str]:
     if not names:
         return table, "No finished runs: nothing to judge."
     path = section_bars(ctx, exp, stats, names, "MI weight")
-    last = {n: mean_std(stats[n]["last"])[0] for n in names}
-    zero, one = last.get("rho-0"), last.get("rho-1")
-    middle = {n: m for n, m in last.items() if n not in ("rho-0", "rho-1")}
-    if zero is None or one is None or not middle:
+    last = {n: mean_std(stats[n]["last"]) for n in names}
+    if "rho-0" not in last or "rho-1" not in last or len(last) < 3:
         return f"![{exp['title']}]({path})\n\n{table}", "Not every rho finished: nothing to judge."
-    best = max(middle, key=middle.get)
-    holds = middle[best] > zero and middle[best] > one
-    verdict = (
-        f"{'Holds' if holds else 'Does not hold'}: best intermediate weight {stats[best]['label']} at "
-        f"{middle[best]:.2f} (last {LAST} evaluations) against rho = 0 at {zero:.2f} and rho = 1 at {one:.2f}."
+    (zero, zs), (one, _) = last["rho-0"], last["rho-1"]
+    middle = {n: ms for n, ms in last.items() if n not in ("rho-0", "rho-1")}
+    best = max(middle, key=lambda n: middle[n][0])
+    (bm, bs) = middle[best]
+    collapsed = [stats[n]["label"] for n, (m, _) in last.items() if m < 0]
+    if bm - zero > max(bs, zs):
+        head = f"The gain holds: {stats[best]['label']} reaches {bm:.2f} ± {bs:.2f}, above rho = 0 ({zero:.2f} ± {zs:.2f}) by more than the spread"
+    else:
+        head = (
+            f"The gain is not resolved: the best weight, {stats[best]['label']} ({bm:.2f} ± {bs:.2f}), is within the "
+            f"spread of rho = 0 ({zero:.2f} ± {zs:.2f})"
+        )
+    tail = (
+        f"; the loss at large weights holds: {', '.join(collapsed)} end below zero average reward"
+        if collapsed
+        else f"; rho = 1 reaches {one:.2f}"
     )
+    verdict = head + tail + f" (last {LAST} evaluations)."
     return f"![{exp['title']}]({path})\n\n{table}", verdict
 
 
@@ -398,11 +408,11 @@ def section_penalty(ctx: dict, exp: dict) -> tuple[str, str]:
     penalty = [mean_std(stats[n]["penalty"])[0] for n in names]
     falling = all(a >= b for a, b in zip(penalty, penalty[1:], strict=False))
     sensing_falls = sensing[0] >= sensing[-1]
-    holds = falling and sensing_falls
     verdict = (
-        f"{'Holds' if holds else 'Does not hold'}: from {stats[names[0]]['label']} to {stats[names[-1]]['label']} "
-        f"the penalty at c = 40 goes {penalty[0]:.2f} -> {penalty[-1]:.2f} "
-        f"({'falling' if falling else 'not falling'} throughout) and sensing {sensing[0]:.2f} -> {sensing[-1]:.2f}."
+        f"From {stats[names[0]]['label']} to {stats[names[-1]]['label']} (evaluated at c = 40): the penalty goes "
+        f"{penalty[0]:.2f} -> {penalty[-1]:.2f} ({'falling throughout, as claimed' if falling else 'not falling throughout'}); "
+        f"sensing goes {sensing[0]:.2f} -> {sensing[-1]:.2f} "
+        f"({'falling, as claimed' if sensing_falls else 'rising, against the claim'})."
     )
     return f"![{exp['title']}]({path})\n\n{table}", verdict
 
