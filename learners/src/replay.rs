@@ -200,23 +200,25 @@ impl Replay {
 mod tests {
     use super::*;
 
-    fn record(v: f32, n: usize, d: Dims, episode: u64) -> Vec<Vec<f32>> {
+    /// Pushes one step whose every value is `v`, in episode `episode`.
+    fn push_filled(r: &mut Replay, v: f32, episode: u64) {
+        let (d, n) = (r.dims, r.dims.vehicles);
         let w = |k: usize| vec![v; n * k];
-        vec![
-            w(d.obs),
-            w(2),
-            w(d.msg),
-            w(d.msg),
-            w(1),
-            w(1),
-            w(d.obs),
-            w(d.msg),
-            w(1),
-            w(d.hidden),
-        ]
-        .into_iter()
-        .chain(std::iter::once(vec![episode as f32]))
-        .collect()
+        let (obs, act, msg, one, hid) = (w(d.obs), w(2), w(d.msg), w(1), w(d.hidden));
+        r.push(&StepRecord {
+            obs: &obs,
+            actions: &act,
+            messages: &msg,
+            received: &msg,
+            self_weight: &one,
+            rewards: &one,
+            next_obs: &obs,
+            next_received: &msg,
+            done: &one,
+            hidden_in: [&hid, &hid, &hid],
+            hidden_out: [&hid, &hid, &hid],
+            episode,
+        });
     }
 
     #[test]
@@ -229,22 +231,7 @@ mod tests {
         };
         let mut r = Replay::new(10, d); // 5 slots
         for step in 0..8u64 {
-            let f = record(step as f32, 2, d, step / 3);
-            let h = &f[9];
-            r.push(&StepRecord {
-                obs: &f[0],
-                actions: &f[1],
-                messages: &f[2],
-                received: &f[3],
-                self_weight: &f[4],
-                rewards: &f[5],
-                next_obs: &f[6],
-                next_received: &f[7],
-                done: &f[8],
-                hidden_in: [h, h, h],
-                hidden_out: [h, h, h],
-                episode: step / 3,
-            });
+            push_filled(&mut r, step as f32, step / 3);
         }
         assert_eq!((r.len, r.transitions()), (5, 10));
         // Slots hold steps 5, 6, 7 (head wrapped) and 3, 4.
@@ -278,22 +265,7 @@ mod tests {
             } else {
                 step / 2
             };
-            let f = record(step as f32, 1, d, episode);
-            let h = &f[9];
-            r.push(&StepRecord {
-                obs: &f[0],
-                actions: &f[1],
-                messages: &f[2],
-                received: &f[3],
-                self_weight: &f[4],
-                rewards: &f[5],
-                next_obs: &f[6],
-                next_received: &f[7],
-                done: &f[8],
-                hidden_in: [h, h, h],
-                hidden_out: [h, h, h],
-                episode,
-            });
+            push_filled(&mut r, step as f32, episode);
         }
         let mut rng = SplitMix64::new(3);
         for _ in 0..50 {
