@@ -91,7 +91,9 @@ pub fn write_safetensors(
 ) -> Result<()> {
     let mut header = serde_json::Map::new();
     let mut metadata = metadata.clone();
-    metadata.insert("data_crc32".into(), format!("{:08x}", data_crc32(tensors)));
+    // A placeholder of the checksum's width, patched once the body is built
+    // (one pass over contiguous bytes instead of one hash call per value).
+    metadata.insert("data_crc32".into(), CRC_PLACEHOLDER.into());
     header.insert(
         "__metadata__".into(),
         serde_json::to_value(&metadata).unwrap_or(Value::Null),
@@ -126,21 +128,24 @@ pub fn write_safetensors(
                 .for_each(|v| out.extend_from_slice(&v.to_le_bytes())),
         }
     }
+    let body = 8 + head.len();
+    let crc = format!("{:08x}", crc32fast::hash(&out[body..]));
+    let slot = format!("\"data_crc32\":\"{CRC_PLACEHOLDER}\"");
+    let at = out[..body]
+        .windows(slot.len())
+        .position(|w| w == slot.as_bytes())
+        .ok_or_else(|| ck(path, "checksum placeholder missing from the header"))?
+        + slot.len()
+        - 1
+        - CRC_PLACEHOLDER.len();
+    out[at..at + crc.len()].copy_from_slice(crc.as_bytes());
     env_core::files::write_atomically(path, &out)?;
     Ok(())
 }
 
-/// CRC-32 of the tensors' data bytes in file order (the file's body).
-fn data_crc32(tensors: &[(String, Vec<usize>, Data)]) -> u32 {
-    let mut h = crc32fast::Hasher::new();
-    for (_, _, data) in tensors {
-        match data {
-            Data::F32(d) => d.iter().for_each(|v| h.update(&v.to_le_bytes())),
-            Data::F64(d) => d.iter().for_each(|v| h.update(&v.to_le_bytes())),
-        }
-    }
-    h.finalize()
-}
+/// Stands for `data_crc32` in the header until the body's checksum is known:
+/// as wide as the checksum (8 hex digits), so patching moves nothing.
+const CRC_PLACEHOLDER: &str = "________";
 
 fn ck(path: &Path, message: impl Into<String>) -> LearnError {
     LearnError::Checkpoint {
@@ -243,21 +248,8 @@ impl SafeTensors {
             tensors.insert(name.clone(), (dtype, shape, data[s..e].to_vec()));
         }
         if let Some(want) = metadata.get("data_crc32") {
-            // The body in file order: the tensors sorted by their offsets.
-            let mut h = crc32fast::Hasher::new();
-            let mut order: Vec<(usize, &Vec<u8>)> = obj
-                .iter()
-                .filter(|(k, _)| k.as_str() != "__metadata__")
-                .filter_map(|(k, e)| {
-                    let start = e["data_offsets"][0].as_u64()? as usize;
-                    tensors.get(k).map(|t| (start, &t.2))
-                })
-                .collect();
-            order.sort_by_key(|(start, _)| *start);
-            for (_, b) in order {
-                h.update(b);
-            }
-            let got = format!("{:08x}", h.finalize());
+            // Our writer packs the tensors back to back: the body is the data.
+            let got = format!("{:08x}", crc32fast::hash(data));
             if &got != want {
                 return Err(ck(
                     path,
