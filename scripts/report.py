@@ -531,9 +531,9 @@ def write_report(results: Path, experiments: dict, all_experiments: dict, budget
         ]
     path = results / "REPORT.md"
     results.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name("REPORT.md.tmp")
-    tmp.write_text("\n".join(out))
-    tmp.replace(path)
+    from reproduce import write_atomically
+
+    write_atomically(path, "\n".join(out))
     return path
 
 

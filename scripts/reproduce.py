@@ -298,12 +298,10 @@ def run_reference(trial: dict, report) -> None:
 
 
 def write_atomically(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("w") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    """The baselines' atomic write (temp file in the folder, fsync, rename), for text."""
+    from concomm_baselines.common import write_atomically as write_bytes
+
+    write_bytes(Path(path), text.encode())
 
 
 RUNNERS = {"native": run_native, "baseline": run_baseline, "reference": run_reference}
