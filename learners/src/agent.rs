@@ -328,8 +328,10 @@ struct TrainBuffers {
     received_last: Array2<f32>,
     message_last: Array2<f32>,
     self_weight: Vec<f32>,
+    /// n-step discounted task reward of each row.
     reward: Vec<f32>,
-    done: Vec<f32>,
+    /// Factor on each row's target Q (gamma^n, 0 after a termination).
+    bootstrap: Vec<f32>,
     mi: Vec<f32>,
     target: Vec<f32>,
     samples: Vec<(usize, usize, usize)>,
@@ -363,6 +365,7 @@ pub struct Agent {
     reward_scale: f32,
     max_grad_norm: f64,
     seq_len: usize,
+    n_step: usize,
     grads: Grads,
     buf: TrainBuffers,
 }
@@ -467,7 +470,7 @@ impl Agent {
             message_last: Array2::zeros((b, k)),
             self_weight: vec![0.0; b],
             reward: vec![0.0; b],
-            done: vec![0.0; b],
+            bootstrap: vec![0.0; b],
             mi: vec![0.0; b],
             target: vec![0.0; b],
             samples: vec![(0, 0, 0); b],
@@ -492,6 +495,7 @@ impl Agent {
             reward_scale: cfg.reward_scale as f32,
             max_grad_norm: cfg.max_grad_norm,
             seq_len: cfg.seq_len,
+            n_step: cfg.n_step,
             grads,
             buf,
         }
@@ -569,8 +573,11 @@ impl Agent {
                 &[&replay.messages[i * k..(i + 1) * k]],
             );
             buf.self_weight[row] = replay.self_weight[i];
-            buf.reward[row] = replay.rewards[i];
-            buf.done[row] = replay.done[i];
+            let ret = replay.n_step_return(last, v, self.n_step, self.gamma);
+            buf.reward[row] = ret.reward;
+            buf.bootstrap[row] = ret.bootstrap;
+            // The target reads the state after the window's last step.
+            let i = ret.bootstrap_slot * n + v;
             let next_o = &replay.next_obs[i * d..(i + 1) * d];
             let next_mg = &replay.next_received[i * k..(i + 1) * k];
             fill_row(&mut buf.actor_target.x[0], row, &[next_o, next_mg]);
@@ -670,8 +677,7 @@ impl Agent {
         for row in 0..b {
             let r_hat = (1.0 - self.rho) * buf.reward[row] + self.rho * buf.mi[row];
             let next_q = buf.critic_target.y[[row, 0]];
-            buf.target[row] =
-                self.reward_scale * r_hat + self.gamma * (1.0 - buf.done[row]) * next_q;
+            buf.target[row] = self.reward_scale * r_hat + buf.bootstrap[row] * next_q;
         }
         nets.critic.forward(&mut buf.critic, buf.h0[CRITIC].view());
         stats.critic_loss = td_loss(&mut buf.critic, &buf.target);

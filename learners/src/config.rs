@@ -97,6 +97,14 @@ pub struct TrainConfig {
     /// on the tiny test world it learned on both seeds tried, 4 on one of
     /// them at a third of the speed (docs/choices.md).
     pub seq_len: usize,
+    /// Steps of reward summed before the critic bootstraps (the n-step TD
+    /// target of D4PG): the target is `r_t + gamma r_t+1 + ... +
+    /// gamma^(n-1) r_t+n-1 + gamma^n Q'(o_t+n, mu'(o_t+n))`. The window
+    /// stops early at a termination, an episode boundary or the newest
+    /// stored step; the MI reward enters for step t only. Not in the paper
+    /// (n = 1, the default); measured in docs/results.md (n = 3 and 5 did
+    /// worse).
+    pub n_step: usize,
     /// Rewards are multiplied by this before the critic sees them, so that
     /// Q-values stay near 1 in magnitude (rewards here are tens per step).
     pub reward_scale: f64,
@@ -138,6 +146,7 @@ impl Default for TrainConfig {
             warmup_steps: 1_000,
             exploration_std: 0.1,
             seq_len: 1,
+            n_step: 1,
             reward_scale: 0.1,
             eval_every: 200,
             eval_seeds: vec![1000, 1001, 1002],
@@ -292,6 +301,7 @@ impl TrainConfig {
         in_range("max_grad_norm", self.max_grad_norm, 0.0, 1e9, false)?;
         int_in("batch_size", self.batch_size as u64, 1, 1 << 16)?;
         int_in("seq_len", self.seq_len as u64, 1, 64)?;
+        int_in("n_step", self.n_step as u64, 1, 64)?;
         let n = self.world.num_vehicles;
         let min_capacity = (self.seq_len + 1) * n;
         if self.replay_capacity < min_capacity.max(self.batch_size)
@@ -371,6 +381,7 @@ mod tests {
             ("rho", "-0.1", "rho"),
             ("batch_size", "0", "batch_size"),
             ("seq_len", "0", "seq_len"),
+            ("n_step", "0", "n_step"),
             ("tau", "0", "tau"),
             ("eval_seeds", "[]", "eval_seeds"),
             ("world.num_vehicles", "0", "num_vehicles"),

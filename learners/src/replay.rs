@@ -55,6 +55,19 @@ pub struct StepRecord<'a> {
     pub episode: u64,
 }
 
+/// What [`Replay::n_step_return`] gives: the TD target is
+/// `reward + bootstrap * Q'(next state of bootstrap_slot)`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NStepReturn {
+    /// Discounted sum of the window's rewards (raw units).
+    pub reward: f32,
+    /// Slot whose next observation, next aggregate and hidden state the
+    /// target reads.
+    pub bootstrap_slot: usize,
+    /// gamma^m for an m-step window; 0 when the window ends in a termination.
+    pub bootstrap: f32,
+}
+
 /// The buffer. Fields are public for checkpoints; `[slot, vehicle, ...]`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Replay {
@@ -190,6 +203,52 @@ impl Replay {
         (first, last, v)
     }
 
+    /// The n-step return of `vehicle` from slot `first_slot`: the
+    /// discounted sum r_t + gamma r_t+1 + ... over up to `n` steps, the slot
+    /// whose next observation the target bootstraps from, and the factor
+    /// on that bootstrap (gamma^m for an m-step window, 0 after a
+    /// termination). The window stops early at a termination, at an episode
+    /// boundary and at the newest stored step, so it never reads a step
+    /// that is not part of the same stored trajectory. With `n = 1` this is
+    /// (r_t, `first_slot`, gamma (1 - done_t)), the one-step target.
+    pub fn n_step_return(
+        &self,
+        first_slot: usize,
+        vehicle: usize,
+        n: usize,
+        gamma: f32,
+    ) -> NStepReturn {
+        let nv = self.dims.vehicles;
+        let oldest = (self.head + self.slots - self.len) % self.slots;
+        let offset = (first_slot + self.slots - oldest) % self.slots;
+        let episode = self.episode[first_slot];
+        let mut total = 0.0f32;
+        let mut discount = 1.0f32;
+        let mut last = first_slot;
+        for j in 0..n.max(1) {
+            let slot = (first_slot + j) % self.slots;
+            if j > 0 && (offset + j >= self.len || self.episode[slot] != episode) {
+                break;
+            }
+            let i = slot * nv + vehicle;
+            total += discount * self.rewards[i];
+            last = slot;
+            if self.done[i] != 0.0 {
+                return NStepReturn {
+                    reward: total,
+                    bootstrap_slot: last,
+                    bootstrap: 0.0,
+                };
+            }
+            discount *= gamma;
+        }
+        NStepReturn {
+            reward: total,
+            bootstrap_slot: last,
+            bootstrap: discount,
+        }
+    }
+
     /// Changes one stored reward (tools and tests, e.g. injecting a NaN).
     pub fn set_reward(&mut self, slot: usize, vehicle: usize, value: f32) {
         self.rewards[slot * self.dims.vehicles + vehicle] = value;
@@ -202,9 +261,16 @@ mod tests {
 
     /// Pushes one step whose every value is `v`, in episode `episode`.
     fn push_filled(r: &mut Replay, v: f32, episode: u64) {
+        push_step(r, v, v, episode);
+    }
+
+    /// Pushes one step whose every value is `v` but the termination flags,
+    /// which are `done`.
+    fn push_step(r: &mut Replay, v: f32, done: f32, episode: u64) {
         let (d, n) = (r.dims, r.dims.vehicles);
         let w = |k: usize| vec![v; n * k];
         let (obs, act, msg, one, hid) = (w(d.obs), w(2), w(d.msg), w(1), w(d.hidden));
+        let done = vec![done; n];
         r.push(&StepRecord {
             obs: &obs,
             actions: &act,
@@ -214,7 +280,7 @@ mod tests {
             rewards: &one,
             next_obs: &obs,
             next_received: &msg,
-            done: &one,
+            done: &done,
             hidden_in: [&hid, &hid, &hid],
             hidden_out: [&hid, &hid, &hid],
             episode,
@@ -273,5 +339,64 @@ mod tests {
             assert_eq!(r.episode[first], r.episode[last], "{first}..{last}");
             assert_eq!((r.obs[first], r.obs[last]), (20.0, 23.0));
         }
+    }
+
+    #[test]
+    fn n_step_return_sums_discounted_rewards_and_stops_where_the_trajectory_does() {
+        let d = Dims {
+            vehicles: 1,
+            obs: 1,
+            msg: 0,
+            hidden: 1,
+        };
+        let mut r = Replay::new(10, d);
+        // Rewards 1, 2, ... 8; episode 0 is steps 0..5, step 6 terminates.
+        for step in 0..8u64 {
+            let done = if step == 6 { 1.0 } else { 0.0 };
+            push_step(&mut r, (step + 1) as f32, done, u64::from(step >= 5));
+        }
+        let g = 0.5f32;
+        // One step is the plain TD target.
+        let one = r.n_step_return(0, 0, 1, g);
+        assert_eq!((one.reward, one.bootstrap_slot, one.bootstrap), (1.0, 0, g));
+        // Three steps inside episode 0.
+        let three = r.n_step_return(0, 0, 3, g);
+        assert_eq!(three.reward, 1.0 + g * 2.0 + g * g * 3.0);
+        assert_eq!((three.bootstrap_slot, three.bootstrap), (2, g * g * g));
+        // Stops at the episode boundary after step 4.
+        let cut = r.n_step_return(3, 0, 5, g);
+        assert_eq!(cut.reward, 4.0 + g * 5.0);
+        assert_eq!((cut.bootstrap_slot, cut.bootstrap), (4, g * g));
+        // Stops at the termination of step 6, with no bootstrap.
+        let term = r.n_step_return(5, 0, 5, g);
+        assert_eq!(term.reward, 6.0 + g * 7.0);
+        assert_eq!((term.bootstrap_slot, term.bootstrap), (6, 0.0));
+        // Stops at the newest stored step (7).
+        let newest = r.n_step_return(7, 0, 4, g);
+        assert_eq!((newest.reward, newest.bootstrap_slot), (8.0, 7));
+        assert_eq!(newest.bootstrap, g);
+    }
+
+    #[test]
+    fn n_step_return_wraps_the_ring_and_never_reads_past_the_head() {
+        let d = Dims {
+            vehicles: 2,
+            obs: 1,
+            msg: 0,
+            hidden: 1,
+        };
+        let mut r = Replay::new(8, d); // 4 slots
+        for step in 0..6u64 {
+            push_step(&mut r, step as f32, 0.0, 0);
+        }
+        // Slots: 0 -> step 4, 1 -> step 5 (newest), 2 -> step 2, 3 -> step 3.
+        let g = 1.0f32;
+        let wrap = r.n_step_return(3, 1, 3, g);
+        assert_eq!((wrap.reward, wrap.bootstrap_slot), (3.0 + 4.0 + 5.0, 1));
+        let capped = r.n_step_return(2, 0, 10, g);
+        assert_eq!(
+            (capped.reward, capped.bootstrap_slot),
+            (2.0 + 3.0 + 4.0 + 5.0, 1)
+        );
     }
 }
