@@ -20,6 +20,14 @@ import torch
 from stable_baselines3.common.utils import set_random_seed
 
 import mobile_sensing as ms
+from mobile_sensing.evaluation import (
+    METRICS_COLUMNS,
+    execution_phase,
+    world_toml,
+    write_atomically,
+    write_metrics,
+    write_summary,
+)
 
 # Version 2 added the training state (replay, worlds, RNG) for exact resume.
 FORMAT_VERSION = 2
@@ -33,11 +41,9 @@ CHECKPOINT_KEYS = (
     "rows",
     "state",
 )
-METRICS_COLUMNS = [
-    "step", "wall_time_s", "sensing", "penalty", "avg_reward", "coverage", "train_reward",
-    "critic_loss", "actor_loss", "variation_loss", "cross_entropy", "mutual_information", "updates",
-    "charging_share", "stations_used", "mean_speed", "reward_spread", "q_mean", "return_mean", "message_std",
-]  # fmt: skip
+# The run-folder files and the protocol live with the env, so that the
+# integrations of external libraries write and score runs the same way.
+METRICS_COLUMNS = list(METRICS_COLUMNS)
 
 
 def check(name: str, value: Any, kind: type, lo: float, hi: float, *, lo_open: bool = False) -> Any:
@@ -52,17 +58,6 @@ def check(name: str, value: Any, kind: type, lo: float, hi: float, *, lo_open: b
     return v
 
 
-def world_toml(config: dict) -> str:
-    """The world config as the ``[world]`` part of a run's config.toml."""
-    text = ms.config_toml(None, config=config)
-    out = ["[world]"]
-    for line in text.splitlines():
-        if line.startswith("[") and line.endswith("]"):
-            line = f"[world.{line[1:-1]}]"
-        out.append(line)
-    return "\n".join(out) + "\n"
-
-
 def toml_value(v: Any) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
@@ -71,20 +66,6 @@ def toml_value(v: Any) -> str:
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(toml_value(x) for x in v) + "]"
     return repr(v)
-
-
-def write_atomically(path: Path, data: bytes) -> None:
-    """temp file, fsync, rename: a crash leaves the old file or the new one."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
 
 
 def read_checkpoint(path: str | os.PathLike) -> dict:
@@ -199,53 +180,16 @@ class BaseAlgorithm(abc.ABC):
 
     # ----- evaluation (docs/metrics.md) -------------------------------------
     def evaluate(self) -> dict:
-        """The native execution phase: no exploration, world m reset with
-        ``eval_seeds[m]``, ``eval_steps`` steps, means per vehicle and step."""
-        seeds, steps = list(self.hp["eval_seeds"]), self.hp["eval_steps"]
-        cfg = dict(self.env.config)
-        cfg["episode_steps"] = max(steps, 1)
-        venv = ms.VectorEnv(len(seeds), None, config=cfg, threads=1)
-        obs = venv.reset(world_seeds=seeds)
-        state = None
-        sensing = penalty = coverage = speed = charging = 0.0
-        alive = np.ones(len(seeds), bool)
-        vehicle_reward = np.zeros((len(seeds), self.n))
-        charge_r = float(cfg.get("charge_radius", 1.0))
-        stations = [venv.world_state(m)["stations"] for m in range(len(seeds))]
-        station_use = np.zeros(len(stations[0]))
-        for _ in range(steps):
-            actions, state = self.predict(obs, state=state, deterministic=True)
-            obs, _, terminated, _, info = venv.step(actions)
-            sensing += float((info["sensing"].sum(axis=1) * alive).sum())
-            penalty += float((info["penalty_total"] * alive).sum())
-            coverage += float((info["coverage_fraction"] * alive).sum())
-            vehicle_reward += (info["sensing"] - info["penalty"]) * alive[:, None]
-            # The native diagnostics (learners/src/eval.rs): unit speed (u0 + 1) / 2, stations in reach.
-            speed += float(((np.clip(actions[..., 0], -1, 1) + 1) / 2 * alive[:, None]).sum())
-            for m in range(len(seeds)):
-                pos = venv.world_state(m)["positions"]
-                d2 = ((pos[:, None, :] - stations[m][None, :, :]) ** 2).sum(axis=2)
-                near = d2.min(axis=1) <= charge_r**2
-                charging += float(near.sum() * alive[m])
-                np.add.at(station_use, d2.argmin(axis=1)[near], float(alive[m]))
-            alive &= ~terminated
-        per = len(seeds) * steps
-        s, p = sensing / (per * self.n), penalty / (per * self.n)
-        share = station_use / max(station_use.sum(), 1.0)
-        return {
-            "sensing": s,
-            "penalty": p,
-            "avg_reward": s - p,
-            "coverage": coverage / per,
-            "charging_share": charging / (per * self.n),
-            "stations_used": int((share >= 0.05).sum()),
-            "mean_speed": speed / (per * self.n),
-            "reward_spread": float((vehicle_reward / steps).std(axis=1).mean()),
-            # No Q-function evaluated here (MAPPO has none) and no messages: not measured.
-            "q_mean": float("nan"),
-            "return_mean": float("nan"),
-            "message_std": 0.0,
-        }
+        """The native execution phase (``mobile_sensing.evaluation``): no
+        exploration, world m reset with ``eval_seeds[m]``, ``eval_steps``
+        steps, means per vehicle and step."""
+
+        def policy(obs, state):
+            return self.predict(obs, state=state, deterministic=True)
+
+        return execution_phase(
+            policy, self.env.config, eval_seeds=self.hp["eval_seeds"], eval_steps=self.hp["eval_steps"]
+        )
 
     # ----- learning loop ----------------------------------------------------
     def learn(
@@ -310,21 +254,14 @@ class BaseAlgorithm(abc.ABC):
         self._wall_before += time.perf_counter() - started
         if out_dir is not None:
             self.save(out_dir / "checkpoint.pt")
-            result = self.evaluate()
-            # The native summary.json keys (learners/src/train.rs), so one reader serves every run.
-            summary = {
-                "algo": self.algo,
-                "steps": self.num_timesteps,
-                "updates": self.updates,
-                "eval_seeds": self.hp["eval_seeds"],
-                "sensing_per_vehicle_step": result.pop("sensing"),
-                "penalty_per_vehicle_step": result.pop("penalty"),
-                "avg_reward_per_vehicle_step": result.pop("avg_reward"),
-                "coverage": result.pop("coverage"),
-                "diagnostics": {k: v for k, v in result.items() if v == v},  # NaN: not measured
-            }
-            summary["note"] = "our world and maps; these are not the paper's numbers"
-            (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+            write_summary(
+                out_dir,
+                algo=self.algo,
+                steps=self.num_timesteps,
+                updates=self.updates,
+                eval_seeds=self.hp["eval_seeds"],
+                result=self.evaluate(),
+            )
         return self
 
     def _check_finite(self, what: str, loss: torch.Tensor) -> None:
@@ -348,10 +285,7 @@ class BaseAlgorithm(abc.ABC):
         return row
 
     def _write_metrics(self, out_dir: Path) -> None:
-        lines = [",".join(METRICS_COLUMNS)]
-        for r in self.rows:
-            lines.append(",".join(f"{r[c]:.3f}" if c == "wall_time_s" else str(r[c]) for c in METRICS_COLUMNS))
-        write_atomically(out_dir / "metrics.csv", ("\n".join(lines) + "\n").encode())
+        write_metrics(out_dir, self.rows)
 
     def config_toml(self) -> str:
         head = [f"algo = {toml_value(self.algo)}"] + [f"{k} = {toml_value(v)}" for k, v in sorted(self.hp.items())]

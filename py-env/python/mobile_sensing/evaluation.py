@@ -1,0 +1,195 @@
+"""The execution-phase protocol and the run-folder files, for any learner.
+
+Every fleet compared with the native learners (``concomm train``) is scored
+the same way (docs/metrics.md): no exploration, one fresh world per seed in
+``eval_seeds`` (default 1000, 1001, 1002), ``eval_steps`` steps each (default
+200), sums averaged per vehicle and step. The Python baselines
+(``concomm_baselines``) and the external-library integrations
+(``mobile_sensing.integrations``) all call :func:`execution_phase`, so that a
+number from any of them means the same thing.
+
+- :func:`execution_phase` runs a policy through the protocol and returns the
+  metrics row's execution-phase columns.
+- :func:`write_metrics` and :func:`write_summary` write ``metrics.csv`` and
+  ``summary.json`` in the schema of docs/metrics.md.
+- :func:`world_toml` gives the ``[world]`` part of ``config.toml``.
+- :func:`write_atomically` writes a file so that a crash leaves the old one
+  or the new one, never half of either.
+
+A *policy* here is a callable ``policy(obs, state) -> (actions, state)``:
+``obs`` is ``[M, N, obs_dim]`` float32 (M worlds, N vehicles), ``actions``
+``[M, N, 2]`` in the unit box (the env's action space), ``state`` anything
+the policy carries between steps (``None`` at the start), e.g. GRU states.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .vector import VectorEnv
+
+#: The protocol's default seeds and episode length (docs/metrics.md).
+EVAL_SEEDS = (1000, 1001, 1002)
+EVAL_STEPS = 200
+
+#: The columns of ``metrics.csv``, in order (docs/metrics.md).
+METRICS_COLUMNS = (
+    "step", "wall_time_s", "sensing", "penalty", "avg_reward", "coverage", "train_reward",
+    "critic_loss", "actor_loss", "variation_loss", "cross_entropy", "mutual_information", "updates",
+    "charging_share", "stations_used", "mean_speed", "reward_spread", "q_mean", "return_mean", "message_std",
+)  # fmt: skip
+
+Policy = Callable[[np.ndarray, Any], tuple[np.ndarray, Any]]
+
+
+def execution_phase(
+    policy: Policy,
+    config: dict,
+    *,
+    eval_seeds: Sequence[int] = EVAL_SEEDS,
+    eval_steps: int = EVAL_STEPS,
+) -> dict:
+    """Runs ``policy`` through the execution phase on the world ``config``
+    (a resolved config dict, e.g. ``env.config``) and returns ``sensing``,
+    ``penalty``, ``avg_reward``, ``coverage`` and the diagnostics of
+    docs/metrics.md, per vehicle and step. ``q_mean`` and ``return_mean`` are
+    NaN (no critic is evaluated here) and ``message_std`` is 0 (these
+    policies do not communicate)."""
+    seeds = [int(s) for s in eval_seeds]
+    if not seeds:
+        raise ValueError("eval_seeds must hold at least one seed, got none")
+    steps = int(eval_steps)
+    if steps < 1:
+        raise ValueError(f"eval_steps must be at least 1, got {eval_steps}")
+    cfg = dict(config)
+    cfg["episode_steps"] = steps
+    venv = VectorEnv(len(seeds), None, config=cfg, threads=1)
+    n = venv.num_vehicles
+    obs = venv.reset(world_seeds=seeds)
+    state = None
+    sensing = penalty = coverage = speed = charging = 0.0
+    alive = np.ones(len(seeds), bool)
+    vehicle_reward = np.zeros((len(seeds), n))
+    charge_r = float(cfg.get("charge_radius", 1.0))
+    stations = [venv.world_state(m)["stations"] for m in range(len(seeds))]
+    station_use = np.zeros(len(stations[0]))
+    for _ in range(steps):
+        actions, state = policy(obs, state)
+        actions = np.asarray(actions, np.float32)
+        if actions.shape != (len(seeds), n, 2):
+            raise ValueError(f"the policy returned actions of shape {actions.shape}, expected {(len(seeds), n, 2)}")
+        obs, _, terminated, _, info = venv.step(actions)
+        sensing += float((info["sensing"].sum(axis=1) * alive).sum())
+        penalty += float((info["penalty_total"] * alive).sum())
+        coverage += float((info["coverage_fraction"] * alive).sum())
+        vehicle_reward += (info["sensing"] - info["penalty"]) * alive[:, None]
+        # The native diagnostics (learners/src/eval.rs): speed / S_max, stations in reach.
+        speed += float((speed_share(actions, cfg) * alive[:, None]).sum())
+        for m in range(len(seeds)):
+            pos = venv.world_state(m)["positions"]
+            d2 = ((pos[:, None, :] - stations[m][None, :, :]) ** 2).sum(axis=2)
+            near = d2.min(axis=1) <= charge_r**2
+            charging += float(near.sum() * alive[m])
+            np.add.at(station_use, d2.argmin(axis=1)[near], float(alive[m]))
+        alive &= ~terminated
+    per = len(seeds) * steps
+    s, p = sensing / (per * n), penalty / (per * n)
+    share = station_use / max(station_use.sum(), 1.0)
+    return {
+        "sensing": s,
+        "penalty": p,
+        "avg_reward": s - p,
+        "coverage": coverage / per,
+        "charging_share": charging / (per * n),
+        "stations_used": int((share >= 0.05).sum()),
+        "mean_speed": speed / (per * n),
+        "reward_spread": float((vehicle_reward / steps).std(axis=1).mean()),
+        "q_mean": math.nan,
+        "return_mean": math.nan,
+        "message_std": 0.0,
+    }
+
+
+def speed_share(actions: np.ndarray, config: dict) -> np.ndarray:
+    """Speed / S_max of unit-box ``actions`` ``[..., 2]`` under the world's
+    ``action_mapping`` (env_core::action)."""
+    u = np.clip(np.asarray(actions, np.float32)[..., :2], -1.0, 1.0)
+    if config.get("action_mapping", "cartesian") == "polar":
+        return (u[..., 0] + 1.0) / 2.0
+    # Regression: (u0 + 1) / 2, the polar reading, was used for every mapping,
+    # so a cartesian fleet standing still (u = 0) reported half speed.
+    return np.minimum(np.hypot(u[..., 0], u[..., 1]), 1.0)
+
+
+def write_atomically(path: str | os.PathLike, data: bytes) -> None:
+    """temp file, fsync, rename: a crash leaves the old file or the new one."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def world_toml(config: dict) -> str:
+    """The world config as the ``[world]`` part of a run's ``config.toml``."""
+    from .mobile_sensing_v1 import config_toml
+
+    out = ["[world]"]
+    for line in config_toml(None, config=config).splitlines():
+        if line.startswith("[") and line.endswith("]"):
+            line = f"[world.{line[1:-1]}]"
+        out.append(line)
+    return "\n".join(out) + "\n"
+
+
+def write_metrics(out_dir: str | os.PathLike, rows: Sequence[dict]) -> None:
+    """``metrics.csv``: one line per row, the columns of :data:`METRICS_COLUMNS`
+    (a row missing one is an error that names it)."""
+    lines = [",".join(METRICS_COLUMNS)]
+    for k, r in enumerate(rows):
+        missing = [c for c in METRICS_COLUMNS if c not in r]
+        if missing:
+            raise KeyError(f"metrics row {k} lacks the column(s) {missing}; expected all of {list(METRICS_COLUMNS)}")
+        lines.append(",".join(f"{r[c]:.3f}" if c == "wall_time_s" else str(r[c]) for c in METRICS_COLUMNS))
+    write_atomically(Path(out_dir) / "metrics.csv", ("\n".join(lines) + "\n").encode())
+
+
+def write_summary(
+    out_dir: str | os.PathLike,
+    *,
+    algo: str,
+    steps: int,
+    updates: int,
+    eval_seeds: Sequence[int],
+    result: dict,
+) -> dict:
+    """``summary.json`` with the native keys (learners/src/train.rs) from an
+    :func:`execution_phase` result; returns what it wrote."""
+    result = dict(result)
+    summary = {
+        "algo": algo,
+        "steps": int(steps),
+        "updates": int(updates),
+        "eval_seeds": [int(s) for s in eval_seeds],
+        "sensing_per_vehicle_step": result.pop("sensing"),
+        "penalty_per_vehicle_step": result.pop("penalty"),
+        "avg_reward_per_vehicle_step": result.pop("avg_reward"),
+        "coverage": result.pop("coverage"),
+        "diagnostics": {k: v for k, v in result.items() if v == v},  # NaN: not measured
+        "note": "our world and maps; these are not the paper's numbers",
+    }
+    write_atomically(Path(out_dir) / "summary.json", json.dumps(summary, indent=2).encode())
+    return summary

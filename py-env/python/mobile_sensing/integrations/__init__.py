@@ -1,0 +1,13 @@
+"""Glue for external MARL libraries: the few lines each needs to train on
+``mobile_sensing_v1``, scored with the project's execution-phase protocol
+(:mod:`mobile_sensing.evaluation`) and written as a run folder
+(docs/metrics.md), so their numbers sit beside the native learners'.
+
+- :mod:`mobile_sensing.integrations.sb3`: stable-baselines3 through
+  SuperSuit, one policy shared by every vehicle; fixes SuperSuit's missing
+  ``seed()`` and its hard-mode episodes that never end.
+  ``python -m mobile_sensing.integrations.sb3 --help``.
+
+Each integration imports its library only when it is used; install it with
+the matching extra, e.g. ``pip install "./py-env[sb3]"``.
+"""

@@ -1,0 +1,300 @@
+"""stable-baselines3 on ``mobile_sensing_v1``, through SuperSuit.
+
+Every vehicle is one entry of an SB3 vector env, so one SB3 policy is shared
+by the whole fleet (parameter sharing, as the paper does for every learner).
+Two things SuperSuit 3.11 gets wrong for this env are fixed here:
+
+- **Seeding**: SuperSuit's SB3 wrapper has no ``seed()``, so ``PPO(seed=...)``
+  fails. :func:`vec_env` returns a wrapper whose ``seed(s)`` makes the next
+  reset draw copy ``i`` from seed ``s + i``: same seed, same worlds.
+- **Hard-mode episodes**: ``black_death_v3`` ends an episode only when every
+  agent is terminated *and* truncated, so with ``depletion="hard"`` an
+  episode that ends because every vehicle stopped never ends.
+  :class:`BlackDeath` keeps a stopped vehicle in the dicts (zero
+  observation, reward 0, terminated) and lets the episode end when every
+  vehicle is terminated *or* truncated.
+
+Use it as a library::
+
+    from mobile_sensing.integrations import sb3 as ms_sb3
+    from stable_baselines3 import PPO
+    venv = ms_sb3.vec_env(copies=2)
+    model = PPO("MlpPolicy", venv, seed=0).learn(10_000)
+    ms_sb3.evaluate(model, venv.env_config)   # the native execution phase
+
+or train and write a run folder (docs/metrics.md) from the shell::
+
+    python -m mobile_sensing.integrations.sb3 --steps 20000 --seed 0 --out runs/sb3-ppo/0
+
+"Env steps" are world steps, as for every learner here: one step of one
+world moves all N vehicles (SB3 counts N timesteps for it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+try:
+    import supersuit
+    from pettingzoo.utils.wrappers import BaseParallelWrapper
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+    from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
+except ImportError as err:  # pragma: no cover - depends on the installation
+    raise ImportError(
+        "mobile_sensing.integrations.sb3 needs stable-baselines3 and supersuit "
+        f'({err}); install them with: pip install "./py-env[sb3]"'
+    ) from err
+
+from ..evaluation import (
+    EVAL_SEEDS,
+    EVAL_STEPS,
+    execution_phase,
+    world_toml,
+    write_atomically,
+    write_metrics,
+    write_summary,
+)
+from ..mobile_sensing_v1 import parallel_env
+
+
+class BlackDeath(BaseParallelWrapper):
+    """Keeps every vehicle in the dicts until the episode ends: a stopped one
+    (``depletion="hard"``) gets a zero observation, reward 0 and
+    ``terminated=True`` on every later step, so vector wrappers see a fixed
+    set of agents, and the episode ends once every vehicle is terminated or
+    truncated."""
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        obs, infos = self.env.reset(seed=seed, options=options)
+        self.agents = list(self.env.possible_agents)
+        return obs, infos
+
+    def step(self, actions: dict):
+        live = {a: actions[a] for a in self.env.agents}
+        obs, rewards, terms, truncs, infos = self.env.step(live)
+        for a in self.agents:
+            if a not in obs:
+                obs[a] = np.zeros(self.observation_space(a).shape, np.float32)
+                rewards[a], terms[a], truncs[a], infos[a] = 0.0, True, False, {}
+        if not self.env.agents:
+            self.agents = []
+        return obs, rewards, terms, truncs, infos
+
+
+class SeededSB3VecEnv(SB3VecEnvWrapper):
+    """SuperSuit's SB3 vector env with the ``seed()`` that SB3 calls: the
+    next reset seeds copy ``i`` of the world with ``seed + i``.
+    ``env_config`` is the resolved world config (for :func:`evaluate`)."""
+
+    def __init__(self, venv, env_config: dict, num_vehicles: int) -> None:
+        super().__init__(venv)
+        self.env_config = env_config
+        self.num_vehicles = num_vehicles
+        self._pending_seed: int | None = None
+
+    def seed(self, seed: int | None = None):
+        self._pending_seed = seed
+        return [None if seed is None else seed + i for i in range(self.num_envs)]
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is None:
+            seed, self._pending_seed = self._pending_seed, None
+        observations, self.reset_infos = self.venv.reset(seed=seed, options=options)
+        return observations
+
+
+def vec_env(copies: int = 1, scenario: str | None = None, *, config: Any = None, **overrides: Any) -> SeededSB3VecEnv:
+    """An SB3 vector env of ``copies`` worlds x N vehicles (one entry per
+    vehicle), built like ``mobile_sensing.parallel_env(scenario,
+    config=config, **overrides)``. Messages are off (``comm_dim=0``): SB3's
+    policies do not communicate."""
+    if isinstance(copies, bool) or not isinstance(copies, int) or copies < 1:
+        raise ValueError(f"copies must be a positive integer, got {copies!r}")
+    par = parallel_env(scenario, config=config, **overrides)
+    env_config, n = dict(par.config), len(par.possible_agents)
+    venv = supersuit.pettingzoo_env_to_vec_env_v1(BlackDeath(par))
+    venv = supersuit.concat_vec_envs_v1(venv, copies, num_cpus=0, base_class="gymnasium")
+    return SeededSB3VecEnv(venv, env_config, n)
+
+
+def fleet_policy(model):
+    """An SB3 model as a policy of :mod:`mobile_sensing.evaluation`: every
+    vehicle of every world acts through ``model.predict`` without
+    exploration."""
+
+    def policy(obs: np.ndarray, state):
+        m, n, d = obs.shape
+        actions, _ = model.predict(obs.reshape(m * n, d), deterministic=True)
+        return np.asarray(actions, np.float32).reshape(m, n, -1), state
+
+    return policy
+
+
+def evaluate(
+    model, env_config: dict, *, eval_seeds: tuple[int, ...] = EVAL_SEEDS, eval_steps: int = EVAL_STEPS
+) -> dict:
+    """The native execution phase of ``model`` on the world ``env_config``."""
+    return execution_phase(fleet_policy(model), env_config, eval_seeds=eval_seeds, eval_steps=eval_steps)
+
+
+class RunFolderCallback(BaseCallback):
+    """Evaluates the policy after the first update at or past every
+    ``eval_every`` env steps and writes ``metrics.csv`` rows
+    (docs/metrics.md), with a progress line on stderr."""
+
+    def __init__(self, out: Path | None, env_config: dict, num_vehicles: int, total: int, eval_every: int, **eval_kw):
+        super().__init__()
+        self.out, self.env_config, self.n = out, env_config, num_vehicles
+        self.total, self.eval_every, self.eval_kw = total, eval_every, eval_kw
+        self.rows: list[dict] = []
+        self.next_eval = eval_every
+        self.started = time.perf_counter()
+        self.reward_sum, self.reward_count = 0.0, 0
+
+    def env_steps(self) -> int:
+        return self.num_timesteps // self.n
+
+    def _on_step(self) -> bool:
+        rewards = self.locals.get("rewards")
+        if rewards is not None:
+            self.reward_sum += float(np.sum(rewards))
+            self.reward_count += int(np.size(rewards))
+        return True
+
+    def _on_rollout_start(self) -> None:
+        # The policy changes only between rollouts: evaluating here scores each
+        # update once, even when a rollout passes several eval points.
+        if self.env_steps() >= self.next_eval:
+            self.add_row()
+            self.next_eval = (self.env_steps() // self.eval_every + 1) * self.eval_every
+
+    def gradient_steps(self) -> int:
+        model = self.model
+        batches = math.ceil(model.n_steps * model.n_envs / model.batch_size)
+        return int(model._n_updates) * batches
+
+    def add_row(self) -> None:
+        values = self.model.logger.name_to_value
+        row = {"step": self.env_steps(), "wall_time_s": time.perf_counter() - self.started}
+        row.update(evaluate(self.model, self.env_config, **self.eval_kw))
+        row.update(
+            train_reward=self.reward_sum / max(self.reward_count, 1),
+            critic_loss=float(values.get("train/value_loss", 0.0)),
+            actor_loss=float(values.get("train/policy_gradient_loss", 0.0)),
+            variation_loss=0.0,
+            cross_entropy=0.0,
+            mutual_information=0.0,
+            updates=self.gradient_steps(),
+        )
+        self.reward_sum, self.reward_count = 0.0, 0
+        self.rows.append(row)
+        if self.out is not None:
+            write_metrics(self.out, self.rows)
+        print(
+            f"sb3-ppo: {row['step']}/{self.total} env steps, avg reward {row['avg_reward']:.2f}, "
+            f"{row['wall_time_s']:.0f} s",
+            file=sys.stderr,
+            flush=True,
+        )
+
+
+def train_ppo(
+    total_steps: int,
+    *,
+    seed: int = 0,
+    out: str | os.PathLike | None = None,
+    copies: int = 2,
+    eval_every: int = 2000,
+    eval_seeds: tuple[int, ...] = EVAL_SEEDS,
+    eval_steps: int = EVAL_STEPS,
+    ppo_kwargs: dict | None = None,
+    **env_kwargs: Any,
+) -> tuple[Any, list[dict]]:
+    """Trains SB3 PPO (``MlpPolicy``, shared by every vehicle) for
+    ``total_steps`` env steps on ``copies`` worlds and returns the model and
+    its metrics rows; with ``out``, writes the run folder: ``config.toml``,
+    ``metrics.csv``, ``summary.json`` and ``model.zip`` (SB3's own format).
+    ``env_kwargs`` go to :func:`vec_env` (``scenario``, ``config``, fields)."""
+    if isinstance(total_steps, bool) or not isinstance(total_steps, int) or total_steps < 1:
+        raise ValueError(f"total_steps must be a positive integer, got {total_steps!r}")
+    if isinstance(eval_every, bool) or not isinstance(eval_every, int) or eval_every < 1:
+        raise ValueError(f"eval_every must be a positive integer, got {eval_every!r}")
+    venv = vec_env(copies, **env_kwargs)
+    n = venv.num_vehicles
+    kwargs = {"n_steps": 256, "batch_size": 256, "verbose": 0, **(ppo_kwargs or {})}
+    model = PPO("MlpPolicy", venv, seed=seed, **kwargs)
+    out_dir = Path(out) if out is not None else None
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        head = ['algo = "sb3-ppo"', f"seed = {seed}", f"total_steps = {total_steps}", f"copies = {copies}"]
+        head += [f"# ppo.{k} = {v!r}" for k, v in sorted(kwargs.items())]
+        world = world_toml(venv.env_config)
+        write_atomically(out_dir / "config.toml", ("\n".join(head) + "\n\n" + world).encode())
+    callback = RunFolderCallback(
+        out_dir, venv.env_config, n, total_steps, eval_every, eval_seeds=eval_seeds, eval_steps=eval_steps
+    )
+    # SB3 counts one timestep per vehicle: N per world step.
+    model.learn(total_timesteps=total_steps * n, callback=callback)
+    if not callback.rows or callback.rows[-1]["step"] != callback.env_steps():
+        callback.add_row()
+    if out_dir is not None:
+        tmp = out_dir / ".model.tmp.zip"
+        model.save(tmp)
+        with open(tmp, "rb") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, out_dir / "model.zip")
+        write_summary(
+            out_dir,
+            algo="sb3-ppo",
+            steps=callback.env_steps(),
+            updates=callback.gradient_steps(),
+            eval_seeds=eval_seeds,
+            result=evaluate(model, venv.env_config, eval_seeds=eval_seeds, eval_steps=eval_steps),
+        )
+    venv.close()
+    return model, callback.rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="python -m mobile_sensing.integrations.sb3",
+        description="Train stable-baselines3 PPO (one policy shared by every vehicle) on mobile_sensing_v1 "
+        "and write a run folder scored with the native execution phase (docs/metrics.md).",
+    )
+    ap.add_argument("--steps", type=int, default=20_000, help="env steps (world steps) to train for (default 20000)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the worlds and of PPO (default 0)")
+    ap.add_argument("--out", type=Path, default=None, help="run folder to write (default: none, print only)")
+    ap.add_argument("--copies", type=int, default=2, help="worlds stepped side by side (default 2)")
+    ap.add_argument("--eval-every", type=int, default=2000, help="env steps between evaluations (default 2000)")
+    ap.add_argument("--scenario", choices=("paper", "scale"), default=None, help="world scenario (default paper)")
+    ap.add_argument("--config", default=None, help="world config file (TOML/JSON), applied after the scenario")
+    args = ap.parse_args(argv)
+    try:
+        _, rows = train_ppo(
+            args.steps,
+            seed=args.seed,
+            out=args.out,
+            copies=args.copies,
+            eval_every=args.eval_every,
+            scenario=args.scenario,
+            config=args.config,
+        )
+    except (ValueError, OSError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    last = rows[-1]
+    print(f"final: avg reward {last['avg_reward']:.2f} (sensing {last['sensing']:.2f}, penalty {last['penalty']:.2f})")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
