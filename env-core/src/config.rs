@@ -251,6 +251,14 @@ pub struct WorldConfig {
     /// terms, so a vehicle sees when others crowd its spot; the default since
     /// v1) or `intensity` (tau_e, v0).
     pub patch_values: PatchValues,
+    /// Fourier features of the position appended to the observation:
+    /// sin and cos of 2^k pi x and 2^k pi y (x, y the observed position in
+    /// [-1, 1]) for k = 0 .. K-1, 4 K values. A position given as two
+    /// numbers makes a map-shaped value hard to learn (networks fit smooth
+    /// functions first); with these, which spots are bright is an easy
+    /// function of the input. Not in the paper. 0 (none) keeps the v1
+    /// observation; measured in docs/results.md.
+    pub position_features: usize,
     /// How the event map is built.
     pub map: MapConfig,
     /// The message channel.
@@ -297,6 +305,7 @@ impl WorldConfig {
             action_mapping: ActionMapping::Cartesian,
             station_offset_cells: 8.0,
             patch_values: PatchValues::Share,
+            position_features: 0,
             map: MapConfig::default(),
             comm: CommConfig::default(),
         }
@@ -508,6 +517,7 @@ impl WorldConfig {
             u32::MAX as u64 / 2,
         )?;
         int_in("random_stations", self.random_stations as u64, 0, 4096)?;
+        int_in("position_features", self.position_features as u64, 0, 12)?;
         if self.random_stations == 0 {
             if self.stations.is_empty() {
                 return Err(EnvError::config(

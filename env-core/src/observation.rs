@@ -1,6 +1,6 @@
 //! The fixed layout of a vehicle's observation and of the global state.
 //!
-//! Observation of vehicle i (float32, `obs_dim = 8 + P` values):
+//! Observation of vehicle i (float32, `obs_dim = 8 + P + 4 K` values):
 //!
 //! | offset | size | content | range |
 //! |---|---|---|---|
@@ -9,6 +9,7 @@
 //! | 5 | 1 | battery / b_max | [0, 1] |
 //! | 6 | 2 | offset to the nearest station: dx / s, dy / s clipped, s = `station_offset_cells` (or W-1, H-1 when it is 0) | [-1, 1] |
 //! | 8 | P | event patch: P = (2 ceil(l) + 1)^2 intensities tau / (MAX_LEVEL + noise_scale), row-major over dy then dx, centred on the vehicle's nearest grid point; 0 outside the sensing disk, outside the map, or for a stopped vehicle. With `patch_values = "share"` each value is divided by the number of vehicles covering that point | [0, 1] |
+//! | 8 + P | 4 K | position features (`position_features` = K, default 0): sin 2^k pi x, cos 2^k pi x, sin 2^k pi y, cos 2^k pi y of the position above, for k = 0 .. K-1 | [-1, 1] |
 //!
 //! The patch holds exactly the events the vehicle covers at this step, with
 //! the intensities its reward was computed from.
@@ -23,6 +24,8 @@ pub struct ObservationLayout {
     pub patch_radius: usize,
     /// Patch side, 2 ceil(l) + 1.
     pub patch_side: usize,
+    /// Number K of position-feature frequencies (4 K values after the patch).
+    pub position_features: usize,
     /// Total length of one observation.
     pub obs_dim: usize,
 }
@@ -39,14 +42,41 @@ impl ObservationLayout {
     /// Offset of the event patch.
     pub const PATCH: usize = 8;
 
-    /// The layout for sensing radius `l`.
+    /// The layout for sensing radius `l`, without position features.
     pub fn new(sensing_radius: f32) -> Self {
         let patch_radius = sensing_radius.ceil() as usize;
         let patch_side = 2 * patch_radius + 1;
         Self {
             patch_radius,
             patch_side,
+            position_features: 0,
             obs_dim: Self::PATCH + patch_side * patch_side,
+        }
+    }
+
+    /// The layout of a world's observations.
+    pub fn for_config(config: &crate::WorldConfig) -> Self {
+        let base = Self::new(config.sensing_radius);
+        Self {
+            position_features: config.position_features,
+            obs_dim: base.obs_dim + 4 * config.position_features,
+            ..base
+        }
+    }
+
+    /// Offset of the position features (after the patch).
+    pub fn features_offset(&self) -> usize {
+        Self::PATCH + self.patch_side * self.patch_side
+    }
+
+    /// Writes the position features of `position` (the observed one, in
+    /// [-1, 1]) into `out` (4 K values).
+    pub fn write_position_features(out: &mut [f32], position: [f32; 2]) {
+        for (k, f) in out.chunks_exact_mut(4).enumerate() {
+            let w = std::f32::consts::PI * (1u32 << k) as f32;
+            let (sx, cx) = (w * position[0]).sin_cos();
+            let (sy, cy) = (w * position[1]).sin_cos();
+            f.copy_from_slice(&[sx, cx, sy, cy]);
         }
     }
 }
@@ -103,6 +133,38 @@ mod tests {
         assert_eq!((l.patch_side, l.obs_dim), (5, 33));
         assert_eq!(ObservationLayout::new(1.5).patch_side, 5);
         assert_eq!(ObservationLayout::new(0.5).patch_side, 3);
+    }
+
+    #[test]
+    fn position_features_follow_the_patch_and_double_in_frequency() {
+        let cfg = crate::WorldConfig {
+            position_features: 3,
+            ..crate::WorldConfig::paper()
+        };
+        let l = ObservationLayout::for_config(&cfg);
+        assert_eq!((l.features_offset(), l.obs_dim), (33, 45));
+        let mut f = [0.0f32; 12];
+        ObservationLayout::write_position_features(&mut f, [0.5, -1.0]);
+        let pi = std::f32::consts::PI;
+        let expect = [
+            (pi * 0.5).sin(),
+            (pi * 0.5).cos(),
+            (-pi).sin(),
+            (-pi).cos(),
+            (2.0 * pi * 0.5).sin(),
+            (2.0 * pi * 0.5).cos(),
+            (-2.0 * pi).sin(),
+            (-2.0 * pi).cos(),
+            (4.0 * pi * 0.5).sin(),
+            (4.0 * pi * 0.5).cos(),
+            (-4.0 * pi).sin(),
+            (-4.0 * pi).cos(),
+        ];
+        assert_eq!(f, expect);
+        assert_eq!(
+            ObservationLayout::for_config(&crate::WorldConfig::paper()).obs_dim,
+            33
+        );
     }
 
     #[test]

@@ -170,7 +170,7 @@ impl World {
         }
         let n = config.num_vehicles;
         let cells = config.width * config.height;
-        let layout = ObservationLayout::new(config.sensing_radius);
+        let layout = ObservationLayout::for_config(&config);
         let mut world = Self {
             layout,
             config,
@@ -389,7 +389,9 @@ impl World {
                 station: ObservationLayout::station_offset(&self.map.stations, x, y, station_scale),
             };
             ObservationLayout::write_self_state(o, &me);
-            let patch = &mut o[ObservationLayout::PATCH..];
+            let features = self.layout.features_offset();
+            ObservationLayout::write_position_features(&mut o[features..], me.position);
+            let patch = &mut o[ObservationLayout::PATCH..features];
             patch.fill(0.0);
             if !self.alive[v] {
                 continue;

@@ -133,6 +133,7 @@ fn every_config_field_has_an_effect() {
         (&base, "action_mapping", "\"polar\"".into()),
         (&base, "station_offset_cells", "3.0".into()),
         (&base, "patch_values", "\"intensity\"".into()),
+        (&base, "position_features", "2".into()),
     ];
     let mut tested: Vec<String> = cases.iter().map(|c| c.1.to_string()).collect();
     tested.sort();

@@ -642,7 +642,7 @@ pub fn load_networks(path: &Path) -> Result<(TrainConfig, Networks, SafeTensors)
     check_version(&st)?;
     let cfg = TrainConfig::from_toml_str(st.meta("config")?)
         .map_err(|e| ck(path, format!("stored config is invalid: {e}")))?;
-    let obs = env_core::ObservationLayout::new(cfg.world.sensing_radius).obs_dim;
+    let obs = env_core::ObservationLayout::for_config(&cfg.world).obs_dim;
     let mut nets = Networks::new(obs, cfg.effective_message_dim(), cfg.hidden, 0);
     if cfg.twin_critics {
         nets.add_twin_critic(0); // every weight is then read from the file

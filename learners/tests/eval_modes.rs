@@ -24,7 +24,7 @@ fn setup(messages: MessageMode) -> EvalSetup {
 }
 
 fn fresh_policy(k: usize) -> Networks {
-    let obs = env_core::ObservationLayout::new(WorldConfig::paper().sensing_radius).obs_dim;
+    let obs = env_core::ObservationLayout::for_config(&WorldConfig::paper()).obs_dim;
     Networks::new(obs, k, 16, 3)
 }
 

@@ -43,7 +43,7 @@ fn config_toml(config_json: &str) -> PyResult<String> {
 #[pyfunction]
 fn obs_dim(config_json: &str) -> PyResult<usize> {
     let cfg = parse_config(config_json)?;
-    Ok(env_core::ObservationLayout::new(cfg.sensing_radius).obs_dim)
+    Ok(env_core::ObservationLayout::for_config(&cfg).obs_dim)
 }
 
 /// Saves the map a config builds as a JSON map file.

@@ -60,7 +60,10 @@ offset  size   content
                or the intensity ``tau / (4 + noise_scale)`` (``"intensity"``, v0),
                around the vehicle's nearest grid point, row-major (dy, then dx),
                0 outside the sensing disk or the map
-8 + P   k      (``comm_dim > 0``) the aggregated message this vehicle received at
+8 + P   4 K    (``position_features = K > 0``, default 0) Fourier features of the
+               position: ``sin, cos`` of ``2^k pi x`` and of ``2^k pi y`` for
+               ``k = 0 .. K-1`` (x, y the position above)
+8+P+4K  k      (``comm_dim > 0``) the aggregated message this vehicle received at
                the *previous* step; zeros after reset
 ======  =====  ===============================================================
 

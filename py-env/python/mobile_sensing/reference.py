@@ -90,11 +90,13 @@ class ReferenceWorld:
         return share - penalty, float(t[covered].sum()), int(covered.sum())
 
     def observe(self, pos, battery, alive, physical_last, tau):
-        """Observations [N, 8 + P] in the documented layout."""
+        """Observations [N, 8 + P + 4 K] in the documented layout."""
         c = self.c
         n = pos.shape[0]
         w1, h1 = F(self.w - 1), F(self.h - 1)
-        obs = np.zeros((n, 8 + self.offsets.shape[0]), F)
+        p = self.offsets.shape[0]
+        freqs = int(c.get("position_features", 0))
+        obs = np.zeros((n, 8 + p + 4 * freqs), F)
         obs[:, 0] = F(2) * pos[:, 0] / w1 - F(1)
         obs[:, 1] = F(2) * pos[:, 1] / h1 - F(1)
         obs[:, 2] = physical_last[:, 0] / F(c["max_speed"])
@@ -114,7 +116,13 @@ class ReferenceWorld:
             # Each vehicle's share of an event covered by k vehicles (eq. 7's terms).
             count = np.bincount(flat[mask], minlength=self.w * self.h)
             patch = np.where(mask, patch / np.maximum(count[flat], 1), 0)
-        obs[:, 8:] = patch
+        obs[:, 8 : 8 + p] = patch
+        for k in range(freqs):
+            # sin/cos of 2^k pi times the observed position, in float32 like the world.
+            w = F(np.pi) * F(2**k)
+            for axis in range(2):
+                obs[:, 8 + p + 4 * k + 2 * axis] = np.sin(w * obs[:, axis])
+                obs[:, 8 + p + 4 * k + 2 * axis + 1] = np.cos(w * obs[:, axis])
         return obs
 
     # --- messages ------------------------------------------------------------
