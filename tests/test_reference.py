@@ -20,7 +20,7 @@ CASES = {
         stations=[[x, y] for x in range(2, 40, 6) for y in range(2, 40, 6)],
     ),
     "comm_range": dict(scenario="paper", comm={"receivers": "range", "range": 6.0}),
-    "position_features": dict(scenario="paper", position_features=3),
+    "position_features": dict(scenario="paper", position_features=3, agent_id=True),
     # v0's dynamics and observations, still a config away.
     "v0_options": dict(scenario="paper", action_mapping="polar", station_offset_cells=0.0, patch_values="intensity"),
 }

@@ -259,6 +259,13 @@ pub struct WorldConfig {
     /// function of the input. Not in the paper. 0 (none) keeps the v1
     /// observation; measured in docs/results.md.
     pub position_features: usize,
+    /// Append a one-hot of the vehicle's index (N values) to the
+    /// observation. With one policy shared by every vehicle (as the paper
+    /// does), vehicles that see the same thing act alike; an index lets
+    /// the policy give them different roles (e.g. different spots), as
+    /// MAPPO's agent-id input does. Not in the paper; default off (v1),
+    /// measured in docs/results.md.
+    pub agent_id: bool,
     /// How the event map is built.
     pub map: MapConfig,
     /// The message channel.
@@ -306,6 +313,7 @@ impl WorldConfig {
             station_offset_cells: 8.0,
             patch_values: PatchValues::Share,
             position_features: 0,
+            agent_id: false,
             map: MapConfig::default(),
             comm: CommConfig::default(),
         }

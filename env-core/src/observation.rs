@@ -1,6 +1,6 @@
 //! The fixed layout of a vehicle's observation and of the global state.
 //!
-//! Observation of vehicle i (float32, `obs_dim = 8 + P + 4 K` values):
+//! Observation of vehicle i (float32, `obs_dim = 8 + P + 4 K (+ N)` values):
 //!
 //! | offset | size | content | range |
 //! |---|---|---|---|
@@ -10,6 +10,7 @@
 //! | 6 | 2 | offset to the nearest station: dx / s, dy / s clipped, s = `station_offset_cells` (or W-1, H-1 when it is 0) | [-1, 1] |
 //! | 8 | P | event patch: P = (2 ceil(l) + 1)^2 intensities tau / (MAX_LEVEL + noise_scale), row-major over dy then dx, centred on the vehicle's nearest grid point; 0 outside the sensing disk, outside the map, or for a stopped vehicle. With `patch_values = "share"` each value is divided by the number of vehicles covering that point | [0, 1] |
 //! | 8 + P | 4 K | position features (`position_features` = K, default 0): sin 2^k pi x, cos 2^k pi x, sin 2^k pi y, cos 2^k pi y of the position above, for k = 0 .. K-1 | [-1, 1] |
+//! | 8 + P + 4 K | N | (`agent_id = true`, default false) one-hot of the vehicle's index i | [0, 1] |
 //!
 //! The patch holds exactly the events the vehicle covers at this step, with
 //! the intensities its reward was computed from.
@@ -26,6 +27,8 @@ pub struct ObservationLayout {
     pub patch_side: usize,
     /// Number K of position-feature frequencies (4 K values after the patch).
     pub position_features: usize,
+    /// Length of the one-hot vehicle index after the features (N or 0).
+    pub agent_id: usize,
     /// Total length of one observation.
     pub obs_dim: usize,
 }
@@ -50,6 +53,7 @@ impl ObservationLayout {
             patch_radius,
             patch_side,
             position_features: 0,
+            agent_id: 0,
             obs_dim: Self::PATCH + patch_side * patch_side,
         }
     }
@@ -57,11 +61,22 @@ impl ObservationLayout {
     /// The layout of a world's observations.
     pub fn for_config(config: &crate::WorldConfig) -> Self {
         let base = Self::new(config.sensing_radius);
+        let agent_id = if config.agent_id {
+            config.num_vehicles
+        } else {
+            0
+        };
         Self {
             position_features: config.position_features,
-            obs_dim: base.obs_dim + 4 * config.position_features,
+            agent_id,
+            obs_dim: base.obs_dim + 4 * config.position_features + agent_id,
             ..base
         }
+    }
+
+    /// Offset of the one-hot vehicle index (after the position features).
+    pub fn agent_id_offset(&self) -> usize {
+        self.features_offset() + 4 * self.position_features
     }
 
     /// Offset of the position features (after the patch).

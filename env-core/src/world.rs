@@ -390,7 +390,12 @@ impl World {
             };
             ObservationLayout::write_self_state(o, &me);
             let features = self.layout.features_offset();
-            ObservationLayout::write_position_features(&mut o[features..], me.position);
+            let id = self.layout.agent_id_offset();
+            ObservationLayout::write_position_features(&mut o[features..id], me.position);
+            if self.layout.agent_id > 0 {
+                o[id..].fill(0.0);
+                o[id + v] = 1.0;
+            }
             let patch = &mut o[ObservationLayout::PATCH..features];
             patch.fill(0.0);
             if !self.alive[v] {

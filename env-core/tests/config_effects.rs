@@ -134,6 +134,7 @@ fn every_config_field_has_an_effect() {
         (&base, "station_offset_cells", "3.0".into()),
         (&base, "patch_values", "\"intensity\"".into()),
         (&base, "position_features", "2".into()),
+        (&base, "agent_id", "true".into()),
     ];
     let mut tested: Vec<String> = cases.iter().map(|c| c.1.to_string()).collect();
     tested.sort();

@@ -63,7 +63,8 @@ offset  size   content
 8 + P   4 K    (``position_features = K > 0``, default 0) Fourier features of the
                position: ``sin, cos`` of ``2^k pi x`` and of ``2^k pi y`` for
                ``k = 0 .. K-1`` (x, y the position above)
-8+P+4K  k      (``comm_dim > 0``) the aggregated message this vehicle received at
+8+P+4K  N      (``agent_id=True``, default False) one-hot of the vehicle's index
+...     k      (``comm_dim > 0``) the aggregated message this vehicle received at
                the *previous* step; zeros after reset
 ======  =====  ===============================================================
 

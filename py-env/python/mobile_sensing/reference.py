@@ -90,13 +90,14 @@ class ReferenceWorld:
         return share - penalty, float(t[covered].sum()), int(covered.sum())
 
     def observe(self, pos, battery, alive, physical_last, tau):
-        """Observations [N, 8 + P + 4 K] in the documented layout."""
+        """Observations [N, 8 + P + 4 K (+ N)] in the documented layout."""
         c = self.c
         n = pos.shape[0]
         w1, h1 = F(self.w - 1), F(self.h - 1)
         p = self.offsets.shape[0]
         freqs = int(c.get("position_features", 0))
-        obs = np.zeros((n, 8 + p + 4 * freqs), F)
+        ids = n if c.get("agent_id", False) else 0
+        obs = np.zeros((n, 8 + p + 4 * freqs + ids), F)
         obs[:, 0] = F(2) * pos[:, 0] / w1 - F(1)
         obs[:, 1] = F(2) * pos[:, 1] / h1 - F(1)
         obs[:, 2] = physical_last[:, 0] / F(c["max_speed"])
@@ -123,6 +124,8 @@ class ReferenceWorld:
             for axis in range(2):
                 obs[:, 8 + p + 4 * k + 2 * axis] = np.sin(w * obs[:, axis])
                 obs[:, 8 + p + 4 * k + 2 * axis + 1] = np.cos(w * obs[:, axis])
+        if ids:
+            obs[:, 8 + p + 4 * freqs :] = np.eye(n, dtype=F)
         return obs
 
     # --- messages ------------------------------------------------------------
