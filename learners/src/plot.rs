@@ -4,7 +4,9 @@
 
 use env_core::render::{encode_png, heat};
 
-/// 3 x 5 pixel glyphs for axis labels: digits, '-', '.', 'k'.
+/// 3 x 5 pixel glyphs for labels, legends and axis titles: digits, '-',
+/// '.', 'k', the capitals the charts use, and space. Each row's bits are
+/// its pixels, left (4) to right (1).
 fn glyph(c: char) -> [u8; 5] {
     match c {
         '0' => [7, 5, 5, 5, 7],
@@ -20,9 +22,28 @@ fn glyph(c: char) -> [u8; 5] {
         '-' => [0, 0, 7, 0, 0],
         '.' => [0, 0, 0, 0, 2],
         'k' => [4, 5, 6, 5, 5],
+        'A' => [2, 5, 7, 5, 5],
+        'C' => [3, 4, 4, 4, 3],
+        'D' => [6, 5, 5, 5, 6],
+        'E' => [7, 4, 6, 4, 7],
+        'G' => [3, 4, 5, 5, 3],
+        'H' => [5, 5, 7, 5, 5],
+        'I' => [7, 2, 2, 2, 7],
+        'L' => [4, 4, 4, 4, 7],
+        'N' => [6, 5, 5, 5, 5],
+        'O' => [2, 5, 5, 5, 2],
+        'P' => [6, 5, 6, 4, 4],
+        'R' => [6, 5, 6, 5, 5],
+        'S' => [3, 4, 2, 1, 6],
+        'T' => [7, 2, 2, 2, 2],
+        'V' => [5, 5, 5, 5, 2],
+        'W' => [5, 5, 7, 7, 5],
+        'Y' => [5, 5, 2, 2, 2],
         _ => [0; 5],
     }
 }
+
+const INK: [u8; 3] = [40, 40, 40];
 
 struct Canvas {
     w: usize,
@@ -55,7 +76,7 @@ impl Canvas {
         }
     }
 
-    fn text(&mut self, x: i64, y: i64, s: &str, scale: i64) {
+    fn text(&mut self, x: i64, y: i64, s: &str, scale: i64, colour: [u8; 3]) {
         for (k, ch) in s.chars().enumerate() {
             let g = glyph(ch);
             for (row, bits) in g.iter().enumerate() {
@@ -66,7 +87,7 @@ impl Canvas {
                                 self.set(
                                     x + (k as i64 * 4 + col) * scale + dx,
                                     y + row as i64 * scale + dy,
-                                    [40, 40, 40],
+                                    colour,
                                 );
                             }
                         }
@@ -87,14 +108,32 @@ fn label(v: f64) -> String {
     }
 }
 
-/// One line of a chart: its (x, y) points and RGB colour.
-pub type Series = (Vec<(f64, f64)>, [u8; 3]);
+/// One line of a chart: its legend name (capitals, digits and spaces), its
+/// (x, y) points and RGB colour.
+pub struct Series {
+    /// Legend entry.
+    pub name: &'static str,
+    /// Points in data units.
+    pub points: Vec<(f64, f64)>,
+    /// Line colour.
+    pub colour: [u8; 3],
+}
 
-/// A line chart of several series `(points, colour)` sharing axes, as PNG.
-/// The x axis is labelled at its ends, the y axis at its ends and at 0.
-pub fn line_chart_png(series: &[Series], width: usize, height: usize) -> Vec<u8> {
+/// Titles of a chart's axes (capitals, digits and spaces).
+pub struct Axes {
+    /// Under the x axis.
+    pub x: &'static str,
+    /// Above the y axis.
+    pub y: &'static str,
+}
+
+/// A line chart of several series sharing axes, as PNG: the x axis is
+/// labelled at its ends, the y axis at its ends and at 0, the axes carry
+/// their titles, and a legend in the top right names each series in its
+/// colour.
+pub fn line_chart_png(series: &[Series], axes: &Axes, width: usize, height: usize) -> Vec<u8> {
     let mut c = Canvas::new(width, height);
-    let pts = series.iter().flat_map(|s| s.0.iter());
+    let pts = series.iter().flat_map(|s| s.points.iter());
     let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, 0.0f64, 0.0f64);
     for &(x, y) in pts {
         if x.is_finite() && y.is_finite() {
@@ -122,19 +161,36 @@ pub fn line_chart_png(series: &[Series], width: usize, height: usize) -> Vec<u8>
     let zero = map(x0, 0.0).1;
     c.line((left, zero), (right, zero), [215, 215, 215]);
     for (v, y) in [(y1, top), (0.0, zero), (y0, bottom)] {
-        c.text(4, y - 5, &label(v), 2);
+        c.text(4, y - 5, &label(v), 2, INK);
     }
-    c.text(left, bottom + 12, &label(x0), 2);
+    c.text(left, bottom + 12, &label(x0), 2, INK);
     let xl = label(x1);
-    c.text(right - xl.len() as i64 * 8, bottom + 12, &xl, 2);
-    for (points, colour) in series {
-        for pair in points.windows(2) {
+    c.text(right - xl.len() as i64 * 8, bottom + 12, &xl, 2, INK);
+    let title_x = (left + right) / 2 - axes.x.len() as i64 * 4;
+    c.text(title_x, bottom + 12, axes.x, 2, INK);
+    c.text(left + 8, 4, axes.y, 2, INK);
+    for s in series {
+        for pair in s.points.windows(2) {
             c.line(
                 map(pair[0].0, pair[0].1),
                 map(pair[1].0, pair[1].1),
-                *colour,
+                s.colour,
             );
         }
+    }
+    // The legend last, over the lines, on a white box so it stays readable.
+    let longest = series.iter().map(|s| s.name.len()).max().unwrap_or(0) as i64;
+    let (box_w, row_h) = (longest * 8 + 34, 14i64);
+    let (bx, by) = (right - box_w - 4, top + 4);
+    for y in by..by + row_h * series.len() as i64 + 4 {
+        for x in bx..bx + box_w {
+            c.set(x, y, [255, 255, 255]);
+        }
+    }
+    for (k, s) in series.iter().enumerate() {
+        let y = by + 4 + k as i64 * row_h;
+        c.line((bx + 4, y + 4), (bx + 20, y + 4), s.colour);
+        c.text(bx + 26, y, s.name, 2, s.colour);
     }
     encode_png(width, height, &c.px)
 }
@@ -160,12 +216,37 @@ mod tests {
     use super::*;
 
     #[test]
+    fn every_character_of_the_chart_titles_has_a_glyph() {
+        for text in [
+            "REWARD",
+            "SENSING",
+            "PENALTY",
+            "ENV STEPS",
+            "PER VEHICLE STEP",
+        ] {
+            for ch in text.chars().filter(|&c| c != ' ') {
+                assert_ne!(glyph(ch), [0; 5], "no glyph for {ch:?} in {text:?}");
+            }
+        }
+    }
+
+    #[test]
     fn charts_and_heatmaps_are_png_files_of_the_asked_size() {
-        let png = line_chart_png(&[(vec![(0.0, -3.0), (10.0, 5.0)], [200, 0, 0])], 320, 200);
+        let line = Series {
+            name: "REWARD",
+            points: vec![(0.0, -3.0), (10.0, 5.0)],
+            colour: [200, 0, 0],
+        };
+        let axes = Axes {
+            x: "ENV STEPS",
+            y: "PER VEHICLE STEP",
+        };
+        let png = line_chart_png(&[line], &axes, 320, 200);
         assert_eq!(&png[1..4], b"PNG");
         assert_eq!(u32::from_be_bytes(png[16..20].try_into().unwrap()), 320);
         assert_eq!(u32::from_be_bytes(png[20..24].try_into().unwrap()), 200);
         let png = heatmap_png(&[0, 1, 2, 3], 2, 2, 5);
+        assert_eq!(&png[1..4], b"PNG");
         assert_eq!(u32::from_be_bytes(png[16..20].try_into().unwrap()), 10);
     }
 }

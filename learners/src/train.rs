@@ -489,12 +489,22 @@ pub fn write_learning_curve(dir: &Path, rows: &[MetricsRow]) -> Result<()> {
             .map(|r| (r.step as f64, f(r)))
             .collect::<Vec<_>>()
     };
+    use crate::plot::{Axes, Series};
+    let line = |name, f, colour| Series {
+        name,
+        points: series(f),
+        colour,
+    };
     let png = crate::plot::line_chart_png(
         &[
-            (series(|r| r.sensing), [40, 160, 60]),
-            (series(|r| r.penalty), [210, 50, 40]),
-            (series(|r| r.avg_reward), [30, 80, 200]),
+            line("SENSING", |r| r.sensing, [40, 160, 60]),
+            line("PENALTY", |r| r.penalty, [210, 50, 40]),
+            line("REWARD", |r| r.avg_reward, [30, 80, 200]),
         ],
+        &Axes {
+            x: "ENV STEPS",
+            y: "PER VEHICLE STEP",
+        },
         800,
         400,
     );
