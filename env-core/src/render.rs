@@ -97,59 +97,26 @@ pub fn render_rgb(world: &World, cell_px: usize) -> crate::error::Result<(usize,
     Ok((img_h, img_w, img))
 }
 
-/// Encodes an RGB image as a PNG file (uncompressed deflate blocks: large
-/// but dependency-free, and any viewer opens it).
+/// Encodes an RGB image (`width * height * 3` bytes, row-major, top row
+/// first) as a compressed PNG file, with the `png` crate: a learning curve
+/// is a few tens of KB instead of the 1 MB of the uncompressed blocks
+/// written here before.
 pub fn encode_png(width: usize, height: usize, rgb: &[u8]) -> Vec<u8> {
-    fn crc32(bytes: &[u8]) -> u32 {
-        let mut crc = 0xFFFF_FFFFu32;
-        for &b in bytes {
-            crc ^= b as u32;
-            for _ in 0..8 {
-                crc = if crc & 1 != 0 {
-                    (crc >> 1) ^ 0xEDB8_8320
-                } else {
-                    crc >> 1
-                };
-            }
-        }
-        !crc
-    }
-    fn chunk(out: &mut Vec<u8>, kind: &[u8; 4], data: &[u8]) {
-        out.extend_from_slice(&(data.len() as u32).to_be_bytes());
-        let start = out.len();
-        out.extend_from_slice(kind);
-        out.extend_from_slice(data);
-        let crc = crc32(&out[start..]);
-        out.extend_from_slice(&crc.to_be_bytes());
-    }
-    let mut raw = Vec::with_capacity(height * (width * 3 + 1));
-    for row in rgb.chunks_exact(width * 3).take(height) {
-        raw.push(0); // filter: none
-        raw.extend_from_slice(row);
-    }
-    let mut z = vec![0x78, 0x01];
-    let blocks: Vec<&[u8]> = raw.chunks(65_535).collect();
-    for (k, block) in blocks.iter().enumerate() {
-        z.push((k + 1 == blocks.len()) as u8);
-        let len = block.len() as u16;
-        z.extend_from_slice(&len.to_le_bytes());
-        z.extend_from_slice(&(!len).to_le_bytes());
-        z.extend_from_slice(block);
-    }
-    let (mut a, mut b) = (1u32, 0u32);
-    for &byte in &raw {
-        a = (a + byte as u32) % 65_521;
-        b = (b + a) % 65_521;
-    }
-    z.extend_from_slice(&((b << 16) | a).to_be_bytes());
-    let mut out = vec![0x89, b'P', b'N', b'G', 0x0D, 0x0A, 0x1A, 0x0A];
-    let mut ihdr = Vec::new();
-    ihdr.extend_from_slice(&(width as u32).to_be_bytes());
-    ihdr.extend_from_slice(&(height as u32).to_be_bytes());
-    ihdr.extend_from_slice(&[8, 2, 0, 0, 0]); // 8-bit RGB
-    chunk(&mut out, b"IHDR", &ihdr);
-    chunk(&mut out, b"IDAT", &z);
-    chunk(&mut out, b"IEND", &[]);
+    assert_eq!(
+        rgb.len(),
+        width * height * 3,
+        "encode_png: the image buffer does not match its size"
+    );
+    let mut out = Vec::new();
+    let mut encoder = png::Encoder::new(&mut out, width as u32, height as u32);
+    encoder.set_color(png::ColorType::Rgb);
+    encoder.set_depth(png::BitDepth::Eight);
+    // Writing into a Vec of the right size cannot fail.
+    let mut writer = encoder.write_header().expect("PNG header into memory");
+    writer
+        .write_image_data(rgb)
+        .expect("PNG data of the checked size into memory");
+    writer.finish().expect("PNG end into memory");
     out
 }
 
@@ -169,6 +136,26 @@ mod tests {
         assert_eq!(at(4, 4), &[0, 220, 60]);
         // Station (20, 20) is white at its cell centre: row (39 - 20) * 8 + 4.
         assert_eq!(at(19 * 8 + 4, 20 * 8 + 4), &[255, 255, 255]);
+    }
+
+    #[test]
+    fn png_decodes_to_the_same_pixels_and_compresses_flat_areas() {
+        let (w, h) = (64usize, 40usize);
+        let rgb: Vec<u8> = (0..w * h * 3).map(|i| ((i / 3) % 7 * 30) as u8).collect();
+        let png = encode_png(w, h, &rgb);
+        let mut reader = png::Decoder::new(std::io::Cursor::new(&png))
+            .read_info()
+            .unwrap();
+        let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+        let info = reader.next_frame(&mut buf).unwrap();
+        assert_eq!((info.width, info.height), (w as u32, h as u32));
+        assert_eq!(&buf[..info.buffer_size()], &rgb[..]);
+        let white = encode_png(800, 400, &vec![255; 800 * 400 * 3]);
+        assert!(
+            white.len() < 20_000,
+            "a blank chart is {} bytes",
+            white.len()
+        );
     }
 
     #[test]
