@@ -36,3 +36,18 @@ def test_every_listed_render_mode_works():
 def test_the_human_mode_needs_nothing_beyond_a_plain_install():
     requires = importlib.metadata.requires("mobile_sensing") or []
     assert any(r.startswith("matplotlib") and "extra" not in r for r in requires), requires
+
+
+def test_raw_env_is_the_unwrapped_aec_env_and_env_wraps_it():
+    # Regression: raw_env named the parallel class (PettingZoo's raw_env is AEC).
+    from pettingzoo import AECEnv
+    from pettingzoo.utils.wrappers import OrderEnforcingWrapper
+
+    import mobile_sensing as ms
+
+    raw = ms.raw_env(num_vehicles=2)
+    assert isinstance(raw, AECEnv) and not isinstance(raw, OrderEnforcingWrapper)
+    wrapped = ms.env(num_vehicles=2)
+    assert isinstance(wrapped, OrderEnforcingWrapper)
+    raw.reset(seed=0)
+    assert raw.agent_selection == "vehicle_0"

@@ -391,11 +391,18 @@ def parallel_env(scenario: str | None = None, **kwargs: Any) -> MobileSensingPar
 
 
 def env(scenario: str | None = None, **kwargs: Any):
-    """The AEC version, through PettingZoo's parallel-to-AEC converter."""
+    """The AEC version, through PettingZoo's parallel-to-AEC converter (with
+    its order-enforcing wrapper, which checks the AEC call order)."""
     return conversions.parallel_to_aec(parallel_env(scenario, **kwargs))
 
 
-raw_env = MobileSensingParallelEnv
+def raw_env(scenario: str | None = None, **kwargs: Any):
+    """The AEC version without PettingZoo's order-enforcing wrapper: the
+    ``raw_env`` of PettingZoo's convention (``env()`` wraps it).
+
+    Regression: ``raw_env`` named the parallel class, where PettingZoo
+    users expect an AEC environment."""
+    return conversions.parallel_to_aec_wrapper(parallel_env(scenario, **kwargs))
 
 
 def default_config(scenario: str = "paper") -> dict:
