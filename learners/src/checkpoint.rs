@@ -29,7 +29,7 @@ use crate::config::TrainConfig;
 use crate::error::{LearnError, Result};
 use crate::metrics::MetricsRow;
 use crate::mi::MiEstimator;
-use crate::replay::{Dims, Replay, NETS};
+use crate::replay::{Dims, Replay, COMM, NETS};
 use crate::train::{Recent, Trainer};
 
 /// Version of the checkpoint layout; bump when it changes. Version 2 added
@@ -500,17 +500,26 @@ impl From<RecentJson> for Recent {
     }
 }
 
+/// Config fields added after checkpoint format 2, with their defaults (as
+/// TOML lines). At its default such a field is left out of the checksum, so
+/// a checkpoint written before the field existed still resumes.
+const FIELDS_ADDED_SINCE_V2: [&str; 3] =
+    ["n_step = 1", "position_features = 0", "agent_id = false"];
+
 /// CRC-32 of a config's TOML text (all but `total_steps`, which `--resume
-/// --steps` may raise): stored in both files of a checkpoint pair.
+/// --steps` may raise, and the added fields at their defaults): stored in
+/// both files of a checkpoint pair.
 fn config_crc32(cfg: &TrainConfig) -> String {
     let same_length = TrainConfig {
         total_steps: 0,
         ..cfg.clone()
     };
-    format!(
-        "{:08x}",
-        crc32fast::hash(same_length.to_toml_string().as_bytes())
-    )
+    let text: String = same_length
+        .to_toml_string()
+        .split_inclusive('\n')
+        .filter(|line| !FIELDS_ADDED_SINCE_V2.contains(&line.trim_end()))
+        .collect();
+    format!("{:08x}", crc32fast::hash(text.as_bytes()))
 }
 
 fn save_replay(r: &Replay, path: &Path, step: u64, run_id: &str, config_crc: &str) -> Result<()> {
@@ -532,7 +541,9 @@ fn save_replay(r: &Replay, path: &Path, step: u64, run_id: &str, config_crc: &st
     ];
     for k in 0..NETS {
         tensors.push(f32_tensor(format!("hidden_in.{k}"), &r.hidden_in[k]));
-        tensors.push(f32_tensor(format!("hidden_out.{k}"), &r.hidden_out[k]));
+        if k != COMM {
+            tensors.push(f32_tensor(format!("hidden_out.{k}"), &r.hidden_out[k]));
+        }
     }
     let mut meta = BTreeMap::new();
     meta.insert("format_version".into(), FORMAT_VERSION.to_string());
@@ -606,7 +617,10 @@ fn load_replay(
     for k in 0..NETS {
         let len = r.hidden_in[k].len();
         r.hidden_in[k] = st.f32s(&format!("hidden_in.{k}"), len)?;
-        r.hidden_out[k] = st.f32s(&format!("hidden_out.{k}"), len)?;
+        // Older replays also hold hidden_out.COMM; it is never read.
+        if k != COMM {
+            r.hidden_out[k] = st.f32s(&format!("hidden_out.{k}"), len)?;
+        }
     }
     Ok(r)
 }
@@ -759,4 +773,35 @@ pub fn load(dir: &Path) -> Result<Trainer> {
         t.run_id = run_id;
         t
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Regression: adding `n_step` (and two world fields) changed every
+    /// config's checksum, so checkpoints written before could not resume
+    /// ("its config does not match its config checksum").
+    #[test]
+    fn fields_added_since_v2_at_their_defaults_keep_older_checksums() {
+        let cfg = TrainConfig {
+            total_steps: 0,
+            ..TrainConfig::default()
+        };
+        let text = cfg.to_toml_string();
+        for field in FIELDS_ADDED_SINCE_V2 {
+            assert!(
+                text.lines().any(|l| l == field),
+                "`{field}` is not a line of the default config"
+            );
+        }
+        let older: String = text
+            .split_inclusive('\n')
+            .filter(|l| !FIELDS_ADDED_SINCE_V2.contains(&l.trim_end()))
+            .collect();
+        let older_crc = format!("{:08x}", crc32fast::hash(older.as_bytes()));
+        assert_eq!(config_crc32(&cfg), older_crc);
+        let changed = TrainConfig { n_step: 3, ..cfg };
+        assert_ne!(config_crc32(&changed), older_crc);
+    }
 }

@@ -99,7 +99,8 @@ pub struct Replay {
     pub done: Vec<f32>,
     /// Hidden states before, per net.
     pub hidden_in: [Vec<f32>; NETS],
-    /// Hidden states after, per net.
+    /// Hidden states after, per net; empty for [`COMM`], whose state after
+    /// the step no update reads (it saved an eighth of the buffer).
     pub hidden_out: [Vec<f32>; NETS],
     /// Episode counter per slot.
     pub episode: Vec<f64>,
@@ -111,7 +112,7 @@ impl Replay {
     /// allocating; kept beside `new` so the two agree).
     pub fn bytes_needed(capacity: usize, dims: Dims) -> u128 {
         let slots = (capacity / dims.vehicles).max(2) as u128;
-        let floats_per_vehicle = 2 * dims.obs + 2 + 3 * dims.msg + 3 + 2 * NETS * dims.hidden;
+        let floats_per_vehicle = 2 * dims.obs + 2 + 3 * dims.msg + 3 + (2 * NETS - 1) * dims.hidden;
         slots * dims.vehicles as u128 * floats_per_vehicle as u128 * 4 + slots * 8
     }
 
@@ -133,7 +134,7 @@ impl Replay {
             next_received: per(dims.msg),
             done: per(1),
             hidden_in: [per(dims.hidden), per(dims.hidden), per(dims.hidden)],
-            hidden_out: [per(dims.hidden), per(dims.hidden), per(dims.hidden)],
+            hidden_out: [Vec::new(), per(dims.hidden), per(dims.hidden)],
             episode: vec![0.0; slots],
         }
     }
@@ -162,7 +163,9 @@ impl Replay {
         put(&mut self.done, r.done);
         for k in 0..NETS {
             put(&mut self.hidden_in[k], r.hidden_in[k]);
-            put(&mut self.hidden_out[k], r.hidden_out[k]);
+            if k != COMM {
+                put(&mut self.hidden_out[k], r.hidden_out[k]);
+            }
         }
         self.episode[s] = r.episode as f64;
         self.head = (self.head + 1) % self.slots;

@@ -296,7 +296,7 @@ fn bad_input_gives_a_clear_error_and_exit_code_2() {
     );
 
     // Regression: replay_capacity = 100000000 aborted with `memory allocation
-    // of N bytes failed`; it needs 189 GB, refused by name where that is more
+    // of N bytes failed`; it needs 164 GB, refused by name where that is more
     // than half the machine's memory.
     let (code, _, stderr) = concomm(&[
         "train",
@@ -309,7 +309,7 @@ fn bad_input_gives_a_clear_error_and_exit_code_2() {
         assert_eq!(code, 2, "{stderr}");
         assert!(
             stderr.contains(
-                "invalid config field `replay_capacity`: needs 189.3 GB for the replay buffer"
+                "invalid config field `replay_capacity`: needs 163.7 GB for the replay buffer"
             ),
             "{stderr}"
         );
