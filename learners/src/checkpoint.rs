@@ -379,7 +379,7 @@ pub fn save(t: &Trainer, dir: &Path, wall_time: f64) -> Result<()> {
     meta.insert("rng_state".into(), t.rng.state().to_string());
     meta.insert("wall_time_s".into(), wall_time.to_string());
     meta.insert("world".into(), json(&t.world.snapshot()));
-    meta.insert("recent".into(), json(&RecentJson::from(&t.recent)));
+    meta.insert("recent".into(), json(&t.recent));
     meta.insert("rows".into(), json(&t.rows));
     let replay_name = replay_file(t.step);
     meta.insert("replay_file".into(), replay_name.clone());
@@ -462,40 +462,34 @@ fn json<T: serde::Serialize>(v: &T) -> String {
     serde_json::to_string(v).unwrap_or_default()
 }
 
-#[derive(serde::Serialize, serde::Deserialize)]
-struct RecentJson([f64; 6], [u64; 2]);
-
-impl From<&Recent> for RecentJson {
-    fn from(r: &Recent) -> Self {
-        RecentJson(
-            [
-                r.reward,
-                r.critic_loss,
-                r.actor_loss,
-                r.variation_loss,
-                r.cross_entropy,
-                r.mutual_information,
-            ],
-            [r.steps, r.updates],
-        )
-    }
+/// The `recent` metadata as it may be stored: by field name (what this build
+/// writes), or as earlier builds of the same format version wrote it, the
+/// six sums and the two counters by position, so that their checkpoints
+/// still resume.
+#[derive(serde::Deserialize)]
+#[serde(untagged)]
+enum RecentFile {
+    Named(Recent),
+    Positional([f64; 6], [u64; 2]),
 }
 
-impl From<RecentJson> for Recent {
-    fn from(r: RecentJson) -> Self {
-        let (
-            [reward, critic_loss, actor_loss, variation_loss, cross_entropy, mutual_information],
-            [steps, updates],
-        ) = (r.0, r.1);
-        Recent {
-            reward,
-            steps,
-            critic_loss,
-            actor_loss,
-            variation_loss,
-            cross_entropy,
-            mutual_information,
-            updates,
+impl From<RecentFile> for Recent {
+    fn from(r: RecentFile) -> Self {
+        match r {
+            RecentFile::Named(recent) => recent,
+            RecentFile::Positional(
+                [reward, critic_loss, actor_loss, variation_loss, cross_entropy, mutual_information],
+                [steps, updates],
+            ) => Recent {
+                reward,
+                steps,
+                critic_loss,
+                actor_loss,
+                variation_loss,
+                cross_entropy,
+                mutual_information,
+                updates,
+            },
         }
     }
 }
@@ -749,7 +743,7 @@ pub fn load(dir: &Path) -> Result<Trainer> {
         &run_id,
         &config_crc,
     )?;
-    let recent: RecentJson = serde_json::from_str(st.meta("recent")?)
+    let recent: RecentFile = serde_json::from_str(st.meta("recent")?)
         .map_err(|e| ck(&path, format!("recent stats: {e}")))?;
     let rows: Vec<MetricsRow> = serde_json::from_str(st.meta("rows")?)
         .map_err(|e| ck(&path, format!("metrics rows: {e}")))?;
@@ -778,6 +772,27 @@ pub fn load(dir: &Path) -> Result<Trainer> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn recent_stats_are_stored_by_name_and_read_in_either_layout() {
+        let recent = Recent {
+            reward: 1.5,
+            steps: 7,
+            critic_loss: 0.25,
+            actor_loss: -2.0,
+            variation_loss: 3.0,
+            cross_entropy: 4.0,
+            mutual_information: 0.125,
+            updates: 5,
+        };
+        let written = json(&recent);
+        assert!(written.contains("\"critic_loss\":0.25"), "{written}");
+        let named: RecentFile = serde_json::from_str(&written).unwrap();
+        assert_eq!(Recent::from(named), recent);
+        let positional: RecentFile =
+            serde_json::from_str("[[1.5,0.25,-2.0,3.0,4.0,0.125],[7,5]]").unwrap();
+        assert_eq!(Recent::from(positional), recent);
+    }
 
     /// Regression: adding `n_step` (and two world fields) changed every
     /// config's checksum, so checkpoints written before could not resume

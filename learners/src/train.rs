@@ -20,8 +20,8 @@ use crate::eval::{evaluate, EvalResult, EvalSetup};
 use crate::metrics::MetricsRow;
 use crate::replay::{Dims, Replay, StepRecord, ACTOR, COMM, CRITIC, NETS};
 
-/// Sums since the last metrics row.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+/// Sums since the last metrics row (stored in checkpoints by field name).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Recent {
     /// Sum of per-vehicle rewards per step.
     pub reward: f64,
