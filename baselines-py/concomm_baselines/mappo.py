@@ -11,30 +11,21 @@ from typing import Any
 
 import numpy as np
 import torch
+from stable_baselines3.common.running_mean_std import RunningMeanStd
 from torch import nn
 
 from .common import BaseAlgorithm, check
 from .networks import Trunk
 
 
-class RunningNorm:
-    """Running mean and variance of value targets (Welford, batched)."""
+# The statistics enter as Python floats so that x keeps its dtype (NumPy 2
+# promotes float32 with a float64 array, not with a Python float).
+def normalise(norm: RunningMeanStd, x: np.ndarray) -> np.ndarray:
+    return (x - float(norm.mean)) / np.sqrt(float(norm.var) + 1e-8)
 
-    def __init__(self) -> None:
-        self.mean, self.var, self.count = 0.0, 1.0, 1e-4
 
-    def update(self, x: np.ndarray) -> None:
-        bm, bv, bc = float(x.mean()), float(x.var()), x.size
-        delta, total = bm - self.mean, self.count + bc
-        self.mean += delta * bc / total
-        self.var = (self.var * self.count + bv * bc + delta**2 * self.count * bc / total) / total
-        self.count = total
-
-    def normalise(self, x):
-        return (x - self.mean) / np.sqrt(self.var + 1e-8)
-
-    def denormalise(self, x):
-        return x * np.sqrt(self.var + 1e-8) + self.mean
+def denormalise(norm: RunningMeanStd, x: np.ndarray) -> np.ndarray:
+    return x * np.sqrt(float(norm.var) + 1e-8) + float(norm.mean)
 
 
 class MAPPO(BaseAlgorithm):
@@ -70,7 +61,7 @@ class MAPPO(BaseAlgorithm):
         self.value = Trunk(s + n, 1, h, kind)
         params = [*self.actor.parameters(), self.log_std, *self.value.parameters()]
         self.opt = torch.optim.Adam(params, lr=self.hp["lr"], eps=1e-5)
-        self.norm = RunningNorm()
+        self.norm = RunningMeanStd(shape=())  # ValueNorm: statistics of all returns
         self.eye = np.eye(n, dtype=np.float32)
         m = self.env.num_envs
         self._obs = self.env.reset(seed=self.hp["seed"])
@@ -125,7 +116,7 @@ class MAPPO(BaseAlgorithm):
                     torch.from_numpy(vin_b[t].reshape(m * n, -1)), torch.from_numpy(self._hv.reshape(m * n, -1))
                 )
             act_b[t], logp_b[t] = raw.numpy().reshape(m, n, 2), logp.numpy().reshape(m, n)
-            val_b[t] = self.norm.denormalise(v.numpy().reshape(m, n))
+            val_b[t] = denormalise(self.norm, v.numpy().reshape(m, n))
             obs2, rew, term, trunc, info = self.env.step(np.clip(act_b[t], -1.0, 1.0))
             rew_b[t] = rew * self.hp["reward_scale"]
             self._add_recent(train_reward=float(rew.mean()))
@@ -140,7 +131,7 @@ class MAPPO(BaseAlgorithm):
                     torch.from_numpy(self._value_input(fin).reshape(m * n, -1)),
                     torch.from_numpy(hv2.reshape(m * n, -1)),
                 )
-            boot_b[t] = np.where(trunc[:, None], self.norm.denormalise(vf.numpy().reshape(m, n)), 0.0)
+            boot_b[t] = np.where(trunc[:, None], denormalise(self.norm, vf.numpy().reshape(m, n)), 0.0)
             ha2[ended] = 0.0
             hv2[ended] = 0.0
             self._obs, self._ha, self._hv = obs2, ha2, hv2
@@ -150,7 +141,7 @@ class MAPPO(BaseAlgorithm):
                 torch.from_numpy(self._value_input(self._obs).reshape(m * n, -1)),
                 torch.from_numpy(self._hv.reshape(m * n, -1)),
             )
-        val_b[T] = self.norm.denormalise(v.numpy().reshape(m, n))
+        val_b[T] = denormalise(self.norm, v.numpy().reshape(m, n))
         # GAE; at episode ends the next value is the bootstrap of the final observation.
         adv = np.zeros((T, m, n), np.float32)
         last = np.zeros((m, n), np.float32)
@@ -160,8 +151,8 @@ class MAPPO(BaseAlgorithm):
             last = delta + self.hp["gamma"] * self.hp["gae_lambda"] * nonterminal_b[t] * last
             adv[t] = last
         returns = adv + val_b[:T]
-        self.norm.update(returns)
-        self._ppo_epochs(obs_b, vin_b, ha_b, hv_b, act_b, logp_b, adv, self.norm.normalise(returns).astype(np.float32))
+        self.norm.update(returns.reshape(-1))
+        self._ppo_epochs(obs_b, vin_b, ha_b, hv_b, act_b, logp_b, adv, normalise(self.norm, returns).astype(np.float32))
 
     def _ppo_epochs(self, obs, vin, ha, hv, act, logp_old, adv, ret_n) -> None:
         def flat(x: np.ndarray) -> torch.Tensor:
@@ -200,7 +191,7 @@ class MAPPO(BaseAlgorithm):
     def _state_dict(self) -> dict:
         return {
             "actor": self.actor.state_dict(), "value": self.value.state_dict(), "log_std": self.log_std.detach().clone(),
-            "opt": self.opt.state_dict(), "norm": (self.norm.mean, self.norm.var, self.norm.count),
+            "opt": self.opt.state_dict(), "norm": (float(self.norm.mean), float(self.norm.var), float(self.norm.count)),
         }  # fmt: skip
 
     def _load_state_dict(self, state: dict) -> None:
@@ -209,7 +200,9 @@ class MAPPO(BaseAlgorithm):
         with torch.no_grad():
             self.log_std.copy_(state["log_std"])
         self.opt.load_state_dict(state["opt"])
-        self.norm.mean, self.norm.var, self.norm.count = state["norm"]
+        mean, var, count = state["norm"]
+        # As RunningMeanStd holds them, so that the next update computes alike.
+        self.norm.mean, self.norm.var, self.norm.count = np.float64(mean), np.float64(var), float(count)
 
     def _training_state(self) -> dict:
         return {
