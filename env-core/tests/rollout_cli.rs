@@ -27,7 +27,7 @@ fn zero_steps_are_refused() {
     let (code, err) = rollout(&["--steps", "0", "--out", out.to_str().unwrap()]);
     assert_ne!(code, 0);
     assert!(
-        err.contains("--steps: expected a positive integer, got `0`"),
+        err.contains("'--steps <N>': expected a positive integer, got `0`"),
         "{err}"
     );
     assert!(!out.exists(), "no results folder for a refused run");

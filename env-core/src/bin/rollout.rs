@@ -12,77 +12,52 @@ use std::time::Instant;
 use env_core::policy::{greedy_actions, random_actions};
 use env_core::{World, WorldConfig};
 
-const HELP: &str = "\
-rollout: roll out reference policies in the mobile-sensing world
-
-USAGE: rollout [--config FILE] [--scenario paper|scale] [--steps N] [--seed S]
-               [--out DIR] [--overwrite] [--set key=value ...]
-
-  --config FILE     world config (TOML or JSON); default: the `paper` scenario
-  --scenario NAME   base scenario before --config/--set (default paper)
-  --steps N         steps per policy (default 1000)
-  --seed S          reset seed (default 0)
-  --out DIR         results folder (default results/rollout)
-  --overwrite       replace the results already in DIR
-  --set key=value   override one config field, e.g. --set comm.dropout=0.1
-  -h, --help        this text
-
-Writes DIR/config.toml (the resolved config), DIR/map.json (the event map),
-DIR/steps.csv (one row per policy and step) and DIR/summary.json.";
-
+/// Roll out the random and the greedy reference policies in the
+/// mobile-sensing world and write what they reach.
+///
+/// Writes DIR/config.toml (the resolved config), DIR/map.json (the event
+/// map), DIR/steps.csv (one row per policy and step) and DIR/summary.json.
+/// The config is built as everywhere in the project: the scenario, then
+/// `--config`, then each `--set`, validated once after the last.
+#[derive(clap::Parser)]
+#[command(name = "rollout", version)]
 struct Args {
+    /// World config (TOML or JSON); its `scenario` key, if any, wins over
+    /// --scenario.
+    #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
+    /// Base scenario before --config and --set: paper or scale.
+    #[arg(long, value_name = "NAME", default_value = "paper")]
     scenario: String,
+    /// Steps per policy.
+    #[arg(long, value_name = "N", default_value_t = 1000, value_parser = positive_steps)]
     steps: u32,
+    /// Reset seed.
+    #[arg(long, value_name = "S", default_value_t = 0)]
     seed: u64,
+    /// Results folder.
+    #[arg(long, value_name = "DIR", default_value = "results/rollout")]
     out: PathBuf,
+    /// Replace the results already in --out.
+    #[arg(long)]
     overwrite: bool,
+    /// Override one config field, e.g. --set comm.dropout=0.1 (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE", value_parser = key_value)]
     sets: Vec<(String, String)>,
 }
 
-fn parse_args() -> Result<Option<Args>, String> {
-    let mut a = Args {
-        config: None,
-        scenario: "paper".into(),
-        steps: 1000,
-        seed: 0,
-        out: PathBuf::from("results/rollout"),
-        overwrite: false,
-        sets: Vec::new(),
-    };
-    let mut it = std::env::args().skip(1);
-    while let Some(flag) = it.next() {
-        let mut value = |name: &str| it.next().ok_or_else(|| format!("{name} needs a value"));
-        match flag.as_str() {
-            "-h" | "--help" => return Ok(None),
-            "--config" => a.config = Some(PathBuf::from(value("--config")?)),
-            "--scenario" => a.scenario = value("--scenario")?,
-            "--steps" => {
-                let v = value("--steps")?;
-                a.steps =
-                    v.parse().ok().filter(|&s| s > 0).ok_or_else(|| {
-                        format!("--steps: expected a positive integer, got `{v}`")
-                    })?;
-            }
-            "--seed" => {
-                let v = value("--seed")?;
-                a.seed = v
-                    .parse()
-                    .map_err(|_| format!("--seed: expected an integer, got `{v}`"))?;
-            }
-            "--out" => a.out = PathBuf::from(value("--out")?),
-            "--overwrite" => a.overwrite = true,
-            "--set" => {
-                let v = value("--set")?;
-                let (k, x) = v
-                    .split_once('=')
-                    .ok_or_else(|| format!("--set: expected key=value, got `{v}`"))?;
-                a.sets.push((k.trim().to_string(), x.trim().to_string()));
-            }
-            other => return Err(format!("unknown argument `{other}`; see --help")),
-        }
-    }
-    Ok(Some(a))
+fn positive_steps(v: &str) -> Result<u32, String> {
+    v.parse()
+        .ok()
+        .filter(|&s| s > 0)
+        .ok_or_else(|| format!("expected a positive integer, got `{v}`"))
+}
+
+fn key_value(v: &str) -> Result<(String, String), String> {
+    let (k, x) = v
+        .split_once('=')
+        .ok_or_else(|| format!("expected key=value, got `{v}`"))?;
+    Ok((k.trim().to_string(), x.trim().to_string()))
 }
 
 #[derive(Default)]
@@ -93,10 +68,7 @@ struct Totals {
 }
 
 fn run() -> Result<(), String> {
-    let Some(args) = parse_args()? else {
-        println!("{HELP}");
-        return Ok(());
-    };
+    let args = <Args as clap::Parser>::parse();
     let mut cfg = match &args.config {
         Some(path) => {
             let text =
