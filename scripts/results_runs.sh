@@ -7,10 +7,14 @@
 #   python3 scripts/summarize_runs.py RUNS          # the tables
 #   .venv/bin/python scripts/plot_runs.py RUNS ...  # the pictures
 #
-#   scripts/results_runs.sh [RUNS]     (default runs/results; about 3 hours on 2 cores)
+#   scripts/results_runs.sh [RUNS [PATTERN]]
+# RUNS defaults to runs/results (all of it: about 5 hours on 2 cores);
+# PATTERN, an extended regex, keeps only the runs whose folder matches it,
+# e.g. scripts/results_runs.sh runs/results 'rb400k|vienna/' .
 set -euo pipefail
 cd "$(dirname "$0")/.."
 runs="${1:-runs/results}"
+pattern="${2:-.}"
 cargo build --release -q --bin concomm
 bin="$PWD/target/release/concomm"
 py="${CONCOMM_VENV:-.venv}/bin/python"
@@ -34,6 +38,18 @@ native v1-twin ddpg 30000 "--set twin_critics=true"
 native v1-explore02 concomm 30000 "--set exploration_std=0.2"
 native v1-explore02 ddpg 30000 "--set exploration_std=0.2"
 native v1-range8 concomm 30000 "--set world.comm.receivers=\"range\" --set world.comm.range=8"
+native v1-n3 concomm 30000 "--set n_step=3"
+native v1-n5 concomm 30000 "--set n_step=5"
+for algo in ddpg concomm-nomi; do native v1-vienna "$algo" 30000 "--map vienna"; done
+for algo in concomm concomm-nomi ddpg; do
+  native v1-rb400k "$algo" 30000 "--set replay_capacity=400000"
+  native v1-vienna-rb400k "$algo" 30000 "--map vienna --set replay_capacity=400000"
+done
+native v1-h128 concomm 30000 "--set hidden=128"
+native v1-vienna-h128 concomm 30000 "--map vienna --set hidden=128"
+native v1-pf4 concomm 30000 "--set world.position_features=4"
+native v1-vienna-pf4 concomm 30000 "--map vienna --set world.position_features=4"
+native v1-id concomm 30000 "--set world.agent_id=true"
 native v1-100k concomm 100000 ""
 native v1-vienna-100k concomm 100000 "--map vienna"
 baseline() { # variant algo steps extra-args
@@ -46,6 +62,12 @@ utd=$(mktemp) && echo "train_freq = 8" >"$utd"
 baseline v1-baselines maddpg 30000 ""
 baseline v1-baselines-utd1 maddpg 30000 "--config $utd"
 baseline v1-baselines mappo 100000 ""
+for s in 0 1 2; do
+  printf '%s\t%s\n' "$runs/v1-sb3/ppo/$s" \
+    "OMP_NUM_THREADS=1 $py -m mobile_sensing.integrations.sb3 --steps 100000 --seed $s --out $runs/v1-sb3/ppo/$s" >>"$jobs"
+done
+awk -F '\t' -v pattern="$pattern" '$1 ~ pattern' "$jobs" >"$jobs.kept"
+mv "$jobs.kept" "$jobs"
 echo "$(wc -l <"$jobs") runs into $runs (logs: RUN.log); finished ones are skipped"
 # shellcheck disable=SC2016
 xargs -P 2 -d '\n' -n 1 bash -c '
