@@ -24,7 +24,7 @@ class MADDPG(BaseAlgorithm):
     algo = "maddpg"
     DEFAULTS: dict[str, Any] = dict(
         seed=0, policy="gru", hidden=64, gamma=0.99, tau=0.01, actor_lr=1e-3, critic_lr=1e-3,
-        batch_size=256, buffer_size=100_000, learning_starts=1_000, exploration_std=0.2,
+        batch_size=256, buffer_size=400_000, learning_starts=1_000, exploration_std=0.2,
         reward_scale=0.1, preact_penalty=1e-3, max_grad_norm=10.0, train_freq=1,
         eval_every=200, eval_steps=200, eval_seeds=[1000, 1001, 1002], checkpoint_every=10_000,
     )  # fmt: skip

@@ -85,7 +85,12 @@ pub struct TrainConfig {
     pub twin_critics: bool,
     /// Minibatch size K. Paper: 256.
     pub batch_size: usize,
-    /// Replay capacity in vehicle transitions. Paper: 100,000.
+    /// Replay capacity in vehicle transitions, one buffer shared by the
+    /// fleet (one environment step stores N). The paper's "10^5" belongs to
+    /// its per-vehicle Algorithm 1; 400,000 (a 30,000-step run's whole
+    /// history with 12 vehicles) raised the last-10 reward of all three
+    /// learners on both maps over 100,000 (docs/results.md, "Replay
+    /// capacity"). Memory: about 1.6 KB per transition on `paper`.
     pub replay_capacity: usize,
     /// Environment steps of uniform random moves before learning starts.
     pub warmup_steps: u64,
@@ -142,7 +147,7 @@ impl Default for TrainConfig {
             preact_penalty: 1e-3,
             twin_critics: false,
             batch_size: 256,
-            replay_capacity: 100_000,
+            replay_capacity: 400_000,
             warmup_steps: 1_000,
             exploration_std: 0.1,
             seq_len: 1,
