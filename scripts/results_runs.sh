@@ -20,10 +20,14 @@ bin="$PWD/target/release/concomm"
 py="${CONCOMM_VENV:-.venv}/bin/python"
 v0="--set world.action_mapping=\"polar\" --set world.station_offset_cells=0 --set world.patch_values=\"intensity\""
 jobs=$(mktemp)
+# Rows measured before replay_capacity's default became 400,000 keep the
+# 100,000 they were run with, unless they set the capacity themselves.
 native() { # variant algo steps extra-args
+  local extra="$4"
+  [[ "$extra" == *replay_capacity* ]] || extra="$extra --set replay_capacity=100000"
   for s in 0 1 2; do
     printf '%s\t%s\n' "$runs/$1/$2/$s" \
-      "$bin train --algo $2 --seed $s --steps $3 --out $runs/$1/$2/$s --quiet --overwrite --set threads=1 $4" >>"$jobs"
+      "$bin train --algo $2 --seed $s --steps $3 --out $runs/$1/$2/$s --quiet --overwrite --set threads=1 $extra" >>"$jobs"
   done
 }
 native v0 concomm 30000 "$v0"
@@ -58,9 +62,12 @@ baseline() { # variant algo steps extra-args
       "OMP_NUM_THREADS=1 $py -m concomm_baselines train --algo $2 --seed $s --steps $3 --out $runs/$1/$2/$s --quiet $4" >>"$jobs"
   done
 }
-utd=$(mktemp) && echo "train_freq = 8" >"$utd"
-baseline v1-baselines maddpg 30000 ""
+# MADDPG's rows were measured with its buffer_size of the time, 100,000.
+old_buffer=$(mktemp) && echo "buffer_size = 100000" >"$old_buffer"
+utd=$(mktemp) && printf 'buffer_size = 100000\ntrain_freq = 8\n' >"$utd"
+baseline v1-baselines maddpg 30000 "--config $old_buffer"
 baseline v1-baselines-utd1 maddpg 30000 "--config $utd"
+baseline v1-baselines-rb400k maddpg 30000 ""
 baseline v1-baselines mappo 100000 ""
 for s in 0 1 2; do
   printf '%s\t%s\n' "$runs/v1-sb3/ppo/$s" \
