@@ -134,3 +134,26 @@ def test_a_seed_from_the_config_file_is_kept_unless_seed_is_given(tmp_path):
     assert "seed = 7" in (tmp_path / "a" / "config.toml").read_text()
     assert cli_main([*base, "--out", str(tmp_path / "b"), "--seed", "3"]) == 0
     assert "seed = 3" in (tmp_path / "b" / "config.toml").read_text()
+
+
+def test_maddpg_checkpoints_hold_only_the_filled_replay_and_read_full_ones(tmp_path):
+    """A MADDPG checkpoint stores the filled slots of its replay, not all
+    400,000 transitions; checkpoints written with every slot still resume
+    to the same run."""
+    whole = MADDPG(small_env(), eval_every=48, eval_steps=10, **FAST[MADDPG])
+    whole.learn(FULL, progress_bar=False)
+    part = MADDPG(small_env(), eval_every=48, eval_steps=10, **FAST[MADDPG])
+    part.learn(HALF, progress_bar=False, out=tmp_path / "part")
+    path = tmp_path / "part" / "checkpoint.pt"
+    blob = torch.load(path, weights_only=True)
+    state = blob["training"]["algo"]
+    assert state["buffer"]["obs"].shape[0] == state["size"] == HALF < len(part.buf["obs"])
+    # The layout of earlier checkpoints: every slot, zeros past the filled ones.
+    for k, v in state["buffer"].items():
+        full = torch.zeros((len(part.buf[k]), *v.shape[1:]), dtype=v.dtype)
+        full[: len(v)] = v
+        state["buffer"][k] = full
+    torch.save(blob, path)
+    resumed = MADDPG.resume(path)
+    resumed.learn(FULL, progress_bar=False, out=tmp_path / "part")
+    assert all(torch.equal(a, b) for a, b in zip(weights(whole), weights(resumed), strict=True))

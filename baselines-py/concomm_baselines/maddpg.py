@@ -184,16 +184,20 @@ class MADDPG(BaseAlgorithm):
 
     def _training_state(self) -> dict:
         return {
-            "buffer": {k: torch.from_numpy(v.copy()) for k, v in self.buf.items()},
+            # Only the filled slots: a 400,000-transition buffer is mostly empty early on.
+            "buffer": {k: torch.from_numpy(v[: self.size].copy()) for k, v in self.buf.items()},
             "head": self.head, "size": self.size,
             "obs": torch.from_numpy(self._obs.copy()), "ha": torch.from_numpy(self._ha.copy()),
             "hc": torch.from_numpy(self._hc.copy()),
         }  # fmt: skip
 
     def _load_training_state(self, state: dict) -> None:
+        size, cap = int(state["size"]), len(self.buf["obs"])
         for k, v in state["buffer"].items():
-            if self.buf[k].shape != tuple(v.shape):
-                raise ValueError(f"replay `{k}` has shape {tuple(v.shape)}, expected {self.buf[k].shape}")
-            self.buf[k][...] = v.numpy()
-        self.head, self.size = int(state["head"]), int(state["size"])
+            # Earlier checkpoints hold every slot, filled or not.
+            expected = [(n, *self.buf[k].shape[1:]) for n in (size, cap)]
+            if size > cap or tuple(v.shape) not in expected:
+                raise ValueError(f"replay `{k}` has shape {tuple(v.shape)} with {size} filled, expected {expected[0]}")
+            self.buf[k][: len(v)] = v.numpy()
+        self.head, self.size = int(state["head"]), size
         self._obs, self._ha, self._hc = state["obs"].numpy(), state["ha"].numpy(), state["hc"].numpy()
