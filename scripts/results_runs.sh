@@ -49,6 +49,8 @@ for algo in concomm concomm-nomi ddpg; do
   native v1-rb400k "$algo" 30000 "--set replay_capacity=400000"
   native v1-vienna-rb400k "$algo" 30000 "--map vienna --set replay_capacity=400000"
 done
+native v1-rho01 concomm 30000 "--set rho=0.1 --set replay_capacity=400000"
+native v1-vienna-rho01 concomm 30000 "--map vienna --set rho=0.1 --set replay_capacity=400000"
 native v1-h128 concomm 30000 "--set hidden=128"
 native v1-vienna-h128 concomm 30000 "--map vienna --set hidden=128"
 native v1-pf4 concomm 30000 "--set world.position_features=4"
