@@ -315,16 +315,20 @@ mod tests {
         }
     }
 
+    /// One vehicle with one observation value: the trajectories the tests
+    /// below build by hand.
+    const ONE_VEHICLE: Dims = Dims {
+        vehicles: 1,
+        obs: 1,
+        msg: 0,
+        hidden: 1,
+    };
+
     /// Regression: after 63 crossing draws the 64th was returned even when
     /// it crossed an episode boundary.
     #[test]
     fn a_sequence_never_crosses_a_reset_while_one_fits() {
-        let d = Dims {
-            vehicles: 1,
-            obs: 1,
-            msg: 0,
-            hidden: 1,
-        };
+        let d = ONE_VEHICLE;
         let mut r = Replay::new(40, d);
         // Episodes of 2 steps, except one of 4 (steps 20..24): with seq_len 4
         // almost every draw crosses a reset, and only one sequence fits.
@@ -346,12 +350,7 @@ mod tests {
 
     #[test]
     fn n_step_return_sums_discounted_rewards_and_stops_where_the_trajectory_does() {
-        let d = Dims {
-            vehicles: 1,
-            obs: 1,
-            msg: 0,
-            hidden: 1,
-        };
+        let d = ONE_VEHICLE;
         let mut r = Replay::new(10, d);
         // Rewards 1, 2, ... 8; episode 0 is steps 0..5, step 6 terminates.
         for step in 0..8u64 {
