@@ -298,6 +298,13 @@ impl SafeTensors {
         Ok(bytes)
     }
 
+    /// How many values tensor `name` holds, if it is there.
+    fn count(&self, name: &str) -> Option<usize> {
+        self.tensors
+            .get(name)
+            .map(|(_, shape, _)| shape.iter().product())
+    }
+
     /// Tensor `name` as f32 values, which must number `len`.
     pub fn f32s(&self, name: &str, len: usize) -> Result<Vec<f32>> {
         let b = self.raw(name, "F32", len)?;
@@ -516,27 +523,47 @@ fn config_crc32(cfg: &TrainConfig) -> String {
     format!("{:08x}", crc32fast::hash(text.as_bytes()))
 }
 
+/// Writes the filled slots only: the ring fills slots 0, 1, ... and wraps
+/// only when full, so they are always the first `len` (a 400,000-slot
+/// buffer is mostly empty at the early checkpoints).
 fn save_replay(r: &Replay, path: &Path, step: u64, run_id: &str, config_crc: &str) -> Result<()> {
+    write_replay(r, r.len, path, step, run_id, config_crc)
+}
+
+/// Writes the first `slots` slots of the replay (`r.len` in files of this
+/// build, `r.slots` in earlier ones).
+fn write_replay(
+    r: &Replay,
+    slots: usize,
+    path: &Path,
+    step: u64,
+    run_id: &str,
+    config_crc: &str,
+) -> Result<()> {
+    fn first(values: &[f32], all: usize, slots: usize) -> &[f32] {
+        &values[..values.len() / all * slots]
+    }
+    let field = |name: String, values| f32_tensor(name, first(values, r.slots, slots));
     let mut tensors = vec![
-        f32_tensor("obs", &r.obs),
-        f32_tensor("actions", &r.actions),
-        f32_tensor("messages", &r.messages),
-        f32_tensor("received", &r.received),
-        f32_tensor("self_weight", &r.self_weight),
-        f32_tensor("rewards", &r.rewards),
-        f32_tensor("next_obs", &r.next_obs),
-        f32_tensor("next_received", &r.next_received),
-        f32_tensor("done", &r.done),
+        field("obs".into(), &r.obs),
+        field("actions".into(), &r.actions),
+        field("messages".into(), &r.messages),
+        field("received".into(), &r.received),
+        field("self_weight".into(), &r.self_weight),
+        field("rewards".into(), &r.rewards),
+        field("next_obs".into(), &r.next_obs),
+        field("next_received".into(), &r.next_received),
+        field("done".into(), &r.done),
         (
             "episode".into(),
-            vec![r.episode.len()],
-            Data::F64(&r.episode),
+            vec![slots],
+            Data::F64(&r.episode[..slots]),
         ),
     ];
     for k in 0..NETS {
-        tensors.push(f32_tensor(format!("hidden_in.{k}"), &r.hidden_in[k]));
+        tensors.push(field(format!("hidden_in.{k}"), &r.hidden_in[k]));
         if k != COMM {
-            tensors.push(f32_tensor(format!("hidden_out.{k}"), &r.hidden_out[k]));
+            tensors.push(field(format!("hidden_out.{k}"), &r.hidden_out[k]));
         }
     }
     let mut meta = BTreeMap::new();
@@ -592,10 +619,22 @@ fn load_replay(
             ),
         ));
     }
+    // The filled slots, zeros after them; replays written before this
+    // build hold every slot.
+    let (slots, filled) = (r.slots, r.len);
+    let read = |name: &str, all: usize| -> Result<Vec<f32>> {
+        let stored = if st.count(name) == Some(all) {
+            all
+        } else {
+            all / slots * filled
+        };
+        let mut values = st.f32s(name, stored)?;
+        values.resize(all, 0.0);
+        Ok(values)
+    };
     macro_rules! field {
         ($f:ident) => {
-            let len = r.$f.len();
-            r.$f = st.f32s(stringify!($f), len)?;
+            r.$f = read(stringify!($f), r.$f.len())?;
         };
     }
     field!(obs);
@@ -607,13 +646,19 @@ fn load_replay(
     field!(next_obs);
     field!(next_received);
     field!(done);
-    r.episode = st.f64s("episode", r.slots)?;
+    let stored = if st.count("episode") == Some(slots) {
+        slots
+    } else {
+        filled
+    };
+    r.episode = st.f64s("episode", stored)?;
+    r.episode.resize(slots, 0.0);
     for k in 0..NETS {
-        let len = r.hidden_in[k].len();
-        r.hidden_in[k] = st.f32s(&format!("hidden_in.{k}"), len)?;
+        let all = r.hidden_in[k].len();
+        r.hidden_in[k] = read(&format!("hidden_in.{k}"), all)?;
         // Older replays also hold hidden_out.COMM; it is never read.
         if k != COMM {
-            r.hidden_out[k] = st.f32s(&format!("hidden_out.{k}"), len)?;
+            r.hidden_out[k] = read(&format!("hidden_out.{k}"), all)?;
         }
     }
     Ok(r)
@@ -772,6 +817,73 @@ pub fn load(dir: &Path) -> Result<Trainer> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A replay with its first `len` of 10 slots filled with distinct values.
+    fn partly_filled_replay(len: usize) -> Replay {
+        let dims = Dims {
+            vehicles: 2,
+            obs: 3,
+            msg: 1,
+            hidden: 2,
+        };
+        let mut r = Replay::new(20, dims);
+        let mut next = 0.0f32;
+        let mut fill = |values: &mut Vec<f32>| {
+            let n = values.len() / 10 * len;
+            for v in &mut values[..n] {
+                next += 1.0;
+                *v = next;
+            }
+        };
+        for values in [
+            &mut r.obs,
+            &mut r.actions,
+            &mut r.messages,
+            &mut r.received,
+            &mut r.self_weight,
+            &mut r.rewards,
+            &mut r.next_obs,
+            &mut r.next_received,
+            &mut r.done,
+        ] {
+            fill(values);
+        }
+        for k in 0..NETS {
+            fill(&mut r.hidden_in[k]);
+            if k != COMM {
+                fill(&mut r.hidden_out[k]);
+            }
+        }
+        for (i, e) in r.episode[..len].iter_mut().enumerate() {
+            *e = i as f64;
+        }
+        (r.len, r.head) = (len, len);
+        r
+    }
+
+    #[test]
+    fn a_replay_file_holds_the_filled_slots_and_files_with_every_slot_still_load() {
+        let dir = std::env::temp_dir().join(format!("replay-slots-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let r = partly_filled_replay(3);
+        assert_eq!(r.slots, 10);
+        let dims = r.dims;
+        let new = dir.join("new.safetensors");
+        save_replay(&r, &new, 7, "run", "crc").unwrap();
+        let st = SafeTensors::read(&new).unwrap();
+        assert_eq!(st.count("obs"), Some(3 * 2 * 3));
+        assert_eq!(st.count("episode"), Some(3));
+        assert_eq!(load_replay(&new, 20, dims, 7, "run", "crc").unwrap(), r);
+        // Earlier builds wrote all 10 slots, the unfilled ones as zeros.
+        let old = dir.join("old.safetensors");
+        write_replay(&r, r.slots, &old, 7, "run", "crc").unwrap();
+        assert_eq!(
+            SafeTensors::read(&old).unwrap().count("obs"),
+            Some(10 * 2 * 3)
+        );
+        assert_eq!(load_replay(&old, 20, dims, 7, "run", "crc").unwrap(), r);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn recent_stats_are_stored_by_name_and_read_in_either_layout() {
