@@ -622,13 +622,16 @@ fn load_replay(
     // The filled slots, zeros after them; replays written before this
     // build hold every slot.
     let (slots, filled) = (r.slots, r.len);
-    let read = |name: &str, all: usize| -> Result<Vec<f32>> {
-        let stored = if st.count(name) == Some(all) {
+    // How many values tensor `name` must hold if the field has `all`.
+    let stored = |name: &str, all: usize| {
+        if st.count(name) == Some(all) {
             all
         } else {
             all / slots * filled
-        };
-        let mut values = st.f32s(name, stored)?;
+        }
+    };
+    let read = |name: &str, all: usize| -> Result<Vec<f32>> {
+        let mut values = st.f32s(name, stored(name, all))?;
         values.resize(all, 0.0);
         Ok(values)
     };
@@ -646,12 +649,7 @@ fn load_replay(
     field!(next_obs);
     field!(next_received);
     field!(done);
-    let stored = if st.count("episode") == Some(slots) {
-        slots
-    } else {
-        filled
-    };
-    r.episode = st.f64s("episode", stored)?;
+    r.episode = st.f64s("episode", stored("episode", slots))?;
     r.episode.resize(slots, 0.0);
     for k in 0..NETS {
         let all = r.hidden_in[k].len();
