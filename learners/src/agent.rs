@@ -342,7 +342,6 @@ struct Grads {
     comm: Option<RecurrentNet<f32>>,
     actor: RecurrentNet<f32>,
     critic: RecurrentNet<f32>,
-    critic_discard: RecurrentNet<f32>,
     variation: Option<Mlp<f32>>,
     critic2: Option<RecurrentNet<f32>>,
 }
@@ -479,7 +478,6 @@ impl Agent {
             comm: nets.comm.as_ref().map(RecurrentNet::zeros_like),
             actor: nets.actor.zeros_like(),
             critic: nets.critic.zeros_like(),
-            critic_discard: nets.critic.zeros_like(),
             variation: nets.variation.as_ref().map(Mlp::zeros_like),
             critic2: nets.twin.as_ref().map(|(c2, _)| c2.zeros_like()),
         };
@@ -745,9 +743,7 @@ impl Agent {
         stats.actor_loss = -(buf.critic_pi.y.iter().map(|&q| q as f64).sum::<f64>() / b as f64);
         check_finite(u, stats.actor_loss, "actor loss (-Q of the actor's moves)")?;
         buf.critic_pi.dy.fill(-1.0 / b as f32);
-        g.critic_discard.zero();
-        nets.critic
-            .backward(&mut buf.critic_pi, &mut g.critic_discard, true);
+        nets.critic.backward_input(&mut buf.critic_pi);
         for row in 0..b {
             buf.actor.dy[[row, 0]] = buf.critic_pi.dx[[row, d]];
             buf.actor.dy[[row, 1]] = buf.critic_pi.dx[[row, d + 1]];

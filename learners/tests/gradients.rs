@@ -129,3 +129,36 @@ fn linear_and_gru_fast_paths_match_their_naive_references() {
     let r = gru.forward_reference(x.view(), h.view());
     assert!((&cache.h - &r).iter().all(|d| d.abs() < 1e-12));
 }
+
+/// The actor's update reads dQ/da from the critic through the cheaper
+/// `backward_input`, which skips the critic's parameter gradients: its dx
+/// must be the one `backward` writes, bit for bit.
+#[test]
+fn backward_input_gives_the_same_input_gradient_as_backward() {
+    for seq in [1, 3] {
+        let (b, i, h, o) = (4, 6, 5, 1);
+        let net = RecurrentNet::<f32>::new(i, h, o, Activation::Identity, &mut Init::new(7));
+        let h0 = Array2::from_shape_fn((b, h), |(r, c)| ((r * h + c) as f32 * 0.37).sin());
+        let fill = |cache: &mut RecurrentCache<f32>| {
+            for t in 0..seq {
+                cache.x[t] = Array2::from_shape_fn((b, i), |(r, c)| {
+                    ((t * 31 + r * i + c) as f32 * 0.71).cos()
+                });
+            }
+            net.forward(cache, h0.view());
+            cache.dy.fill(-0.25);
+        };
+        let mut full = RecurrentCache::new(&net, b, seq);
+        fill(&mut full);
+        let mut grad = net.zeros_like();
+        net.backward(&mut full, &mut grad, true);
+        let mut input_only = RecurrentCache::new(&net, b, seq);
+        fill(&mut input_only);
+        net.backward_input(&mut input_only);
+        assert_eq!(input_only.dx, full.dx, "seq {seq}");
+        assert!(
+            full.dx.iter().any(|&v| v != 0.0),
+            "seq {seq}: dx is all zero"
+        );
+    }
+}

@@ -148,16 +148,21 @@ impl<T: Real> GruCell<T> {
     }
 
     /// Backward of one step: given dL/dh' in `dh`, accumulates parameter
-    /// gradients into `grad`, writes dL/dx into `dx` (if given) and replaces
-    /// `dh` with dL/dh_prev.
+    /// gradients into `grad` (if given), writes dL/dx into `dx` (if given)
+    /// and, when `want_dh_prev`, replaces `dh` with dL/dh_prev. Without it
+    /// `dh` is left as it was: the first step of a sequence starts from a
+    /// stored hidden state that takes no gradient, so its dL/dh_prev (a
+    /// [B, 3H] x [3H, H] product) would be thrown away.
+    #[allow(clippy::too_many_arguments)]
     pub fn backward(
         &self,
         x: ArrayView2<T>,
         cache: &GruCache<T>,
         dh: &mut Array2<T>,
-        grad: &mut Self,
+        grad: Option<&mut Self>,
         dx: Option<ArrayViewMut2<T>>,
         scratch: &mut GruScratch<T>,
+        want_dh_prev: bool,
     ) {
         let hs = self.hidden();
         let one = T::one();
@@ -193,22 +198,27 @@ impl<T: Real> GruCell<T> {
             dgh_r.assign(&dgi_r);
             dgh_z.assign(&dgi_z);
         }
-        general_mat_mul(one, &scratch.dgi.t(), &x, one, &mut grad.weight_ih);
-        general_mat_mul(
-            one,
-            &scratch.dgh.t(),
-            &cache.h_prev,
-            one,
-            &mut grad.weight_hh,
-        );
-        for row in scratch.dgi.rows() {
-            grad.bias_ih += &row;
-        }
-        for row in scratch.dgh.rows() {
-            grad.bias_hh += &row;
+        if let Some(grad) = grad {
+            general_mat_mul(one, &scratch.dgi.t(), &x, one, &mut grad.weight_ih);
+            general_mat_mul(
+                one,
+                &scratch.dgh.t(),
+                &cache.h_prev,
+                one,
+                &mut grad.weight_hh,
+            );
+            for row in scratch.dgi.rows() {
+                grad.bias_ih += &row;
+            }
+            for row in scratch.dgh.rows() {
+                grad.bias_hh += &row;
+            }
         }
         if let Some(mut dx) = dx {
             general_mat_mul(one, &scratch.dgi, &self.weight_ih, T::zero(), &mut dx);
+        }
+        if !want_dh_prev {
+            return;
         }
         // dh_prev = dh * z + dgh W_hh.
         Zip::from(&mut *dh)

@@ -50,18 +50,22 @@ impl<T: Real> Linear<T> {
         y += &self.bias;
     }
 
-    /// Accumulates dW += dy^T x and db += sum(dy) into `grad`, and writes
-    /// dx = dy W when `dx` is given.
+    /// Accumulates dW += dy^T x and db += sum(dy) into `grad` when it is
+    /// given, and writes dx = dy W when `dx` is given. Without `grad` only
+    /// the input gradient is computed (the critic's backward for the
+    /// actor's gradient needs dx, not the critic's own weight gradients).
     pub fn backward(
         &self,
         x: ArrayView2<T>,
         dy: ArrayView2<T>,
-        grad: &mut Self,
+        grad: Option<&mut Self>,
         dx: Option<ArrayViewMut2<T>>,
     ) {
-        general_mat_mul(T::one(), &dy.t(), &x, T::one(), &mut grad.weight);
-        for row in dy.rows() {
-            grad.bias += &row;
+        if let Some(grad) = grad {
+            general_mat_mul(T::one(), &dy.t(), &x, T::one(), &mut grad.weight);
+            for row in dy.rows() {
+                grad.bias += &row;
+            }
         }
         if let Some(mut dx) = dx {
             general_mat_mul(T::one(), &dy, &self.weight, T::zero(), &mut dx);

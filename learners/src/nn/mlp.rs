@@ -126,7 +126,7 @@ impl<T: Real> Mlp<T> {
             } else {
                 Some(below[k - 1].view_mut())
             };
-            self.layers[k].backward(input, here[0].view(), &mut grad.layers[k], dx);
+            self.layers[k].backward(input, here[0].view(), Some(&mut grad.layers[k]), dx);
             if k > 0 {
                 // Through the ReLU of layer k - 1, in place.
                 ndarray::Zip::from(&mut below[k - 1])

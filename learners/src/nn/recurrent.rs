@@ -127,6 +127,23 @@ impl<T: Real> RecurrentNet<T> {
     /// time, accumulating parameter gradients into `grad` and writing the
     /// last step's input gradient into `cache.dx` when `want_dx`.
     pub fn backward(&self, cache: &mut RecurrentCache<T>, grad: &mut Self, want_dx: bool) {
+        self.backward_into(cache, Some(grad), want_dx);
+    }
+
+    /// Only the last step's input gradient `cache.dx`, no parameter
+    /// gradients: what the actor's update needs from the critic (dQ/da),
+    /// at about three quarters of the cost of [`Self::backward`]. The input
+    /// gradient is the same, bit for bit.
+    pub fn backward_input(&self, cache: &mut RecurrentCache<T>) {
+        self.backward_into(cache, None, true);
+    }
+
+    fn backward_into(
+        &self,
+        cache: &mut RecurrentCache<T>,
+        mut grad: Option<&mut Self>,
+        want_dx: bool,
+    ) {
         let steps = cache.seq_len();
         self.out_act
             .backward_inplace(cache.y.view(), cache.dy.view_mut());
@@ -138,17 +155,20 @@ impl<T: Real> RecurrentNet<T> {
         self.head.backward(
             last_h,
             cache.dy.view(),
-            &mut grad.head,
+            grad.as_deref_mut().map(|g| &mut g.head),
             Some(cache.dh.view_mut()),
         );
         for t in (0..steps).rev() {
+            // The first step starts from a stored hidden state, which takes
+            // no gradient.
             self.gru.backward(
                 cache.a1[t].view(),
                 &cache.gru[t],
                 &mut cache.dh,
-                &mut grad.gru,
+                grad.as_deref_mut().map(|g| &mut g.gru),
                 Some(cache.da1.view_mut()),
                 &mut cache.scratch,
+                t > 0,
             );
             relu_backward(cache.a1[t].view(), cache.da1.view(), cache.dz1.view_mut());
             let dx = if t + 1 == steps && want_dx {
@@ -156,8 +176,12 @@ impl<T: Real> RecurrentNet<T> {
             } else {
                 None
             };
-            self.fc
-                .backward(cache.x[t].view(), cache.dz1.view(), &mut grad.fc, dx);
+            self.fc.backward(
+                cache.x[t].view(),
+                cache.dz1.view(),
+                grad.as_deref_mut().map(|g| &mut g.fc),
+                dx,
+            );
         }
     }
 }
