@@ -343,6 +343,23 @@ impl VecWorld {
         }
         let base = self.base_seed;
         let auto_reset = self.auto_reset;
+        let body = |slot: WorldSlot<'_>| step_slot(slot, base, auto_reset);
+        if !self.parallel() {
+            return self
+                .worlds
+                .iter_mut()
+                .zip(self.episodes.iter_mut())
+                .enumerate()
+                .zip(actions.chunks(2 * n))
+                .zip(out.observations.chunks_mut(per))
+                .zip(out.final_observations.chunks_mut(per))
+                .zip(out.rewards.chunks_mut(n))
+                .zip(out.terminated.iter_mut())
+                .zip(out.truncated.iter_mut())
+                .zip(out.infos.iter_mut())
+                .zip(self.last_step.chunks_mut(n))
+                .try_for_each(body);
+        }
         let work = self
             .worlds
             .par_iter_mut()
@@ -356,37 +373,7 @@ impl VecWorld {
             .zip(out.truncated.par_iter_mut())
             .zip(out.infos.par_iter_mut())
             .zip(self.last_step.par_chunks_mut(n));
-        let run = || {
-            work.try_for_each(
-                |(
-                    ((((((((k, (world, episode)), act), obs), fin), rew), term), trunc), info),
-                    last,
-                )| {
-                    let i = world.step(act, rew)?;
-                    world.observe(fin)?;
-                    for (v, l) in last.iter_mut().enumerate() {
-                        *l = VehicleStep {
-                            sensing: world.last_sensing()[v],
-                            penalty: world.last_penalty()[v],
-                            battery: world.batteries()[v],
-                            alive: world.alive()[v],
-                        };
-                    }
-                    *info = i;
-                    *term = i.terminated;
-                    *trunc = i.truncated;
-                    if auto_reset && (i.terminated || i.truncated) {
-                        *episode += 1;
-                        world.reset(Self::episode_seed(base, k, *episode));
-                        world.observe(obs)
-                    } else {
-                        obs.copy_from_slice(fin);
-                        Ok(())
-                    }
-                },
-            )
-        };
-        in_pool(&self.pool, run)
+        in_pool(&self.pool, || work.try_for_each(body))
     }
 
     /// Every vehicle at the end of the last step (`[M * N]`, world-major),
@@ -416,6 +403,13 @@ impl VecWorld {
             return Ok(());
         }
         let worlds = &self.worlds;
+        if !self.parallel() {
+            return worlds
+                .iter()
+                .zip(messages.chunks(per))
+                .zip(out.chunks_mut(per))
+                .try_for_each(|((w, msg), o)| w.aggregate_messages(msg, dim, o));
+        }
         let run = move || {
             worlds
                 .par_iter()
@@ -424,6 +418,73 @@ impl VecWorld {
                 .try_for_each(|((w, msg), o)| w.aggregate_messages(msg, dim, o))
         };
         in_pool(&self.pool, run)
+    }
+}
+
+/// One world's part of a batched step, as the zipped iterators yield it:
+/// index, world, episode counter, actions, observations, final
+/// observations, rewards, terminated, truncated, info, last-step records.
+type WorldSlot<'a> = (
+    (
+        (
+            (
+                (
+                    (
+                        (
+                            ((usize, (&'a mut World, &'a mut u64)), &'a [f32]),
+                            &'a mut [f32],
+                        ),
+                        &'a mut [f32],
+                    ),
+                    &'a mut [f32],
+                ),
+                &'a mut bool,
+            ),
+            &'a mut bool,
+        ),
+        &'a mut StepInfo,
+    ),
+    &'a mut [VehicleStep],
+);
+
+/// Steps one world of a batch and auto-resets it when its episode ended.
+fn step_slot(slot: WorldSlot<'_>, base: u64, auto_reset: bool) -> Result<()> {
+    let (((((((((k, (world, episode)), act), obs), fin), rew), term), trunc), info), last) = slot;
+    let i = world.step(act, rew)?;
+    world.observe(fin)?;
+    for (v, l) in last.iter_mut().enumerate() {
+        *l = VehicleStep {
+            sensing: world.last_sensing()[v],
+            penalty: world.last_penalty()[v],
+            battery: world.batteries()[v],
+            alive: world.alive()[v],
+        };
+    }
+    *info = i;
+    *term = i.terminated;
+    *trunc = i.truncated;
+    if auto_reset && (i.terminated || i.truncated) {
+        *episode += 1;
+        world.reset(VecWorld::episode_seed(base, k, *episode));
+        world.observe(obs)
+    } else {
+        obs.copy_from_slice(fin);
+        Ok(())
+    }
+}
+
+impl VecWorld {
+    /// Whether a step is split across threads. One world, or one thread,
+    /// runs on the caller's thread: handing one job to a pool costs a
+    /// thread wake-up (over 100 us measured for `threads = 1`), far more
+    /// than stepping a world. Results are the same either way: each world
+    /// steps on its own.
+    fn parallel(&self) -> bool {
+        let threads = match &self.pool {
+            Some(pool) => pool.current_num_threads(),
+            None => rayon::current_num_threads(),
+        };
+        self.worlds.len() > 1 && threads > 1
     }
 }
 
