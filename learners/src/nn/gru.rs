@@ -126,25 +126,37 @@ impl<T: Real> GruCell<T> {
             &mut cache.gh,
         );
         cache.gh += &self.bias_hh;
-        let (gi, gh) = (&cache.gi, &cache.gh);
-        Zip::from(&mut cache.r)
-            .and(gi.slice(s![.., 0..hs]))
-            .and(gh.slice(s![.., 0..hs]))
-            .for_each(|r, &a, &b| *r = sigmoid(a + b));
-        Zip::from(&mut cache.z)
-            .and(gi.slice(s![.., hs..2 * hs]))
-            .and(gh.slice(s![.., hs..2 * hs]))
-            .for_each(|z, &a, &b| *z = sigmoid(a + b));
-        Zip::from(&mut cache.n)
-            .and(gi.slice(s![.., 2 * hs..]))
-            .and(gh.slice(s![.., 2 * hs..]))
-            .and(&cache.r)
-            .for_each(|n, &a, &b, &r| *n = tanh(a + r * b));
-        Zip::from(&mut cache.h)
-            .and(&cache.z)
-            .and(&cache.n)
-            .and(&cache.h_prev)
-            .for_each(|h, &z, &n, &hp| *h = (T::one() - z) * n + z * hp);
+        // Row by row over contiguous slices, so the gates vectorise (the
+        // same arithmetic per element as a Zip over column slices).
+        let rows = cache
+            .gi
+            .rows()
+            .into_iter()
+            .zip(cache.gh.rows())
+            .zip(cache.h_prev.rows())
+            .zip(cache.r.rows_mut())
+            .zip(cache.z.rows_mut())
+            .zip(cache.n.rows_mut())
+            .zip(cache.h.rows_mut());
+        for ((((((gi, gh), hp), mut r), mut z), mut n), mut h) in rows {
+            let (gi, gh, hp) = (contiguous(&gi), contiguous(&gh), contiguous(&hp));
+            let (r, z) = (contiguous_mut(&mut r), contiguous_mut(&mut z));
+            let (n, h) = (contiguous_mut(&mut n), contiguous_mut(&mut h));
+            let (gi_r, gi_z, gi_n) = (&gi[..hs], &gi[hs..2 * hs], &gi[2 * hs..]);
+            let (gh_r, gh_z, gh_n) = (&gh[..hs], &gh[hs..2 * hs], &gh[2 * hs..]);
+            for j in 0..hs {
+                r[j] = sigmoid(gi_r[j] + gh_r[j]);
+            }
+            for j in 0..hs {
+                z[j] = sigmoid(gi_z[j] + gh_z[j]);
+            }
+            for j in 0..hs {
+                n[j] = tanh(gi_n[j] + r[j] * gh_n[j]);
+            }
+            for j in 0..hs {
+                h[j] = (T::one() - z[j]) * n[j] + z[j] * hp[j];
+            }
+        }
     }
 
     /// Backward of one step: given dL/dh' in `dh`, accumulates parameter
@@ -255,4 +267,16 @@ impl<T: Real> GruCell<T> {
         }
         out
     }
+}
+
+/// A row of a standard-layout array as a slice.
+fn contiguous<'a, T>(row: &'a ndarray::ArrayView1<'_, T>) -> &'a [T] {
+    row.as_slice()
+        .expect("rows of the GRU's buffers are contiguous")
+}
+
+/// A mutable row of a standard-layout array as a slice.
+fn contiguous_mut<'a, T>(row: &'a mut ndarray::ArrayViewMut1<'_, T>) -> &'a mut [T] {
+    row.as_slice_mut()
+        .expect("rows of the GRU's buffers are contiguous")
 }

@@ -51,14 +51,29 @@ pub fn fast_exp_f32(x: f32) -> f32 {
     const LN2_HI: f32 = 0.693_145_75;
     const LN2_LO: f32 = 1.428_606_8e-6;
     const ROUND: f32 = 12_582_912.0; // 1.5 * 2^23: adding it rounds to an integer
-    let x = x.clamp(-87.0, 88.0);
-    let n = (x * LOG2E + ROUND) - ROUND;
+                                     // Selects rather than `clamp`, and the integer n read from the bits of
+                                     // the rounded sum rather than a saturating `as i32`, so that loops over
+                                     // this function vectorise; the values are the same (a NaN input still
+                                     // gives NaN).
+    #[allow(clippy::manual_clamp)]
+    let x = if x < -87.0 {
+        -87.0
+    } else if x > 88.0 {
+        88.0
+    } else {
+        x
+    };
+    let shifted = x * LOG2E + ROUND;
+    let n = shifted - ROUND;
     let r = x - n * LN2_HI - n * LN2_LO;
     let p = 1.0
         + r * (1.0
             + r * (0.5
                 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
-    let bits = ((n as i32 + 127) as u32) << 23;
+    // shifted lies in [2^23, 2^24), where one unit of the mantissa is 1, so
+    // its bits minus ROUND's are n exactly.
+    let n_int = shifted.to_bits().wrapping_sub(ROUND.to_bits()) as i32;
+    let bits = (n_int.wrapping_add(127) as u32) << 23;
     p * f32::from_bits(bits)
 }
 
@@ -79,5 +94,28 @@ mod tests {
         let tiny = fast_exp_f32(-1000.0);
         assert!(tiny > 0.0 && tiny < 1e-37, "{tiny}");
         assert!(fast_exp_f32(1000.0).is_finite());
+    }
+
+    /// The vectorisable form gives the values of the plain one (clamp and a
+    /// saturating cast), bit for bit, so training results did not change.
+    #[test]
+    fn fast_exp_is_bit_identical_to_its_plain_form() {
+        fn plain(x: f32) -> f32 {
+            let x = x.clamp(-87.0, 88.0);
+            let n = (x * std::f32::consts::LOG2_E + 12_582_912.0) - 12_582_912.0;
+            let r = x - n * 0.693_145_75 - n * 1.428_606_8e-6;
+            let p = 1.0
+                + r * (1.0
+                    + r * (0.5
+                        + r * (1.0 / 6.0
+                            + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
+            p * f32::from_bits(((n as i32 + 127) as u32) << 23)
+        }
+        let mut x = -200.0f32;
+        while x < 200.0 {
+            assert_eq!(fast_exp_f32(x).to_bits(), plain(x).to_bits(), "x = {x}");
+            x += 0.000_731;
+        }
+        assert!(fast_exp_f32(f32::NAN).is_nan());
     }
 }
