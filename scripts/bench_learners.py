@@ -1,15 +1,24 @@
-"""The native ConComm update against the identical update in PyTorch, in one run.
+"""The native ConComm learner against the same learner in PyTorch, in one run.
 
 Runs ``concomm bench-update`` (Rust: one update of all four networks with
-batch 256 and seq_len 1, acting for 12 vehicles, and the whole training
-loop's env-steps per second), then times the same update written in
-PyTorch (same shapes: FC 64, ReLU, GRUCell 64, output layer; the critic's
-TD update with target networks, both actors through the critic with the
-receiver's share of its own message, the variation network and Adam) with
-``torch.set_num_threads(1)`` and with the default thread count, and prints
-the ratios.
+batch 256 and seq_len 1, acting for 12 vehicles, the whole training loop's
+env-steps per second, the update's matrix-product FLOPs counted from the
+shapes, and the one-thread sgemm rate of the same kernel), then times in
+PyTorch, with ``torch.set_num_threads(1)`` and with the default thread
+count:
 
-Usage: python scripts/bench_learners.py [--iters 200] [--concomm target/release/concomm]
+- the same update (same shapes: FC 64, ReLU, GRUCell 64, output layer; the
+  critic's TD update with target networks, both actors through the critic
+  with the receiver's share of its own message, the variation network and
+  Adam);
+- the same training loop on ``paper``: both actors and the critic's memory
+  for 12 vehicles, one step of the Rust world through ``VectorEnv(1)``, a
+  replay of per-vehicle transitions, a uniform batch of 256 and one update
+  per env step;
+
+and prints the ratios, each against PyTorch at its best thread setting.
+
+Usage: python scripts/bench_learners.py [--iters 200] [--loop-steps 300] [--concomm target/release/concomm]
 """
 
 from __future__ import annotations
@@ -19,6 +28,7 @@ import json
 import subprocess
 import time
 
+import numpy as np
 import torch
 
 B, D, K, H, N = 256, 33, 6, 64, 12
@@ -35,9 +45,14 @@ class Recurrent(torch.nn.Module):
         )
 
     def forward(self, x, h):
+        out, y, _ = self.step(x, h)
+        return out, y
+
+    def step(self, x, h):
+        """Output, pre-activation and the new hidden state."""
         h = self.gru(torch.relu(self.fc(x)), h)
         y = self.head(h)
-        return (torch.sigmoid(y) if self.sigmoid else y), y
+        return (torch.sigmoid(y) if self.sigmoid else y), y, h
 
 
 def make_update():
@@ -52,19 +67,12 @@ def make_update():
     opts = [
         torch.optim.Adam(m.parameters(), lr=lr) for m, lr in ((comm, 1e-4), (actor, 1e-4), (critic, 1e-3), (var, 1e-3))
     ]
-    g = torch.Generator().manual_seed(0)
-    o, o2 = torch.rand(B, D, generator=g), torch.rand(B, D, generator=g)
-    a, mg, mg2, mi_ = (
-        torch.rand(B, 2, generator=g),
-        torch.rand(B, K, generator=g),
-        torch.rand(B, K, generator=g),
-        torch.rand(B, K, generator=g),
-    )
-    r, w = torch.rand(B, 1, generator=g), torch.full((B, 1), 1.0 / N)
-    hs = [torch.rand(B, H, generator=g) for _ in range(5)]
     var_q, var_p, mean_p = torch.ones(K), torch.ones(K), torch.full((K,), 0.5)
+    w = torch.full((B, 1), 1.0 / N)
 
-    def update():
+    def update(batch: dict) -> None:
+        o, o2, a, mg, mg2, mi_, r = (batch[k] for k in ("o", "o2", "a", "mg", "mg2", "m", "r"))
+        hs = batch["h"]
         # variation network and the Gaussian MI reward
         pred = var(torch.cat([o, a], 1))
         e = (mg - pred).detach()
@@ -106,26 +114,109 @@ def make_update():
                 for pt, p in zip(t_net.parameters(), net.parameters(), strict=True):
                     pt.mul_(0.99).add_(0.01 * p)
 
-    return update
+    nets = {"comm": comm, "actor": actor, "critic": critic}
+    return update, nets
 
 
-def time_torch(threads: int | None, iters: int) -> float:
+def random_batch() -> dict:
+    g = torch.Generator().manual_seed(0)
+    batch = {k: torch.rand(B, width, generator=g) for k, width in (("o", D), ("o2", D), ("a", 2), ("r", 1))}
+    batch.update({k: torch.rand(B, K, generator=g) for k in ("mg", "mg2", "m")})
+    batch["h"] = [torch.rand(B, H, generator=g) for _ in range(5)]
+    return batch
+
+
+def with_threads(threads: int | None, fn):
     default = torch.get_num_threads()
     torch.set_num_threads(threads or default)
-    update = make_update()
+    try:
+        return fn()
+    finally:
+        torch.set_num_threads(default)
+
+
+def time_update(iters: int) -> float:
+    """Milliseconds per update on a fixed batch."""
+    update, _ = make_update()
+    batch = random_batch()
     for _ in range(20):
-        update()
+        update(batch)
     start = time.perf_counter()
     for _ in range(iters):
-        update()
-    ms = (time.perf_counter() - start) / iters * 1e3
-    torch.set_num_threads(default)
-    return ms
+        update(batch)
+    return (time.perf_counter() - start) / iters * 1e3
+
+
+class Replay:
+    """Per-vehicle transitions in preallocated arrays, as the native replay
+    keeps them: observation, action, received message, own message,
+    reward, next observation and message, and the five hidden states."""
+
+    def __init__(self, capacity: int) -> None:
+        widths = {"o": D, "o2": D, "a": 2, "mg": K, "mg2": K, "m": K, "r": 1}
+        self.cols = {k: np.zeros((capacity, w), np.float32) for k, w in widths.items()}
+        self.hidden = np.zeros((5, capacity, H), np.float32)
+        self.capacity, self.size, self.next = capacity, 0, 0
+        self.rng = np.random.default_rng(0)
+
+    def push(self, rows: dict, hidden: list) -> None:
+        n = len(rows["r"])
+        idx = (self.next + np.arange(n)) % self.capacity
+        for k, v in rows.items():
+            self.cols[k][idx] = v
+        for j, h in enumerate(hidden):
+            self.hidden[j, idx] = h
+        self.next = (self.next + n) % self.capacity
+        self.size = min(self.size + n, self.capacity)
+
+    def sample(self) -> dict:
+        idx = self.rng.integers(0, self.size, B)
+        batch = {k: torch.from_numpy(v[idx]) for k, v in self.cols.items()}
+        batch["h"] = [torch.from_numpy(self.hidden[j, idx]) for j in range(5)]
+        return batch
+
+
+def loop_rate(steps: int) -> float:
+    """Env-steps per second of the whole training loop on ``paper``."""
+    import mobile_sensing as ms
+
+    env = ms.VectorEnv(1, "paper")
+    n = env.num_vehicles
+    update, nets = make_update()
+    replay = Replay(100_000)
+    obs = torch.from_numpy(env.reset(seed=0)[0])
+    h = [torch.zeros(n, H) for _ in range(3)]  # comm, actor, critic memories
+    mg = torch.zeros(n, K)
+    noise = torch.Generator().manual_seed(1)
+
+    def step() -> None:
+        nonlocal obs, mg
+        with torch.no_grad():
+            h_in = [x.clone() for x in h]
+            m, _, h[0] = nets["comm"].step(obs, h[0])
+            mg_now = m.mean(0, keepdim=True).expand(n, K)
+            a, _, h[1] = nets["actor"].step(torch.cat([obs, mg_now], 1), h[1])
+            a = (a + 0.1 * torch.randn(n, 2, generator=noise)).clamp(0, 1)
+            _, _, h[2] = nets["critic"].step(torch.cat([obs, a, mg_now], 1), h[2])
+        next_obs, rewards, *_ = env.step((2 * a - 1).numpy()[None].astype(np.float32))
+        next_t = torch.from_numpy(next_obs[0])
+        rows = {"o": obs, "o2": next_t, "a": a, "mg": mg_now, "mg2": mg_now, "m": m, "r": rewards[0][:, None]}
+        replay.push({k: np.asarray(v) for k, v in rows.items()}, [h_in[0], h_in[1], h_in[2], h[1], h[2]])
+        obs, mg = next_t, mg_now
+        update(replay.sample())
+
+    for _ in range(30):  # fills the replay past one batch
+        step()
+    start = time.perf_counter()
+    for _ in range(steps):
+        step()
+    return steps / (time.perf_counter() - start)
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--iters", type=int, default=200)
+    p.add_argument("--iters", type=int, default=200, help="timed updates")
+    p.add_argument("--loop-steps", type=int, default=300, help="timed env steps of the training loop")
     p.add_argument("--concomm", default="target/release/concomm")
     a = p.parse_args()
     rust = json.loads(
@@ -134,17 +225,29 @@ def main() -> None:
         ).stdout
     )
     default_threads = torch.get_num_threads()
-    t1 = time_torch(1, a.iters)
-    td = time_torch(None, a.iters)
-    best = min(t1, td)
-    print(f"ConComm update, batch {B}, seq_len 1 (torch {torch.__version__}, default threads {default_threads})")
-    print(f"{'implementation':<32} {'ms / update':>12} {'x Rust':>8}")
-    print(f"{'Rust (learners, 1 thread)':<32} {rust['update_ms']:>12.3f} {1.0:>8.2f}")
-    print(f"{'PyTorch, 1 thread':<32} {t1:>12.3f} {t1 / rust['update_ms']:>8.2f}")
-    print(f"{f'PyTorch, {default_threads} threads':<32} {td:>12.3f} {td / rust['update_ms']:>8.2f}")
-    print(f"\nRust is {best / rust['update_ms']:.2f}x the PyTorch update at its best thread setting")
+    t1, td = with_threads(1, lambda: time_update(a.iters)), with_threads(None, lambda: time_update(a.iters))
+    l1 = with_threads(1, lambda: loop_rate(a.loop_steps))
+    ld = with_threads(None, lambda: loop_rate(a.loop_steps))
+    best, best_loop = min(t1, td), max(l1, ld)
+    print(f"ConComm, batch {B}, seq_len 1 (torch {torch.__version__}, default threads {default_threads})")
+    print(f"\n{'update':<34} {'ms / update':>12} {'x Rust':>8}")
+    print(f"{'Rust (learners, 1 thread)':<34} {rust['update_ms']:>12.3f} {1.0:>8.2f}")
+    print(f"{'PyTorch, 1 thread':<34} {t1:>12.3f} {t1 / rust['update_ms']:>8.2f}")
+    print(f"{f'PyTorch, {default_threads} threads':<34} {td:>12.3f} {td / rust['update_ms']:>8.2f}")
+    print(f"\n{'training loop on paper':<34} {'env-steps/s':>12} {'Rust x':>8}")
+    rust_loop = rust["loop_env_steps_per_s"]
+    print(f"{'Rust (concomm train, 1 thread)':<34} {rust_loop:>12.1f} {1.0:>8.2f}")
+    print(f"{'PyTorch, 1 thread':<34} {l1:>12.1f} {rust_loop / l1:>8.2f}")
+    print(f"{f'PyTorch, {default_threads} threads':<34} {ld:>12.1f} {rust_loop / ld:>8.2f}")
+    print(f"\nRust update: {best / rust['update_ms']:.2f}x the PyTorch update at its best thread setting")
+    print(f"Rust loop: {rust_loop / best_loop:.2f}x the PyTorch loop at its best thread setting")
+    rate, peak = rust["update_gflop_per_s"], rust["sgemm_1024_gflop_per_s"]
+    print(
+        f"Rust update: {rust['update_mflop']:.1f} MFLOP of matrix products (from the shapes) at {rate:.1f} GFLOP/s, "
+        f"{100 * rate / peak:.0f}% of one-thread sgemm on 1024^3 ({peak:.1f} GFLOP/s; "
+        f"{rust['sgemm_256x64x192_gflop_per_s']:.1f} GFLOP/s on the update's 256 x 64 x 192)"
+    )
     print(f"Rust acting, 12 vehicles (both actors + aggregation): {rust['act_us']:.1f} us")
-    print(f"Rust whole training loop on paper: {rust['loop_env_steps_per_s']:.0f} env-steps/s")
 
 
 if __name__ == "__main__":

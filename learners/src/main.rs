@@ -587,11 +587,97 @@ fn bench(a: BenchArgs) -> Result<(), LearnError> {
         t.step_once()?;
     }
     let loop_rate = loop_steps as f64 / start.elapsed().as_secs_f64();
+    let flop = update_matmul_flop(&t.agent.nets, t.cfg.batch_size);
+    let (sgemm_large, sgemm_update_shape) = (
+        sgemm_rate(1024, 1024, 1024, 5),
+        sgemm_rate(256, 64, 192, 2000),
+    );
     println!(
         "{}",
-        serde_json::json!({"algo": Algo::from(a.algo).name(), "batch": t.cfg.batch_size, "update_ms": update_s * 1e3, "act_us": act_s * 1e6, "loop_env_steps_per_s": loop_rate})
+        serde_json::json!({
+            "algo": Algo::from(a.algo).name(),
+            "batch": t.cfg.batch_size,
+            "update_ms": update_s * 1e3,
+            "update_mflop": flop / 1e6,
+            "update_gflop_per_s": flop / update_s / 1e9,
+            "sgemm_1024_gflop_per_s": sgemm_large,
+            "sgemm_256x64x192_gflop_per_s": sgemm_update_shape,
+            "act_us": act_s * 1e6,
+            "loop_env_steps_per_s": loop_rate,
+        })
     );
     Ok(())
+}
+
+/// Floating-point operations (2 per multiply-add) of the matrix products
+/// of one update with `seq_len = 1`, counted from the networks' shapes in
+/// the order `Agent::update` runs them: the variation network forward and
+/// backward; the target actor and target critic forward; the critic
+/// forward and backward; the communication actor, the actor and the critic
+/// forward again for the actors' gradient, the critic's input-only
+/// backward, the actor's and the communication actor's backward. The
+/// elementwise work (gates, activations, Adam) is left out: it is a few
+/// percent. The twin critic, when on, adds its forward and backward.
+fn update_matmul_flop(nets: &learners::agent::Networks, batch: usize) -> f64 {
+    use learners::nn::{Mlp, RecurrentNet};
+    let b = batch as f64;
+    let forward = |n: &RecurrentNet<f32>| {
+        let (i, h, o) = (
+            n.fc.inputs() as f64,
+            n.gru.hidden() as f64,
+            n.head.outputs() as f64,
+        );
+        2.0 * b * (i * h + 6.0 * h * h + h * o)
+    };
+    // Weight gradients cost what the forward did; the input gradients run
+    // back through the head and the GRU's input weights, and through the
+    // first layer only when its input gradient is wanted.
+    let backward = |n: &RecurrentNet<f32>, weights: bool, dx: bool| {
+        let (i, h, o) = (
+            n.fc.inputs() as f64,
+            n.gru.hidden() as f64,
+            n.head.outputs() as f64,
+        );
+        let w = if weights { forward(n) } else { 0.0 };
+        w + 2.0 * b * (o * h + 3.0 * h * h) + if dx { 2.0 * b * h * i } else { 0.0 }
+    };
+    let mlp = |m: &Mlp<f32>| {
+        let layer = |l: &learners::nn::Linear<f32>| 2.0 * b * (l.inputs() * l.outputs()) as f64;
+        let fwd: f64 = m.layers.iter().map(layer).sum();
+        let dx: f64 = m.layers.iter().skip(1).map(layer).sum();
+        2.0 * fwd + dx
+    };
+    let mut total = forward(&nets.actor_target) + forward(&nets.critic_target);
+    total += forward(&nets.critic) + backward(&nets.critic, true, false);
+    total += forward(&nets.actor) + forward(&nets.critic) + backward(&nets.critic, false, true);
+    if let Some(q) = &nets.variation {
+        total += mlp(q);
+    }
+    if let Some(c) = &nets.comm {
+        total += forward(c) + backward(c, true, false);
+    }
+    total += backward(&nets.actor, true, nets.comm.is_some());
+    if let Some((c2, c2t)) = &nets.twin {
+        total += forward(c2t) + forward(c2) + backward(c2, true, false);
+    }
+    total
+}
+
+/// One-thread sgemm rate (GFLOP/s) of ndarray's matrix product on
+/// [m, k] x [k, n], the kernel every layer here runs on.
+fn sgemm_rate(m: usize, k: usize, n: usize, reps: usize) -> f64 {
+    let a =
+        ndarray::Array2::<f32>::from_shape_fn((m, k), |(i, j)| ((i * 7 + j * 3) % 11) as f32 * 0.1);
+    let bm =
+        ndarray::Array2::<f32>::from_shape_fn((k, n), |(i, j)| ((i * 5 + j) % 13) as f32 * 0.1);
+    let mut c = ndarray::Array2::<f32>::zeros((m, n));
+    ndarray::linalg::general_mat_mul(1.0, &a, &bm, 0.0, &mut c);
+    let start = std::time::Instant::now();
+    for _ in 0..reps {
+        ndarray::linalg::general_mat_mul(1.0, &a, &bm, 0.0, &mut c);
+    }
+    std::hint::black_box(&c);
+    2.0 * (m * k * n * reps) as f64 / start.elapsed().as_secs_f64() / 1e9
 }
 
 fn main() -> ExitCode {
