@@ -95,46 +95,40 @@ impl Networks {
 
     /// Every network with its checkpoint prefix, for saving and loading.
     pub fn named(&self) -> Vec<(&'static str, &dyn Params<f32>)> {
-        let mut v: Vec<(&'static str, &dyn Params<f32>)> = vec![
-            ("actor", &self.actor),
-            ("critic", &self.critic),
-            ("actor_target", &self.actor_target),
-            ("critic_target", &self.critic_target),
-        ];
-        if let Some(c) = &self.comm {
-            v.push(("comm", c));
-        }
-        if let Some(q) = &self.variation {
-            v.push(("variation", q));
-        }
-        if let Some((c2, c2t)) = &self.twin {
-            v.push(("critic2", c2));
-            v.push(("critic2_target", c2t));
-        }
-        v
+        networks_by_name!(self)
     }
 
     /// Mutable version of [`Networks::named`].
     pub fn named_mut(&mut self) -> Vec<(&'static str, &mut dyn Params<f32>)> {
-        let mut v: Vec<(&'static str, &mut dyn Params<f32>)> = vec![
-            ("actor", &mut self.actor),
-            ("critic", &mut self.critic),
-            ("actor_target", &mut self.actor_target),
-            ("critic_target", &mut self.critic_target),
+        networks_by_name!(self, mut)
+    }
+}
+
+/// The networks' checkpoint names and order, written once for
+/// [`Networks::named`] and [`Networks::named_mut`].
+macro_rules! networks_by_name {
+    ($nets:expr $(, $m:tt)?) => {{
+        let nets = $nets;
+        let mut v: Vec<(&'static str, &$($m)? dyn Params<f32>)> = vec![
+            ("actor", &$($m)? nets.actor),
+            ("critic", &$($m)? nets.critic),
+            ("actor_target", &$($m)? nets.actor_target),
+            ("critic_target", &$($m)? nets.critic_target),
         ];
-        if let Some(c) = &mut self.comm {
+        if let Some(c) = &$($m)? nets.comm {
             v.push(("comm", c));
         }
-        if let Some(q) = &mut self.variation {
+        if let Some(q) = &$($m)? nets.variation {
             v.push(("variation", q));
         }
-        if let Some((c2, c2t)) = &mut self.twin {
+        if let Some((c2, c2t)) = &$($m)? nets.twin {
             v.push(("critic2", c2));
             v.push(("critic2_target", c2t));
         }
         v
-    }
+    }};
 }
+use networks_by_name;
 
 /// Adam states of the trained networks.
 #[derive(Clone, Debug, PartialEq)]
@@ -171,34 +165,34 @@ impl Optimizers {
 
     /// Every optimiser with its checkpoint prefix.
     pub fn named(&self) -> Vec<(&'static str, &Adam<f32>)> {
-        let mut v = vec![("actor", &self.actor), ("critic", &self.critic)];
-        if let Some(c) = &self.comm {
-            v.push(("comm", c));
-        }
-        if let Some(q) = &self.variation {
-            v.push(("variation", q));
-        }
-        if let Some(c2) = &self.critic2 {
-            v.push(("critic2", c2));
-        }
-        v
+        optimizers_by_name!(self)
     }
 
     /// Mutable version of [`Optimizers::named`].
     pub fn named_mut(&mut self) -> Vec<(&'static str, &mut Adam<f32>)> {
-        let mut v = vec![("actor", &mut self.actor), ("critic", &mut self.critic)];
-        if let Some(c) = &mut self.comm {
+        optimizers_by_name!(self, mut)
+    }
+}
+
+/// The optimisers' checkpoint names (those of their networks) and order,
+/// written once for [`Optimizers::named`] and [`Optimizers::named_mut`].
+macro_rules! optimizers_by_name {
+    ($opt:expr $(, $m:tt)?) => {{
+        let opt = $opt;
+        let mut v = vec![("actor", &$($m)? opt.actor), ("critic", &$($m)? opt.critic)];
+        if let Some(c) = &$($m)? opt.comm {
             v.push(("comm", c));
         }
-        if let Some(q) = &mut self.variation {
+        if let Some(q) = &$($m)? opt.variation {
             v.push(("variation", q));
         }
-        if let Some(c2) = &mut self.critic2 {
+        if let Some(c2) = &$($m)? opt.critic2 {
             v.push(("critic2", c2));
         }
         v
-    }
+    }};
 }
+use optimizers_by_name;
 
 /// Forward buffers for acting with batch N (one step, no gradients).
 pub struct ActingCaches {
