@@ -3,6 +3,7 @@
 import pickle
 
 import numpy as np
+import pytest
 from conftest import random_actions
 
 import mobile_sensing as ms
@@ -119,3 +120,39 @@ def test_vector_info_reports_the_last_step_of_an_episode_not_the_reset_world():
             # A fresh world would report full batteries; the finished one has used some.
             assert (info["battery"][truncated] < 40).any(axis=1).all()
     assert truncated_steps == 2
+
+
+@pytest.mark.parametrize("kwargs", [{}, {"depletion": "hard", "comm_dim": 2}])
+def test_dict_api_returns_what_the_vector_api_returns(kwargs):
+    # The dict API steps through its own fast path (Batch.step_single, plain
+    # lists); it must give the vector API's numbers, agent by agent, also
+    # once vehicles have stopped (hard mode) and only live agents act.
+    env = ms.parallel_env("paper", **kwargs)
+    obs, _ = env.reset(seed=3)
+    vec = ms.VectorEnv(1, "paper", **kwargs)
+    vec.reset(seed=0)
+    vec._batch.restore_json(env._batch.snapshot_json())
+    rng = np.random.default_rng(4)
+    act_dim = env.action_space("vehicle_0").shape[0]
+    steps = 0
+    while env.agents:
+        full = rng.uniform(-1, 1, (1, 12, act_dim)).astype(np.float32)
+        live = list(env.agents)
+        # A stopped vehicle takes no action in the dict API: zeros, as the env fills in.
+        for i, a in enumerate(env.possible_agents):
+            if a not in live:
+                full[0, i] = 0.0
+        o, r, term, trunc, info = env.step({a: full[0, env.possible_agents.index(a)] for a in live})
+        vo, vr, vterm, vtrunc, vinfo = vec.step(full)
+        for a in live:
+            i = env.possible_agents.index(a)
+            np.testing.assert_array_equal(o[a], vinfo["final_observation"][0, i])
+            assert r[a] == float(vr[0, i])
+            assert term[a] == (not bool(vinfo["alive"][0, i]))
+            assert trunc[a] == bool(vtrunc[0])
+            assert info[a]["battery"] == float(vinfo["battery"][0, i])
+            assert info[a]["penalty"] == float(vinfo["penalty"][0, i])
+            assert info[a]["team_sensing_reward"] == float(vinfo["team_sensing_reward"][0])
+            assert info[a]["step"] == float(vinfo["step"][0])
+        steps += 1
+    assert steps > 0

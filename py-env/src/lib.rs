@@ -7,8 +7,8 @@
 use std::sync::Arc;
 
 use numpy::{
-    PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray3,
-    PyUntypedArrayMethods,
+    PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2,
+    PyReadonlyArray3, PyUntypedArrayMethods,
 };
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
@@ -76,6 +76,8 @@ struct Batch {
     terminated: Vec<bool>,
     truncated: Vec<bool>,
     infos: Vec<StepInfo>,
+    /// Final observations of `step_single`, which returns none.
+    single_final_obs: Vec<f32>,
 }
 
 impl Batch {
@@ -261,6 +263,7 @@ impl Batch {
             terminated: vec![false; num_envs],
             truncated: vec![false; num_envs],
             infos: vec![StepInfo::default(); num_envs],
+            single_final_obs: Vec::new(),
         })
     }
 
@@ -391,6 +394,80 @@ impl Batch {
             PyArray1::from_slice(py, &self.truncated),
             fin,
             info,
+        ))
+    }
+
+    /// The dict API's step, for a batch of one world: actions `[N, 2 +
+    /// comm_dim]` (float32, C-contiguous). Returns plain Python values
+    /// where `step` returns arrays, since the dict API turns them into
+    /// per-agent entries anyway: (obs `[N, D]`, rewards, alive, truncated,
+    /// (team_sensing_reward, penalty_total, coverage_fraction,
+    /// covered_events, hour, step), battery, sensing, penalty), the
+    /// per-vehicle values as lists. The GIL is released while the world
+    /// steps.
+    #[allow(clippy::type_complexity)]
+    fn step_single<'py>(
+        &mut self,
+        py: Python<'py>,
+        actions: PyReadonlyArray2<'py, f32>,
+    ) -> PyResult<(
+        Bound<'py, PyArray2<f32>>,
+        Vec<f32>,
+        Vec<bool>,
+        bool,
+        (f64, f64, f64, f64, f64, f64),
+        Vec<f32>,
+        Vec<f32>,
+        Vec<f32>,
+    )> {
+        if self.num_envs != 1 {
+            return Err(PyValueError::new_err(format!(
+                "step_single needs a batch of one world, this one has {}",
+                self.num_envs
+            )));
+        }
+        let shape = actions.shape().to_vec();
+        let want = [self.n, self.act_dim()];
+        if shape != want {
+            return Err(PyValueError::new_err(format!(
+                "actions have shape {shape:?}, expected {want:?}"
+            )));
+        }
+        let acts = actions
+            .as_slice()
+            .map_err(|_| PyTypeError::new_err("actions must be a C-contiguous float32 array"))?;
+        let obs = PyArray2::<f32>::zeros(py, [self.n, self.full_obs_dim()], false);
+        let mut fin = std::mem::take(&mut self.single_final_obs);
+        fin.resize(self.n * self.full_obs_dim(), 0.0);
+        let stepped = {
+            // SAFETY: the array was just created here, is C-contiguous and no
+            // other reference to it exists until this function returns.
+            let obs_out =
+                unsafe { obs.as_slice_mut() }.map_err(|e| PyValueError::new_err(e.to_string()))?;
+            let this = &mut *self;
+            py.detach(|| this.step_rust(acts, obs_out, &mut fin))
+        };
+        self.single_final_obs = fin;
+        stepped.map_err(value_error)?;
+        let i = &self.infos[0];
+        let common = (
+            i.team_sensing_reward as f64,
+            i.penalty_total as f64,
+            i.coverage_fraction as f64,
+            i.covered_events as f64,
+            i.hour as f64,
+            i.step as f64,
+        );
+        let last = self.inner.last_step();
+        Ok((
+            obs,
+            self.rewards.clone(),
+            last.iter().map(|v| v.alive).collect(),
+            self.truncated[0],
+            common,
+            last.iter().map(|v| v.battery).collect(),
+            last.iter().map(|v| v.sensing).collect(),
+            last.iter().map(|v| v.penalty).collect(),
         ))
     }
 

@@ -40,6 +40,18 @@ class Batch:
         npt.NDArray[np.float32],
         dict[str, npt.NDArray[np.float64] | npt.NDArray[np.float32]],
     ]: ...
+    def step_single(
+        self, actions: npt.NDArray[np.float32]
+    ) -> tuple[
+        npt.NDArray[np.float32],
+        list[float],
+        list[bool],
+        bool,
+        tuple[float, float, float, float, float, float],
+        list[float],
+        list[float],
+        list[float],
+    ]: ...
     def state(self, env: int) -> npt.NDArray[np.float32]: ...
     def world_state(self, env: int) -> dict[str, object]: ...
     def event_levels(self) -> npt.NDArray[np.uint8]: ...

@@ -175,6 +175,9 @@ INFO_KEYS = (
 )
 
 
+_FLOAT32 = {np.dtype(np.float32)}
+
+
 class MobileSensingParallelEnv(ParallelEnv):
     """The mobile-sensing world as a PettingZoo parallel environment (see the module docs)."""
 
@@ -267,50 +270,83 @@ class MobileSensingParallelEnv(ParallelEnv):
             raise RuntimeError("step() called on a finished episode; call reset() first")
         if not isinstance(actions, Mapping):
             raise TypeError(f"actions must be a dict mapping agent names to arrays, got {type(actions).__name__}")
-        live = set(self.agents)
+        stepped = self.agents
+        if actions.keys() != self._live:
+            self._explain_agents(actions)  # raises: unknown, done or missing agent
+        act_dim = self._batch.act_dim
+        n = len(self.possible_agents)
+        values = [actions[a] for a in stepped]
+        try:
+            # The common case in two C calls: every action a float32 row
+            # (the dtype set keeps out bool rows, which np.array would cast).
+            fast = {v.dtype for v in values} == _FLOAT32
+            rows = np.array(values) if fast else None
+        except (AttributeError, TypeError, ValueError):
+            rows = None
+        if rows is None or rows.dtype != np.float32 or rows.shape != (len(stepped), act_dim):
+            # Rust checks NaN and clips float32 rows itself; others are checked here.
+            rows = np.array(
+                [
+                    v if type(v) is np.ndarray and v.dtype == np.float32 and v.shape == (act_dim,)
+                    else as_action(a, v, act_dim)
+                    for a, v in zip(stepped, values, strict=True)
+                ],
+                np.float32,
+            )  # fmt: skip
+        if len(stepped) == n:
+            batch = rows
+        else:
+            batch = np.zeros((n, act_dim), np.float32)
+            batch[[self._index[a] for a in stepped]] = rows
+        try:
+            obs, r, alive, trunc, common_values, battery, sensing, penalty = self._batch.step_single(batch)
+        except ValueError:
+            # Rust refused a non-finite value: say which agent, in the wrapper's words.
+            bad = np.argwhere(~np.isfinite(batch))
+            if len(bad):
+                as_action(self.possible_agents[int(bad[0, 0])], batch[int(bad[0, 0])], act_dim)
+            raise
+        common = dict(zip(INFO_KEYS[:6], common_values, strict=True))
+        columns = (obs, r, alive, battery, sensing, penalty)
+        if len(stepped) < n:  # only the live agents' rows
+            live = [self._index[a] for a in stepped]
+            columns = tuple([col[i] for i in live] for col in columns)
+        o, r, alive, battery, sensing, penalty = columns
+        observations = dict(zip(stepped, o, strict=True))
+        rew = dict(zip(stepped, r, strict=True))
+        terms = {a: not x for a, x in zip(stepped, alive, strict=True)}
+        truncs = dict.fromkeys(stepped, trunc)
+        infos = {
+            a: {**common, "battery": b, "sensing": s, "penalty": p}
+            for a, b, s, p in zip(stepped, battery, sensing, penalty, strict=True)
+        }
+        self.agents = [a for a in stepped if not (terms[a] or trunc)]
+        if self.render_mode == "human":
+            self.render()
+        return observations, rew, terms, truncs, infos
+
+    def _explain_agents(self, actions: Mapping[str, Any]) -> None:
+        """Raises the error that says how ``actions`` does not match ``env.agents``."""
         for name in actions:
             if name not in self._index:
                 raise ValueError(
                     f"unknown agent {name!r}; expected one of vehicle_0 ... vehicle_{len(self._index) - 1}"
                 )
-            if name not in live:
+            if name not in self._live:
                 raise ValueError(f"agent {name!r} is done and no longer in env.agents; it takes no action")
-        act_dim = self._batch.act_dim
-        batch = np.zeros((1, len(self.possible_agents), act_dim), np.float32)
-        for name in self.agents:
-            if name not in actions:
-                raise ValueError(f"missing action for agent {name!r}; expected one action per agent in env.agents")
-            value = actions[name]
-            if type(value) is np.ndarray and value.dtype == np.float32 and value.shape == (act_dim,):
-                batch[0, self._index[name]] = value  # fast path: Rust checks NaN and clips
-            else:
-                batch[0, self._index[name]] = as_action(name, value, act_dim)
-        try:
-            obs, rewards, _terminated, truncated, _final, info = self._batch.step(batch)
-        except ValueError:
-            # Rust refused a non-finite value: say which agent, in the wrapper's words.
-            bad = np.argwhere(~np.isfinite(batch[0]))
-            if len(bad):
-                as_action(self.possible_agents[int(bad[0, 0])], batch[0, int(bad[0, 0])], act_dim)
-            raise
-        stepped = self.agents
-        trunc = bool(truncated[0])
-        alive = info["alive"][0].tolist()
-        rew_row = rewards[0].tolist()
-        battery, sensing, penalty = (info[k][0].tolist() for k in ("battery", "sensing", "penalty"))
-        common = {k: float(info[k][0]) for k in INFO_KEYS[:6]}
-        observations, rew, terms, truncs, infos = {}, {}, {}, {}, {}
-        for a in stepped:
-            i = self._index[a]
-            observations[a] = obs[0, i]
-            rew[a] = rew_row[i]
-            terms[a] = not alive[i]
-            truncs[a] = trunc
-            infos[a] = {**common, "battery": battery[i], "sensing": sensing[i], "penalty": penalty[i]}
-        self.agents = [a for a in stepped if not (terms[a] or truncs[a])]
-        if self.render_mode == "human":
-            self.render()
-        return observations, rew, terms, truncs, infos
+        missing = next(a for a in self.agents if a not in actions)
+        raise ValueError(f"missing action for agent {missing!r}; expected one action per agent in env.agents")
+
+    @property
+    def agents(self) -> list[str]:
+        return self._agents
+
+    @agents.setter
+    def agents(self, value: list[str]) -> None:
+        # The set of live agents is kept beside the list: step() compares it
+        # with the action dict's keys in one C call.
+        self._agents = value
+        self._live = frozenset(value)
 
     # ----- views ------------------------------------------------------------
     def state(self) -> np.ndarray:
