@@ -7,6 +7,10 @@
   SuperSuit, one policy shared by every vehicle; fixes SuperSuit's missing
   ``seed()`` and its hard-mode episodes that never end.
   ``python -m mobile_sensing.integrations.sb3 --help``.
+- :mod:`mobile_sensing.integrations.torchrl`: TorchRL's PettingZoo wrapper
+  with every vehicle in one group, and a short MAPPO built from TorchRL's
+  parts (collector, clipped PPO loss, GAE).
+  ``python -m mobile_sensing.integrations.torchrl --help``.
 
 Each integration imports its library only when it is used; install it with
 the matching extra, e.g. ``pip install "./py-env[sb3]"``.

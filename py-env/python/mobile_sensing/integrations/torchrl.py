@@ -1,0 +1,317 @@
+"""TorchRL on ``mobile_sensing_v1``, through TorchRL's ``PettingZooWrapper``.
+
+All vehicles form one TorchRL group, ``"vehicle"``, so a group's tensors are
+``[..., N, ...]`` and one network with shared parameters acts for the whole
+fleet (parameter sharing, as the paper does for every learner). What the
+wrapper needs for this env:
+
+- ``categorical_actions=False``: the actions are continuous boxes;
+- ``use_mask=True`` only with ``depletion="hard"``, where stopped vehicles
+  leave ``env.agents`` (the mask marks them); the relaxed default keeps
+  every vehicle to the end of the episode.
+
+:func:`train_mappo` is a short MAPPO (a centralised critic, shared
+parameters, clipped PPO, GAE), written with TorchRL's own parts, current
+for TorchRL 0.15 (``torchrl.collectors.Collector``, ``entropy_coeff``).
+Use it as a library::
+
+    from mobile_sensing.integrations import torchrl as ms_torchrl
+    env = ms_torchrl.make_env(seed=0)               # a TorchRL EnvBase
+    policy, rows = ms_torchrl.train_mappo(20_000, seed=0)
+    ms_torchrl.evaluate(policy, env.config)         # the native execution phase
+
+or train and write a run folder (docs/metrics.md) from the shell::
+
+    python -m mobile_sensing.integrations.torchrl --steps 20000 --seed 0 --out runs/torchrl-mappo/0
+
+"Env steps" are world steps, as for every learner here: one TorchRL frame
+of this env moves all N vehicles.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+try:
+    import torch
+    from tensordict import TensorDict
+    from tensordict.nn import NormalParamExtractor, TensorDictModule
+    from torch import nn
+    from torchrl.collectors import Collector
+    from torchrl.data.replay_buffers import ReplayBuffer
+    from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
+    from torchrl.data.replay_buffers.storages import LazyTensorStorage
+    from torchrl.envs import ExplorationType, set_exploration_type
+    from torchrl.envs.libs.pettingzoo import PettingZooWrapper
+    from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
+    from torchrl.objectives import ClipPPOLoss, ValueEstimators
+except ImportError as err:  # pragma: no cover - depends on the installation
+    raise ImportError(
+        f'mobile_sensing.integrations.torchrl needs torchrl ({err}); install it with: pip install "./py-env[torchrl]"'
+    ) from err
+
+from ..evaluation import (
+    EVAL_SEEDS,
+    EVAL_STEPS,
+    execution_phase,
+    world_toml,
+    write_atomically,
+    write_metrics,
+    write_summary,
+)
+from ..mobile_sensing_v1 import parallel_env
+
+#: The TorchRL group that holds every vehicle.
+GROUP = "vehicle"
+
+
+class MobileSensingTorchRLEnv(PettingZooWrapper):
+    """TorchRL's ``PettingZooWrapper`` around ``mobile_sensing.parallel_env``
+    with the settings this env needs; ``config`` is the resolved world
+    config (for :func:`evaluate`)."""
+
+    def __init__(self, scenario: str | None = None, *, config: Any = None, seed: int | None = None, **overrides: Any):
+        par = parallel_env(scenario, config=config, **overrides)
+        self.config = dict(par.config)
+        super().__init__(
+            par,
+            group_map={GROUP: list(par.possible_agents)},
+            categorical_actions=False,
+            use_mask=par.config["depletion"] == "hard",
+            seed=seed,
+        )
+
+
+def make_env(scenario: str | None = None, *, config: Any = None, seed: int | None = None, **overrides: Any):
+    """The world as a TorchRL env (see :class:`MobileSensingTorchRLEnv`),
+    built like ``mobile_sensing.parallel_env(scenario, config=config,
+    **overrides)``. Messages are off unless ``comm_dim`` is given: the
+    policies here do not communicate."""
+    return MobileSensingTorchRLEnv(scenario, config=config, seed=seed, **overrides)
+
+
+def make_policy(env, hidden: int = 64) -> ProbabilisticActor:
+    """A Gaussian policy squashed to [-1, 1] (tanh), one MLP shared by every
+    vehicle, reading only the vehicle's own observation."""
+    spec = env.full_action_spec[GROUP, "action"]
+    n, act_dim = spec.shape[-2], spec.shape[-1]
+    obs_dim = env.observation_spec[GROUP, "observation"].shape[-1]
+    net = nn.Sequential(
+        MultiAgentMLP(
+            obs_dim, 2 * act_dim, n, centralized=False, share_params=True, depth=2, num_cells=hidden,
+            activation_class=nn.Tanh,
+        ),
+        NormalParamExtractor(),
+    )  # fmt: skip
+    module = TensorDictModule(net, in_keys=[(GROUP, "observation")], out_keys=[(GROUP, "loc"), (GROUP, "scale")])
+    return ProbabilisticActor(
+        module,
+        spec=spec,
+        in_keys=[(GROUP, "loc"), (GROUP, "scale")],
+        out_keys=[(GROUP, "action")],
+        distribution_class=TanhNormal,
+        distribution_kwargs={"low": -1.0, "high": 1.0},
+        return_log_prob=True,
+        log_prob_key=(GROUP, "action_log_prob"),
+    )
+
+
+def make_critic(env, hidden: int = 64) -> TensorDictModule:
+    """MAPPO's critic: every vehicle's value from all observations
+    (centralised), parameters shared."""
+    n = env.full_action_spec[GROUP, "action"].shape[-2]
+    obs_dim = env.observation_spec[GROUP, "observation"].shape[-1]
+    net = MultiAgentMLP(obs_dim, 1, n, centralized=True, share_params=True, depth=2, num_cells=hidden)
+    return TensorDictModule(net, in_keys=[(GROUP, "observation")], out_keys=[(GROUP, "state_value")])
+
+
+def fleet_policy(policy):
+    """A TorchRL policy as a policy of :mod:`mobile_sensing.evaluation`:
+    every vehicle of every world acts with the distribution's
+    deterministic action (no exploration)."""
+
+    def act(obs: np.ndarray, state):
+        td = TensorDict(
+            {GROUP: {"observation": torch.from_numpy(np.ascontiguousarray(obs))}}, batch_size=[obs.shape[0]]
+        )
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            out = policy(td)
+        return out[GROUP, "action"].numpy().astype(np.float32), state
+
+    return act
+
+
+def evaluate(
+    policy, env_config: dict, *, eval_seeds: tuple[int, ...] = EVAL_SEEDS, eval_steps: int = EVAL_STEPS
+) -> dict:
+    """The native execution phase of ``policy`` on the world ``env_config``."""
+    return execution_phase(fleet_policy(policy), env_config, eval_seeds=eval_seeds, eval_steps=eval_steps)
+
+
+def _positive(name: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return value
+
+
+def train_mappo(
+    total_steps: int,
+    *,
+    seed: int = 0,
+    out: str | os.PathLike | None = None,
+    frames_per_batch: int = 1000,
+    epochs: int = 4,
+    minibatch: int = 250,
+    lr: float = 3e-4,
+    gamma: float = 0.99,
+    entropy_coeff: float = 1e-3,
+    eval_every: int = 2000,
+    eval_seeds: tuple[int, ...] = EVAL_SEEDS,
+    eval_steps: int = EVAL_STEPS,
+    **env_kwargs: Any,
+) -> tuple[ProbabilisticActor, list[dict]]:
+    """Trains MAPPO with TorchRL for ``total_steps`` env steps in batches of
+    ``frames_per_batch`` env steps (``epochs`` passes of minibatches of
+    ``minibatch`` env steps each) and returns the policy and its metrics
+    rows; with ``out``, writes the run folder: ``config.toml``,
+    ``metrics.csv``, ``summary.json`` and ``policy.pt`` (the policy's
+    ``state_dict``). ``env_kwargs`` go to :func:`make_env`."""
+    total_steps = _positive("total_steps", total_steps)
+    frames_per_batch = _positive("frames_per_batch", frames_per_batch)
+    minibatch = min(_positive("minibatch", minibatch), frames_per_batch)
+    epochs, eval_every = _positive("epochs", epochs), _positive("eval_every", eval_every)
+    torch.manual_seed(seed)
+    env = make_env(seed=seed, **env_kwargs)
+    policy, critic = make_policy(env), make_critic(env)
+    # The policy is a feed-forward MLP: it needs none of the transforms
+    # (InitTracker) that TorchRL 0.15 offers to add for recurrent ones.
+    collector = Collector(
+        env,
+        policy,
+        frames_per_batch=frames_per_batch,
+        total_frames=frames_per_batch * -(-total_steps // frames_per_batch),
+        auto_register_policy_transforms=False,
+    )
+    buffer = ReplayBuffer(
+        storage=LazyTensorStorage(frames_per_batch), sampler=SamplerWithoutReplacement(), batch_size=minibatch
+    )
+    loss = ClipPPOLoss(actor_network=policy, critic_network=critic, clip_epsilon=0.2, entropy_coeff=entropy_coeff)
+    loss.set_keys(
+        reward=(GROUP, "reward"),
+        action=(GROUP, "action"),
+        sample_log_prob=(GROUP, "action_log_prob"),
+        value=(GROUP, "state_value"),
+        done=(GROUP, "done"),
+        terminated=(GROUP, "terminated"),
+    )
+    loss.make_value_estimator(ValueEstimators.GAE, gamma=gamma, lmbda=0.95)
+    optim = torch.optim.Adam(loss.parameters(), lr)
+    out_dir = Path(out) if out is not None else None
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        head = ['algo = "torchrl-mappo"', f"seed = {seed}", f"total_steps = {total_steps}"]
+        head += [f"# mappo.{k} = {v!r}" for k, v in (("frames_per_batch", frames_per_batch), ("epochs", epochs),
+                 ("minibatch", minibatch), ("lr", lr), ("gamma", gamma), ("entropy_coeff", entropy_coeff))]  # fmt: skip
+        write_atomically(out_dir / "config.toml", ("\n".join(head) + "\n\n" + world_toml(env.config)).encode())
+    rows: list[dict] = []
+    started, steps, updates, next_eval = time.perf_counter(), 0, 0, eval_every
+    for data in collector:
+        with torch.no_grad():
+            loss.value_estimator(
+                data, params=loss.critic_network_params, target_params=loss.target_critic_network_params
+            )
+        buffer.extend(data.reshape(-1))
+        for _ in range(epochs):
+            for _ in range(frames_per_batch // minibatch):
+                parts = loss(buffer.sample())
+                total = parts["loss_objective"] + parts["loss_critic"] + parts["loss_entropy"]
+                optim.zero_grad()
+                total.backward()
+                nn.utils.clip_grad_norm_(loss.parameters(), 1.0)
+                optim.step()
+                updates += 1
+        collector.update_policy_weights_()
+        steps += data.numel()
+        if steps >= next_eval or steps >= total_steps:
+            row = {"step": steps, "wall_time_s": time.perf_counter() - started}
+            row.update(evaluate(policy, env.config, eval_seeds=eval_seeds, eval_steps=eval_steps))
+            row.update(
+                train_reward=float(data["next", GROUP, "reward"].mean()),
+                critic_loss=parts["loss_critic"].item(),
+                actor_loss=parts["loss_objective"].item(),
+                variation_loss=0.0,
+                cross_entropy=0.0,
+                mutual_information=0.0,
+                updates=updates,
+            )
+            rows.append(row)
+            if out_dir is not None:
+                write_metrics(out_dir, rows)
+            next_eval = (steps // eval_every + 1) * eval_every
+            print(
+                f"torchrl-mappo: {steps}/{total_steps} env steps, avg reward {row['avg_reward']:.2f}, "
+                f"{row['wall_time_s']:.0f} s",
+                file=sys.stderr,
+                flush=True,
+            )
+    collector.shutdown()
+    if out_dir is not None:
+        tmp = out_dir / ".policy.tmp.pt"
+        with open(tmp, "wb") as f:
+            torch.save(policy.state_dict(), f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, out_dir / "policy.pt")
+        write_summary(
+            out_dir,
+            algo="torchrl-mappo",
+            steps=steps,
+            updates=updates,
+            eval_seeds=eval_seeds,
+            result=evaluate(policy, env.config, eval_seeds=eval_seeds, eval_steps=eval_steps),
+        )
+    env.close()
+    return policy, rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="python -m mobile_sensing.integrations.torchrl",
+        description="Train TorchRL MAPPO (one policy shared by every vehicle, a centralised critic) on "
+        "mobile_sensing_v1 and write a run folder scored with the native execution phase (docs/metrics.md).",
+    )
+    ap.add_argument("--steps", type=int, default=20_000, help="env steps (world steps) to train for (default 20000)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the world and of torch (default 0)")
+    ap.add_argument("--out", type=Path, default=None, help="run folder to write (default: none, print only)")
+    ap.add_argument("--frames-per-batch", type=int, default=1000, help="env steps per PPO batch (default 1000)")
+    ap.add_argument("--eval-every", type=int, default=2000, help="env steps between evaluations (default 2000)")
+    ap.add_argument("--scenario", choices=("paper", "scale"), default=None, help="world scenario (default paper)")
+    ap.add_argument("--config", default=None, help="world config file (TOML/JSON), applied after the scenario")
+    args = ap.parse_args(argv)
+    try:
+        _, rows = train_mappo(
+            args.steps,
+            seed=args.seed,
+            out=args.out,
+            frames_per_batch=args.frames_per_batch,
+            eval_every=args.eval_every,
+            scenario=args.scenario,
+            config=args.config,
+        )
+    except (ValueError, OSError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    last = rows[-1]
+    print(f"final: avg reward {last['avg_reward']:.2f} (sensing {last['sensing']:.2f}, penalty {last['penalty']:.2f})")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
