@@ -56,6 +56,27 @@ native v1-vienna-h128 concomm 30000 "--map vienna --set hidden=128"
 native v1-pf4 concomm 30000 "--set world.position_features=4"
 native v1-vienna-pf4 concomm 30000 "--map vienna --set world.position_features=4"
 native v1-id concomm 30000 "--set world.agent_id=true"
+native v1-alr3e4 concomm 30000 "--set actor_lr=3e-4 --set replay_capacity=400000"
+native v1-vienna-alr3e4 concomm 30000 "--map vienna --set actor_lr=3e-4 --set replay_capacity=400000"
+native v1-alr1e4 concomm 30000 "--set actor_lr=1e-4 --set replay_capacity=400000"
+native v1-vienna-alr1e4 concomm 30000 "--map vienna --set actor_lr=1e-4 --set replay_capacity=400000"
+for algo in concomm-nomi ddpg; do
+  native v1-alr3e4 "$algo" 30000 "--set actor_lr=3e-4 --set replay_capacity=400000"
+  native v1-vienna-alr3e4 "$algo" 30000 "--map vienna --set actor_lr=3e-4 --set replay_capacity=400000"
+done
+native v1-alr3e4-clr3e4 concomm 30000 "--set actor_lr=3e-4 --set comm_lr=3e-4 --set replay_capacity=400000"
+native v1-vienna-alr3e4-clr3e4 concomm 30000 "--map vienna --set actor_lr=3e-4 --set comm_lr=3e-4 --set replay_capacity=400000"
+# Continues a finished 30k run to more steps in a copy (exact resume), so
+# the 30k folder stays as it is.
+continued() { # variant from-variant algo steps
+  for s in 0 1 2; do
+    local from="$runs/$2/$3/$s" to="$runs/$1/$3/$s"
+    printf '%s\t%s\n' "$to" \
+      "rm -rf $to $to.tmp && mkdir -p $(dirname "$to") && cp -r $from $to.tmp && rm $to.tmp/summary.json && mv $to.tmp $to && $bin train --resume $to --steps $4 --quiet" >>"$jobs"
+  done
+}
+continued v1-alr3e4-60k v1-alr3e4 concomm 60000
+continued v1-vienna-alr3e4-60k v1-vienna-alr3e4 concomm 60000
 native v1-100k concomm 100000 ""
 native v1-vienna-100k concomm 100000 "--map vienna"
 baseline() { # variant algo steps extra-args
@@ -74,6 +95,10 @@ baseline v1-baselines mappo 100000 ""
 for s in 0 1 2; do
   printf '%s\t%s\n' "$runs/v1-sb3/ppo/$s" \
     "OMP_NUM_THREADS=1 $py -m mobile_sensing.integrations.sb3 --steps 100000 --seed $s --out $runs/v1-sb3/ppo/$s" >>"$jobs"
+done
+for s in 0 1 2; do
+  printf '%s\t%s\n' "$runs/v1-torchrl/mappo/$s" \
+    "OMP_NUM_THREADS=1 $py -m mobile_sensing.integrations.torchrl --steps 30000 --seed $s --out $runs/v1-torchrl/mappo/$s" >>"$jobs"
 done
 awk -F '\t' -v pattern="$pattern" '$1 ~ pattern' "$jobs" >"$jobs.kept"
 mv "$jobs.kept" "$jobs"
