@@ -29,7 +29,7 @@ use crate::config::TrainConfig;
 use crate::error::{LearnError, Result};
 use crate::metrics::MetricsRow;
 use crate::mi::MiEstimator;
-use crate::replay::{Dims, Replay, COMM, NETS};
+use crate::replay::{Dims, Replay};
 use crate::train::{Recent, Trainer};
 
 /// Version of the checkpoint layout; bump when it changes. Version 2 added
@@ -544,28 +544,16 @@ fn write_replay(
         &values[..values.len() / all * slots]
     }
     let field = |name: String, values| f32_tensor(name, first(values, r.slots, slots));
-    let mut tensors = vec![
-        field("obs".into(), &r.obs),
-        field("actions".into(), &r.actions),
-        field("messages".into(), &r.messages),
-        field("received".into(), &r.received),
-        field("self_weight".into(), &r.self_weight),
-        field("rewards".into(), &r.rewards),
-        field("next_obs".into(), &r.next_obs),
-        field("next_received".into(), &r.next_received),
-        field("done".into(), &r.done),
-        (
-            "episode".into(),
-            vec![slots],
-            Data::F64(&r.episode[..slots]),
-        ),
-    ];
-    for k in 0..NETS {
-        tensors.push(field(format!("hidden_in.{k}"), &r.hidden_in[k]));
-        if k != COMM {
-            tensors.push(field(format!("hidden_out.{k}"), &r.hidden_out[k]));
-        }
-    }
+    let mut tensors: Vec<_> = r
+        .columns()
+        .into_iter()
+        .map(|(name, values)| field(name.into(), values))
+        .collect();
+    tensors.push((
+        "episode".into(),
+        vec![slots],
+        Data::F64(&r.episode[..slots]),
+    ));
     let mut meta = BTreeMap::new();
     meta.insert("format_version".into(), FORMAT_VERSION.to_string());
     meta.insert("head".into(), r.head.to_string());
@@ -635,30 +623,12 @@ fn load_replay(
         values.resize(all, 0.0);
         Ok(values)
     };
-    macro_rules! field {
-        ($f:ident) => {
-            r.$f = read(stringify!($f), r.$f.len())?;
-        };
+    // Older replays also hold hidden_out.COMM; it is never read.
+    for (name, column) in r.columns_mut() {
+        *column = read(name, column.len())?;
     }
-    field!(obs);
-    field!(actions);
-    field!(messages);
-    field!(received);
-    field!(self_weight);
-    field!(rewards);
-    field!(next_obs);
-    field!(next_received);
-    field!(done);
     r.episode = st.f64s("episode", stored("episode", slots))?;
     r.episode.resize(slots, 0.0);
-    for k in 0..NETS {
-        let all = r.hidden_in[k].len();
-        r.hidden_in[k] = read(&format!("hidden_in.{k}"), all)?;
-        // Older replays also hold hidden_out.COMM; it is never read.
-        if k != COMM {
-            r.hidden_out[k] = read(&format!("hidden_out.{k}"), all)?;
-        }
-    }
     Ok(r)
 }
 
@@ -833,24 +803,8 @@ mod tests {
                 *v = next;
             }
         };
-        for values in [
-            &mut r.obs,
-            &mut r.actions,
-            &mut r.messages,
-            &mut r.received,
-            &mut r.self_weight,
-            &mut r.rewards,
-            &mut r.next_obs,
-            &mut r.next_received,
-            &mut r.done,
-        ] {
+        for (_, values) in r.columns_mut() {
             fill(values);
-        }
-        for k in 0..NETS {
-            fill(&mut r.hidden_in[k]);
-            if k != COMM {
-                fill(&mut r.hidden_out[k]);
-            }
         }
         for (i, e) in r.episode[..len].iter_mut().enumerate() {
             *e = i as f64;

@@ -27,6 +27,36 @@ pub const ACTOR: usize = 1;
 /// Index of the critic's hidden state.
 pub const CRITIC: usize = 2;
 
+/// The per-vehicle f32 columns of a [`StepRecord`] or a [`Replay`] (the two
+/// share field names) with their file names, in one order: the one list
+/// that `Replay::push`, the replay file writer and its reader all use.
+/// `$m` is `mut` for mutable references. `hidden_out` of [`COMM`] is left
+/// out: no update reads it.
+macro_rules! replay_columns {
+    ($r:expr $(, $m:tt)?) => {{
+        let r = $r;
+        let [hi0, hi1, hi2] = &$($m)? r.hidden_in;
+        let [_, ho1, ho2] = &$($m)? r.hidden_out;
+        const _: () = assert!(NETS == 3 && COMM == 0);
+        [
+            ("obs", &$($m)? r.obs),
+            ("actions", &$($m)? r.actions),
+            ("messages", &$($m)? r.messages),
+            ("received", &$($m)? r.received),
+            ("self_weight", &$($m)? r.self_weight),
+            ("rewards", &$($m)? r.rewards),
+            ("next_obs", &$($m)? r.next_obs),
+            ("next_received", &$($m)? r.next_received),
+            ("done", &$($m)? r.done),
+            ("hidden_in.0", hi0),
+            ("hidden_in.1", hi1),
+            ("hidden_in.2", hi2),
+            ("hidden_out.1", ho1),
+            ("hidden_out.2", ho2),
+        ]
+    }};
+}
+
 /// One environment step of all vehicles, as slices `[N, ...]`.
 pub struct StepRecord<'a> {
     /// Observations before the step.
@@ -139,6 +169,17 @@ impl Replay {
         }
     }
 
+    /// The per-slot f32 columns with their names in replay files (all but
+    /// the f64 `episode`).
+    pub fn columns(&self) -> [(&'static str, &Vec<f32>); 14] {
+        replay_columns!(self)
+    }
+
+    /// Mutable version of [`Replay::columns`].
+    pub fn columns_mut(&mut self) -> [(&'static str, &mut Vec<f32>); 14] {
+        replay_columns!(self, mut)
+    }
+
     /// Vehicle transitions stored.
     pub fn transitions(&self) -> usize {
         self.len * self.dims.vehicles
@@ -152,20 +193,8 @@ impl Replay {
             let w = src.len() / n;
             dst[s * n * w..(s + 1) * n * w].copy_from_slice(src);
         };
-        put(&mut self.obs, r.obs);
-        put(&mut self.actions, r.actions);
-        put(&mut self.messages, r.messages);
-        put(&mut self.received, r.received);
-        put(&mut self.self_weight, r.self_weight);
-        put(&mut self.rewards, r.rewards);
-        put(&mut self.next_obs, r.next_obs);
-        put(&mut self.next_received, r.next_received);
-        put(&mut self.done, r.done);
-        for k in 0..NETS {
-            put(&mut self.hidden_in[k], r.hidden_in[k]);
-            if k != COMM {
-                put(&mut self.hidden_out[k], r.hidden_out[k]);
-            }
+        for ((_, dst), (_, src)) in self.columns_mut().into_iter().zip(replay_columns!(r)) {
+            put(dst, src);
         }
         self.episode[s] = r.episode as f64;
         self.head = (self.head + 1) % self.slots;
