@@ -97,6 +97,15 @@ pub struct TrainConfig {
     /// Standard deviation of the Gaussian exploration noise added to the
     /// actor's outputs in [0, 1] (clipped; the polar angle wraps instead).
     pub exploration_std: f64,
+    /// Exploration noise at the end of the schedule: the standard deviation
+    /// goes linearly from `exploration_std` at the end of warm-up to this
+    /// over `exploration_decay_steps` steps, then stays. Used only when
+    /// `exploration_decay_steps > 0`. Not in the paper (constant noise);
+    /// measured in docs/results.md.
+    pub exploration_final_std: f64,
+    /// Steps after warm-up over which the noise decays to
+    /// `exploration_final_std`. Default 0: constant noise, as in the paper.
+    pub exploration_decay_steps: u64,
     /// Length of the replayed sequences the GRUs are trained on, starting
     /// from the stored hidden state (1 = the stored state only). Default 1:
     /// on the tiny test world it learned on both seeds tried, 4 on one of
@@ -150,6 +159,8 @@ impl Default for TrainConfig {
             replay_capacity: 400_000,
             warmup_steps: 1_000,
             exploration_std: 0.1,
+            exploration_final_std: 0.0,
+            exploration_decay_steps: 0,
             seq_len: 1,
             n_step: 1,
             reward_scale: 0.1,
@@ -323,6 +334,19 @@ impl TrainConfig {
         }
         int_in("warmup_steps", self.warmup_steps, 0, 1 << 40)?;
         in_range("exploration_std", self.exploration_std, 0.0, 10.0, false)?;
+        in_range(
+            "exploration_final_std",
+            self.exploration_final_std,
+            0.0,
+            10.0,
+            false,
+        )?;
+        int_in(
+            "exploration_decay_steps",
+            self.exploration_decay_steps,
+            0,
+            1 << 40,
+        )?;
         in_range("reward_scale", self.reward_scale, 0.0, 1e6, true)?;
         int_in("eval_every", self.eval_every, 1, 1 << 40)?;
         if self.eval_seeds.is_empty() || self.eval_seeds.len() > 1000 {
@@ -335,6 +359,18 @@ impl TrainConfig {
         int_in("threads", self.threads as u64, 1, 256)?;
         self.world.validate()?;
         Ok(())
+    }
+
+    /// The exploration noise's standard deviation at env step `step` (see
+    /// `exploration_final_std`).
+    pub fn exploration_std_at(&self, step: u64) -> f64 {
+        if self.exploration_decay_steps == 0 {
+            return self.exploration_std;
+        }
+        let done =
+            step.saturating_sub(self.warmup_steps) as f64 / self.exploration_decay_steps as f64;
+        let t = done.min(1.0);
+        self.exploration_std + (self.exploration_final_std - self.exploration_std) * t
     }
 
     /// Message size actually used (0 for DDPG).
@@ -379,6 +415,25 @@ mod tests {
     }
 
     #[test]
+    fn exploration_noise_decays_linearly_after_warmup_then_stays() {
+        let constant = TrainConfig::default();
+        assert_eq!(constant.exploration_std_at(0), 0.1);
+        assert_eq!(constant.exploration_std_at(1_000_000), 0.1);
+        let c = TrainConfig {
+            warmup_steps: 1_000,
+            exploration_std: 0.1,
+            exploration_final_std: 0.02,
+            exploration_decay_steps: 10_000,
+            ..TrainConfig::default()
+        };
+        assert_eq!(c.exploration_std_at(500), 0.1);
+        assert_eq!(c.exploration_std_at(1_000), 0.1);
+        assert!((c.exploration_std_at(6_000) - 0.06).abs() < 1e-12);
+        assert!((c.exploration_std_at(11_000) - 0.02).abs() < 1e-12);
+        assert!((c.exploration_std_at(50_000) - 0.02).abs() < 1e-12);
+    }
+
+    #[test]
     fn bad_values_and_unknown_keys_name_the_field() {
         let mut c = TrainConfig::default();
         for (key, value, want) in [
@@ -387,6 +442,8 @@ mod tests {
             ("batch_size", "0", "batch_size"),
             ("seq_len", "0", "seq_len"),
             ("n_step", "0", "n_step"),
+            ("exploration_final_std", "-0.1", "exploration_final_std"),
+            ("exploration_final_std", "nan", "exploration_final_std"),
             ("tau", "0", "tau"),
             ("eval_seeds", "[]", "eval_seeds"),
             ("world.num_vehicles", "0", "num_vehicles"),

@@ -312,7 +312,7 @@ impl Trainer {
                 *u = self.rng.next_f64() as f32;
             }
         } else {
-            let std = self.cfg.exploration_std;
+            let std = self.cfg.exploration_std_at(self.step);
             for a in sc.unit.chunks_exact_mut(2) {
                 crate::action::explore(mapping, a, std, &mut self.rng);
             }
