@@ -292,6 +292,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=None, help="run folder to write (default: none, print only)")
     ap.add_argument("--frames-per-batch", type=int, default=1000, help="env steps per PPO batch (default 1000)")
     ap.add_argument("--eval-every", type=int, default=2000, help="env steps between evaluations (default 2000)")
+    ap.add_argument(
+        "--eval-seeds",
+        type=int,
+        nargs="+",
+        default=list(EVAL_SEEDS),
+        help="seeds of the evaluation episodes (default 1000 1001 1002)",
+    )
+    ap.add_argument("--eval-steps", type=int, default=EVAL_STEPS, help="steps per evaluation episode (default 200)")
     ap.add_argument("--scenario", choices=("paper", "scale"), default=None, help="world scenario (default paper)")
     ap.add_argument("--config", default=None, help="world config file (TOML/JSON), applied after the scenario")
     args = ap.parse_args(argv)
@@ -302,6 +310,8 @@ def main(argv: list[str] | None = None) -> int:
             out=args.out,
             frames_per_batch=args.frames_per_batch,
             eval_every=args.eval_every,
+            eval_seeds=tuple(args.eval_seeds),
+            eval_steps=args.eval_steps,
             scenario=args.scenario,
             config=args.config,
         )

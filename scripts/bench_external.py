@@ -1,0 +1,194 @@
+"""Trains every learner integrated with ``mobile_sensing_v1`` on the same
+world, for the same env-step budget and seeds, and compares them in one
+table and one chart: env steps per second through each library, wall time,
+and the execution-phase reward (docs/metrics.md) at equal env steps, next
+to the native ConComm and the greedy and random fleets.
+
+    python scripts/bench_external.py [--budget smoke|quick|full] [--out DIR] [--learners native,sb3,torchrl]
+
+Each learner runs as its own command, the one a user would type
+(``concomm train``, ``python -m mobile_sensing.integrations.sb3``,
+``python -m mobile_sensing.integrations.torchrl``), one at a time, and
+writes its run folder under ``DIR/<learner>/<seed>/``; the table is
+``DIR/bench_external.md`` and the chart ``DIR/bench_external.png``.
+"Env steps per second" is the whole run's env steps over its wall time,
+evaluations included (every learner evaluates at the same cadence with the
+same protocol). Finished runs (``summary.json`` present) are reused, so an
+interrupted benchmark resumes.
+
+All learners run in the interpreter that runs this script (the test venv
+holds SB3, SuperSuit and TorchRL). Libraries whose pins clash with it
+(RLlib pins Gymnasium 1.2.2, BenchMARL pins TorchRL < 0.12) need one venv
+each and are not included yet.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+#: env steps, eval cadence, seeds, eval seeds and eval steps of each budget.
+BUDGETS = {
+    "smoke": {"steps": 400, "eval_every": 200, "seeds": [0], "eval_seeds": [1000], "eval_steps": 20},
+    "quick": {"steps": 10_000, "eval_every": 2_000, "seeds": [0, 1], "eval_seeds": [1000, 1001, 1002], "eval_steps": 200},
+    "full": {"steps": 30_000, "eval_every": 2_000, "seeds": [0, 1, 2], "eval_seeds": [1000, 1001, 1002], "eval_steps": 200},
+}  # fmt: skip
+
+LEARNERS = ("native", "sb3", "torchrl")
+LABELS = {"native": "ConComm (native Rust)", "sb3": "SB3 PPO (SuperSuit)", "torchrl": "TorchRL MAPPO"}
+
+
+def concomm_binary() -> Path:
+    binary = ROOT / "target" / "release" / "concomm"
+    subprocess.run(["cargo", "build", "--release", "-q", "--bin", "concomm"], cwd=ROOT, check=True)
+    return binary
+
+
+def eval_config(budget: dict, out: Path) -> Path:
+    """A config file with the budget's evaluation protocol, for every learner."""
+    seeds = ", ".join(str(s) for s in budget["eval_seeds"])
+    text = f"eval_every = {budget['eval_every']}\neval_seeds = [{seeds}]\neval_steps = {budget['eval_steps']}\n"
+    path = out / "eval.toml"
+    path.write_text(text)
+    return path
+
+
+def command(learner: str, seed: int, budget: dict, run: Path, binary: Path, cfg: Path) -> list[str]:
+    steps = str(budget["steps"])
+    if learner == "native":
+        return [
+            str(binary), "train", "--seed", str(seed), "--steps", steps, "--out", str(run), "--quiet", "--overwrite",
+            "--config", str(cfg), "--set", "threads=1",
+        ]  # fmt: skip
+    module = {"sb3": "mobile_sensing.integrations.sb3", "torchrl": "mobile_sensing.integrations.torchrl"}[learner]
+    return [
+        sys.executable, "-m", module, "--steps", steps, "--seed", str(seed), "--out", str(run),
+        "--eval-every", str(budget["eval_every"]), "--eval-seeds", *map(str, budget["eval_seeds"]),
+        "--eval-steps", str(budget["eval_steps"]),
+    ]  # fmt: skip
+
+
+def run_one(learner: str, seed: int, budget: dict, out: Path, binary: Path, cfg: Path, label: str) -> dict:
+    run = out / learner / str(seed)
+    summary = run / "summary.json"
+    if not summary.exists():
+        run.parent.mkdir(parents=True, exist_ok=True)
+        log = run.parent / f"{seed}.log"
+        print(f"{label} {LABELS[learner]}, seed {seed}, {budget['steps']} env steps (log: {log})", flush=True)
+        started = time.perf_counter()
+        with log.open("w") as f:
+            done = subprocess.run(
+                command(learner, seed, budget, run, binary, cfg),
+                cwd=ROOT,
+                stdout=f,
+                stderr=subprocess.STDOUT,
+                env={**os.environ, "OMP_NUM_THREADS": "1"},
+            )
+        if done.returncode != 0:
+            raise SystemExit(f"{learner} seed {seed} failed (exit {done.returncode}); see {log}")
+        (run / "bench_wall_s.txt").write_text(f"{time.perf_counter() - started:.3f}\n")
+    else:
+        print(f"{label} {LABELS[learner]}, seed {seed}: finished before, reused", flush=True)
+    s = json.loads(summary.read_text())
+    wall = float((run / "bench_wall_s.txt").read_text())
+    return {"reward": s["avg_reward_per_vehicle_step"], "penalty": s["penalty_per_vehicle_step"],
+            "steps": s["steps"], "wall": wall}  # fmt: skip
+
+
+def reference(binary: Path, fleet: str, cfg: Path) -> float:
+    out = subprocess.run(
+        [str(binary), "reference", "--fleet", fleet, "--config", str(cfg), "--json"],
+        cwd=ROOT,
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout
+    return json.loads(out)["avg_reward_per_vehicle_step"]
+
+
+def mean_std(values: list[float]) -> str:
+    if len(values) == 1:
+        return f"{values[0]:.2f}"
+    return f"{statistics.fmean(values):.2f} ± {statistics.pstdev(values):.2f}"
+
+
+def chart(rows: list[tuple[str, list[dict]]], refs: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = [LABELS[k] for k, _ in rows]
+    rewards = [statistics.fmean(r["reward"] for r in runs) for _, runs in rows]
+    rates = [statistics.fmean(r["steps"] / r["wall"] for r in runs) for _, runs in rows]
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
+    a.barh(names, rewards, color="tab:blue")
+    for (name, value), style in zip(refs.items(), ("--", ":"), strict=False):
+        a.axvline(value, ls=style, color="black", label=f"{name} fleet ({value:.1f})")
+    a.legend(loc="lower left", fontsize=8)
+    a.set_xlabel("execution-phase avg reward per vehicle and step")
+    a.set_title("reward at equal env steps")
+    b.barh(names, rates, color="tab:orange")
+    b.set_xscale("log")
+    b.set_xlabel("env steps / s, evaluations included (log)")
+    b.set_title("speed through each library")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--budget", choices=sorted(BUDGETS), default="quick", help="env steps and seeds (default quick)")
+    ap.add_argument("--out", type=Path, default=Path("runs/bench_external"), help="folder for runs, table and chart")
+    ap.add_argument("--learners", default=",".join(LEARNERS), help=f"comma-separated subset of {','.join(LEARNERS)}")
+    args = ap.parse_args(argv)
+    learners = [x for x in args.learners.split(",") if x]
+    unknown = [x for x in learners if x not in LEARNERS]
+    if unknown or not learners:
+        ap.error(f"unknown learner(s) {unknown}; expected a comma-separated subset of {','.join(LEARNERS)}")
+    budget = BUDGETS[args.budget]
+    out = args.out.resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    binary = concomm_binary()
+    cfg = eval_config(budget, out)
+    jobs = [(k, s) for k in learners for s in budget["seeds"]]
+    results: dict[str, list[dict]] = {k: [] for k in learners}
+    for i, (k, s) in enumerate(jobs, 1):
+        results[k].append(run_one(k, s, budget, out, binary, cfg, f"[{i}/{len(jobs)}]"))
+    refs = {fleet: reference(binary, fleet, cfg) for fleet in ("greedy", "random")}
+    lines = [
+        f"`scripts/bench_external.py --budget {args.budget}`: `paper`, procedural map, {budget['steps']} env steps, "
+        f"seeds {budget['seeds']}, eval seeds {budget['eval_seeds']} x {budget['eval_steps']} steps.",
+        "",
+        "| learner | avg reward (final) | penalty | env steps/s | wall s |",
+        "|---|---|---|---|---|",
+    ]
+    rows = [(k, results[k]) for k in learners]
+    for k, runs in rows:
+        rate = [r["steps"] / r["wall"] for r in runs]
+        lines.append(
+            f"| {LABELS[k]} | {mean_std([r['reward'] for r in runs])} | {mean_std([r['penalty'] for r in runs])} "
+            f"| {mean_std(rate)} | {mean_std([r['wall'] for r in runs])} |"
+        )
+    for fleet, value in refs.items():
+        lines.append(f"| {fleet} fleet (no learning) | {value:.2f} | - | - | - |")
+    table = "\n".join(lines) + "\n"
+    (out / "bench_external.md").write_text(table)
+    chart(rows, refs, out / "bench_external.png")
+    print("\n" + table + f"\ntable: {out / 'bench_external.md'}, chart: {out / 'bench_external.png'}")
+    bad = [k for k, runs in rows for r in runs if not math.isfinite(r["reward"])]
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
