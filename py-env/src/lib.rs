@@ -179,6 +179,23 @@ impl Batch {
     }
 }
 
+/// The actions as one slice, after checking their shape against `want`
+/// and that they are C-contiguous.
+fn action_slice<'a, D: numpy::ndarray::Dimension>(
+    actions: &'a numpy::PyReadonlyArray<'_, f32, D>,
+    want: &[usize],
+) -> PyResult<&'a [f32]> {
+    let shape = actions.shape();
+    if shape != want {
+        return Err(PyValueError::new_err(format!(
+            "actions have shape {shape:?}, expected {want:?}"
+        )));
+    }
+    actions
+        .as_slice()
+        .map_err(|_| PyTypeError::new_err("actions must be a C-contiguous float32 array"))
+}
+
 fn info_dict<'py>(
     py: Python<'py>,
     infos: &[StepInfo],
@@ -339,16 +356,7 @@ impl Batch {
         Bound<'py, PyArray3<f32>>,
         Bound<'py, PyDict>,
     )> {
-        let shape = actions.shape().to_vec();
-        let want = [self.num_envs, self.n, self.act_dim()];
-        if shape != want {
-            return Err(PyValueError::new_err(format!(
-                "actions have shape {shape:?}, expected {want:?}"
-            )));
-        }
-        let acts = actions
-            .as_slice()
-            .map_err(|_| PyTypeError::new_err("actions must be a C-contiguous float32 array"))?;
+        let acts = action_slice(&actions, &[self.num_envs, self.n, self.act_dim()])?;
         let fd = self.full_obs_dim();
         let (m, n) = (self.num_envs, self.n);
         let obs = PyArray3::<f32>::zeros(py, [m, n, fd], false);
@@ -426,16 +434,7 @@ impl Batch {
                 self.num_envs
             )));
         }
-        let shape = actions.shape().to_vec();
-        let want = [self.n, self.act_dim()];
-        if shape != want {
-            return Err(PyValueError::new_err(format!(
-                "actions have shape {shape:?}, expected {want:?}"
-            )));
-        }
-        let acts = actions
-            .as_slice()
-            .map_err(|_| PyTypeError::new_err("actions must be a C-contiguous float32 array"))?;
+        let acts = action_slice(&actions, &[self.n, self.act_dim()])?;
         let obs = PyArray2::<f32>::zeros(py, [self.n, self.full_obs_dim()], false);
         let mut fin = std::mem::take(&mut self.single_final_obs);
         fin.resize(self.n * self.full_obs_dim(), 0.0);

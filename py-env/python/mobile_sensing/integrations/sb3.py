@@ -32,7 +32,6 @@ world moves all N vehicles (SB3 counts N timesteps for it).
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import sys
@@ -64,6 +63,7 @@ from ..evaluation import (
     write_summary,
 )
 from ..mobile_sensing_v1 import parallel_env
+from . import _cli
 
 
 class BlackDeath(BaseParallelWrapper):
@@ -265,45 +265,14 @@ def train_ppo(
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(
-        prog="python -m mobile_sensing.integrations.sb3",
-        description="Train stable-baselines3 PPO (one policy shared by every vehicle) on mobile_sensing_v1 "
+    ap = _cli.parser(
+        "python -m mobile_sensing.integrations.sb3",
+        "Train stable-baselines3 PPO (one policy shared by every vehicle) on mobile_sensing_v1 "
         "and write a run folder scored with the native execution phase (docs/metrics.md).",
     )
-    ap.add_argument("--steps", type=int, default=20_000, help="env steps (world steps) to train for (default 20000)")
-    ap.add_argument("--seed", type=int, default=0, help="seed of the worlds and of PPO (default 0)")
-    ap.add_argument("--out", type=Path, default=None, help="run folder to write (default: none, print only)")
     ap.add_argument("--copies", type=int, default=2, help="worlds stepped side by side (default 2)")
-    ap.add_argument("--eval-every", type=int, default=2000, help="env steps between evaluations (default 2000)")
-    ap.add_argument(
-        "--eval-seeds",
-        type=int,
-        nargs="+",
-        default=list(EVAL_SEEDS),
-        help="seeds of the evaluation episodes (default 1000 1001 1002)",
-    )
-    ap.add_argument("--eval-steps", type=int, default=EVAL_STEPS, help="steps per evaluation episode (default 200)")
-    ap.add_argument("--scenario", choices=("paper", "scale"), default=None, help="world scenario (default paper)")
-    ap.add_argument("--config", default=None, help="world config file (TOML/JSON), applied after the scenario")
     args = ap.parse_args(argv)
-    try:
-        _, rows = train_ppo(
-            args.steps,
-            seed=args.seed,
-            out=args.out,
-            copies=args.copies,
-            eval_every=args.eval_every,
-            eval_seeds=tuple(args.eval_seeds),
-            eval_steps=args.eval_steps,
-            scenario=args.scenario,
-            config=args.config,
-        )
-    except (ValueError, OSError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-    last = rows[-1]
-    print(f"final: avg reward {last['avg_reward']:.2f} (sensing {last['sensing']:.2f}, penalty {last['penalty']:.2f})")
-    return 0
+    return _cli.run(train_ppo, args, copies=args.copies)
 
 
 if __name__ == "__main__":

@@ -30,7 +30,6 @@ of this env moves all N vehicles.
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import time
@@ -67,6 +66,7 @@ from ..evaluation import (
     write_summary,
 )
 from ..mobile_sensing_v1 import parallel_env
+from . import _cli
 
 #: The TorchRL group that holds every vehicle.
 GROUP = "vehicle"
@@ -282,45 +282,14 @@ def train_mappo(
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(
-        prog="python -m mobile_sensing.integrations.torchrl",
-        description="Train TorchRL MAPPO (one policy shared by every vehicle, a centralised critic) on "
+    ap = _cli.parser(
+        "python -m mobile_sensing.integrations.torchrl",
+        "Train TorchRL MAPPO (one policy shared by every vehicle, a centralised critic) on "
         "mobile_sensing_v1 and write a run folder scored with the native execution phase (docs/metrics.md).",
     )
-    ap.add_argument("--steps", type=int, default=20_000, help="env steps (world steps) to train for (default 20000)")
-    ap.add_argument("--seed", type=int, default=0, help="seed of the world and of torch (default 0)")
-    ap.add_argument("--out", type=Path, default=None, help="run folder to write (default: none, print only)")
     ap.add_argument("--frames-per-batch", type=int, default=1000, help="env steps per PPO batch (default 1000)")
-    ap.add_argument("--eval-every", type=int, default=2000, help="env steps between evaluations (default 2000)")
-    ap.add_argument(
-        "--eval-seeds",
-        type=int,
-        nargs="+",
-        default=list(EVAL_SEEDS),
-        help="seeds of the evaluation episodes (default 1000 1001 1002)",
-    )
-    ap.add_argument("--eval-steps", type=int, default=EVAL_STEPS, help="steps per evaluation episode (default 200)")
-    ap.add_argument("--scenario", choices=("paper", "scale"), default=None, help="world scenario (default paper)")
-    ap.add_argument("--config", default=None, help="world config file (TOML/JSON), applied after the scenario")
     args = ap.parse_args(argv)
-    try:
-        _, rows = train_mappo(
-            args.steps,
-            seed=args.seed,
-            out=args.out,
-            frames_per_batch=args.frames_per_batch,
-            eval_every=args.eval_every,
-            eval_seeds=tuple(args.eval_seeds),
-            eval_steps=args.eval_steps,
-            scenario=args.scenario,
-            config=args.config,
-        )
-    except (ValueError, OSError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-    last = rows[-1]
-    print(f"final: avg reward {last['avg_reward']:.2f} (sensing {last['sensing']:.2f}, penalty {last['penalty']:.2f})")
-    return 0
+    return _cli.run(train_mappo, args, frames_per_batch=args.frames_per_batch)
 
 
 if __name__ == "__main__":

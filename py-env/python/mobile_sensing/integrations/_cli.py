@@ -1,0 +1,56 @@
+"""The command line every integration shares: the budget, the seed, the
+run folder, the world and the execution-phase protocol, then the training
+call with clear errors and a last line with the final result."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+from ..evaluation import EVAL_SEEDS, EVAL_STEPS
+
+
+def parser(prog: str, description: str) -> argparse.ArgumentParser:
+    """An argument parser with the options every integration takes."""
+    ap = argparse.ArgumentParser(prog=prog, description=description)
+    ap.add_argument("--steps", type=int, default=20_000, help="env steps (world steps) to train for (default 20000)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the worlds and of the learner (default 0)")
+    ap.add_argument("--out", type=Path, default=None, help="run folder to write (default: none, print only)")
+    ap.add_argument("--eval-every", type=int, default=2000, help="env steps between evaluations (default 2000)")
+    ap.add_argument(
+        "--eval-seeds",
+        type=int,
+        nargs="+",
+        default=list(EVAL_SEEDS),
+        help="seeds of the evaluation episodes (default 1000 1001 1002)",
+    )
+    ap.add_argument("--eval-steps", type=int, default=EVAL_STEPS, help="steps per evaluation episode (default 200)")
+    ap.add_argument("--scenario", choices=("paper", "scale"), default=None, help="world scenario (default paper)")
+    ap.add_argument("--config", default=None, help="world config file (TOML/JSON), applied after the scenario")
+    return ap
+
+
+def run(train: Callable[..., tuple[object, list[dict]]], args: argparse.Namespace, **extra: object) -> int:
+    """Calls ``train(steps, seed=..., out=..., eval_every=..., eval_seeds=...,
+    eval_steps=..., scenario=..., config=..., **extra)``; a bad value or an
+    unwritable folder is one ``error:`` line and exit status 2."""
+    try:
+        _, rows = train(
+            args.steps,
+            seed=args.seed,
+            out=args.out,
+            eval_every=args.eval_every,
+            eval_seeds=tuple(args.eval_seeds),
+            eval_steps=args.eval_steps,
+            scenario=args.scenario,
+            config=args.config,
+            **extra,
+        )
+    except (ValueError, OSError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    last = rows[-1]
+    print(f"final: avg reward {last['avg_reward']:.2f} (sensing {last['sensing']:.2f}, penalty {last['penalty']:.2f})")
+    return 0
