@@ -95,7 +95,7 @@ struct TrainArgs {
     algo: Option<AlgoArg>,
     #[command(flatten)]
     source: ConfigArgs,
-    /// Environment steps to train for (default 30000, about three minutes here).
+    /// Environment steps to train for (default 30000, about two and a half minutes here).
     #[arg(long)]
     steps: Option<u64>,
     /// Seed of everything random in the run.
