@@ -39,7 +39,12 @@ def test_mappo_writes_a_run_folder_with_the_metrics_schema(tmp_path):
     assert tuple(header) == METRICS_COLUMNS
     summary = json.loads((out / "summary.json").read_text())
     assert summary["algo"] == "torchrl-mappo" and summary["steps"] == 200 and summary["updates"] == 4
-    assert (out / "policy.pt").stat().st_size > 0
+    import torch
+
+    state = torch.load(out / "policy.pt")
+    fresh = ms_torchrl.make_policy(ms_torchrl.make_env(seed=0))
+    fresh.load_state_dict(state)  # the saved policy loads into a new one, every tensor by name
+    assert all(torch.equal(state[k], v) for k, v in fresh.state_dict().items())
     assert 'algo = "torchrl-mappo"' in (out / "config.toml").read_text()
 
 

@@ -30,6 +30,7 @@ of this env moves all N vehicles.
 
 from __future__ import annotations
 
+import io
 import os
 import sys
 import time
@@ -263,12 +264,9 @@ def train_mappo(
             )
     collector.shutdown()
     if out_dir is not None:
-        tmp = out_dir / ".policy.tmp.pt"
-        with open(tmp, "wb") as f:
-            torch.save(policy.state_dict(), f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, out_dir / "policy.pt")
+        saved = io.BytesIO()
+        torch.save(policy.state_dict(), saved)
+        write_atomically(out_dir / "policy.pt", saved.getvalue())
         write_summary(
             out_dir,
             algo="torchrl-mappo",
