@@ -271,8 +271,9 @@ class MobileSensingParallelEnv(ParallelEnv):
         if not isinstance(actions, Mapping):
             raise TypeError(f"actions must be a dict mapping agent names to arrays, got {type(actions).__name__}")
         stepped = self.agents
-        if actions.keys() != self._live:
-            self._explain_agents(actions)  # raises: unknown, done or missing agent
+        live = set(stepped)
+        if actions.keys() != live:
+            self._explain_agents(actions, live)  # raises: unknown, done or missing agent
         act_dim = self._batch.act_dim
         n = len(self.possible_agents)
         values = [actions[a] for a in stepped]
@@ -309,8 +310,8 @@ class MobileSensingParallelEnv(ParallelEnv):
         common = dict(zip(INFO_KEYS[:6], common_values, strict=True))
         columns = (obs, r, alive, battery, sensing, penalty)
         if len(stepped) < n:  # only the live agents' rows
-            live = [self._index[a] for a in stepped]
-            columns = tuple([col[i] for i in live] for col in columns)
+            rows_of_live = [self._index[a] for a in stepped]
+            columns = tuple([col[i] for i in rows_of_live] for col in columns)
         o, r, alive, battery, sensing, penalty = columns
         observations = dict(zip(stepped, o, strict=True))
         rew = dict(zip(stepped, r, strict=True))
@@ -325,28 +326,17 @@ class MobileSensingParallelEnv(ParallelEnv):
             self.render()
         return observations, rew, terms, truncs, infos
 
-    def _explain_agents(self, actions: Mapping[str, Any]) -> None:
-        """Raises the error that says how ``actions`` does not match ``env.agents``."""
+    def _explain_agents(self, actions: Mapping[str, Any], live: set[str]) -> None:
+        """Raises the error that says how ``actions`` does not match ``env.agents`` (``live``)."""
         for name in actions:
             if name not in self._index:
                 raise ValueError(
                     f"unknown agent {name!r}; expected one of vehicle_0 ... vehicle_{len(self._index) - 1}"
                 )
-            if name not in self._live:
+            if name not in live:
                 raise ValueError(f"agent {name!r} is done and no longer in env.agents; it takes no action")
         missing = next(a for a in self.agents if a not in actions)
         raise ValueError(f"missing action for agent {missing!r}; expected one action per agent in env.agents")
-
-    @property
-    def agents(self) -> list[str]:
-        return self._agents
-
-    @agents.setter
-    def agents(self, value: list[str]) -> None:
-        # The set of live agents is kept beside the list: step() compares it
-        # with the action dict's keys in one C call.
-        self._agents = value
-        self._live = frozenset(value)
 
     # ----- views ------------------------------------------------------------
     def state(self) -> np.ndarray:
