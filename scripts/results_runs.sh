@@ -70,6 +70,8 @@ native v1-decay concomm 30000 "--set exploration_final_std=0.02 --set exploratio
 native v1-vienna-decay concomm 30000 "--map vienna --set exploration_final_std=0.02 --set exploration_decay_steps=29000 --set replay_capacity=400000"
 native v1-alr3e4-tau005 concomm 30000 "--set actor_lr=3e-4 --set tau=0.005 --set replay_capacity=400000"
 native v1-vienna-alr3e4-tau005 concomm 30000 "--map vienna --set actor_lr=3e-4 --set tau=0.005 --set replay_capacity=400000"
+native v1-dz025 concomm 30000 "--set world.action_deadzone=0.25"
+native v1-vienna-dz025 concomm 30000 "--map vienna --set world.action_deadzone=0.25"
 # Continues a finished 30k run to more steps in a copy (exact resume), so
 # the 30k folder stays as it is.
 continued() { # variant from-variant algo steps

@@ -124,6 +124,16 @@ def test_execution_phase_speed_follows_the_action_mapping():
 
     assert execution_phase(polar_still, polar, eval_steps=5)["mean_speed"] == 0.0
 
+    # Inside the action dead zone a short move stands still, and the
+    # diagnostics say so (they read the world's mapping, zone included).
+    zoned = ms.parallel_env(**TINY, action_deadzone=0.3).config
+
+    def creep(obs, state):
+        return np.full(obs.shape[:2] + (2,), 0.2, np.float32), state  # |u| = 0.28
+
+    assert execution_phase(creep, zoned, eval_steps=5)["mean_speed"] == 0.0
+    assert execution_phase(creep, cartesian, eval_steps=5)["mean_speed"] > 0.25
+
 
 def test_execution_phase_names_bad_input():
     import mobile_sensing as ms

@@ -21,6 +21,9 @@ CASES = {
     ),
     "comm_range": dict(scenario="paper", comm={"receivers": "range", "range": 6.0}),
     "position_features": dict(scenario="paper", position_features=3, agent_id=True),
+    # Uniform actions in [-1.3, 1.3]^2 fall inside a 0.4 zone about 1 time in 10.
+    "action_deadzone": dict(scenario="paper", action_deadzone=0.4),
+    "action_deadzone_polar": dict(scenario="paper", action_deadzone=0.4, action_mapping="polar"),
     # v0's dynamics and observations, still a config away.
     "v0_options": dict(scenario="paper", action_mapping="polar", station_offset_cells=0.0, patch_values="intensity"),
 }

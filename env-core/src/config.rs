@@ -239,6 +239,15 @@ pub struct WorldConfig {
     /// How unit-box actions become (speed, angle): `cartesian` (a velocity,
     /// seam-free; the default since v1) or `polar` (the paper's projection).
     pub action_mapping: ActionMapping,
+    /// Share of the speed range that stands still: a speed share s in
+    /// [0, 1] (|u| for `cartesian`) moves at S_max max(0, (s - z) / (1 - z)),
+    /// so every action within z of standing still stands still and S_max
+    /// stays reachable. Not in the paper. A deterministic actor can only
+    /// stand still at one point of its output space, and exploration noise
+    /// around that point always moves it; a zone makes standing still a
+    /// region that noise and gradients can find. 0 (none) keeps the v1
+    /// dynamics; measured in docs/results.md.
+    pub action_deadzone: f32,
     /// Scale of the observed offset to the nearest station: (dx, dy) /
     /// `station_offset_cells`, clipped to [-1, 1]. 0 divides by the map's
     /// sides (W - 1, H - 1) instead (v0 observations), which makes a station
@@ -310,6 +319,7 @@ impl WorldConfig {
             ],
             random_stations: 0,
             action_mapping: ActionMapping::Cartesian,
+            action_deadzone: 0.0,
             station_offset_cells: 8.0,
             patch_values: PatchValues::Share,
             position_features: 0,
@@ -511,6 +521,7 @@ impl WorldConfig {
         finite_in("charge_radius", self.charge_radius as f64, 0.0, 1e6)?;
         finite_in("depletion_penalty", self.depletion_penalty as f64, 0.0, 1e9)?;
         finite_in("noise_scale", self.noise_scale as f64, 0.0, 1e6)?;
+        finite_in("action_deadzone", self.action_deadzone as f64, 0.0, 0.95)?;
         finite_in(
             "station_offset_cells",
             self.station_offset_cells as f64,

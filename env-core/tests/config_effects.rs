@@ -56,7 +56,7 @@ fn trace(cfg: &WorldConfig) -> Vec<u32> {
     }
     // What unit-box actions (the Python action space) become.
     for u in [[0.3f32, -0.6], [-0.9, 0.2]] {
-        let p = env_core::action::unit_to_physical(u, cfg.max_speed, cfg.action_mapping);
+        let p = env_core::action::unit_to_physical(u, cfg);
         out.extend(p.map(f32::to_bits));
     }
     let mut grid = vec![0.0; cfg.width * cfg.height];
@@ -131,6 +131,7 @@ fn every_config_field_has_an_effect() {
         (&ranged, "comm.range", "3.0".into()),
         (&base, "comm.dropout", "0.5".into()),
         (&base, "action_mapping", "\"polar\"".into()),
+        (&base, "action_deadzone", "0.5".into()),
         (&base, "station_offset_cells", "3.0".into()),
         (&base, "patch_values", "\"intensity\"".into()),
         (&base, "position_features", "2".into()),

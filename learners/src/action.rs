@@ -11,11 +11,7 @@ use env_core::{ActionMapping, WorldConfig};
 /// (0, 1)^2 outputs (`unit`, `[N, 2]`).
 pub fn to_physical(world: &WorldConfig, unit: &[f32], out: &mut [f32]) {
     for (o, u) in out.chunks_exact_mut(2).zip(unit.chunks_exact(2)) {
-        let p = unit_to_physical(
-            [2.0 * u[0] - 1.0, 2.0 * u[1] - 1.0],
-            world.max_speed,
-            world.action_mapping,
-        );
+        let p = unit_to_physical([2.0 * u[0] - 1.0, 2.0 * u[1] - 1.0], world);
         o.copy_from_slice(&p);
     }
 }

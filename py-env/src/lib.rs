@@ -129,10 +129,9 @@ impl Batch {
                 ),
             });
         }
-        let s_max = self.config.max_speed;
         let k = self.comm_dim;
         for (idx, u) in actions.chunks_exact(a).enumerate() {
-            let p = unit_to_physical([u[0], u[1]], s_max, self.config.action_mapping);
+            let p = unit_to_physical([u[0], u[1]], &self.config);
             self.physical[2 * idx..2 * idx + 2].copy_from_slice(&p);
             for (dst, &src) in self.messages[idx * k..(idx + 1) * k]
                 .iter_mut()

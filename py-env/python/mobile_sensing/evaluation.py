@@ -122,10 +122,15 @@ def speed_share(actions: np.ndarray, config: dict) -> np.ndarray:
     ``action_mapping`` (env_core::action)."""
     u = np.clip(np.asarray(actions, np.float32)[..., :2], -1.0, 1.0)
     if config.get("action_mapping", "cartesian") == "polar":
-        return (u[..., 0] + 1.0) / 2.0
-    # Regression: (u0 + 1) / 2, the polar reading, was used for every mapping,
-    # so a cartesian fleet standing still (u = 0) reported half speed.
-    return np.minimum(np.hypot(u[..., 0], u[..., 1]), 1.0)
+        share = (u[..., 0] + 1.0) / 2.0
+    else:
+        # Regression: (u0 + 1) / 2, the polar reading, was used for every
+        # mapping, so a cartesian fleet standing still (u = 0) reported half speed.
+        share = np.minimum(np.hypot(u[..., 0], u[..., 1]), 1.0)
+    zone = float(config.get("action_deadzone", 0.0))
+    if zone > 0:
+        share = np.maximum((share - zone) / (1.0 - zone), 0.0)
+    return share
 
 
 def write_atomically(path: str | os.PathLike, data: bytes) -> None:

@@ -36,6 +36,10 @@ values are clipped (as Gymnasium does), NaN or infinite values raise
 ``phi = atan2(u_east, u_north)``, so ``u = 0`` stands still and no direction
 has a seam; ``"polar"`` is the paper's projection, speed
 ``v = (u_speed + 1) / 2 * max_speed``, angle ``phi = (u_angle + 1) * pi``.
+With ``action_deadzone = z > 0`` (default 0, not in the paper) the speed
+share ``s`` (``min(|u|, 1)`` or ``(u_speed + 1) / 2``) becomes
+``max(0, (s - z) / (1 - z))``: every action within ``z`` of standing still
+stands still, and ``max_speed`` stays reachable.
 The vehicle moves by ``(v sin phi, v cos phi)`` (x east, y north).
 The ``k = comm_dim`` message values (only when ``comm_dim > 0``) are broadcast
 before the vehicles move and aggregated by the world (mean over the vehicles

@@ -37,12 +37,15 @@ class ReferenceWorld:
         u = np.clip(np.asarray(u, F), -1, 1)
         s_max = F(self.c["max_speed"])
         if self.c.get("action_mapping", "cartesian") == "polar":
-            speed = (u[..., 0] + F(1)) * F(0.5) * s_max
+            share = (u[..., 0] + F(1)) * F(0.5)
             angle = (u[..., 1] + F(1)) * F(np.pi)
         else:  # a velocity, capped at max_speed
-            speed = np.minimum(np.sqrt(u[..., 0] * u[..., 0] + u[..., 1] * u[..., 1]), F(1)) * s_max
+            share = np.minimum(np.sqrt(u[..., 0] * u[..., 0] + u[..., 1] * u[..., 1]), F(1))
             angle = np.mod(np.arctan2(u[..., 0], u[..., 1]), F(2 * np.pi)).astype(F)
-        return np.stack([speed, angle], axis=-1)
+        zone = F(self.c.get("action_deadzone", 0.0))
+        if zone > 0:  # the bottom `zone` of the speed range stands still
+            share = np.maximum((share - zone) / (F(1) - zone), F(0))
+        return np.stack([share * s_max, angle], axis=-1)
 
     def move(self, pos: np.ndarray, physical: np.ndarray, alive: np.ndarray) -> np.ndarray:
         v = np.clip(physical[:, 0], 0, self.c["max_speed"]).astype(np.float64)
