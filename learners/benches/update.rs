@@ -26,27 +26,27 @@ fn update(c: &mut Criterion) {
         let mut t = trainer(algo);
         let mut rng = SplitMix64::new(1);
         c.bench_function(&format!("update/{}/batch256", algo.name()), |b| {
-            b.iter(|| t.agent.update(&t.replay, &mut rng).unwrap())
+            b.iter(|| t.state.agent.update(&t.state.replay, &mut rng).unwrap())
         });
     }
 }
 
 fn acting(c: &mut Criterion) {
     let mut t = trainer(Algo::Concomm);
-    let n = t.world.num_vehicles();
-    let k = t.agent.nets.message_dim();
-    let obs = t.world.observations().to_vec();
-    let (mut h1, mut h2) = (t.hidden[0].clone(), t.hidden[1].clone());
+    let n = t.state.world.num_vehicles();
+    let k = t.state.agent.nets.message_dim();
+    let obs = t.state.world.observations().to_vec();
+    let (mut h1, mut h2) = (t.state.hidden[0].clone(), t.state.hidden[1].clone());
     let (mut msgs, mut received, mut unit) = (vec![0.0; n * k], vec![0.0; n * k], vec![0.0; 2 * n]);
     c.bench_function("act/concomm/12 vehicles", |b| {
         b.iter(|| {
-            t.agent
+            t.state.agent
                 .acting
-                .messages(&t.agent.nets, &obs, &mut h1, &mut msgs);
-            t.world.aggregate_messages(&msgs, k, &mut received).unwrap();
-            t.agent
+                .messages(&t.state.agent.nets, &obs, &mut h1, &mut msgs);
+            t.state.world.aggregate_messages(&msgs, k, &mut received).unwrap();
+            t.state.agent
                 .acting
-                .act(&t.agent.nets, &obs, &received, &mut h2, &mut unit);
+                .act(&t.state.agent.nets, &obs, &received, &mut h2, &mut unit);
         })
     });
 }

@@ -30,7 +30,7 @@ use crate::error::{LearnError, Result};
 use crate::metrics::MetricsRow;
 use crate::mi::MiEstimator;
 use crate::replay::{Dims, Replay};
-use crate::train::{Recent, Trainer};
+use crate::state::{Recent, TrainState};
 
 /// Version of the checkpoint layout; bump when it changes. Version 2 added
 /// the step-stamped replay file, run ids and data checksums.
@@ -326,8 +326,8 @@ fn f32_tensor<'a>(name: impl Into<String>, data: &'a [f32]) -> (String, Vec<usiz
     (name.into(), vec![data.len()], Data::F32(data))
 }
 
-/// Saves a trainer into `dir` (checkpoint and replay), atomically.
-pub fn save(t: &Trainer, dir: &Path, wall_time: f64) -> Result<()> {
+/// Saves a run's state into `dir` (checkpoint and replay), atomically.
+pub fn save(t: &TrainState, dir: &Path, wall_time: f64) -> Result<()> {
     let mut tensors = Vec::new();
     for (prefix, net) in t.agent.nets.named() {
         for k in 0..net.tensor_count() {
@@ -686,8 +686,9 @@ pub fn load_networks(path: &Path) -> Result<(TrainConfig, Networks, SafeTensors)
     Ok((cfg, nets, st))
 }
 
-/// Restores a whole trainer from a run folder, to continue exactly.
-pub fn load(dir: &Path) -> Result<Trainer> {
+/// Restores a run's whole state from its folder, to continue exactly
+/// (`Trainer::resume` wraps it).
+pub fn load(dir: &Path) -> Result<TrainState> {
     let path = dir.join(CHECKPOINT_FILE);
     let (cfg, nets, st) = load_networks(&path)?;
     let n = cfg.world.num_vehicles;
@@ -734,11 +735,6 @@ pub fn load(dir: &Path) -> Result<Trainer> {
         arr("state.hidden.critic")?,
     ];
     let comm_hidden_in = arr("state.comm_hidden_in")?;
-    let current = (
-        st.f32s("state.messages", n * k)?,
-        st.f32s("state.received", n * k)?,
-        st.f32s("state.self_weight", n)?,
-    );
     let step: u64 = st.meta_parse("step")?;
     let dims = Dims {
         vehicles: n,
@@ -766,25 +762,27 @@ pub fn load(dir: &Path) -> Result<Trainer> {
         .map_err(|e| ck(&path, format!("recent stats: {e}")))?;
     let rows: Vec<MetricsRow> = serde_json::from_str(st.meta("rows")?)
         .map_err(|e| ck(&path, format!("metrics rows: {e}")))?;
-    Trainer::from_parts(
+    let messages = st.f32s("state.messages", n * k)?;
+    let received = st.f32s("state.received", n * k)?;
+    let self_weight = st.f32s("state.self_weight", n)?;
+    Ok(TrainState {
         cfg,
         world,
         map,
         agent,
         replay,
-        SplitMix64::from_state(st.meta_parse("rng_state")?),
+        rng: SplitMix64::from_state(st.meta_parse("rng_state")?),
         step,
-        st.meta_parse("episode")?,
+        episode: st.meta_parse("episode")?,
         hidden,
         comm_hidden_in,
-        current,
-        recent.into(),
-        st.meta_parse("wall_time_s")?,
+        messages,
+        received,
+        self_weight,
+        recent: recent.into(),
+        wall_time_before: st.meta_parse("wall_time_s")?,
         rows,
-    )
-    .map(|mut t| {
-        t.run_id = run_id;
-        t
+        run_id,
     })
 }
 

@@ -10,7 +10,8 @@
 //! -> aggregate (`World::aggregate_messages`) -> action
 //! ([`agent::ActingCaches::act`], mapped by [`action`]) -> reward
 //! (`World::step`) -> replay ([`replay`]) -> update
-//! ([`agent::Agent::update`]), driven by [`train::Trainer::run`]; the
+//! ([`agent::Agent::update`]), driven by [`train::Trainer::run`] over a
+//! [`state::TrainState`] (what a checkpoint saves, [`checkpoint`]); the
 //! execution phase is [`eval`].
 
 pub mod action;
@@ -24,6 +25,7 @@ pub mod mi;
 pub mod nn;
 pub mod plot;
 pub mod replay;
+pub mod state;
 pub mod train;
 
 pub use config::{Algo, TrainConfig};

@@ -292,23 +292,23 @@ fn train(a: TrainArgs) -> Result<(), LearnError> {
                     out.display()
                 )));
             }
-            let mut t = checkpoint::load(dir)?;
-            check_folder_config(dir, &t.cfg)?;
-            checkpoint::remove_stale_files(dir, &checkpoint::replay_file(t.step))?;
+            let mut t = Trainer::resume(dir)?;
+            check_folder_config(dir, &t.state.cfg)?;
+            checkpoint::remove_stale_files(dir, &checkpoint::replay_file(t.state.step))?;
             if let Some(s) = a.steps {
-                if s < t.step {
+                if s < t.state.step {
                     return Err(LearnError::Usage(format!(
                         "--steps {s} is below the {} steps already trained",
-                        t.step
+                        t.state.step
                     )));
                 }
-                t.cfg.total_steps = s;
+                t.state.cfg.total_steps = s;
             }
             eprintln!(
                 "resuming {} at step {} of {}",
                 dir.display(),
-                t.step,
-                t.cfg.total_steps
+                t.state.step,
+                t.state.cfg.total_steps
             );
             (t, dir.clone())
         }
@@ -352,21 +352,24 @@ fn train(a: TrainArgs) -> Result<(), LearnError> {
     };
     env_core::files::write_atomically(
         &out.join("config.toml"),
-        trainer.cfg.to_toml_string().as_bytes(),
+        trainer.state.cfg.to_toml_string().as_bytes(),
     )?;
     eprintln!(
         "training {} for {} steps on {} ({} vehicles); results in {}",
-        trainer.cfg.algo.name(),
-        trainer.cfg.total_steps,
-        trainer.map.provenance,
-        trainer.cfg.world.num_vehicles,
+        trainer.state.cfg.algo.name(),
+        trainer.state.cfg.total_steps,
+        trainer.state.map.provenance,
+        trainer.state.cfg.world.num_vehicles,
         out.display()
     );
     trainer.run(Some(&out), !a.quiet)?;
     let (summary, eval) = trainer.summary()?;
     let text = serde_json::to_string_pretty(&summary).unwrap_or_default();
     env_core::files::write_atomically(&out.join("summary.json"), text.as_bytes())?;
-    let (w, h) = (trainer.cfg.world.width, trainer.cfg.world.height);
+    let (w, h) = (
+        trainer.state.cfg.world.width,
+        trainer.state.cfg.world.height,
+    );
     env_core::files::write_atomically(
         &out.join("visits.png"),
         &learners::plot::heatmap_png(&eval.visits, w, h, 8),
@@ -561,24 +564,26 @@ fn bench(a: BenchArgs) -> Result<(), LearnError> {
     let mut rng = env_core::rng::SplitMix64::new(1);
     let start = std::time::Instant::now();
     for _ in 0..a.iters {
-        t.agent.update(&t.replay, &mut rng)?;
+        t.state.agent.update(&t.state.replay, &mut rng)?;
     }
     let update_s = start.elapsed().as_secs_f64() / a.iters as f64;
-    let n = t.world.num_vehicles();
-    let k = t.agent.nets.message_dim();
-    let obs = t.world.observations().to_vec();
-    let (mut h1, mut h2) = (t.hidden[0].clone(), t.hidden[1].clone());
+    let n = t.state.world.num_vehicles();
+    let k = t.state.agent.nets.message_dim();
+    let obs = t.state.world.observations().to_vec();
+    let (mut h1, mut h2) = (t.state.hidden[0].clone(), t.state.hidden[1].clone());
     let (mut msgs, mut received, mut unit) = (vec![0.0; n * k], vec![0.0; n * k], vec![0.0; 2 * n]);
     let reps = 2000;
     let start = std::time::Instant::now();
     for _ in 0..reps {
-        t.agent
+        t.state
+            .agent
             .acting
-            .messages(&t.agent.nets, &obs, &mut h1, &mut msgs);
-        t.world.aggregate_messages(&msgs, k, &mut received)?;
-        t.agent
+            .messages(&t.state.agent.nets, &obs, &mut h1, &mut msgs);
+        t.state.world.aggregate_messages(&msgs, k, &mut received)?;
+        t.state
+            .agent
             .acting
-            .act(&t.agent.nets, &obs, &received, &mut h2, &mut unit);
+            .act(&t.state.agent.nets, &obs, &received, &mut h2, &mut unit);
     }
     let act_s = start.elapsed().as_secs_f64() / reps as f64;
     let start = std::time::Instant::now();
@@ -587,7 +592,7 @@ fn bench(a: BenchArgs) -> Result<(), LearnError> {
         t.step_once()?;
     }
     let loop_rate = loop_steps as f64 / start.elapsed().as_secs_f64();
-    let flop = update_matmul_flop(&t.agent.nets, t.cfg.batch_size);
+    let flop = update_matmul_flop(&t.state.agent.nets, t.state.cfg.batch_size);
     let (sgemm_large, sgemm_update_shape) = (
         sgemm_rate(1024, 1024, 1024, 5),
         sgemm_rate(256, 64, 192, 2000),
@@ -596,7 +601,7 @@ fn bench(a: BenchArgs) -> Result<(), LearnError> {
         "{}",
         serde_json::json!({
             "algo": Algo::from(a.algo).name(),
-            "batch": t.cfg.batch_size,
+            "batch": t.state.cfg.batch_size,
             "update_ms": update_s * 1e3,
             "update_mflop": flop / 1e6,
             "update_gflop_per_s": flop / update_s / 1e9,

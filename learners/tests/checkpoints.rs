@@ -19,7 +19,8 @@ fn small(dir: &std::path::Path, algo: Algo, steps: u64, threads: usize) -> Train
 }
 
 fn weights(t: &Trainer) -> Vec<u32> {
-    t.agent
+    t.state
+        .agent
         .nets
         .named()
         .iter()
@@ -31,7 +32,8 @@ fn weights(t: &Trainer) -> Vec<u32> {
 }
 
 fn rows_without_wall_time(t: &Trainer) -> Vec<String> {
-    t.rows
+    t.state
+        .rows
         .iter()
         .map(|r| {
             let mut r = r.clone();
@@ -51,7 +53,7 @@ fn same_seed_same_run_with_one_or_two_threads() {
         b.run(None, false).unwrap();
         assert_eq!(weights(&a), weights(&b), "{}: weights differ", algo.name());
         assert_eq!(rows_without_wall_time(&a), rows_without_wall_time(&b));
-        assert!(a.agent.updates > 50);
+        assert!(a.state.agent.updates > 50);
         let mut c = Trainer::new(TrainConfig {
             seed: 9,
             ..small(&dir, algo, 150, 1)
@@ -77,9 +79,9 @@ fn resumed_run_equals_an_uninterrupted_one_bit_for_bit() {
         let mut part = Trainer::new(small(&dir, algo, 120, 2)).unwrap();
         part.run(Some(&part_dir), false).unwrap();
         drop(part);
-        let mut resumed = checkpoint::load(&part_dir).unwrap();
-        assert_eq!(resumed.step, 120);
-        resumed.cfg.total_steps = 180;
+        let mut resumed = Trainer::resume(&part_dir).unwrap();
+        assert_eq!(resumed.state.step, 120);
+        resumed.state.cfg.total_steps = 180;
         resumed.run(Some(&part_dir), false).unwrap();
         assert_eq!(
             weights(&full),
@@ -91,9 +93,9 @@ fn resumed_run_equals_an_uninterrupted_one_bit_for_bit() {
             rows_without_wall_time(&full),
             rows_without_wall_time(&resumed)
         );
-        assert_eq!(full.agent.opt, resumed.agent.opt);
-        assert_eq!(full.replay, resumed.replay);
-        assert_eq!(full.rng.state(), resumed.rng.state());
+        assert_eq!(full.state.agent.opt, resumed.state.agent.opt);
+        assert_eq!(full.state.replay, resumed.state.replay);
+        assert_eq!(full.state.rng.state(), resumed.state.rng.state());
     }
 }
 
@@ -102,13 +104,13 @@ fn checkpoint_round_trip_keeps_every_tensor() {
     let dir = common::temp_dir("roundtrip");
     let mut t = Trainer::new(small(&dir, Algo::Concomm, 100, 1)).unwrap();
     t.run(Some(&dir.join("run")), false).unwrap();
-    let back = checkpoint::load(&dir.join("run")).unwrap();
-    assert_eq!(back.agent.nets, t.agent.nets);
-    assert_eq!(back.agent.mi, t.agent.mi);
-    assert_eq!(back.agent.updates, t.agent.updates);
-    assert_eq!(back.hidden, t.hidden);
-    assert_eq!(back.cfg, t.cfg);
-    assert_eq!(back.world.snapshot(), t.world.snapshot());
+    let back = Trainer::resume(&dir.join("run")).unwrap();
+    assert_eq!(back.state.agent.nets, t.state.agent.nets);
+    assert_eq!(back.state.agent.mi, t.state.agent.mi);
+    assert_eq!(back.state.agent.updates, t.state.agent.updates);
+    assert_eq!(back.state.hidden, t.state.hidden);
+    assert_eq!(back.state.cfg, t.state.cfg);
+    assert_eq!(back.state.world.snapshot(), t.state.world.snapshot());
 }
 
 #[test]
@@ -202,9 +204,9 @@ fn flipped_bytes_and_non_finite_weights_are_refused_by_name() {
     checkpoint::load_networks(&path).unwrap();
     let mut broken = Trainer::new(small(&dir, Algo::Concomm, 60, 1)).unwrap();
     broken.run(None, false).unwrap();
-    broken.agent.nets.critic.tensor_mut(0)[5] = f32::NAN;
+    broken.state.agent.nets.critic.tensor_mut(0)[5] = f32::NAN;
     let nan_dir = dir.join("nan");
-    checkpoint::save(&broken, &nan_dir, 0.0).unwrap();
+    checkpoint::save(&broken.state, &nan_dir, 0.0).unwrap();
     let err = checkpoint::load(&nan_dir).err().unwrap().to_string();
     assert!(
         err.contains("tensor `critic.") && err.contains("non-finite") && err.contains("index 5"),
@@ -250,9 +252,9 @@ fn a_non_finite_loss_stops_training_and_says_where() {
     for _ in 0..60 {
         t.step_once().unwrap();
     }
-    for slot in 0..t.replay.len {
-        t.replay.set_reward(slot, 0, f32::NAN);
-        t.replay.set_reward(slot, 1, f32::NAN);
+    for slot in 0..t.state.replay.len {
+        t.state.replay.set_reward(slot, 0, f32::NAN);
+        t.state.replay.set_reward(slot, 1, f32::NAN);
     }
     let err = t.step_once().err().unwrap();
     assert!(matches!(err, LearnError::NonFinite { .. }), "{err}");
@@ -269,7 +271,14 @@ fn twin_critics_resume_bit_for_bit_and_change_training() {
     let (full_dir, part_dir) = (dir.join("full"), dir.join("part"));
     let mut full = Trainer::new(twin(180)).unwrap();
     full.run(Some(&full_dir), false).unwrap();
-    let names: Vec<&str> = full.agent.nets.named().iter().map(|(n, _)| *n).collect();
+    let names: Vec<&str> = full
+        .state
+        .agent
+        .nets
+        .named()
+        .iter()
+        .map(|(n, _)| *n)
+        .collect();
     assert!(
         names.contains(&"critic2") && names.contains(&"critic2_target"),
         "{names:?}"
@@ -277,19 +286,19 @@ fn twin_critics_resume_bit_for_bit_and_change_training() {
     let mut part = Trainer::new(twin(120)).unwrap();
     part.run(Some(&part_dir), false).unwrap();
     drop(part);
-    let mut resumed = checkpoint::load(&part_dir).unwrap();
-    assert!(resumed.cfg.twin_critics && resumed.agent.nets.twin.is_some());
-    resumed.cfg.total_steps = 180;
+    let mut resumed = Trainer::resume(&part_dir).unwrap();
+    assert!(resumed.state.cfg.twin_critics && resumed.state.agent.nets.twin.is_some());
+    resumed.state.cfg.total_steps = 180;
     resumed.run(Some(&part_dir), false).unwrap();
     assert_eq!(
         weights(&full),
         weights(&resumed),
         "weights differ after resume"
     );
-    assert_eq!(full.agent.opt, resumed.agent.opt);
+    assert_eq!(full.state.agent.opt, resumed.state.agent.opt);
     // The clipped target changes what the first critic learns.
     let mut single = Trainer::new(small(&dir, Algo::Concomm, 180, 1)).unwrap();
     single.run(None, false).unwrap();
-    assert_ne!(full.agent.nets.critic, single.agent.nets.critic);
+    assert_ne!(full.state.agent.nets.critic, single.state.agent.nets.critic);
     std::fs::remove_dir_all(&dir).ok();
 }

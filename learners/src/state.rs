@@ -1,0 +1,158 @@
+//! What a training run holds between two steps, and nothing else: the
+//! config, the world, the networks and optimisers, the replay, the random
+//! stream, the counters and the metrics so far. A checkpoint saves and
+//! restores exactly this ([`crate::checkpoint`]); the training loop that
+//! advances it is [`crate::train`]. Neither imports the other's I/O.
+
+use std::sync::Arc;
+
+use ndarray::Array2;
+
+use env_core::rng::{stream_key, SplitMix64};
+use env_core::{EventMap, World};
+
+use crate::agent::{Agent, UpdateStats};
+use crate::config::TrainConfig;
+use crate::error::Result;
+use crate::metrics::MetricsRow;
+use crate::replay::{Dims, Replay, NETS};
+
+/// Sums since the last metrics row (stored in checkpoints by field name).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Recent {
+    /// Sum of per-vehicle rewards per step.
+    pub reward: f64,
+    /// Steps summed.
+    pub steps: u64,
+    /// Sums of update statistics.
+    pub critic_loss: f64,
+    /// Sum of actor losses.
+    pub actor_loss: f64,
+    /// Sum of variation losses.
+    pub variation_loss: f64,
+    /// Sum of cross entropies.
+    pub cross_entropy: f64,
+    /// Sum of MI estimates.
+    pub mutual_information: f64,
+    /// Updates summed.
+    pub updates: u64,
+}
+
+impl Recent {
+    /// Adds one update's statistics.
+    pub fn add(&mut self, s: &UpdateStats) {
+        self.critic_loss += s.critic_loss;
+        self.actor_loss += s.actor_loss;
+        self.variation_loss += s.variation_loss;
+        self.cross_entropy += s.cross_entropy;
+        self.mutual_information += s.mutual_information;
+        self.updates += 1;
+    }
+}
+
+/// Everything a run holds between steps; checkpoints save and restore all
+/// of it, so a resumed run continues bit for bit.
+pub struct TrainState {
+    /// The resolved config.
+    pub cfg: TrainConfig,
+    /// The training world.
+    pub world: World,
+    /// The shared event map (also used by evaluation worlds).
+    pub map: Arc<EventMap>,
+    /// Networks, optimisers and buffers.
+    pub agent: Agent,
+    /// Replay buffer.
+    pub replay: Replay,
+    /// Exploration and minibatch sampling.
+    pub rng: SplitMix64,
+    /// Environment steps taken.
+    pub step: u64,
+    /// Training episodes finished.
+    pub episode: u64,
+    /// Hidden states of the comm actor, moving actor and critic, `[N, H]`.
+    pub hidden: [Array2<f32>; NETS],
+    /// The comm actor's hidden state before the current messages.
+    pub comm_hidden_in: Array2<f32>,
+    /// Current messages m_i, `[N, k]` (computed for the current observation).
+    pub messages: Vec<f32>,
+    /// Current received aggregates m_g, `[N, k]`.
+    pub received: Vec<f32>,
+    /// Current self weights, `[N]`.
+    pub self_weight: Vec<f32>,
+    /// Sums since the last metrics row.
+    pub recent: Recent,
+    /// Wall time of earlier segments of this run (resumes), seconds.
+    pub wall_time_before: f64,
+    /// Metrics rows written so far.
+    pub rows: Vec<MetricsRow>,
+    /// Names this run in its checkpoint and replay files, so that files of
+    /// two runs are never mixed on resume. Not used by training (two runs
+    /// with one seed still train bit for bit alike).
+    pub run_id: String,
+}
+
+impl TrainState {
+    /// The state of a fresh run at step 0: the world reset to the first
+    /// training episode, fresh networks, an empty replay. The messages for
+    /// the first observation are left to the trainer (they need the acting
+    /// step), as after every reset.
+    pub fn new(cfg: TrainConfig) -> Result<Self> {
+        cfg.validate()?;
+        let map = Arc::new(EventMap::build(&cfg.world)?);
+        let mut world = World::with_map(cfg.world.clone(), map.clone())?;
+        world.reset(episode_seed(cfg.seed, 0));
+        let n = world.num_vehicles();
+        let k = cfg.effective_message_dim();
+        let agent = Agent::new(&cfg, world.obs_dim(), n);
+        let dims = Dims {
+            vehicles: n,
+            obs: world.obs_dim(),
+            msg: k,
+            hidden: cfg.hidden,
+        };
+        // Regression: replay_capacity = 100000000 aborted the process
+        // (`memory allocation of 25.6 GB failed`) instead of naming the field.
+        env_core::memory::check_allocation(
+            "replay_capacity",
+            "the replay buffer",
+            Replay::bytes_needed(cfg.replay_capacity, dims),
+        )?;
+        let replay = Replay::new(cfg.replay_capacity, dims);
+        let zeros = || Array2::zeros((n, cfg.hidden));
+        Ok(Self {
+            rng: SplitMix64::new(stream_key(cfg.seed, 0x7270_6c79)), // "rply"
+            world,
+            map,
+            agent,
+            replay,
+            step: 0,
+            episode: 0,
+            hidden: [zeros(), zeros(), zeros()],
+            comm_hidden_in: zeros(),
+            messages: vec![0.0; n * k],
+            received: vec![0.0; n * k],
+            self_weight: vec![1.0; n],
+            recent: Recent::default(),
+            wall_time_before: 0.0,
+            rows: Vec::new(),
+            run_id: new_run_id(cfg.seed),
+            cfg,
+        })
+    }
+}
+
+/// A fresh run id: the clock, the process and the seed, hashed to 16 hex
+/// digits (unique enough to tell runs apart; never part of training).
+fn new_run_id(seed: u64) -> String {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0);
+    let key = stream_key(nanos ^ u64::from(std::process::id()).rotate_left(40), seed);
+    format!("{key:016x}")
+}
+
+/// Seed of training episode `e`.
+pub fn episode_seed(seed: u64, e: u64) -> u64 {
+    stream_key(seed ^ 0x7472_6169_6e00_0000, e) // "train"
+}
