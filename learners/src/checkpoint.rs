@@ -18,6 +18,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use ndarray::Array2;
+use safetensors::Dtype;
 use serde_json::Value;
 
 use env_core::rng::SplitMix64;
@@ -33,8 +34,11 @@ use crate::replay::{Dims, Replay};
 use crate::state::{Recent, TrainState};
 
 /// Version of the checkpoint layout; bump when it changes. Version 2 added
-/// the step-stamped replay file, run ids and data checksums.
-pub const FORMAT_VERSION: u32 = 2;
+/// the step-stamped replay file, run ids and data checksums; version 3
+/// stores the replay's episode counters as U64 (F64 before).
+pub const FORMAT_VERSION: u32 = 3;
+/// The oldest format this build still reads (and resumes).
+pub const OLDEST_READABLE_VERSION: u32 = 2;
 /// File name of the checkpoint inside a run folder.
 pub const CHECKPOINT_FILE: &str = "checkpoint.safetensors";
 
@@ -79,6 +83,8 @@ pub enum Data<'a> {
     F32(&'a [f32]),
     /// 64-bit floats.
     F64(&'a [f64]),
+    /// 64-bit unsigned integers (counters).
+    U64(&'a [u64]),
 }
 
 /// Writes a safetensors file: 8-byte little-endian header length, a JSON
@@ -103,6 +109,7 @@ pub fn write_safetensors(
         let (dtype, bytes) = match data {
             Data::F32(d) => ("F32", d.len() * 4),
             Data::F64(d) => ("F64", d.len() * 8),
+            Data::U64(d) => ("U64", d.len() * 8),
         };
         header.insert(
             name.clone(),
@@ -124,6 +131,9 @@ pub fn write_safetensors(
                 .iter()
                 .for_each(|v| out.extend_from_slice(&v.to_le_bytes())),
             Data::F64(d) => d
+                .iter()
+                .for_each(|v| out.extend_from_slice(&v.to_le_bytes())),
+            Data::U64(d) => d
                 .iter()
                 .for_each(|v| out.extend_from_slice(&v.to_le_bytes())),
         }
@@ -154,12 +164,16 @@ fn ck(path: &Path, message: impl Into<String>) -> LearnError {
     }
 }
 
-/// A safetensors file read back and checked.
+/// A safetensors file read back and checked: the header (lengths, JSON,
+/// dtypes, shapes, offsets that tile the data) by the `safetensors` crate,
+/// the data's CRC-32 here. Tensors are views into the one buffer read.
 pub struct SafeTensors {
     path: PathBuf,
     /// The `__metadata__` strings.
     pub metadata: BTreeMap<String, String>,
-    tensors: BTreeMap<String, (String, Vec<usize>, Vec<u8>)>,
+    header: safetensors::tensor::Metadata,
+    bytes: Vec<u8>,
+    data_start: usize,
 }
 
 impl SafeTensors {
@@ -170,86 +184,28 @@ impl SafeTensors {
             path: path.to_path_buf(),
             source,
         })?;
-        if bytes.len() < 8 {
-            return Err(ck(
+        let (n, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| {
+            let said = bytes
+                .get(..8)
+                .map(|b| u64::from_le_bytes(b.try_into().unwrap_or([0; 8])).to_string())
+                .unwrap_or_else(|| "nothing".into());
+            ck(
                 path,
                 format!(
-                    "file is {} bytes, too short for a safetensors header",
+                    "not a valid safetensors file ({e}; its header length field says {said} bytes, the file has {}): truncated or corrupted",
                     bytes.len()
                 ),
-            ));
-        }
-        let n = u64::from_le_bytes(bytes[..8].try_into().unwrap_or([0; 8])) as usize;
-        if n > bytes.len() - 8 || n > 100 << 20 {
-            return Err(ck(
-                path,
-                format!(
-                    "header length {n} exceeds the file ({} bytes): truncated or corrupted",
-                    bytes.len()
-                ),
-            ));
-        }
-        let header: Value = serde_json::from_slice(&bytes[8..8 + n])
-            .map_err(|e| ck(path, format!("header is not valid JSON: {e}")))?;
-        let obj = header
-            .as_object()
-            .ok_or_else(|| ck(path, "header is not a JSON object"))?;
-        let data = &bytes[8 + n..];
-        let mut metadata = BTreeMap::new();
-        let mut tensors = BTreeMap::new();
-        for (name, entry) in obj {
-            if name == "__metadata__" {
-                if let Some(m) = entry.as_object() {
-                    for (k, v) in m {
-                        metadata.insert(k.clone(), v.as_str().unwrap_or_default().to_string());
-                    }
-                }
-                continue;
-            }
-            let dtype = entry["dtype"].as_str().unwrap_or("").to_string();
-            let size = match dtype.as_str() {
-                "F32" => 4,
-                "F64" => 8,
-                other => {
-                    return Err(ck(
-                        path,
-                        format!("tensor `{name}` has dtype `{other}`; expected F32 or F64"),
-                    ))
-                }
-            };
-            let shape: Vec<usize> = entry["shape"]
-                .as_array()
-                .map(|a| {
-                    a.iter()
-                        .filter_map(|v| v.as_u64().map(|x| x as usize))
-                        .collect()
-                })
-                .ok_or_else(|| ck(path, format!("tensor `{name}` has no shape")))?;
-            let offs = entry["data_offsets"]
-                .as_array()
-                .ok_or_else(|| ck(path, format!("tensor `{name}` has no data_offsets")))?;
-            let (s, e) = match (
-                offs.first().and_then(Value::as_u64),
-                offs.get(1).and_then(Value::as_u64),
-            ) {
-                (Some(s), Some(e)) => (s as usize, e as usize),
-                _ => return Err(ck(path, format!("tensor `{name}` has bad data_offsets"))),
-            };
-            // A corrupted header may hold absurd shapes: multiply without overflow.
-            let bytes = shape
-                .iter()
-                .try_fold(size as usize, |acc: usize, &d| acc.checked_mul(d));
-            if s > e || e > data.len() || bytes != Some(e - s) {
-                return Err(ck(
-                    path,
-                    format!("tensor `{name}`: offsets [{s}, {e}) do not fit shape {shape:?} in {} data bytes: truncated or corrupted", data.len()),
-                ));
-            }
-            tensors.insert(name.clone(), (dtype, shape, data[s..e].to_vec()));
-        }
+            )
+        })?;
+        let data_start = 8 + n;
+        let metadata: BTreeMap<String, String> = header
+            .metadata()
+            .as_ref()
+            .map(|m| m.iter().map(|(k, v)| (k.clone(), v.clone())).collect())
+            .unwrap_or_default();
         if let Some(want) = metadata.get("data_crc32") {
-            // Our writer packs the tensors back to back: the body is the data.
-            let got = format!("{:08x}", crc32fast::hash(data));
+            // The crate checked that the tensors tile the data: it is the body.
+            let got = format!("{:08x}", crc32fast::hash(&bytes[data_start..]));
             if &got != want {
                 return Err(ck(
                     path,
@@ -260,7 +216,9 @@ impl SafeTensors {
         Ok(Self {
             path: path.to_path_buf(),
             metadata,
-            tensors,
+            header,
+            bytes,
+            data_start,
         })
     }
 
@@ -283,31 +241,40 @@ impl SafeTensors {
         })
     }
 
-    fn raw(&self, name: &str, dtype: &str, len: usize) -> Result<&[u8]> {
-        let (d, shape, bytes) = self
-            .tensors
-            .get(name)
+    /// The dtype of tensor `name`, if it is there.
+    fn dtype(&self, name: &str) -> Option<Dtype> {
+        self.header.info(name).map(|info| info.dtype)
+    }
+
+    fn raw(&self, name: &str, dtype: Dtype, len: usize) -> Result<&[u8]> {
+        let info = self
+            .header
+            .info(name)
             .ok_or_else(|| ck(&self.path, format!("tensor `{name}` is missing")))?;
-        let count: usize = shape.iter().product();
-        if d != dtype || count != len {
+        let count: usize = info.shape.iter().product();
+        if info.dtype != dtype || count != len {
             return Err(ck(
                 &self.path,
-                format!("tensor `{name}` is {d} {shape:?}; expected {dtype} with {len} values"),
+                format!(
+                    "tensor `{name}` is {} {:?}; expected {dtype} with {len} values",
+                    info.dtype, info.shape
+                ),
             ));
         }
-        Ok(bytes)
+        let (s, e) = info.data_offsets;
+        Ok(&self.bytes[self.data_start + s..self.data_start + e])
     }
 
     /// How many values tensor `name` holds, if it is there.
     fn count(&self, name: &str) -> Option<usize> {
-        self.tensors
-            .get(name)
-            .map(|(_, shape, _)| shape.iter().product())
+        self.header
+            .info(name)
+            .map(|info| info.shape.iter().product())
     }
 
     /// Tensor `name` as f32 values, which must number `len`.
     pub fn f32s(&self, name: &str, len: usize) -> Result<Vec<f32>> {
-        let b = self.raw(name, "F32", len)?;
+        let b = self.raw(name, Dtype::F32, len)?;
         Ok(b.chunks_exact(4)
             .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
             .collect())
@@ -315,9 +282,17 @@ impl SafeTensors {
 
     /// Tensor `name` as f64 values, which must number `len`.
     pub fn f64s(&self, name: &str, len: usize) -> Result<Vec<f64>> {
-        let b = self.raw(name, "F64", len)?;
+        let b = self.raw(name, Dtype::F64, len)?;
         Ok(b.chunks_exact(8)
             .map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
+            .collect())
+    }
+
+    /// Tensor `name` as u64 values, which must number `len`.
+    pub fn u64s(&self, name: &str, len: usize) -> Result<Vec<u64>> {
+        let b = self.raw(name, Dtype::U64, len)?;
+        Ok(b.chunks_exact(8)
+            .map(|c| u64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
             .collect())
     }
 }
@@ -558,7 +533,7 @@ fn write_replay(
     tensors.push((
         "episode".into(),
         vec![slots],
-        Data::F64(&r.episode[..slots]),
+        Data::U64(&r.episode[..slots]),
     ));
     let mut meta = BTreeMap::new();
     meta.insert("format_version".into(), FORMAT_VERSION.to_string());
@@ -633,17 +608,24 @@ fn load_replay(
     for (name, column) in r.columns_mut() {
         *column = read(name, column.len())?;
     }
-    r.episode = st.f64s("episode", stored("episode", slots))?;
-    r.episode.resize(slots, 0.0);
+    let episodes = stored("episode", slots);
+    r.episode = if st.dtype("episode") == Some(Dtype::F64) {
+        // Format 2 stored the counters as F64 (exact below 2^53).
+        let as_f64 = st.f64s("episode", episodes)?;
+        as_f64.into_iter().map(|e| e as u64).collect()
+    } else {
+        st.u64s("episode", episodes)?
+    };
+    r.episode.resize(slots, 0);
     Ok(r)
 }
 
 fn check_version(st: &SafeTensors) -> Result<()> {
     let v: u32 = st.meta_parse("format_version")?;
-    if v != FORMAT_VERSION {
+    if !(OLDEST_READABLE_VERSION..=FORMAT_VERSION).contains(&v) {
         return Err(ck(
             &st.path,
-            format!("written in checkpoint format version {v}; this build reads version {FORMAT_VERSION} (use a matching concomm build)"),
+            format!("written in checkpoint format version {v}; this build reads versions {OLDEST_READABLE_VERSION} to {FORMAT_VERSION} (use a matching concomm build)"),
         ));
     }
     // SafeTensors::read verified the checksum where there is one; this
@@ -811,7 +793,7 @@ mod tests {
             fill(values);
         }
         for (i, e) in r.episode[..len].iter_mut().enumerate() {
-            *e = i as f64;
+            *e = i as u64;
         }
         (r.len, r.head) = (len, len);
         r
@@ -838,6 +820,66 @@ mod tests {
             Some(10 * 2 * 3)
         );
         assert_eq!(load_replay(&old, 20, dims, 7, "run", "crc").unwrap(), r);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// Format 2 stored the episode counters as F64; format 3 as U64. A
+    /// format-2 replay still loads, to the same buffer.
+    #[test]
+    fn a_format_2_replay_with_f64_episodes_still_loads() {
+        let dir = std::env::temp_dir().join(format!("replay-v2-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let r = partly_filled_replay(4);
+        let dims = r.dims;
+        let new = dir.join("v3.safetensors");
+        save_replay(&r, &new, 7, "run", "crc").unwrap();
+        let v3 = SafeTensors::read(&new).unwrap();
+        assert_eq!(v3.dtype("episode"), Some(Dtype::U64));
+        // The same replay as format 2 wrote it.
+        let mut tensors: Vec<_> = r
+            .columns()
+            .into_iter()
+            .map(|(name, values)| f32_tensor(name, &values[..values.len() / r.slots * r.len]))
+            .collect();
+        let as_f64: Vec<f64> = r.episode[..r.len].iter().map(|&e| e as f64).collect();
+        tensors.push(("episode".into(), vec![r.len], Data::F64(&as_f64)));
+        let mut meta = v3.metadata.clone();
+        meta.remove("data_crc32");
+        meta.insert("format_version".into(), "2".into());
+        let old = dir.join("v2.safetensors");
+        write_safetensors(&old, &tensors, &meta).unwrap();
+        assert_eq!(
+            SafeTensors::read(&old).unwrap().dtype("episode"),
+            Some(Dtype::F64)
+        );
+        assert_eq!(load_replay(&old, 20, dims, 7, "run", "crc").unwrap(), r);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// The crate's parser refuses what our header checks refused, with the
+    /// file named: a header that overlaps its data, and offsets past the end.
+    #[test]
+    fn malformed_headers_are_refused_by_the_parser_with_the_path() {
+        let dir = std::env::temp_dir().join(format!("st-bad-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("x.safetensors");
+        let header = br#"{"a":{"dtype":"F32","shape":[4],"data_offsets":[0,16]}}"#;
+        let mut bytes = (header.len() as u64).to_le_bytes().to_vec();
+        bytes.extend_from_slice(header);
+        bytes.extend_from_slice(&[0u8; 8]); // half the data the header promises
+        std::fs::write(&path, &bytes).unwrap();
+        let err = SafeTensors::read(&path).err().unwrap().to_string();
+        assert!(
+            err.contains("x.safetensors") && err.contains("truncated or corrupted"),
+            "{err}"
+        );
+        let shape = br#"{"a":{"dtype":"F32","shape":[3],"data_offsets":[0,16]}}"#;
+        let mut bytes = (shape.len() as u64).to_le_bytes().to_vec();
+        bytes.extend_from_slice(shape);
+        bytes.extend_from_slice(&[0u8; 16]);
+        std::fs::write(&path, &bytes).unwrap();
+        let err = SafeTensors::read(&path).err().unwrap().to_string();
+        assert!(err.contains("not a valid safetensors file"), "{err}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

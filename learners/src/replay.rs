@@ -133,7 +133,7 @@ pub struct Replay {
     /// the step no update reads (it saved an eighth of the buffer).
     pub hidden_out: [Vec<f32>; NETS],
     /// Episode counter per slot.
-    pub episode: Vec<f64>,
+    pub episode: Vec<u64>,
 }
 
 impl Replay {
@@ -165,12 +165,12 @@ impl Replay {
             done: per(1),
             hidden_in: [per(dims.hidden), per(dims.hidden), per(dims.hidden)],
             hidden_out: [Vec::new(), per(dims.hidden), per(dims.hidden)],
-            episode: vec![0.0; slots],
+            episode: vec![0; slots],
         }
     }
 
     /// The per-slot f32 columns with their names in replay files (all but
-    /// the f64 `episode`).
+    /// the u64 `episode`).
     pub fn columns(&self) -> [(&'static str, &Vec<f32>); 14] {
         replay_columns!(self)
     }
@@ -196,7 +196,7 @@ impl Replay {
         for ((_, dst), (_, src)) in self.columns_mut().into_iter().zip(replay_columns!(r)) {
             put(dst, src);
         }
-        self.episode[s] = r.episode as f64;
+        self.episode[s] = r.episode;
         self.head = (self.head + 1) % self.slots;
         self.len = (self.len + 1).min(self.slots);
     }

@@ -142,14 +142,14 @@ fn missing_corrupted_and_future_checkpoints_give_clear_errors() {
         &path,
         replace_bytes(
             &bytes,
-            b"\"format_version\":\"2\"",
+            b"\"format_version\":\"3\"",
             b"\"format_version\":\"9\"",
         ),
     )
     .unwrap();
     let err = checkpoint::load(&run).err().unwrap().to_string();
     assert!(
-        err.contains("format version 9") && err.contains("reads version 2"),
+        err.contains("format version 9") && err.contains("reads versions 2 to 3"),
         "{err}"
     );
 
