@@ -40,11 +40,16 @@ fn acting(c: &mut Criterion) {
     let (mut msgs, mut received, mut unit) = (vec![0.0; n * k], vec![0.0; n * k], vec![0.0; 2 * n]);
     c.bench_function("act/concomm/12 vehicles", |b| {
         b.iter(|| {
-            t.state.agent
+            t.state
+                .agent
                 .acting
                 .messages(&t.state.agent.nets, &obs, &mut h1, &mut msgs);
-            t.state.world.aggregate_messages(&msgs, k, &mut received).unwrap();
-            t.state.agent
+            t.state
+                .world
+                .aggregate_messages(&msgs, k, &mut received)
+                .unwrap();
+            t.state
+                .agent
                 .acting
                 .act(&t.state.agent.nets, &obs, &received, &mut h2, &mut unit);
         })
