@@ -355,27 +355,14 @@ impl WorldConfig {
     }
 
     /// Builds a config from a JSON-like tree: an optional `scenario` key picks
-    /// the base, every other key overrides that base field by field.
-    pub fn from_value(mut v: Value) -> Result<Self> {
-        let obj = v
-            .as_object_mut()
-            .ok_or_else(|| EnvError::ConfigParse("expected a table of config keys".into()))?;
-        let base = match obj.remove("scenario") {
-            None => Self::paper(),
-            Some(Value::String(s)) => Self::scenario(&s)?,
-            Some(other) => {
-                return Err(EnvError::config(
-                    "scenario",
-                    format!("expected a scenario name string, got {other}"),
-                ))
-            }
-        };
-        let mut merged = base.to_value();
-        merge(&mut merged, v);
-        let cfg: Self =
-            serde_json::from_value(merged).map_err(|e| EnvError::ConfigParse(e.to_string()))?;
-        cfg.validate()?;
-        Ok(cfg)
+    /// the base, every other key overrides that base field by field (the
+    /// file layer of [`ConfigLayers`] alone).
+    pub fn from_value(v: Value) -> Result<Self> {
+        ConfigLayers {
+            file: Some(v),
+            ..ConfigLayers::default()
+        }
+        .resolve()
     }
 
     /// Parses TOML text (see [`WorldConfig::from_value`]).
@@ -678,6 +665,71 @@ fn first_non_finite(v: &toml::Value, prefix: &str) -> Option<String> {
 }
 
 /// Overwrites `base` with `over`, recursing into tables.
+/// The one order in which every front end (`concomm`, `rollout`, the
+/// Python package) builds a world config: the defaults, then the scenario,
+/// then the config file's keys, then the front end's own flags (such as
+/// `--map`), then `--set` overrides, validated once after the last layer
+/// (so keys that must agree, like `map.source` and `map.path`, may come
+/// from different layers or in any order).
+#[derive(Clone, Debug, Default)]
+pub struct ConfigLayers {
+    /// The scenario named by a flag or an argument. `None`: the file's
+    /// `scenario` key, else `paper`. Naming one scenario while the file
+    /// names another is an error (neither silently wins).
+    pub scenario: Option<String>,
+    /// The config file's world table (it may carry a `scenario` key).
+    pub file: Option<Value>,
+    /// A front end's flags, as dotted keys with their values.
+    pub flags: Vec<(String, Value)>,
+    /// `--set KEY=VALUE` overrides, the value written as TOML.
+    pub sets: Vec<(String, String)>,
+}
+
+impl ConfigLayers {
+    /// Applies the layers in order and validates the result once.
+    pub fn resolve(self) -> Result<WorldConfig> {
+        let mut file = self
+            .file
+            .unwrap_or_else(|| Value::Object(Default::default()));
+        let obj = file
+            .as_object_mut()
+            .ok_or_else(|| EnvError::ConfigParse("expected a table of config keys".into()))?;
+        let file_scenario = match obj.remove("scenario") {
+            None => None,
+            Some(Value::String(s)) => Some(s),
+            Some(other) => {
+                return Err(EnvError::config(
+                    "scenario",
+                    format!("expected a scenario name string, got {other}"),
+                ))
+            }
+        };
+        let name = match (self.scenario, file_scenario) {
+            (Some(given), Some(in_file)) if given != in_file => {
+                // Regression: concomm kept only the file's [world.map] under
+                // --scenario, and rollout let the file's scenario win.
+                return Err(EnvError::config(
+                    "scenario",
+                    format!("scenario `{given}` was named, but the config file says scenario = \"{in_file}\": give one of them"),
+                ));
+            }
+            (given, in_file) => given.or(in_file).unwrap_or_else(|| "paper".into()),
+        };
+        let mut merged = WorldConfig::scenario(&name)?.to_value();
+        merge(&mut merged, file);
+        let mut cfg: WorldConfig =
+            serde_json::from_value(merged).map_err(|e| EnvError::ConfigParse(e.to_string()))?;
+        for (key, value) in self.flags {
+            cfg.set_value_unvalidated(&key, value)?;
+        }
+        for (key, value) in &self.sets {
+            cfg.set_value_unvalidated(key, parse_override_value(key, value)?)?;
+        }
+        cfg.validate()?;
+        Ok(cfg)
+    }
+}
+
 fn merge(base: &mut Value, over: Value) {
     match (base, over) {
         (Value::Object(b), Value::Object(o)) => {
@@ -733,6 +785,68 @@ mod tests {
         let c = WorldConfig::scenario("scale").unwrap();
         assert_eq!((c.width, c.num_vehicles, c.random_stations), (80, 128, 16));
         assert!(WorldConfig::scenario("huge").is_err());
+    }
+
+    #[test]
+    fn layers_apply_scenario_then_file_then_flags_then_sets() {
+        let layers = ConfigLayers {
+            scenario: Some("scale".into()),
+            file: Some(serde_json::json!({ "width": 50, "comm": { "dropout": 0.25 } })),
+            flags: vec![("height".into(), 60.into())],
+            sets: vec![("height".into(), "70".into())],
+        };
+        let cfg = layers.resolve().unwrap();
+        assert_eq!(cfg.num_vehicles, 128, "the scenario is the base");
+        assert_eq!(cfg.width, 50, "the file overrides the scenario");
+        assert_eq!(cfg.comm.dropout, 0.25, "nested file keys merge");
+        assert_eq!(cfg.height, 70, "--set comes after the flags");
+        // The file's own scenario is used when no other is named ...
+        let from_file = ConfigLayers {
+            file: Some(serde_json::json!({ "scenario": "scale" })),
+            ..ConfigLayers::default()
+        };
+        assert_eq!(from_file.resolve().unwrap().num_vehicles, 128);
+        // ... and a contradicting name is an error, not a silent choice.
+        let both = ConfigLayers {
+            scenario: Some("paper".into()),
+            file: Some(serde_json::json!({ "scenario": "scale" })),
+            ..ConfigLayers::default()
+        };
+        let err = both.resolve().unwrap_err().to_string();
+        assert!(err.contains("give one of them"), "{err}");
+    }
+
+    /// Regression: each --set was validated alone, so the README's own
+    /// order (`map.source` before `map.path`) failed.
+    #[test]
+    fn layers_validate_once_after_the_last() {
+        for sets in [
+            [
+                ("map.source", "\"street_graph\""),
+                ("map.path", "\"x.csv\""),
+            ],
+            [
+                ("map.path", "\"x.csv\""),
+                ("map.source", "\"street_graph\""),
+            ],
+        ] {
+            let cfg = ConfigLayers {
+                sets: sets.map(|(k, v)| (k.to_string(), v.to_string())).to_vec(),
+                ..ConfigLayers::default()
+            }
+            .resolve()
+            .unwrap();
+            assert_eq!(cfg.map.source, MapSource::StreetGraph);
+        }
+        // A value out of range in any layer is still refused, by name.
+        let err = ConfigLayers {
+            sets: vec![("max_speed".into(), "-1".into())],
+            ..ConfigLayers::default()
+        }
+        .resolve()
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("max_speed"), "{err}");
     }
 
     #[test]

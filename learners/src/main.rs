@@ -175,7 +175,9 @@ fn data_dir() -> PathBuf {
         .unwrap_or_else(|_| PathBuf::from("../shared/data"))
 }
 
-fn apply_map(cfg: &mut TrainConfig, map: &str) -> Result<(), LearnError> {
+/// `--map` as world-layer flags (`map.source`, and `map.path` where the
+/// name gives one).
+fn map_flags(map: &str) -> Result<Vec<(String, serde_json::Value)>, LearnError> {
     let (source, path) = match map {
         "procedural" => ("procedural", String::new()),
         "vienna" => (
@@ -193,37 +195,60 @@ fn apply_map(cfg: &mut TrainConfig, map: &str) -> Result<(), LearnError> {
             )))
         }
     };
+    let mut flags = vec![("map.source".to_string(), source.into())];
     if !path.is_empty() {
-        cfg.world.map.path = path;
+        flags.push(("map.path".to_string(), path.into()));
     }
-    cfg.set("world.map.source", &format!("\"{source}\""))
+    Ok(flags)
 }
 
+/// The run's config, built as every front end builds one
+/// (`env_core::ConfigLayers`): defaults, then `--scenario`, then the file,
+/// then the flags (`--map`, `--algo`, `--steps`, `--seed`), then `--set`,
+/// validated once after the last. The file holds the training keys at its
+/// top level and the world under `[world]`.
 fn build_config(
     a: &ConfigArgs,
     algo: Option<Algo>,
     steps: Option<u64>,
     seed: Option<u64>,
 ) -> Result<TrainConfig, LearnError> {
-    let mut cfg = match &a.config {
+    let mut file = match &a.config {
         Some(p) => {
             let text = std::fs::read_to_string(p).map_err(|source| LearnError::Io {
                 action: "could not read config",
                 path: p.clone(),
                 source,
             })?;
-            TrainConfig::from_toml_str(&text)?
+            env_core::config::toml_to_value(&text)?
         }
-        None => TrainConfig::default(),
+        None => serde_json::json!({}),
     };
-    if let Some(s) = &a.scenario {
-        let mut world = env_core::WorldConfig::scenario(s)?;
-        world.map = cfg.world.map.clone();
-        cfg.world = world;
+    let world_file = file.as_object_mut().and_then(|o| o.remove("world"));
+    let mut world_sets = Vec::new();
+    let mut train_sets = Vec::new();
+    for kv in &a.sets {
+        let (k, v) = kv
+            .split_once('=')
+            .map(|(k, v)| (k.trim(), v.trim()))
+            .ok_or_else(|| LearnError::Usage(format!("--set `{kv}`: expected KEY=VALUE")))?;
+        match k.strip_prefix("world.") {
+            Some(world_key) => world_sets.push((world_key.to_string(), v.to_string())),
+            None => train_sets.push((k, v)),
+        }
     }
-    if let Some(m) = &a.map {
-        apply_map(&mut cfg, m)?;
+    let world = env_core::ConfigLayers {
+        scenario: a.scenario.clone(),
+        file: world_file,
+        flags: match &a.map {
+            Some(m) => map_flags(m)?,
+            None => Vec::new(),
+        },
+        sets: world_sets,
     }
+    .resolve()?;
+    let mut cfg = TrainConfig::from_value(file)?;
+    cfg.world = world;
     if let Some(algo) = algo {
         cfg.algo = algo;
     }
@@ -233,18 +258,9 @@ fn build_config(
     if let Some(s) = seed {
         cfg.seed = s;
     }
-    let sets = a
-        .sets
-        .iter()
-        .map(|kv| {
-            kv.split_once('=')
-                .map(|(k, v)| (k.trim(), v.trim()))
-                .ok_or_else(|| LearnError::Usage(format!("--set `{kv}`: expected KEY=VALUE")))
-        })
-        .collect::<Result<Vec<_>, _>>()?;
     // Validated once, after every override (regression: each --set was
     // validated alone, so map.source before map.path failed).
-    cfg.set_all(&sets)?;
+    cfg.set_all(&train_sets)?;
     Ok(cfg)
 }
 

@@ -180,6 +180,57 @@ fn train_eval_and_resume_write_the_promised_files() {
     );
 }
 
+/// Regression: with --scenario, concomm kept only the file's [world.map]
+/// and dropped its other world keys; the order is now the same as in every
+/// front end: scenario, then file, then flags, then --set.
+#[test]
+fn scenario_then_file_then_set_in_one_order() {
+    let dir = common::temp_dir("layers");
+    let file = dir.join("run.toml");
+    std::fs::write(&file, "hidden = 16\n[world]\nwidth = 50\nheight = 50\n").unwrap();
+    let run = dir.join("run");
+    let mut args = vec![
+        "train",
+        "--scenario",
+        "scale",
+        "--config",
+        file.to_str().unwrap(),
+        "--steps",
+        "30",
+        "--out",
+        run.to_str().unwrap(),
+        "--quiet",
+        "--set",
+        "world.height=60",
+    ];
+    args.extend(TINY);
+    let (code, _, stderr) = concomm(&args);
+    assert_eq!(code, 0, "{stderr}");
+    let written = std::fs::read_to_string(run.join("config.toml")).unwrap();
+    for line in [
+        "hidden = 16",
+        "width = 50",
+        "height = 60",
+        "num_vehicles = 128",
+    ] {
+        assert!(
+            written.lines().any(|l| l == line),
+            "no `{line}` in\n{written}"
+        );
+    }
+    // A file naming one scenario and a flag naming another: neither wins.
+    std::fs::write(&file, "[world]\nscenario = \"paper\"\n").unwrap();
+    let (code, _, stderr) = concomm(&[
+        "reference",
+        "--scenario",
+        "scale",
+        "--config",
+        file.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2, "{stderr}");
+    assert!(stderr.contains("give one of them"), "{stderr}");
+}
+
 #[test]
 fn reference_fleets_run_the_execution_protocol() {
     let (code, stdout, stderr) = concomm(&[

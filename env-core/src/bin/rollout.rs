@@ -10,25 +10,26 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use env_core::policy::{greedy_actions, random_actions};
-use env_core::{World, WorldConfig};
+use env_core::{ConfigLayers, World};
 
 /// Roll out the random and the greedy reference policies in the
 /// mobile-sensing world and write what they reach.
 ///
 /// Writes DIR/config.toml (the resolved config), DIR/map.json (the event
 /// map), DIR/steps.csv (one row per policy and step) and DIR/summary.json.
-/// The config is built as everywhere in the project: the scenario, then
-/// `--config`, then each `--set`, validated once after the last.
+/// The config is built as everywhere in the project (`ConfigLayers`): the
+/// scenario, then `--config`, then each `--set`, validated once after the
+/// last.
 #[derive(clap::Parser)]
 #[command(name = "rollout", version)]
 struct Args {
-    /// World config (TOML or JSON); its `scenario` key, if any, wins over
-    /// --scenario.
+    /// World config (TOML or JSON); it may name its own `scenario`.
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
-    /// Base scenario before --config and --set: paper or scale.
-    #[arg(long, value_name = "NAME", default_value = "paper")]
-    scenario: String,
+    /// Base scenario before --config and --set: paper or scale (default: the
+    /// config file's, else paper; naming another than the file's is an error).
+    #[arg(long, value_name = "NAME")]
+    scenario: Option<String>,
     /// Steps per policy.
     #[arg(long, value_name = "N", default_value_t = 1000, value_parser = positive_steps)]
     steps: u32,
@@ -69,26 +70,29 @@ struct Totals {
 
 fn run() -> Result<(), String> {
     let args = <Args as clap::Parser>::parse();
-    let mut cfg = match &args.config {
+    let file = match &args.config {
         Some(path) => {
             let text =
                 std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-            let mut v: serde_json::Value = if path.extension().is_some_and(|e| e == "json") {
+            let v: serde_json::Value = if path.extension().is_some_and(|e| e == "json") {
                 serde_json::from_str(&text).map_err(|e| e.to_string())?
             } else {
                 toml::from_str(&text).map_err(|e| e.to_string())?
             };
-            if let Some(o) = v.as_object_mut() {
-                o.entry("scenario")
-                    .or_insert_with(|| args.scenario.clone().into());
-            }
-            WorldConfig::from_value(v).map_err(|e| e.to_string())?
+            Some(v)
         }
-        None => WorldConfig::scenario(&args.scenario).map_err(|e| e.to_string())?,
+        None => None,
     };
     // Validated once, after every override (regression: `--set
     // map.source=street_graph --set map.path=...` failed on the first).
-    cfg.set_all(&args.sets).map_err(|e| e.to_string())?;
+    let cfg = ConfigLayers {
+        scenario: args.scenario.clone(),
+        file,
+        flags: Vec::new(),
+        sets: args.sets.clone(),
+    }
+    .resolve()
+    .map_err(|e| e.to_string())?;
     if args.out.join("summary.json").exists() && !args.overwrite {
         return Err(format!(
             "{} already holds rollout results; replace them with --overwrite or choose another --out",
