@@ -4,7 +4,7 @@ table and one chart: env steps per second through each library, wall time,
 and the execution-phase reward (docs/metrics.md) at equal env steps, next
 to the native ConComm and the greedy and random fleets.
 
-    python scripts/bench_external.py [--budget smoke|quick|full] [--out DIR] [--learners native,sb3,torchrl]
+    python scripts/bench_external.py [--budget smoke|quick|full] [--out DIR] [--learners native,sb3,torchrl,rllib]
 
 Each learner runs as its own command, the one a user would type
 (``concomm train``, ``python -m mobile_sensing.integrations.sb3``,
@@ -16,10 +16,16 @@ evaluations included (every learner evaluates at the same cadence with the
 same protocol). Finished runs (``summary.json`` present) are reused, so an
 interrupted benchmark resumes.
 
-All learners run in the interpreter that runs this script (the test venv
-holds SB3, SuperSuit and TorchRL). Libraries whose pins clash with it
-(RLlib pins Gymnasium 1.2.2, BenchMARL pins TorchRL < 0.12) need one venv
-each and are not included yet.
+SB3 (with SuperSuit) and TorchRL run in the interpreter that runs this
+script (the test venv holds them); they are the default. A library whose
+pins clash with that venv runs in a venv of its own, ``.venv-<learner>``,
+made on first use (``pip install`` of its pins, so it needs PyPI once): it
+is layered over the test venv (it sees the test venv's packages, the built
+``mobile_sensing`` among them, and installs its own pins over them), which
+makes it quick to create and keeps every library on one build of the
+world. RLlib is such a library (it pins Gymnasium 1.2.2): ask for it with
+``--learners native,sb3,torchrl,rllib``. BenchMARL (it pins TorchRL < 0.12),
+Tianshou and AgileRL are not included yet.
 """
 
 from __future__ import annotations
@@ -31,7 +37,9 @@ import os
 import statistics
 import subprocess
 import sys
+import sysconfig
 import time
+from importlib import metadata
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -43,8 +51,51 @@ BUDGETS = {
     "full": {"steps": 30_000, "eval_every": 2_000, "seeds": [0, 1, 2], "eval_seeds": [1000, 1001, 1002], "eval_steps": 200},
 }  # fmt: skip
 
-LEARNERS = ("native", "sb3", "torchrl")
-LABELS = {"native": "ConComm (native Rust)", "sb3": "SB3 PPO (SuperSuit)", "torchrl": "TorchRL MAPPO"}
+LEARNERS = ("native", "sb3", "torchrl", "rllib")
+#: The learners that run without a venv of their own (the default).
+DEFAULT_LEARNERS = ("native", "sb3", "torchrl")
+LABELS = {
+    "native": "ConComm (native Rust)",
+    "sb3": "SB3 PPO (SuperSuit)",
+    "torchrl": "TorchRL MAPPO",
+    "rllib": "RLlib PPO (shared policy)",
+}
+MODULES = {
+    "sb3": "mobile_sensing.integrations.sb3",
+    "torchrl": "mobile_sensing.integrations.torchrl",
+    "rllib": "mobile_sensing.integrations.rllib",
+}
+
+
+def overlay_pins(learner: str) -> list[str] | None:
+    """The pins of a library that needs a venv of its own (None: it runs in
+    this interpreter). RLlib is kept at this venv's Ray, so Ray's core is
+    the one the test venv has."""
+    if learner == "rllib":
+        return [f"ray[rllib]=={metadata.version('ray')}", "gymnasium==1.2.2"]
+    return None
+
+
+def python_for(learner: str) -> str:
+    """The interpreter that runs ``learner``: this one, or its own venv
+    ``.venv-<learner>`` layered over this one (made on first use)."""
+    pins = overlay_pins(learner)
+    if pins is None:
+        return sys.executable
+    venv_dir = ROOT / f".venv-{learner}"
+    python = venv_dir / "bin" / "python"
+    done = venv_dir / "installed.txt"
+    if not done.exists():
+        print(f"making {venv_dir} for {LABELS[learner]}: pip install {' '.join(pins)} (once)", flush=True)
+        subprocess.run([sys.executable, "-m", "venv", str(venv_dir)], check=True)
+        site_of = [str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"]
+        own_site = Path(subprocess.run(site_of, check=True, capture_output=True, text=True).stdout.strip())
+        base_site = sysconfig.get_paths()["purelib"]
+        # After the venv's own site-packages: its own pins win over the base's.
+        (own_site / "zz_base_venv.pth").write_text(f"import site; site.addsitedir({base_site!r})\n")
+        subprocess.run([str(python), "-m", "pip", "install", "-q", *pins], check=True)
+        done.write_text("\n".join(pins) + "\n")
+    return str(python)
 
 
 def concomm_binary() -> Path:
@@ -69,9 +120,8 @@ def command(learner: str, seed: int, budget: dict, run: Path, binary: Path, cfg:
             str(binary), "train", "--seed", str(seed), "--steps", steps, "--out", str(run), "--quiet", "--overwrite",
             "--config", str(cfg), "--set", "threads=1",
         ]  # fmt: skip
-    module = {"sb3": "mobile_sensing.integrations.sb3", "torchrl": "mobile_sensing.integrations.torchrl"}[learner]
     return [
-        sys.executable, "-m", module, "--steps", steps, "--seed", str(seed), "--out", str(run),
+        python_for(learner), "-m", MODULES[learner], "--steps", steps, "--seed", str(seed), "--out", str(run),
         "--eval-every", str(budget["eval_every"]), "--eval-seeds", *map(str, budget["eval_seeds"]),
         "--eval-steps", str(budget["eval_steps"]),
     ]  # fmt: skip
@@ -150,7 +200,12 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--budget", choices=sorted(BUDGETS), default="quick", help="env steps and seeds (default quick)")
     ap.add_argument("--out", type=Path, default=Path("runs/bench_external"), help="folder for runs, table and chart")
-    ap.add_argument("--learners", default=",".join(LEARNERS), help=f"comma-separated subset of {','.join(LEARNERS)}")
+    ap.add_argument(
+        "--learners",
+        default=",".join(DEFAULT_LEARNERS),
+        help=f"comma-separated subset of {','.join(LEARNERS)} (default {','.join(DEFAULT_LEARNERS)}; "
+        "rllib runs in a venv of its own, made on first use)",
+    )
     args = ap.parse_args(argv)
     learners = [x for x in args.learners.split(",") if x]
     unknown = [x for x in learners if x not in LEARNERS]

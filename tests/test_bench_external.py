@@ -38,9 +38,9 @@ def test_unknown_learner_is_a_clear_error(capsys):
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     with pytest.raises(SystemExit) as exit_info:
-        module.main(["--learners", "rllib"])
+        module.main(["--learners", "tianshou"])
     assert exit_info.value.code == 2
     assert (
-        "unknown learner(s) ['rllib']; expected a comma-separated subset of native,sb3,torchrl"
+        "unknown learner(s) ['tianshou']; expected a comma-separated subset of native,sb3,torchrl,rllib"
         in capsys.readouterr().err
     )

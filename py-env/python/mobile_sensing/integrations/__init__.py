@@ -11,6 +11,10 @@
   with every vehicle in one group, and a short MAPPO built from TorchRL's
   parts (collector, clipped PPO loss, GAE).
   ``python -m mobile_sensing.integrations.torchrl --help``.
+- :mod:`mobile_sensing.integrations.rllib`: RLlib's PPO (new API stack)
+  through its ``ParallelPettingZooEnv``, every vehicle mapped to one shared
+  policy, in one process. RLlib pins its own Gymnasium: a venv of its own.
+  ``python -m mobile_sensing.integrations.rllib --help``.
 
 Each integration imports its library only when it is used; install it with
 the matching extra, e.g. ``pip install "./py-env[sb3]"``.

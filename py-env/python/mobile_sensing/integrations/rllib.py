@@ -1,0 +1,239 @@
+"""RLlib on ``mobile_sensing_v1``, through RLlib's ``ParallelPettingZooEnv``.
+
+Every vehicle maps to one RLlib policy, ``"shared"`` (parameter sharing, as
+the paper does for every learner), trained by RLlib's PPO on its new API
+stack (RLModule, Learner). What the wrapper needs for this env: nothing but
+the parallel env itself; RLlib reads the per-agent Box spaces. Sampling and
+learning run in this process (no remote env runners or learners), so a run
+needs one core and no cluster.
+
+RLlib pins its own Gymnasium (1.2.2 for Ray 2.61), which clashes with the
+test venv's: install it into a venv of its own::
+
+    python -m venv .venv-rllib
+    .venv-rllib/bin/pip install "./py-env[rllib]"
+    .venv-rllib/bin/python -m mobile_sensing.integrations.rllib --steps 20000 --seed 0 --out runs/rllib-ppo/0
+
+As a library::
+
+    from mobile_sensing.integrations import rllib as ms_rllib
+    algo, rows = ms_rllib.train_ppo(20_000, seed=0)
+    ms_rllib.evaluate(algo, ms_rllib.env_config(seed=0))  # the native execution phase
+
+"Env steps" are world steps, as for every learner here: one RLlib env step
+of this env moves all N vehicles (RLlib counts N agent steps for it).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+try:
+    import ray
+    import torch
+    from ray.rllib.algorithms.ppo import PPOConfig
+    from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
+    from ray.rllib.core.rl_module.rl_module import RLModuleSpec
+    from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
+    from ray.tune.registry import register_env
+except ImportError as err:  # pragma: no cover - depends on the installation
+    raise ImportError(
+        f"mobile_sensing.integrations.rllib needs ray[rllib] ({err}); it pins its own Gymnasium, so install it "
+        'into a venv of its own: pip install "./py-env[rllib]"'
+    ) from err
+
+from ..evaluation import (
+    EVAL_SEEDS,
+    EVAL_STEPS,
+    execution_phase,
+    world_toml,
+    write_atomically,
+    write_metrics,
+    write_summary,
+)
+from ..mobile_sensing_v1 import parallel_env
+from . import _cli
+
+#: The RLlib policy (RLModule) every vehicle maps to.
+POLICY = "shared"
+#: The name the env is registered under with RLlib.
+ENV_NAME = "mobile_sensing_v1"
+
+
+def make_env(env_kwargs: dict | None = None) -> ParallelPettingZooEnv:
+    """The env as an RLlib ``MultiAgentEnv`` (``env_kwargs`` go to
+    :func:`mobile_sensing.parallel_env`; RLlib seeds each reset itself)."""
+    return ParallelPettingZooEnv(parallel_env(**dict(env_kwargs or {})))
+
+
+def env_config(**env_kwargs: Any) -> dict:
+    """The resolved world config of ``parallel_env(**env_kwargs)`` (what
+    :func:`evaluate` scores on)."""
+    env = parallel_env(**env_kwargs)
+    config = env.config
+    env.close()
+    return config
+
+
+def fleet_policy(algo):
+    """An RLlib algorithm's shared policy as a policy of
+    :mod:`mobile_sensing.evaluation`: every vehicle acts with the mean of
+    its Gaussian (no exploration), clipped to the action box as the env does."""
+    module = algo.get_module(POLICY)
+
+    def act(obs: np.ndarray, state):
+        flat = torch.from_numpy(np.ascontiguousarray(obs.reshape(-1, obs.shape[-1])))
+        with torch.no_grad():
+            inputs = module.forward_inference({"obs": flat})["action_dist_inputs"]
+        act_dim = inputs.shape[-1] // 2  # [mean, log_std] of a diagonal Gaussian
+        mean = inputs[:, :act_dim].numpy().astype(np.float32)
+        return np.clip(mean, -1.0, 1.0).reshape(obs.shape[:-1] + (act_dim,)), state
+
+    return act
+
+
+def evaluate(algo, env_config: dict, *, eval_seeds: tuple[int, ...] = EVAL_SEEDS, eval_steps: int = EVAL_STEPS) -> dict:
+    """The native execution phase of ``algo``'s shared policy on ``env_config``."""
+    return execution_phase(fleet_policy(algo), env_config, eval_seeds=eval_seeds, eval_steps=eval_steps)
+
+
+def _positive(name: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return value
+
+
+def _env_steps(result: dict) -> int:
+    runners = result.get("env_runners", {})
+    return int(runners.get("num_env_steps_sampled_lifetime", 0))
+
+
+def train_ppo(
+    total_steps: int,
+    *,
+    seed: int = 0,
+    out: str | os.PathLike | None = None,
+    batch_env_steps: int = 1000,
+    epochs: int = 4,
+    minibatch_agent_steps: int | None = None,
+    lr: float = 3e-4,
+    gamma: float = 0.99,
+    entropy_coeff: float = 1e-3,
+    eval_every: int = 2000,
+    eval_seeds: tuple[int, ...] = EVAL_SEEDS,
+    eval_steps: int = EVAL_STEPS,
+    **env_kwargs: Any,
+):
+    """Trains RLlib PPO (one policy shared by every vehicle) for
+    ``total_steps`` env steps, in batches of ``batch_env_steps`` env steps
+    (``epochs`` passes of minibatches of ``minibatch_agent_steps`` vehicle
+    transitions), and returns the algorithm and its metrics rows; with
+    ``out``, writes the run folder (``config.toml``, ``metrics.csv``,
+    ``summary.json``, and the algorithm's own checkpoint under
+    ``rllib_checkpoint/``). Learning rate, discount, entropy bonus, batch
+    and epochs are those of the TorchRL integration's MAPPO. RLlib counts
+    a minibatch in agent steps (transitions of one module) but its
+    validation requires it to be at most the batch counted in env steps, so
+    the default minibatch is ``batch_env_steps`` transitions, the largest it
+    accepts (N times smaller than TorchRL's, so N times more updates)."""
+    total_steps = _positive("total_steps", total_steps)
+    batch_env_steps = _positive("batch_env_steps", batch_env_steps)
+    if minibatch_agent_steps is None:
+        minibatch_agent_steps = batch_env_steps
+    minibatch_agent_steps = min(_positive("minibatch_agent_steps", minibatch_agent_steps), batch_env_steps)
+    epochs, eval_every = _positive("epochs", epochs), _positive("eval_every", eval_every)
+    scored_on = env_config(**env_kwargs)
+    n = scored_on["num_vehicles"]
+    register_env(ENV_NAME, make_env)
+    if not ray.is_initialized():
+        ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+    config = (
+        PPOConfig()
+        .environment(ENV_NAME, env_config=dict(env_kwargs))
+        .env_runners(num_env_runners=0, rollout_fragment_length="auto")
+        .learners(num_learners=0)
+        .multi_agent(policies={POLICY}, policy_mapping_fn=lambda agent_id, *args, **kwargs: POLICY)
+        .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs={POLICY: RLModuleSpec()}))
+        .training(
+            train_batch_size_per_learner=batch_env_steps,
+            minibatch_size=minibatch_agent_steps,
+            num_epochs=epochs,
+            lr=lr,
+            gamma=gamma,
+            entropy_coeff=entropy_coeff,
+        )
+        .debugging(seed=seed)
+    )
+    algo = config.build_algo()
+    out_dir = Path(out) if out is not None else None
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        head = ['algo = "rllib-ppo"', f"seed = {seed}", f"total_steps = {total_steps}"]
+        head += [f"# ppo.{k} = {v!r}" for k, v in (("batch_env_steps", batch_env_steps), ("epochs", epochs),
+                 ("minibatch_agent_steps", minibatch_agent_steps), ("lr", lr), ("gamma", gamma),
+                 ("entropy_coeff", entropy_coeff))]  # fmt: skip
+        write_atomically(out_dir / "config.toml", ("\n".join(head) + "\n\n" + world_toml(scored_on)).encode())
+    rows: list[dict] = []
+    started, steps, updates, next_eval = time.perf_counter(), 0, 0, eval_every
+    while steps < total_steps:
+        result = algo.train()
+        sampled = _env_steps(result) - steps
+        steps += sampled
+        # RLlib's minibatch loop: epochs passes over the batch's N x sampled transitions.
+        updates += epochs * -(-sampled * n // minibatch_agent_steps)
+        if steps >= next_eval or steps >= total_steps:
+            row = {"step": steps, "wall_time_s": time.perf_counter() - started}
+            row.update(evaluate(algo, scored_on, eval_seeds=eval_seeds, eval_steps=eval_steps))
+            learner = result.get("learners", {}).get(POLICY, {})
+            row.update(
+                train_reward=float(result.get("env_runners", {}).get("episode_return_mean", float("nan")))
+                / max(n * scored_on["episode_steps"], 1),
+                critic_loss=float(learner.get("vf_loss", float("nan"))),
+                actor_loss=float(learner.get("policy_loss", float("nan"))),
+                variation_loss=0.0,
+                cross_entropy=0.0,
+                mutual_information=0.0,
+                updates=updates,
+            )
+            rows.append(row)
+            if out_dir is not None:
+                write_metrics(out_dir, rows)
+            next_eval = (steps // eval_every + 1) * eval_every
+            print(
+                f"rllib-ppo: {steps}/{total_steps} env steps, avg reward {row['avg_reward']:.2f}, "
+                f"{row['wall_time_s']:.0f} s",
+                file=sys.stderr,
+                flush=True,
+            )
+    if out_dir is not None:
+        algo.save_to_path(str((out_dir / "rllib_checkpoint").resolve()))
+        write_summary(
+            out_dir,
+            algo="rllib-ppo",
+            steps=steps,
+            updates=updates,
+            eval_seeds=eval_seeds,
+            result=evaluate(algo, scored_on, eval_seeds=eval_seeds, eval_steps=eval_steps),
+        )
+    return algo, rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = _cli.parser(
+        "python -m mobile_sensing.integrations.rllib",
+        "Train RLlib PPO (one policy shared by every vehicle) on mobile_sensing_v1 and write a run folder "
+        "scored with the native execution phase (docs/metrics.md).",
+    )
+    ap.add_argument("--batch-env-steps", type=int, default=1000, help="env steps per PPO batch (default 1000)")
+    args = ap.parse_args(argv)
+    return _cli.run(train_ppo, args, batch_env_steps=args.batch_env_steps)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
