@@ -72,6 +72,10 @@ native v1-alr3e4-tau005 concomm 30000 "--set actor_lr=3e-4 --set tau=0.005 --set
 native v1-vienna-alr3e4-tau005 concomm 30000 "--map vienna --set actor_lr=3e-4 --set tau=0.005 --set replay_capacity=400000"
 native v1-dz025 concomm 30000 "--set world.action_deadzone=0.25"
 native v1-vienna-dz025 concomm 30000 "--map vienna --set world.action_deadzone=0.25"
+native v1-seq4 concomm 30000 "--set seq_len=4"
+native v1-vienna-seq4 concomm 30000 "--map vienna --set seq_len=4"
+native v1-seq4-alr3e4 concomm 30000 "--set seq_len=4 --set actor_lr=3e-4"
+native v1-vienna-seq4-alr3e4 concomm 30000 "--map vienna --set seq_len=4 --set actor_lr=3e-4"
 # Continues a finished 30k run to more steps in a copy (exact resume), so
 # the 30k folder stays as it is.
 continued() { # variant from-variant algo steps
