@@ -1,6 +1,6 @@
 //! Writing files so that a crash or a full disk never leaves a half-written
 //! one: every run-folder file (maps, metrics, checkpoints, pictures) goes
-//! through [`write_atomically`].
+//! through [`write_atomically`]; pictures are encoded by [`encode_png`].
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -120,6 +120,29 @@ impl Drop for AtomicFile {
     }
 }
 
+/// Encodes an RGB image (`width * height * 3` bytes, row-major, top row
+/// first) as a compressed PNG file, with the `png` crate: a learning curve
+/// is a few tens of KB instead of the 1 MB of the uncompressed blocks
+/// written here before.
+pub fn encode_png(width: usize, height: usize, rgb: &[u8]) -> Vec<u8> {
+    assert_eq!(
+        rgb.len(),
+        width * height * 3,
+        "encode_png: the image buffer does not match its size"
+    );
+    let mut out = Vec::new();
+    let mut encoder = png::Encoder::new(&mut out, width as u32, height as u32);
+    encoder.set_color(png::ColorType::Rgb);
+    encoder.set_depth(png::BitDepth::Eight);
+    // Writing into a Vec of the right size cannot fail.
+    let mut writer = encoder.write_header().expect("PNG header into memory");
+    writer
+        .write_image_data(rgb)
+        .expect("PNG data of the checked size into memory");
+    writer.finish().expect("PNG end into memory");
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -187,5 +210,36 @@ mod tests {
         assert!(err.is_err());
         assert!(!temp_path(&dir.join("missing").join("a.csv")).exists());
         assert!(names(&dir).is_empty());
+    }
+
+    #[test]
+    fn png_decodes_to_the_same_pixels_and_compresses_flat_areas() {
+        let (w, h) = (64usize, 40usize);
+        let rgb: Vec<u8> = (0..w * h * 3).map(|i| ((i / 3) % 7 * 30) as u8).collect();
+        let png = encode_png(w, h, &rgb);
+        let mut reader = png::Decoder::new(std::io::Cursor::new(&png))
+            .read_info()
+            .unwrap();
+        let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+        let info = reader.next_frame(&mut buf).unwrap();
+        assert_eq!((info.width, info.height), (w as u32, h as u32));
+        assert_eq!(&buf[..info.buffer_size()], &rgb[..]);
+        let white = encode_png(800, 400, &vec![255; 800 * 400 * 3]);
+        assert!(
+            white.len() < 20_000,
+            "a blank chart is {} bytes",
+            white.len()
+        );
+    }
+
+    #[test]
+    fn png_has_signature_and_valid_chunk_crcs() {
+        let png = encode_png(2, 1, &[255, 0, 0, 0, 255, 0]);
+        assert_eq!(&png[..8], &[0x89, b'P', b'N', b'G', 0x0D, 0x0A, 0x1A, 0x0A]);
+        // IEND with its well-known CRC closes the file.
+        assert_eq!(
+            &png[png.len() - 8..],
+            &[b'I', b'E', b'N', b'D', 0xAE, 0x42, 0x60, 0x82]
+        );
     }
 }

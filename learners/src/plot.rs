@@ -2,7 +2,8 @@
 //! curve (execution-phase average reward, sensing and penalty per step) and
 //! the vehicle visit heat map (the paper's Figure 7), as PNG files.
 
-use env_core::render::{encode_png, heat};
+use env_core::files::encode_png;
+use env_core::render::heat;
 
 /// 3 x 5 pixel glyphs for labels, legends and axis titles: digits, '-',
 /// '.', 'k', the capitals the charts use, and space. Each row's bits are

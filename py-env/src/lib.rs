@@ -15,7 +15,8 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use env_core::action::unit_to_physical;
-use env_core::render::{encode_png, render_rgb};
+use env_core::files::encode_png;
+use env_core::render::render_rgb;
 use env_core::{EnvError, EventMap, StepInfo, VecStepOut, VecWorld, VecWorldSnapshot, WorldConfig};
 
 fn value_error(e: EnvError) -> PyErr {
