@@ -27,9 +27,6 @@ of this env moves all N vehicles (RLlib counts N agent steps for it).
 from __future__ import annotations
 
 import os
-import sys
-import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -48,17 +45,10 @@ except ImportError as err:  # pragma: no cover - depends on the installation
         'into a venv of its own: pip install "./py-env[rllib]"'
     ) from err
 
-from ..evaluation import (
-    EVAL_SEEDS,
-    EVAL_STEPS,
-    execution_phase,
-    world_toml,
-    write_atomically,
-    write_metrics,
-    write_summary,
-)
+from ..evaluation import EVAL_SEEDS, EVAL_STEPS, execution_phase
 from ..mobile_sensing_v1 import parallel_env
 from . import _cli
+from ._run import RunLog
 
 #: The RLlib policy (RLModule) every vehicle maps to.
 POLICY = "shared"
@@ -171,16 +161,10 @@ def train_ppo(
         .debugging(seed=seed)
     )
     algo = config.build_algo()
-    out_dir = Path(out) if out is not None else None
-    if out_dir is not None:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        head = ['algo = "rllib-ppo"', f"seed = {seed}", f"total_steps = {total_steps}"]
-        head += [f"# ppo.{k} = {v!r}" for k, v in (("batch_env_steps", batch_env_steps), ("epochs", epochs),
-                 ("minibatch_agent_steps", minibatch_agent_steps), ("lr", lr), ("gamma", gamma),
-                 ("entropy_coeff", entropy_coeff))]  # fmt: skip
-        write_atomically(out_dir / "config.toml", ("\n".join(head) + "\n\n" + world_toml(scored_on)).encode())
-    rows: list[dict] = []
-    started, steps, updates, next_eval = time.perf_counter(), 0, 0, eval_every
+    hyper = dict(batch_env_steps=batch_env_steps, epochs=epochs, minibatch_agent_steps=minibatch_agent_steps, lr=lr,
+                 gamma=gamma, entropy_coeff=entropy_coeff)  # fmt: skip
+    log = RunLog(out, algo="rllib-ppo", seed=seed, total_steps=total_steps, hyper=hyper, world_config=scored_on)
+    steps, updates, next_eval = 0, 0, eval_every
     while steps < total_steps:
         result = algo.train()
         sampled = _env_steps(result) - steps
@@ -188,40 +172,22 @@ def train_ppo(
         # RLlib's minibatch loop: epochs passes over the batch's N x sampled transitions.
         updates += epochs * -(-sampled * n // minibatch_agent_steps)
         if steps >= next_eval or steps >= total_steps:
-            row = {"step": steps, "wall_time_s": time.perf_counter() - started}
-            row.update(evaluate(algo, scored_on, eval_seeds=eval_seeds, eval_steps=eval_steps))
             learner = result.get("learners", {}).get(POLICY, {})
-            row.update(
-                train_reward=float(result.get("env_runners", {}).get("episode_return_mean", float("nan")))
-                / max(n * scored_on["episode_steps"], 1),
+            episode_return = result.get("env_runners", {}).get("episode_return_mean", float("nan"))
+            log.row(
+                steps,
+                evaluate(algo, scored_on, eval_seeds=eval_seeds, eval_steps=eval_steps),
+                train_reward=float(episode_return) / max(n * scored_on["episode_steps"], 1),
                 critic_loss=float(learner.get("vf_loss", float("nan"))),
                 actor_loss=float(learner.get("policy_loss", float("nan"))),
-                variation_loss=0.0,
-                cross_entropy=0.0,
-                mutual_information=0.0,
                 updates=updates,
             )
-            rows.append(row)
-            if out_dir is not None:
-                write_metrics(out_dir, rows)
             next_eval = (steps // eval_every + 1) * eval_every
-            print(
-                f"rllib-ppo: {steps}/{total_steps} env steps, avg reward {row['avg_reward']:.2f}, "
-                f"{row['wall_time_s']:.0f} s",
-                file=sys.stderr,
-                flush=True,
-            )
-    if out_dir is not None:
-        algo.save_to_path(str((out_dir / "rllib_checkpoint").resolve()))
-        write_summary(
-            out_dir,
-            algo="rllib-ppo",
-            steps=steps,
-            updates=updates,
-            eval_seeds=eval_seeds,
-            result=evaluate(algo, scored_on, eval_seeds=eval_seeds, eval_steps=eval_steps),
-        )
-    return algo, rows
+    if log.out is not None:
+        algo.save_to_path(str((log.out / "rllib_checkpoint").resolve()))
+        final = evaluate(algo, scored_on, eval_seeds=eval_seeds, eval_steps=eval_steps)
+        log.finish(steps=steps, updates=updates, eval_seeds=eval_seeds, result=final)
+    return algo, log.rows
 
 
 def main(argv: list[str] | None = None) -> int:

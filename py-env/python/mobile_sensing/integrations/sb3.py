@@ -34,9 +34,6 @@ from __future__ import annotations
 
 import math
 import os
-import sys
-import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -57,13 +54,10 @@ from ..evaluation import (
     EVAL_SEEDS,
     EVAL_STEPS,
     execution_phase,
-    world_toml,
-    write_atomically,
-    write_metrics,
-    write_summary,
 )
 from ..mobile_sensing_v1 import parallel_env
 from . import _cli
+from ._run import RunLog
 
 
 class BlackDeath(BaseParallelWrapper):
@@ -151,13 +145,12 @@ class RunFolderCallback(BaseCallback):
     ``eval_every`` env steps and writes ``metrics.csv`` rows
     (docs/metrics.md), with a progress line on stderr."""
 
-    def __init__(self, out: Path | None, env_config: dict, num_vehicles: int, total: int, eval_every: int, **eval_kw):
+    def __init__(self, log: RunLog, env_config: dict, num_vehicles: int, eval_every: int, **eval_kw):
         super().__init__()
-        self.out, self.env_config, self.n = out, env_config, num_vehicles
-        self.total, self.eval_every, self.eval_kw = total, eval_every, eval_kw
-        self.rows: list[dict] = []
+        self.log, self.env_config, self.n = log, env_config, num_vehicles
+        self.eval_every, self.eval_kw = eval_every, eval_kw
+        self.rows = log.rows
         self.next_eval = eval_every
-        self.started = time.perf_counter()
         self.reward_sum, self.reward_count = 0.0, 0
 
     def env_steps(self) -> int:
@@ -184,27 +177,15 @@ class RunFolderCallback(BaseCallback):
 
     def add_row(self) -> None:
         values = self.model.logger.name_to_value
-        row = {"step": self.env_steps(), "wall_time_s": time.perf_counter() - self.started}
-        row.update(evaluate(self.model, self.env_config, **self.eval_kw))
-        row.update(
+        self.log.row(
+            self.env_steps(),
+            evaluate(self.model, self.env_config, **self.eval_kw),
             train_reward=self.reward_sum / max(self.reward_count, 1),
             critic_loss=float(values.get("train/value_loss", 0.0)),
             actor_loss=float(values.get("train/policy_gradient_loss", 0.0)),
-            variation_loss=0.0,
-            cross_entropy=0.0,
-            mutual_information=0.0,
             updates=self.gradient_steps(),
         )
         self.reward_sum, self.reward_count = 0.0, 0
-        self.rows.append(row)
-        if self.out is not None:
-            write_metrics(self.out, self.rows)
-        print(
-            f"sb3-ppo: {row['step']}/{self.total} env steps, avg reward {row['avg_reward']:.2f}, "
-            f"{row['wall_time_s']:.0f} s",
-            file=sys.stderr,
-            flush=True,
-        )
 
 
 def train_ppo(
@@ -232,34 +213,28 @@ def train_ppo(
     n = venv.num_vehicles
     kwargs = {"n_steps": 256, "batch_size": 256, "verbose": 0, **(ppo_kwargs or {})}
     model = PPO("MlpPolicy", venv, seed=seed, **kwargs)
-    out_dir = Path(out) if out is not None else None
-    if out_dir is not None:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        head = ['algo = "sb3-ppo"', f"seed = {seed}", f"total_steps = {total_steps}", f"copies = {copies}"]
-        head += [f"# ppo.{k} = {v!r}" for k, v in sorted(kwargs.items())]
-        world = world_toml(venv.env_config)
-        write_atomically(out_dir / "config.toml", ("\n".join(head) + "\n\n" + world).encode())
-    callback = RunFolderCallback(
-        out_dir, venv.env_config, n, total_steps, eval_every, eval_seeds=eval_seeds, eval_steps=eval_steps
+    log = RunLog(
+        out,
+        algo="sb3-ppo",
+        seed=seed,
+        total_steps=total_steps,
+        hyper=dict(sorted(kwargs.items())),
+        world_config=venv.env_config,
+        head=(f"copies = {copies}",),
     )
+    callback = RunFolderCallback(log, venv.env_config, n, eval_every, eval_seeds=eval_seeds, eval_steps=eval_steps)
     # SB3 counts one timestep per vehicle: N per world step.
     model.learn(total_timesteps=total_steps * n, callback=callback)
     if not callback.rows or callback.rows[-1]["step"] != callback.env_steps():
         callback.add_row()
-    if out_dir is not None:
-        tmp = out_dir / ".model.tmp.zip"
+    if log.out is not None:
+        tmp = log.out / ".model.tmp.zip"
         model.save(tmp)
         with open(tmp, "rb") as f:
             os.fsync(f.fileno())
-        os.replace(tmp, out_dir / "model.zip")
-        write_summary(
-            out_dir,
-            algo="sb3-ppo",
-            steps=callback.env_steps(),
-            updates=callback.gradient_steps(),
-            eval_seeds=eval_seeds,
-            result=evaluate(model, venv.env_config, eval_seeds=eval_seeds, eval_steps=eval_steps),
-        )
+        os.replace(tmp, log.out / "model.zip")
+        final = evaluate(model, venv.env_config, eval_seeds=eval_seeds, eval_steps=eval_steps)
+        log.finish(steps=callback.env_steps(), updates=callback.gradient_steps(), eval_seeds=eval_seeds, result=final)
     venv.close()
     return model, callback.rows
 

@@ -32,9 +32,6 @@ from __future__ import annotations
 
 import io
 import os
-import sys
-import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -57,17 +54,10 @@ except ImportError as err:  # pragma: no cover - depends on the installation
         f'mobile_sensing.integrations.torchrl needs torchrl ({err}); install it with: pip install "./py-env[torchrl]"'
     ) from err
 
-from ..evaluation import (
-    EVAL_SEEDS,
-    EVAL_STEPS,
-    execution_phase,
-    world_toml,
-    write_atomically,
-    write_metrics,
-    write_summary,
-)
+from ..evaluation import EVAL_SEEDS, EVAL_STEPS, execution_phase, write_atomically
 from ..mobile_sensing_v1 import parallel_env
 from . import _cli
+from ._run import RunLog
 
 #: The TorchRL group that holds every vehicle.
 GROUP = "vehicle"
@@ -214,15 +204,10 @@ def train_mappo(
     )
     loss.make_value_estimator(ValueEstimators.GAE, gamma=gamma, lmbda=0.95)
     optim = torch.optim.Adam(loss.parameters(), lr)
-    out_dir = Path(out) if out is not None else None
-    if out_dir is not None:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        head = ['algo = "torchrl-mappo"', f"seed = {seed}", f"total_steps = {total_steps}"]
-        head += [f"# mappo.{k} = {v!r}" for k, v in (("frames_per_batch", frames_per_batch), ("epochs", epochs),
-                 ("minibatch", minibatch), ("lr", lr), ("gamma", gamma), ("entropy_coeff", entropy_coeff))]  # fmt: skip
-        write_atomically(out_dir / "config.toml", ("\n".join(head) + "\n\n" + world_toml(env.config)).encode())
-    rows: list[dict] = []
-    started, steps, updates, next_eval = time.perf_counter(), 0, 0, eval_every
+    hyper = dict(frames_per_batch=frames_per_batch, epochs=epochs, minibatch=minibatch, lr=lr, gamma=gamma,
+                 entropy_coeff=entropy_coeff)  # fmt: skip
+    log = RunLog(out, algo="torchrl-mappo", seed=seed, total_steps=total_steps, hyper=hyper, world_config=env.config)
+    steps, updates, next_eval = 0, 0, eval_every
     for data in collector:
         with torch.no_grad():
             loss.value_estimator(
@@ -241,42 +226,24 @@ def train_mappo(
         collector.update_policy_weights_()
         steps += data.numel()
         if steps >= next_eval or steps >= total_steps:
-            row = {"step": steps, "wall_time_s": time.perf_counter() - started}
-            row.update(evaluate(policy, env.config, eval_seeds=eval_seeds, eval_steps=eval_steps))
-            row.update(
+            log.row(
+                steps,
+                evaluate(policy, env.config, eval_seeds=eval_seeds, eval_steps=eval_steps),
                 train_reward=float(data["next", GROUP, "reward"].mean()),
                 critic_loss=parts["loss_critic"].item(),
                 actor_loss=parts["loss_objective"].item(),
-                variation_loss=0.0,
-                cross_entropy=0.0,
-                mutual_information=0.0,
                 updates=updates,
             )
-            rows.append(row)
-            if out_dir is not None:
-                write_metrics(out_dir, rows)
             next_eval = (steps // eval_every + 1) * eval_every
-            print(
-                f"torchrl-mappo: {steps}/{total_steps} env steps, avg reward {row['avg_reward']:.2f}, "
-                f"{row['wall_time_s']:.0f} s",
-                file=sys.stderr,
-                flush=True,
-            )
     collector.shutdown()
-    if out_dir is not None:
+    if log.out is not None:
         saved = io.BytesIO()
         torch.save(policy.state_dict(), saved)
-        write_atomically(out_dir / "policy.pt", saved.getvalue())
-        write_summary(
-            out_dir,
-            algo="torchrl-mappo",
-            steps=steps,
-            updates=updates,
-            eval_seeds=eval_seeds,
-            result=evaluate(policy, env.config, eval_seeds=eval_seeds, eval_steps=eval_steps),
-        )
+        write_atomically(log.out / "policy.pt", saved.getvalue())
+        final = evaluate(policy, env.config, eval_seeds=eval_seeds, eval_steps=eval_steps)
+        log.finish(steps=steps, updates=updates, eval_seeds=eval_seeds, result=final)
     env.close()
-    return policy, rows
+    return policy, log.rows
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,73 @@
+"""The run folder every integration writes (docs/metrics.md), in one place:
+``config.toml`` when training starts, one ``metrics.csv`` row per
+evaluation (with a progress line on stderr), ``summary.json`` at the end."""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from pathlib import Path
+
+from ..evaluation import world_toml, write_atomically, write_metrics, write_summary
+
+
+class RunLog:
+    """Rows and files of one integration's run. With ``out=None`` it keeps
+    the rows and prints progress, and writes nothing."""
+
+    def __init__(
+        self,
+        out: str | os.PathLike | None,
+        *,
+        algo: str,
+        seed: int,
+        total_steps: int,
+        hyper: dict,
+        world_config: dict,
+        head: tuple[str, ...] = (),
+    ):
+        self.out = Path(out) if out is not None else None
+        self.algo, self.total_steps = algo, total_steps
+        self.rows: list[dict] = []
+        self.started = time.perf_counter()
+        if self.out is not None:
+            self.out.mkdir(parents=True, exist_ok=True)
+            lines = [f'algo = "{algo}"', f"seed = {seed}", f"total_steps = {total_steps}", *head]
+            # The library's own settings, as comments: they are not concomm keys.
+            prefix = algo.split("-")[-1]
+            lines += [f"# {prefix}.{k} = {v!r}" for k, v in hyper.items()]
+            text = "\n".join(lines) + "\n\n" + world_toml(world_config)
+            write_atomically(self.out / "config.toml", text.encode())
+
+    def row(
+        self, step: int, result: dict, *, train_reward: float, critic_loss: float, actor_loss: float, updates: int
+    ) -> dict:
+        """Adds the metrics row of an evaluation at env step ``step``
+        (``result`` from the execution phase), writes ``metrics.csv`` and
+        prints a progress line. The ConComm-only columns are 0."""
+        row = {"step": step, "wall_time_s": time.perf_counter() - self.started, **result}
+        row.update(
+            train_reward=train_reward,
+            critic_loss=critic_loss,
+            actor_loss=actor_loss,
+            variation_loss=0.0,
+            cross_entropy=0.0,
+            mutual_information=0.0,
+            updates=updates,
+        )
+        self.rows.append(row)
+        if self.out is not None:
+            write_metrics(self.out, self.rows)
+        print(
+            f"{self.algo}: {step}/{self.total_steps} env steps, avg reward {row['avg_reward']:.2f}, "
+            f"{row['wall_time_s']:.0f} s",
+            file=sys.stderr,
+            flush=True,
+        )
+        return row
+
+    def finish(self, *, steps: int, updates: int, eval_seeds: tuple[int, ...], result: dict) -> None:
+        """Writes ``summary.json`` from the final evaluation."""
+        if self.out is not None:
+            write_summary(self.out, algo=self.algo, steps=steps, updates=updates, eval_seeds=eval_seeds, result=result)
