@@ -28,6 +28,19 @@ def test_wrapped_env_passes_torchrl_spec_check(kwargs):
     assert td["next", ms_torchrl.GROUP, "reward"].shape == (5, 12, 1)
 
 
+def test_infos_false_leaves_the_info_entries_out():
+    with_infos = ms_torchrl.make_env(seed=0, episode_steps=20)
+    without = ms_torchrl.make_env(seed=0, episode_steps=20, infos=False)
+    check_env_specs(without)
+    assert (ms_torchrl.GROUP, "info", "battery") in with_infos.observation_spec.keys(True, True)
+    assert not any("info" in key for key in without.observation_spec.keys(True, True) if isinstance(key, tuple))
+    # The same world underneath: the same observations after the same seed.
+    with_infos.set_seed(5)
+    without.set_seed(5)
+    a, b = with_infos.reset(), without.reset()
+    assert (a[ms_torchrl.GROUP, "observation"] == b[ms_torchrl.GROUP, "observation"]).all()
+
+
 def test_mappo_writes_a_run_folder_with_the_metrics_schema(tmp_path):
     out = tmp_path / "run"
     _, rows = ms_torchrl.train_mappo(

@@ -38,6 +38,7 @@ import numpy as np
 
 try:
     import torch
+    from pettingzoo.utils.wrappers import BaseParallelWrapper
     from tensordict import TensorDict
     from tensordict.nn import NormalParamExtractor, TensorDictModule
     from torch import nn
@@ -63,16 +64,40 @@ from ._run import RunLog
 GROUP = "vehicle"
 
 
+class _NoInfos(BaseParallelWrapper):
+    """The env with empty per-agent info dicts: TorchRL's wrapper turns each
+    info value of each agent into a tensor of its own (108 ``torch.tensor``
+    calls per step for 12 vehicles), most of a wrapped step's time."""
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        obs, infos = self.env.reset(seed=seed, options=options)
+        return obs, {a: {} for a in infos}
+
+    def step(self, actions: dict):
+        obs, rewards, terms, truncs, infos = self.env.step(actions)
+        return obs, rewards, terms, truncs, {a: {} for a in infos}
+
+
 class MobileSensingTorchRLEnv(PettingZooWrapper):
     """TorchRL's ``PettingZooWrapper`` around ``mobile_sensing.parallel_env``
     with the settings this env needs; ``config`` is the resolved world
-    config (for :func:`evaluate`)."""
+    config (for :func:`evaluate`). ``infos=False`` leaves the per-vehicle
+    info entries (battery, sensing, penalty, ...) out of the TensorDicts,
+    which makes a step several times faster (docs/performance.md)."""
 
-    def __init__(self, scenario: str | None = None, *, config: Any = None, seed: int | None = None, **overrides: Any):
+    def __init__(
+        self,
+        scenario: str | None = None,
+        *,
+        config: Any = None,
+        seed: int | None = None,
+        infos: bool = True,
+        **overrides: Any,
+    ):
         par = parallel_env(scenario, config=config, **overrides)
         self.config = dict(par.config)
         super().__init__(
-            par,
+            par if infos else _NoInfos(par),
             group_map={GROUP: list(par.possible_agents)},
             categorical_actions=False,
             use_mask=par.config["depletion"] == "hard",
@@ -80,12 +105,14 @@ class MobileSensingTorchRLEnv(PettingZooWrapper):
         )
 
 
-def make_env(scenario: str | None = None, *, config: Any = None, seed: int | None = None, **overrides: Any):
+def make_env(
+    scenario: str | None = None, *, config: Any = None, seed: int | None = None, infos: bool = True, **overrides: Any
+):
     """The world as a TorchRL env (see :class:`MobileSensingTorchRLEnv`),
     built like ``mobile_sensing.parallel_env(scenario, config=config,
     **overrides)``. Messages are off unless ``comm_dim`` is given: the
     policies here do not communicate."""
-    return MobileSensingTorchRLEnv(scenario, config=config, seed=seed, **overrides)
+    return MobileSensingTorchRLEnv(scenario, config=config, seed=seed, infos=infos, **overrides)
 
 
 def make_policy(env, hidden: int = 64) -> ProbabilisticActor:
@@ -179,7 +206,8 @@ def train_mappo(
     minibatch = min(_positive("minibatch", minibatch), frames_per_batch)
     epochs, eval_every = _positive("epochs", epochs), _positive("eval_every", eval_every)
     torch.manual_seed(seed)
-    env = make_env(seed=seed, **env_kwargs)
+    # MAPPO reads no info entries: leaving them out makes its steps faster.
+    env = make_env(seed=seed, infos=False, **env_kwargs)
     policy, critic = make_policy(env), make_critic(env)
     # The policy is a feed-forward MLP: it needs none of the transforms
     # (InitTracker) that TorchRL 0.15 offers to add for recurrent ones.
