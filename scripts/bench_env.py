@@ -13,53 +13,25 @@ from __future__ import annotations
 
 import argparse
 import os
-import time
+import sys
+from pathlib import Path
 
 import numpy as np
 
 import mobile_sensing as ms
 from mobile_sensing.reference import ReferenceWorld
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-def timed(fn, seconds: float) -> tuple[int, float]:
-    fn()  # warm-up
-    n, start = 0, time.perf_counter()
-    while (elapsed := time.perf_counter() - start) < seconds:
-        fn()
-        n += 1
-    return n, elapsed
+from bench_steppers import dict_stepper, rate, vector_stepper  # noqa: E402
 
 
 def bench_dict(scenario: str, seconds: float) -> float:
-    env = ms.parallel_env(scenario)
-    env.reset(seed=0)
-    rng = np.random.default_rng(0)
-    acts = [{a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.possible_agents} for _ in range(16)]
-    k = [0]
-
-    def step():
-        if not env.agents:
-            env.reset()
-        env.step(acts[k[0] % 16])
-        k[0] += 1
-
-    n, t = timed(step, seconds)
-    return n * len(env.possible_agents) / t
+    return rate(*dict_stepper(scenario), seconds)
 
 
 def bench_vector(scenario: str, m: int, seconds: float) -> float:
-    v = ms.VectorEnv(m, scenario)
-    v.reset(seed=0)
-    rng = np.random.default_rng(0)
-    acts = [rng.uniform(-1, 1, (m, v.num_vehicles, 2)).astype(np.float32) for _ in range(8)]
-    k = [0]
-
-    def step():
-        v.step(acts[k[0] % 8])
-        k[0] += 1
-
-    n, t = timed(step, seconds)
-    return n * m * v.num_vehicles / t
+    return rate(*vector_stepper(m, scenario), seconds)
 
 
 def bench_reference(scenario: str, seconds: float) -> float:
@@ -75,8 +47,7 @@ def bench_reference(scenario: str, seconds: float) -> float:
         ref.step(acts[k[0] % 16])
         k[0] += 1
 
-    n, t = timed(step, seconds)
-    return n * n_veh / t
+    return rate(step, n_veh, seconds)
 
 
 def main() -> None:
@@ -90,8 +61,8 @@ def main() -> None:
     for m in (1, 16, 64):
         rows.append((f"VectorEnv({m})", bench_vector(a.scenario, m, a.seconds)))
     print(f"\n{'path':<28} {'agent-steps/s':>15} {'x NumPy ref':>12}")
-    for name, rate in rows:
-        print(f"{name:<28} {rate:>15,.0f} {rate / ref:>12.1f}")
+    for name, per_s in rows:
+        print(f"{name:<28} {per_s:>15,.0f} {per_s / ref:>12.1f}")
 
 
 if __name__ == "__main__":

@@ -33,53 +33,16 @@ import statistics
 import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
-import mobile_sensing as ms
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from bench_steppers import dict_stepper, rate, vector_stepper  # noqa: E402
 
 ENVS = 64
 AGENTS = 12
-
-
-def rate(step: Callable[[], None], agent_steps: int, seconds: float) -> float:
-    """Agent-steps per second of ``step`` (which advances ``agent_steps``)."""
-    step()  # warm-up
-    n, start = 0, time.perf_counter()
-    while (elapsed := time.perf_counter() - start) < seconds:
-        step()
-        n += 1
-    return n * agent_steps / elapsed
-
-
-def ours_dict() -> tuple[Callable[[], None], int]:
-    env = ms.parallel_env("paper")
-    env.reset(seed=0)
-    rng = np.random.default_rng(0)
-    acts = [{a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.possible_agents} for _ in range(16)]
-    k = [0]
-
-    def step():
-        if not env.agents:
-            env.reset()
-        env.step(acts[k[0] % 16])
-        k[0] += 1
-
-    return step, len(env.possible_agents)
-
-
-def ours_vector() -> tuple[Callable[[], None], int]:
-    v = ms.VectorEnv(ENVS, "paper")
-    v.reset(seed=0)
-    rng = np.random.default_rng(0)
-    acts = [rng.uniform(-1, 1, (ENVS, v.num_vehicles, 2)).astype(np.float32) for _ in range(8)]
-    k = [0]
-
-    def step():
-        v.step(acts[k[0] % 8])
-        k[0] += 1
-
-    return step, ENVS * v.num_vehicles
 
 
 def mpe2_spread() -> tuple[Callable[[], None], int]:
@@ -187,8 +150,8 @@ PEERS = [
     ("JaxMARL MPE simple_spread_v3 (jit + vmap, 64 envs, CPU)", jaxmarl_spread, "vector"),
 ]
 OURS = {
-    "dict": ("ours: parallel_env dict API (1 world)", ours_dict),
-    "vector": ("ours: VectorEnv(64)", ours_vector),
+    "dict": ("ours: parallel_env dict API (1 world)", dict_stepper),
+    "vector": ("ours: VectorEnv(64)", lambda: vector_stepper(ENVS)),
 }
 
 

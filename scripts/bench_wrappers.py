@@ -16,37 +16,14 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
-import time
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
-import mobile_sensing as ms
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-
-def per_step_us(step: Callable[[], None], seconds: float) -> float:
-    step()  # warm-up
-    n, start = 0, time.perf_counter()
-    while (elapsed := time.perf_counter() - start) < seconds:
-        step()
-        n += 1
-    return elapsed / n * 1e6
-
-
-def dict_step() -> Callable[[], None]:
-    env = ms.parallel_env("paper")
-    env.reset(seed=0)
-    rng = np.random.default_rng(0)
-    acts = [{a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.possible_agents} for _ in range(16)]
-    k = [0]
-
-    def step():
-        if not env.agents:
-            env.reset()
-        env.step(acts[k[0] % 16])
-        k[0] += 1
-
-    return step
+from bench_steppers import dict_stepper, rate  # noqa: E402
 
 
 def torchrl_step(infos: bool = True) -> Callable[[], None]:
@@ -106,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.rounds < 1 or args.seconds <= 0:
         p.error("--rounds must be at least 1 and --seconds positive")
-    ours = dict_step()
+    ours, n = dict_stepper()
     print("| wrapper | dict step (us) | wrapped step (us) | env share (median) | env share (min) |")
     print("|---|---|---|---|---|")
     for name, build in WRAPPERS:
@@ -118,8 +95,9 @@ def main(argv: list[str] | None = None) -> int:
             continue
         a, b = [], []
         for r in range(args.rounds):
-            a.append(per_step_us(ours, args.seconds))
-            b.append(per_step_us(wrapped, args.seconds))
+            # Microseconds per world step, from agent-steps per second.
+            a.append(n / rate(ours, n, args.seconds) * 1e6)
+            b.append(n / rate(wrapped, n, args.seconds) * 1e6)
             print(f"  {name}: round {r + 1}/{args.rounds}".ljust(60), end="\r", file=sys.stderr, flush=True)
         print(" " * 60, end="\r", file=sys.stderr)
         shares = [x / y for x, y in zip(a, b, strict=True)]

@@ -1,0 +1,58 @@
+"""The world stepped the way the benchmarks step it, in one place: random
+unit-box actions drawn beforehand and cycled, episodes reset when they end.
+Each builder returns ``(step, agent_steps)``: a function that advances the
+world by one step, and how many agent-steps that step is."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+import mobile_sensing as ms
+
+Stepper = tuple[Callable[[], None], int]
+
+
+def rate(step: Callable[[], None], agent_steps: int, seconds: float) -> float:
+    """Agent-steps per second of ``step`` over about ``seconds`` (after one
+    warm-up call)."""
+    step()
+    n, start = 0, time.perf_counter()
+    while (elapsed := time.perf_counter() - start) < seconds:
+        step()
+        n += 1
+    return n * agent_steps / elapsed
+
+
+def dict_stepper(scenario: str = "paper") -> Stepper:
+    """One world through the PettingZoo dict API (16 action dicts cycled)."""
+    env = ms.parallel_env(scenario)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    acts = [{a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.possible_agents} for _ in range(16)]
+    k = [0]
+
+    def step():
+        if not env.agents:
+            env.reset()
+        env.step(acts[k[0] % 16])
+        k[0] += 1
+
+    return step, len(env.possible_agents)
+
+
+def vector_stepper(m: int, scenario: str = "paper") -> Stepper:
+    """``VectorEnv(m)`` (8 action arrays cycled; it resets worlds itself)."""
+    v = ms.VectorEnv(m, scenario)
+    v.reset(seed=0)
+    rng = np.random.default_rng(0)
+    acts = [rng.uniform(-1, 1, (m, v.num_vehicles, 2)).astype(np.float32) for _ in range(8)]
+    k = [0]
+
+    def step():
+        v.step(acts[k[0] % 8])
+        k[0] += 1
+
+    return step, m * v.num_vehicles
