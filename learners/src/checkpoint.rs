@@ -261,8 +261,17 @@ impl SafeTensors {
                 ),
             ));
         }
+        // The crate checked that the offsets tile the data; `get` keeps a
+        // file that fooled it an error rather than a panic.
         let (s, e) = info.data_offsets;
-        Ok(&self.bytes[self.data_start + s..self.data_start + e])
+        self.bytes
+            .get(self.data_start + s..self.data_start + e)
+            .ok_or_else(|| {
+                ck(
+                    &self.path,
+                    format!("tensor `{name}`: offsets [{s}, {e}) lie outside the file"),
+                )
+            })
     }
 
     /// How many values tensor `name` holds, if it is there.
