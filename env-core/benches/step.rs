@@ -5,14 +5,15 @@
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use env_core::{VecStepBuffers, VecWorld, World, WorldConfig};
 
-fn actions(n: usize, t: u64) -> Vec<f32> {
+/// Physical actions of `n` vehicles at draw `t`: unit-box actions uniform
+/// in [-1, 1]^2 mapped by the world's own mapping, the same kind of work as
+/// `scripts/bench_env.py` steps through `VectorEnv` (so the two compare).
+fn actions(n: usize, t: u64, cfg: &WorldConfig) -> Vec<f32> {
     (0..n)
         .flat_map(|v| {
             let h = env_core::rng::mix64((t << 16) ^ v as u64);
-            [
-                (h & 0xff) as f32 / 128.0,
-                ((h >> 8) & 0xffff) as f32 / 10000.0,
-            ]
+            let unit = |bits: u64| (bits & 0xffff) as f32 / 32767.5 - 1.0;
+            env_core::action::unit_to_physical([unit(h), unit(h >> 16)], cfg)
         })
         .collect()
 }
@@ -21,9 +22,11 @@ fn world_step(c: &mut Criterion) {
     let mut group = c.benchmark_group("World::step+observe");
     for name in ["paper", "scale"] {
         let cfg = WorldConfig::scenario(name).unwrap();
+        let batch: Vec<Vec<f32>> = (0..64)
+            .map(|t| actions(cfg.num_vehicles, t, &cfg))
+            .collect();
         let mut world = World::new(cfg).unwrap();
         let n = world.num_vehicles();
-        let batch: Vec<Vec<f32>> = (0..64).map(|t| actions(n, t)).collect();
         let mut rewards = vec![0.0; n];
         let mut obs = vec![0.0; n * world.obs_dim()];
         group.throughput(Throughput::Elements(n as u64));
@@ -49,10 +52,11 @@ fn vec_world_step(c: &mut Criterion) {
             let m = 64;
             let cfg = WorldConfig::scenario(name).unwrap();
             let n = cfg.num_vehicles;
+            // Eight action arrays cycled, as scripts/bench_env.py does.
+            let batch: Vec<Vec<f32>> = (0..8).map(|t| actions(m * n, t, &cfg)).collect();
             let mut vw = VecWorld::new(cfg, m, Some(threads)).unwrap();
             let mut out = VecStepBuffers::new(&vw);
             vw.reset(0, &mut out.observations).unwrap();
-            let batch: Vec<Vec<f32>> = (0..16).map(|t| actions(m * n, t)).collect();
             group.throughput(Throughput::Elements((m * n) as u64));
             let mut t = 0usize;
             group.bench_function(
@@ -60,7 +64,7 @@ fn vec_world_step(c: &mut Criterion) {
                 |b| {
                     b.iter(|| {
                         t += 1;
-                        vw.step_into(&batch[t % 16], out.out()).unwrap()
+                        vw.step_into(&batch[t % 8], out.out()).unwrap()
                     })
                 },
             );
