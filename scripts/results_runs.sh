@@ -21,7 +21,9 @@ py="${CONCOMM_VENV:-.venv}/bin/python"
 v0="--set world.action_mapping=\"polar\" --set world.station_offset_cells=0 --set world.patch_values=\"intensity\""
 jobs=$(mktemp)
 # Rows measured before replay_capacity's default became 400,000 keep the
-# 100,000 they were run with, unless they set the capacity themselves.
+# 100,000 they were run with, unless they set the capacity themselves. A new
+# row that should run at the defaults must say --set replay_capacity=400000
+# (the dead-zone and seq_len 4 rows did not, and ran at 100,000).
 native() { # variant algo steps extra-args
   local extra="$4"
   [[ "$extra" == *replay_capacity* ]] || extra="$extra --set replay_capacity=100000"
