@@ -81,6 +81,7 @@ native v1-seq4-alr3e4 concomm 30000 "--set seq_len=4 --set actor_lr=3e-4"
 # native v1-vienna-seq4-alr3e4 concomm 30000 "--map vienna --set seq_len=4 --set actor_lr=3e-4"
 native v1-seq4-rb400k concomm 30000 "--set seq_len=4 --set replay_capacity=400000"
 native v1-vienna-seq4-rb400k concomm 30000 "--map vienna --set seq_len=4 --set replay_capacity=400000"
+native v1-seq4-margin2 concomm 30000 "--set seq_len=4 --set preact_penalty=1e-2 --set preact_margin=2 --set replay_capacity=400000"
 native v1-seq4-pp1e2 concomm 30000 "--set seq_len=4 --set preact_penalty=1e-2 --set replay_capacity=400000"
 # Cut for time after the procedural seeds (the stronger penalty made the fleet sluggish):
 # native v1-vienna-seq4-pp1e2 concomm 30000 "--map vienna --set seq_len=4 --set preact_penalty=1e-2 --set replay_capacity=400000"

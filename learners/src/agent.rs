@@ -434,6 +434,7 @@ impl Agent {
         );
         let penalised = |mut c: RecurrentCache<f32>| {
             c.preact_penalty = cfg.preact_penalty as f32;
+            c.preact_margin = cfg.preact_margin as f32;
             c
         };
         let buf = TrainBuffers {

@@ -78,6 +78,12 @@ pub struct TrainConfig {
     /// that their sigmoid outputs do not saturate (the MADDPG reference
     /// implementation uses 1e-3; without it our actors got stuck at 0 or 1).
     pub preact_penalty: f64,
+    /// Logits within [-margin, margin] are free of `preact_penalty`, which
+    /// then weighs only max(0, |logit| - margin)^2: the outputs are kept off
+    /// their saturated ends without being pulled to the middle (with the
+    /// cartesian mapping the middle is standing still). Default 0: the plain
+    /// penalty. Not in the paper; measured in docs/results.md.
+    pub preact_margin: f64,
     /// Clipped double Q (TD3): train a second critic and bootstrap from the
     /// smaller of the two target values, against the over-estimation the
     /// evaluation diagnostics measure (Q about 1.3 to 1.45 times the
@@ -154,6 +160,7 @@ impl Default for TrainConfig {
             variation_lr: 1e-3,
             max_grad_norm: 10.0,
             preact_penalty: 1e-3,
+            preact_margin: 0.0,
             twin_critics: false,
             batch_size: 256,
             replay_capacity: 400_000,
@@ -314,6 +321,7 @@ impl TrainConfig {
         in_range("critic_lr", self.critic_lr, 0.0, 1.0, true)?;
         in_range("variation_lr", self.variation_lr, 0.0, 1.0, true)?;
         in_range("preact_penalty", self.preact_penalty, 0.0, 1e3, false)?;
+        in_range("preact_margin", self.preact_margin, 0.0, 20.0, false)?;
         in_range("max_grad_norm", self.max_grad_norm, 0.0, 1e9, false)?;
         int_in("batch_size", self.batch_size as u64, 1, 1 << 16)?;
         int_in("seq_len", self.seq_len as u64, 1, 64)?;

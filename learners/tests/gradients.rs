@@ -83,6 +83,47 @@ fn recurrent_net_gradients_one_step() {
     }
 }
 
+/// The pre-activation penalty's gradient, plain and with a margin, against
+/// finite differences of L = sum(y * w) + lambda mean(max(0, |pre| - m)^2).
+#[test]
+fn preact_penalty_gradients_with_and_without_a_margin() {
+    let (b, i, h, o, seq) = (3, 5, 4, 2, 2);
+    let net = RecurrentNet::<f64>::new(i, h, o, Activation::Sigmoid, &mut Init::new(5));
+    let h0 = random((b, h), 2);
+    let xs: Vec<Array2<f64>> = (0..seq).map(|t| random((b, i), 20 + t as u64)).collect();
+    let w = random((b, o), 3);
+    let lambda = 0.5;
+    for margin in [0.0, 0.1] {
+        let loss = |net: &RecurrentNet<f64>| {
+            let mut c = RecurrentCache::new(net, b, seq);
+            for (t, x) in xs.iter().enumerate() {
+                c.x[t].assign(x);
+            }
+            net.forward(&mut c, h0.view());
+            let excess = c.pre.mapv(|z: f64| (z.abs() - margin).max(0.0));
+            (&c.y * &w).sum() + lambda * excess.mapv(|e| e * e).mean().unwrap()
+        };
+        let mut cache = RecurrentCache::new(&net, b, seq);
+        for (t, x) in xs.iter().enumerate() {
+            cache.x[t].assign(x);
+        }
+        cache.preact_penalty = lambda;
+        cache.preact_margin = margin;
+        net.forward(&mut cache, h0.view());
+        if margin > 0.0 {
+            let inside = cache.pre.iter().filter(|z| z.abs() <= margin).count();
+            assert!(
+                inside > 0 && inside < cache.pre.len(),
+                "the margin should split the logits"
+            );
+        }
+        cache.dy.assign(&w);
+        let mut grad = net.zeros_like();
+        net.backward(&mut cache, &mut grad, false);
+        check_params(&net, &grad, loss, &format!("preact margin {margin}"));
+    }
+}
+
 #[test]
 fn gru_backpropagation_through_four_steps() {
     check_recurrent(Activation::Identity, 4);

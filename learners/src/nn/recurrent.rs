@@ -38,6 +38,11 @@ pub struct RecurrentCache<T> {
     /// `backward` (0 = none). Keeps sigmoid outputs from saturating, as in
     /// the MADDPG reference implementation.
     pub preact_penalty: T,
+    /// Logits within [-margin, margin] go unpenalised: the penalty is
+    /// lambda * mean(max(0, |pre| - margin)^2), which keeps outputs off their
+    /// saturated ends without pulling them to the middle (0 = the plain
+    /// penalty above).
+    pub preact_margin: T,
     /// dL/dy of the last step; the caller fills it before `backward`.
     pub dy: Array2<T>,
     /// dL/dx of the last step's input, written by `backward`.
@@ -59,6 +64,7 @@ impl<T: Real> RecurrentCache<T> {
             y: Array2::zeros((batch, o)),
             pre: Array2::zeros((batch, o)),
             preact_penalty: T::zero(),
+            preact_margin: T::zero(),
             dy: Array2::zeros((batch, o)),
             dx: Array2::zeros((batch, i)),
             dh: Array2::zeros((batch, h)),
@@ -149,7 +155,15 @@ impl<T: Real> RecurrentNet<T> {
             .backward_inplace(cache.y.view(), cache.dy.view_mut());
         if cache.preact_penalty > T::zero() {
             let scale = cache.preact_penalty * T::of(2.0 / cache.pre.len() as f64);
-            cache.dy.zip_mut_with(&cache.pre, |d, &z| *d += scale * z);
+            let m = cache.preact_margin;
+            if m > T::zero() {
+                let excess = |z: T| z - z.max(-m).min(m);
+                cache
+                    .dy
+                    .zip_mut_with(&cache.pre, |d, &z| *d += scale * excess(z));
+            } else {
+                cache.dy.zip_mut_with(&cache.pre, |d, &z| *d += scale * z);
+            }
         }
         let last_h = cache.gru[steps - 1].h.view();
         self.head.backward(
