@@ -722,10 +722,8 @@ impl ConfigLayers {
         for (key, value) in self.flags {
             cfg.set_value_unvalidated(&key, value)?;
         }
-        for (key, value) in &self.sets {
-            cfg.set_value_unvalidated(key, parse_override_value(key, value)?)?;
-        }
-        cfg.validate()?;
+        // The `--set` layer, then the one validation of every layer.
+        cfg.set_all(&self.sets)?;
         Ok(cfg)
     }
 }
