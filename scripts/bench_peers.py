@@ -35,11 +35,9 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_steppers import dict_stepper, rate, vector_stepper  # noqa: E402
+from bench_steppers import dict_stepper, parallel_stepper, rate, vector_stepper  # noqa: E402
 
 ENVS = 64
 AGENTS = 12
@@ -49,19 +47,7 @@ def mpe2_spread() -> tuple[Callable[[], None], int]:
     from mpe2 import simple_spread_v3
 
     env = simple_spread_v3.parallel_env(N=AGENTS, continuous_actions=True, max_cycles=200)
-    env.reset(seed=0)
-    rng = np.random.default_rng(0)
-    agents = list(env.possible_agents)
-    acts = [{a: rng.uniform(0, 1, 5).astype(np.float32) for a in agents} for _ in range(16)]
-    k = [0]
-
-    def step():
-        if not env.agents:
-            env.reset()
-        env.step(acts[k[0] % 16])
-        k[0] += 1
-
-    return step, len(agents)
+    return parallel_stepper(env, low=0.0, high=1.0, act_dim=5)  # MPE's continuous box
 
 
 def vmas_scenario(name: str) -> Callable[[], tuple[Callable[[], None], int]]:

@@ -28,10 +28,16 @@ def rate(step: Callable[[], None], agent_steps: int, seconds: float) -> float:
 
 def dict_stepper(scenario: str = "paper") -> Stepper:
     """One world through the PettingZoo dict API (16 action dicts cycled)."""
-    env = ms.parallel_env(scenario)
+    return parallel_stepper(ms.parallel_env(scenario), low=-1.0, high=1.0, act_dim=2)
+
+
+def parallel_stepper(env, *, low: float, high: float, act_dim: int) -> Stepper:
+    """Any PettingZoo parallel env through its dict API, with 16 action
+    dicts of uniform values in [low, high]^act_dim cycled."""
     env.reset(seed=0)
     rng = np.random.default_rng(0)
-    acts = [{a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.possible_agents} for _ in range(16)]
+    agents = list(env.possible_agents)
+    acts = [{a: rng.uniform(low, high, act_dim).astype(np.float32) for a in agents} for _ in range(16)]
     k = [0]
 
     def step():
@@ -40,7 +46,7 @@ def dict_stepper(scenario: str = "paper") -> Stepper:
         env.step(acts[k[0] % 16])
         k[0] += 1
 
-    return step, len(env.possible_agents)
+    return step, len(agents)
 
 
 def vector_stepper(m: int, scenario: str = "paper") -> Stepper:
