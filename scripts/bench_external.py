@@ -93,7 +93,12 @@ def python_for(learner: str) -> str:
         base_site = sysconfig.get_paths()["purelib"]
         # After the venv's own site-packages: its own pins win over the base's.
         (own_site / "zz_base_venv.pth").write_text(f"import site; site.addsitedir({base_site!r})\n")
-        subprocess.run([str(python), "-m", "pip", "install", "-q", *pins], check=True)
+        installed = subprocess.run([str(python), "-m", "pip", "install", "-q", *pins])
+        if installed.returncode != 0:
+            raise SystemExit(
+                f"could not install {' '.join(pins)} into {venv_dir} (pip exit {installed.returncode}); "
+                "it needs PyPI once: check the network, then run again"
+            )
         done.write_text("\n".join(pins) + "\n")
     return str(python)
 
