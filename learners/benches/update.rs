@@ -4,6 +4,7 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use env_core::rng::SplitMix64;
+use learners::acting::ActingState;
 use learners::train::Trainer;
 use learners::{Algo, TrainConfig};
 
@@ -32,26 +33,15 @@ fn update(c: &mut Criterion) {
 }
 
 fn acting(c: &mut Criterion) {
-    let mut t = trainer(Algo::Concomm);
+    let t = trainer(Algo::Concomm);
     let n = t.state.world.num_vehicles();
-    let k = t.state.agent.nets.message_dim();
     let obs = t.state.world.observations().to_vec();
-    let (mut h1, mut h2) = (t.state.hidden[0].clone(), t.state.hidden[1].clone());
-    let (mut msgs, mut received, mut unit) = (vec![0.0; n * k], vec![0.0; n * k], vec![0.0; 2 * n]);
+    let mut acting = ActingState::new(&t.state.agent.nets, n);
+    let mut unit = vec![0.0; 2 * n];
     c.bench_function("act/concomm/12 vehicles", |b| {
         b.iter(|| {
-            t.state
-                .agent
-                .acting
-                .messages(&t.state.agent.nets, &obs, &mut h1, &mut msgs);
-            t.state
-                .world
-                .aggregate_messages(&msgs, k, &mut received)
-                .unwrap();
-            t.state
-                .agent
-                .acting
-                .act(&t.state.agent.nets, &obs, &received, &mut h2, &mut unit);
+            acting.listen(&t.state.agent.nets, &t.state.world).unwrap();
+            acting.act(&t.state.agent.nets, &obs, &mut unit, |_| {});
         })
     });
 }

@@ -1,5 +1,5 @@
-//! The learning vehicles: networks shared by all vehicles (as in the paper),
-//! acting (message -> aggregate -> move) and one update of all networks
+//! The learning vehicles: networks shared by all vehicles (as in the paper)
+//! and one update of all networks
 //! (the paper's eqs. 9 to 14). ConComm, ConComm (no MI) and DDPG are the
 //! same code: DDPG has no message part (k = 0), no-MI sets rho = 0.
 
@@ -194,14 +194,7 @@ macro_rules! optimizers_by_name {
 }
 use optimizers_by_name;
 
-/// Forward buffers for acting with batch N (one step, no gradients).
-pub struct ActingCaches {
-    comm: Option<RecurrentCache<f32>>,
-    actor: RecurrentCache<f32>,
-    critic: RecurrentCache<f32>,
-}
-
-fn fill_row(dst: &mut Array2<f32>, row: usize, parts: &[&[f32]]) {
+pub(crate) fn fill_row(dst: &mut Array2<f32>, row: usize, parts: &[&[f32]]) {
     let r = dst
         .row_mut(row)
         .into_slice()
@@ -210,85 +203,6 @@ fn fill_row(dst: &mut Array2<f32>, row: usize, parts: &[&[f32]]) {
     for p in parts {
         r[at..at + p.len()].copy_from_slice(p);
         at += p.len();
-    }
-}
-
-impl ActingCaches {
-    /// Buffers for `n` vehicles.
-    pub fn new(nets: &Networks, n: usize) -> Self {
-        Self {
-            comm: nets.comm.as_ref().map(|c| RecurrentCache::new(c, n, 1)),
-            actor: RecurrentCache::new(&nets.actor, n, 1),
-            critic: RecurrentCache::new(&nets.critic, n, 1),
-        }
-    }
-
-    /// Messages m_i = mu_m(o_i) of all vehicles (`obs: [N, D]`) into `out`
-    /// (`[N, k]`), advancing the hidden state `h`.
-    pub fn messages(&mut self, nets: &Networks, obs: &[f32], h: &mut Array2<f32>, out: &mut [f32]) {
-        let (Some(net), Some(cache)) = (&nets.comm, &mut self.comm) else {
-            return;
-        };
-        let d = net.fc.inputs();
-        for (v, o) in obs.chunks_exact(d).enumerate() {
-            fill_row(&mut cache.x[0], v, &[o]);
-        }
-        net.forward(cache, h.view());
-        out.copy_from_slice(cache.y.as_slice().expect("contiguous"));
-        h.assign(cache.hidden());
-    }
-
-    /// Moves a_i = mu(o_i, m_g) in (0, 1)^2 into `out` (`[N, 2]`), advancing `h`.
-    pub fn act(
-        &mut self,
-        nets: &Networks,
-        obs: &[f32],
-        received: &[f32],
-        h: &mut Array2<f32>,
-        out: &mut [f32],
-    ) {
-        let k = nets.message_dim();
-        let d = nets.obs_dim();
-        for v in 0..h.nrows() {
-            fill_row(
-                &mut self.actor.x[0],
-                v,
-                &[&obs[v * d..(v + 1) * d], &received[v * k..(v + 1) * k]],
-            );
-        }
-        nets.actor.forward(&mut self.actor, h.view());
-        out.copy_from_slice(self.actor.y.as_slice().expect("contiguous"));
-        h.assign(self.actor.hidden());
-    }
-
-    /// Advances the critic's hidden state on (o_i, a_i, m_g), so that replayed
-    /// transitions carry the critic's memory too.
-    pub fn track_critic(
-        &mut self,
-        nets: &Networks,
-        obs: &[f32],
-        actions: &[f32],
-        received: &[f32],
-        h: &mut Array2<f32>,
-    ) {
-        let k = nets.message_dim();
-        let d = nets.obs_dim();
-        for v in 0..h.nrows() {
-            let parts: [&[f32]; 3] = [
-                &obs[v * d..(v + 1) * d],
-                &actions[2 * v..2 * v + 2],
-                &received[v * k..(v + 1) * k],
-            ];
-            fill_row(&mut self.critic.x[0], v, &parts);
-        }
-        nets.critic.forward(&mut self.critic, h.view());
-        h.assign(self.critic.hidden());
-    }
-
-    /// Q(o_i, a_i, m_g) of every vehicle from the last [`Self::track_critic`]
-    /// (scaled reward units, `[N]`).
-    pub fn critic_values(&self) -> &[f32] {
-        self.critic.y.as_slice().expect("contiguous")
     }
 }
 
@@ -350,8 +264,6 @@ pub struct Agent {
     pub mi: Option<MiEstimator>,
     /// Updates done so far.
     pub updates: u64,
-    /// Acting buffers (batch N).
-    pub acting: ActingCaches,
     gamma: f32,
     tau: f32,
     rho: f32,
@@ -400,8 +312,8 @@ fn check_grads(update: u64, grads: &dyn Params<f32>, net: &str) -> Result<()> {
 }
 
 impl Agent {
-    /// A fresh agent for `n` vehicles with observation length `obs`.
-    pub fn new(cfg: &TrainConfig, obs: usize, n: usize) -> Self {
+    /// A fresh agent for observations of length `obs`.
+    pub fn new(cfg: &TrainConfig, obs: usize) -> Self {
         let k = cfg.effective_message_dim();
         let mut nets = Networks::new(
             obs,
@@ -414,7 +326,7 @@ impl Agent {
             // "twin"
         }
         let opt = Optimizers::new(&nets, cfg);
-        Self::from_parts(cfg, nets, opt, (k > 0).then(|| MiEstimator::new(k)), 0, n)
+        Self::from_parts(cfg, nets, opt, (k > 0).then(|| MiEstimator::new(k)), 0)
     }
 
     /// An agent from saved parts (checkpoints).
@@ -424,7 +336,6 @@ impl Agent {
         opt: Optimizers,
         mi: Option<MiEstimator>,
         updates: u64,
-        n: usize,
     ) -> Self {
         let (b, l, h, k) = (
             cfg.batch_size,
@@ -477,7 +388,6 @@ impl Agent {
             critic2: nets.twin.as_ref().map(|(c2, _)| c2.zeros_like()),
         };
         Self {
-            acting: ActingCaches::new(&nets, n),
             nets,
             opt,
             mi,

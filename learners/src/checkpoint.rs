@@ -25,6 +25,7 @@ use env_core::rng::SplitMix64;
 use env_core::world::WorldSnapshot;
 use env_core::{EventMap, World};
 
+use crate::acting::ActingState;
 use crate::agent::{Agent, Networks, Optimizers};
 use crate::config::TrainConfig;
 use crate::error::{LearnError, Result};
@@ -348,7 +349,8 @@ pub fn save(t: &TrainState, dir: &Path, wall_time: f64) -> Result<()> {
         meta.insert("mi.started".into(), mi.started.to_string());
     }
     let names = ["comm", "actor", "critic"];
-    for (k, h) in t.hidden.iter().enumerate() {
+    let acting = &t.acting;
+    for (k, h) in acting.hidden.iter().enumerate() {
         tensors.push(f32_tensor(
             format!("state.hidden.{}", names[k]),
             h.as_slice().unwrap_or(&[]),
@@ -356,11 +358,11 @@ pub fn save(t: &TrainState, dir: &Path, wall_time: f64) -> Result<()> {
     }
     tensors.push(f32_tensor(
         "state.comm_hidden_in",
-        t.comm_hidden_in.as_slice().unwrap_or(&[]),
+        acting.comm_hidden_in.as_slice().unwrap_or(&[]),
     ));
-    tensors.push(f32_tensor("state.messages", &t.messages));
-    tensors.push(f32_tensor("state.received", &t.received));
-    tensors.push(f32_tensor("state.self_weight", &t.self_weight));
+    tensors.push(f32_tensor("state.messages", &acting.messages));
+    tensors.push(f32_tensor("state.received", &acting.received));
+    tensors.push(f32_tensor("state.self_weight", &acting.self_weight));
     meta.insert("format_version".into(), FORMAT_VERSION.to_string());
     meta.insert("algo".into(), t.cfg.algo.name().into());
     meta.insert("config".into(), t.cfg.to_toml_string());
@@ -711,7 +713,7 @@ pub fn load(dir: &Path) -> Result<TrainState> {
         None
     };
     let updates: u64 = st.meta_parse("updates")?;
-    let agent = Agent::from_parts(&cfg, nets, opt, mi, updates, n);
+    let agent = Agent::from_parts(&cfg, nets, opt, mi, updates);
     let map = Arc::new(EventMap::build(&cfg.world)?);
     let mut world = World::with_map(cfg.world.clone(), map.clone())?;
     let snap: WorldSnapshot = serde_json::from_str(st.meta("world")?)
@@ -721,12 +723,13 @@ pub fn load(dir: &Path) -> Result<TrainState> {
         let v = st.f32s(name, n * h)?;
         Array2::from_shape_vec((n, h), v).map_err(|e| ck(&path, e.to_string()))
     };
-    let hidden = [
+    let mut acting = ActingState::new(&agent.nets, n);
+    acting.hidden = [
         arr("state.hidden.comm")?,
         arr("state.hidden.actor")?,
         arr("state.hidden.critic")?,
     ];
-    let comm_hidden_in = arr("state.comm_hidden_in")?;
+    acting.comm_hidden_in = arr("state.comm_hidden_in")?;
     let step: u64 = st.meta_parse("step")?;
     let dims = Dims {
         vehicles: n,
@@ -754,9 +757,9 @@ pub fn load(dir: &Path) -> Result<TrainState> {
         .map_err(|e| ck(&path, format!("recent stats: {e}")))?;
     let rows: Vec<MetricsRow> = serde_json::from_str(st.meta("rows")?)
         .map_err(|e| ck(&path, format!("metrics rows: {e}")))?;
-    let messages = st.f32s("state.messages", n * k)?;
-    let received = st.f32s("state.received", n * k)?;
-    let self_weight = st.f32s("state.self_weight", n)?;
+    acting.messages = st.f32s("state.messages", n * k)?;
+    acting.received = st.f32s("state.received", n * k)?;
+    acting.self_weight = st.f32s("state.self_weight", n)?;
     Ok(TrainState {
         cfg,
         world,
@@ -766,11 +769,7 @@ pub fn load(dir: &Path) -> Result<TrainState> {
         rng: SplitMix64::from_state(st.meta_parse("rng_state")?),
         step,
         episode: st.meta_parse("episode")?,
-        hidden,
-        comm_hidden_in,
-        messages,
-        received,
-        self_weight,
+        acting,
         recent: recent.into(),
         wall_time_before: st.meta_parse("wall_time_s")?,
         rows,

@@ -12,12 +12,12 @@
 
 use std::sync::Arc;
 
-use ndarray::Array2;
 use rayon::prelude::*;
 
 use env_core::{EventMap, World, WorldConfig};
 
-use crate::agent::{ActingCaches, Networks};
+use crate::acting::ActingState;
+use crate::agent::Networks;
 use crate::config::TrainConfig;
 use crate::error::{LearnError, Result};
 
@@ -209,18 +209,15 @@ fn run_episode(
     world.reset(seed);
     let n = world.num_vehicles();
     let steps = setup.steps as usize;
-    let (k, h) = match mover {
-        Mover::Policy(nets) => (nets.message_dim(), nets.hidden()),
-        Mover::Reference(_) => (0, 1),
-    };
-    // A policy acts through its networks' buffers; a reference fleet needs none.
+    // A policy acts through the shared acting step; a reference fleet needs none.
     let mut acting = match mover {
-        Mover::Policy(nets) => Ok((nets, ActingCaches::new(nets, n))),
+        Mover::Policy(nets) => Ok((nets, ActingState::new(nets, n))),
         Mover::Reference(fleet) => Err(fleet),
     };
-    let zeros = || Array2::zeros((n, h));
-    let (mut h_comm, mut h_actor, mut h_critic) = (zeros(), zeros(), zeros());
-    let (mut msgs, mut received) = (vec![0.0; n * k], vec![0.0; n * k]);
+    let k = match mover {
+        Mover::Policy(nets) => nets.message_dim(),
+        Mover::Reference(_) => 0,
+    };
     let (mut unit, mut physical, mut rewards) = (vec![0.0; 2 * n], vec![0.0; 2 * n], vec![0.0; n]);
     let mut obs = vec![0.0; n * world.obs_dim()];
     let stations = world.map().stations.clone();
@@ -248,12 +245,12 @@ fn run_episode(
     for t in 0..steps {
         obs.copy_from_slice(world.observations());
         match &mut acting {
-            Ok((nets, c)) => {
+            Ok((nets, a)) => {
                 let nets = *nets;
+                a.listen(nets, &world)?;
                 if k > 0 {
-                    c.messages(nets, &obs, &mut h_comm, &mut msgs);
-                    world.aggregate_messages(&msgs, k, &mut received)?;
-                    ep.received_log.extend_from_slice(&received);
+                    let (msgs, received) = (&a.messages, &mut a.received);
+                    ep.received_log.extend_from_slice(received);
                     ep.msg_std_vehicles += (0..k)
                         .map(|j| std_dev((0..n).map(|v| msgs[v * k + j] as f64)))
                         .sum::<f64>()
@@ -271,9 +268,8 @@ fn run_episode(
                         (MessageMode::Shuffle, None) => {}
                     }
                 }
-                c.act(nets, &obs, &received, &mut h_actor, &mut unit);
-                c.track_critic(nets, &obs, &unit, &received, &mut h_critic);
-                q_log.extend(c.critic_values().iter().map(|&q| q as f64));
+                a.act(nets, &obs, &mut unit, |_| {});
+                q_log.extend(a.critic_values().iter().map(|&q| q as f64));
                 crate::action::to_physical(cfg, &unit, &mut physical);
             }
             Err(ReferenceFleet::Random) => {

@@ -6,14 +6,15 @@
 //! as in the paper. No Python involved.
 //!
 //! Data flow, one module each: world (env-core) -> observation
-//! (`env_core::observation`) -> message ([`agent::ActingCaches::messages`])
-//! -> aggregate (`World::aggregate_messages`) -> action
-//! ([`agent::ActingCaches::act`], mapped by [`action`]) -> reward
+//! (`env_core::observation`) -> message and aggregate
+//! ([`acting::ActingState::listen`], over `env_core::comm`) -> action
+//! ([`acting::ActingState::act`], mapped by [`action`]) -> reward
 //! (`World::step`) -> replay ([`replay`]) -> update
 //! ([`agent::Agent::update`]), driven by [`train::Trainer::run`] over a
 //! [`state::TrainState`] (what a checkpoint saves, [`checkpoint`]); the
 //! execution phase is [`eval`].
 
+pub mod acting;
 pub mod action;
 pub mod agent;
 pub mod checkpoint;

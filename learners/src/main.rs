@@ -584,22 +584,14 @@ fn bench(a: BenchArgs) -> Result<(), LearnError> {
     }
     let update_s = start.elapsed().as_secs_f64() / a.iters as f64;
     let n = t.state.world.num_vehicles();
-    let k = t.state.agent.nets.message_dim();
     let obs = t.state.world.observations().to_vec();
-    let (mut h1, mut h2) = (t.state.hidden[0].clone(), t.state.hidden[1].clone());
-    let (mut msgs, mut received, mut unit) = (vec![0.0; n * k], vec![0.0; n * k], vec![0.0; 2 * n]);
+    let mut acting = learners::acting::ActingState::new(&t.state.agent.nets, n);
+    let mut unit = vec![0.0; 2 * n];
     let reps = 2000;
     let start = std::time::Instant::now();
     for _ in 0..reps {
-        t.state
-            .agent
-            .acting
-            .messages(&t.state.agent.nets, &obs, &mut h1, &mut msgs);
-        t.state.world.aggregate_messages(&msgs, k, &mut received)?;
-        t.state
-            .agent
-            .acting
-            .act(&t.state.agent.nets, &obs, &received, &mut h2, &mut unit);
+        acting.listen(&t.state.agent.nets, &t.state.world)?;
+        acting.act(&t.state.agent.nets, &obs, &mut unit, |_| {});
     }
     let act_s = start.elapsed().as_secs_f64() / reps as f64;
     let start = std::time::Instant::now();

@@ -6,16 +6,15 @@
 
 use std::sync::Arc;
 
-use ndarray::Array2;
-
 use env_core::rng::{stream_key, SplitMix64};
 use env_core::{EventMap, World};
 
+use crate::acting::ActingState;
 use crate::agent::{Agent, UpdateStats};
 use crate::config::TrainConfig;
 use crate::error::Result;
 use crate::metrics::MetricsRow;
-use crate::replay::{Dims, Replay, NETS};
+use crate::replay::{Dims, Replay};
 
 /// Sums since the last metrics row (stored in checkpoints by field name).
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -69,16 +68,8 @@ pub struct TrainState {
     pub step: u64,
     /// Training episodes finished.
     pub episode: u64,
-    /// Hidden states of the comm actor, moving actor and critic, `[N, H]`.
-    pub hidden: [Array2<f32>; NETS],
-    /// The comm actor's hidden state before the current messages.
-    pub comm_hidden_in: Array2<f32>,
-    /// Current messages m_i, `[N, k]` (computed for the current observation).
-    pub messages: Vec<f32>,
-    /// Current received aggregates m_g, `[N, k]`.
-    pub received: Vec<f32>,
-    /// Current self weights, `[N]`.
-    pub self_weight: Vec<f32>,
+    /// The fleet's memories and current messages (the acting step's state).
+    pub acting: ActingState,
     /// Sums since the last metrics row.
     pub recent: Recent,
     /// Wall time of earlier segments of this run (resumes), seconds.
@@ -93,9 +84,8 @@ pub struct TrainState {
 
 impl TrainState {
     /// The state of a fresh run at step 0: the world reset to the first
-    /// training episode, fresh networks, an empty replay. The messages for
-    /// the first observation are left to the trainer (they need the acting
-    /// step), as after every reset.
+    /// training episode, fresh networks, an empty replay, and the messages
+    /// for the first observation.
     pub fn new(cfg: TrainConfig) -> Result<Self> {
         cfg.validate()?;
         let map = Arc::new(EventMap::build(&cfg.world)?);
@@ -103,7 +93,9 @@ impl TrainState {
         world.reset(episode_seed(cfg.seed, 0));
         let n = world.num_vehicles();
         let k = cfg.effective_message_dim();
-        let agent = Agent::new(&cfg, world.obs_dim(), n);
+        let agent = Agent::new(&cfg, world.obs_dim());
+        let mut acting = ActingState::new(&agent.nets, n);
+        acting.listen(&agent.nets, &world)?;
         let dims = Dims {
             vehicles: n,
             obs: world.obs_dim(),
@@ -118,7 +110,6 @@ impl TrainState {
             Replay::bytes_needed(cfg.replay_capacity, dims),
         )?;
         let replay = Replay::new(cfg.replay_capacity, dims);
-        let zeros = || Array2::zeros((n, cfg.hidden));
         Ok(Self {
             rng: SplitMix64::new(stream_key(cfg.seed, 0x7270_6c79)), // "rply"
             world,
@@ -127,11 +118,7 @@ impl TrainState {
             replay,
             step: 0,
             episode: 0,
-            hidden: [zeros(), zeros(), zeros()],
-            comm_hidden_in: zeros(),
-            messages: vec![0.0; n * k],
-            received: vec![0.0; n * k],
-            self_weight: vec![1.0; n],
+            acting,
             recent: Recent::default(),
             wall_time_before: 0.0,
             rows: Vec::new(),

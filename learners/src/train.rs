@@ -67,9 +67,7 @@ pub struct Trainer {
 impl Trainer {
     /// A fresh run.
     pub fn new(cfg: TrainConfig) -> Result<Self> {
-        let mut t = Self::from_state(TrainState::new(cfg)?)?;
-        t.compute_messages()?;
-        Ok(t)
+        Self::from_state(TrainState::new(cfg)?)
     }
 
     /// Continues a run from the checkpoint in its folder, exactly.
@@ -103,90 +101,53 @@ impl Trainer {
             .map_err(|e| LearnError::Usage(format!("could not start {threads} threads: {e}")))
     }
 
-    /// message -> aggregate for the current observation.
-    fn compute_messages(&mut self) -> Result<()> {
-        let k = self.state.agent.nets.message_dim();
-        self.state.comm_hidden_in.assign(&self.state.hidden[COMM]);
-        if k == 0 {
-            self.state.self_weight.fill(1.0);
-            return Ok(());
-        }
-        self.state.agent.acting.messages(
-            &self.state.agent.nets,
-            self.state.world.observations(),
-            &mut self.state.hidden[COMM],
-            &mut self.state.messages,
-        );
-        self.state.world.aggregate_messages_weighted(
-            &self.state.messages,
-            k,
-            &mut self.state.received,
-            &mut self.state.self_weight,
-        )?;
-        Ok(())
-    }
-
     /// One environment step and (after warm-up) one update of all networks.
     pub fn step_once(&mut self) -> Result<Option<UpdateStats>> {
         let n = self.state.world.num_vehicles();
         let sc = &mut self.scratch;
+        let st = &mut self.state;
         // observation (messages and aggregates were computed for it already)
-        sc.obs.copy_from_slice(self.state.world.observations());
-        sc.hidden_in[COMM].assign(&self.state.comm_hidden_in);
-        sc.hidden_in[ACTOR].assign(&self.state.hidden[ACTOR]);
-        sc.hidden_in[CRITIC].assign(&self.state.hidden[CRITIC]);
-        sc.comm_out.assign(&self.state.hidden[COMM]);
-        // action
-        let nets = &self.state.agent.nets;
-        self.state.agent.acting.act(
-            nets,
-            &sc.obs,
-            &self.state.received,
-            &mut self.state.hidden[ACTOR],
-            &mut sc.unit,
-        );
-        let mapping = self.state.cfg.world.action_mapping;
-        if self.state.step < self.state.cfg.warmup_steps {
-            for u in sc.unit.iter_mut() {
-                *u = self.state.rng.next_f64() as f32;
-            }
-        } else {
-            let std = self.state.cfg.exploration_std_at(self.state.step);
-            for a in sc.unit.chunks_exact_mut(2) {
-                crate::action::explore(mapping, a, std, &mut self.state.rng);
-            }
-        }
-        self.state.agent.acting.track_critic(
-            nets,
-            &sc.obs,
-            &sc.unit,
-            &self.state.received,
-            &mut self.state.hidden[CRITIC],
-        );
+        sc.obs.copy_from_slice(st.world.observations());
+        sc.hidden_in[COMM].assign(&st.acting.comm_hidden_in);
+        sc.hidden_in[ACTOR].assign(&st.acting.hidden[ACTOR]);
+        sc.hidden_in[CRITIC].assign(&st.acting.hidden[CRITIC]);
+        sc.comm_out.assign(&st.acting.hidden[COMM]);
+        // action, explored: uniform during warm-up, then Gaussian noise
+        let (step, cfg, rng) = (st.step, &st.cfg, &mut st.rng);
+        st.acting
+            .act(&st.agent.nets, &sc.obs, &mut sc.unit, |unit| {
+                if step < cfg.warmup_steps {
+                    unit.iter_mut().for_each(|u| *u = rng.next_f64() as f32);
+                } else {
+                    let std = cfg.exploration_std_at(step);
+                    for a in unit.chunks_exact_mut(2) {
+                        crate::action::explore(cfg.world.action_mapping, a, std, rng);
+                    }
+                }
+            });
         // reward
-        crate::action::to_physical(&self.state.cfg.world, &sc.unit, &mut sc.physical);
-        let info = self.state.world.step(&sc.physical, &mut sc.rewards)?;
-        self.state.recent.reward += sc.rewards.iter().map(|&r| r as f64).sum::<f64>() / n as f64;
-        self.state.recent.steps += 1;
+        crate::action::to_physical(&st.cfg.world, &sc.unit, &mut sc.physical);
+        let info = st.world.step(&sc.physical, &mut sc.rewards)?;
+        st.recent.reward += sc.rewards.iter().map(|&r| r as f64).sum::<f64>() / n as f64;
+        st.recent.steps += 1;
         // next messages, from the observation after the step
-        sc.messages.copy_from_slice(&self.state.messages);
-        sc.received.copy_from_slice(&self.state.received);
-        sc.self_weight.copy_from_slice(&self.state.self_weight);
-        self.compute_messages()?;
-        let sc = &mut self.scratch;
-        for (d, &alive) in sc.done.iter_mut().zip(self.state.world.alive()) {
+        sc.messages.copy_from_slice(&st.acting.messages);
+        sc.received.copy_from_slice(&st.acting.received);
+        sc.self_weight.copy_from_slice(&st.acting.self_weight);
+        st.acting.listen(&st.agent.nets, &st.world)?;
+        for (d, &alive) in sc.done.iter_mut().zip(st.world.alive()) {
             *d = if alive { 0.0 } else { 1.0 };
         }
         // replay
-        self.state.replay.push(&StepRecord {
+        st.replay.push(&StepRecord {
             obs: &sc.obs,
             actions: &sc.unit,
             messages: &sc.messages,
             received: &sc.received,
             self_weight: &sc.self_weight,
             rewards: &sc.rewards,
-            next_obs: self.state.world.observations(),
-            next_received: &self.state.received,
+            next_obs: st.world.observations(),
+            next_received: &st.acting.received,
             done: &sc.done,
             hidden_in: [
                 flat(&sc.hidden_in[COMM]),
@@ -195,29 +156,22 @@ impl Trainer {
             ],
             hidden_out: [
                 flat(&sc.comm_out),
-                flat(&self.state.hidden[ACTOR]),
-                flat(&self.state.hidden[CRITIC]),
+                flat(&st.acting.hidden[ACTOR]),
+                flat(&st.acting.hidden[CRITIC]),
             ],
-            episode: self.state.episode,
+            episode: st.episode,
         });
-        self.state.step += 1;
+        st.step += 1;
         if info.truncated || info.terminated {
-            self.state.episode += 1;
-            self.state
-                .world
-                .reset(episode_seed(self.state.cfg.seed, self.state.episode));
-            self.state.hidden.iter_mut().for_each(|h| h.fill(0.0));
-            self.compute_messages()?;
+            st.episode += 1;
+            st.world.reset(episode_seed(st.cfg.seed, st.episode));
+            st.acting.forget();
+            st.acting.listen(&st.agent.nets, &st.world)?;
         }
         // update
-        if self.state.step > self.state.cfg.warmup_steps
-            && self.state.replay.len >= self.state.cfg.seq_len
-        {
-            let stats = self
-                .state
-                .agent
-                .update(&self.state.replay, &mut self.state.rng)?;
-            self.state.recent.add(&stats);
+        if st.step > st.cfg.warmup_steps && st.replay.len >= st.cfg.seq_len {
+            let stats = st.agent.update(&st.replay, &mut st.rng)?;
+            st.recent.add(&stats);
             return Ok(Some(stats));
         }
         Ok(None)

@@ -108,7 +108,7 @@ fn checkpoint_round_trip_keeps_every_tensor() {
     assert_eq!(back.state.agent.nets, t.state.agent.nets);
     assert_eq!(back.state.agent.mi, t.state.agent.mi);
     assert_eq!(back.state.agent.updates, t.state.agent.updates);
-    assert_eq!(back.state.hidden, t.state.hidden);
+    assert_eq!(back.state.acting.hidden, t.state.acting.hidden);
     assert_eq!(back.state.cfg, t.state.cfg);
     assert_eq!(back.state.world.snapshot(), t.state.world.snapshot());
 }
