@@ -91,6 +91,12 @@ pub struct TrainConfig {
     pub twin_critics: bool,
     /// Minibatch size K. Paper: 256.
     pub batch_size: usize,
+    /// Updates of all networks after each environment step (after warm-up),
+    /// each on a fresh minibatch: the update-to-data ratio. The paper's
+    /// Algorithm 1 updates once per step, the default; more replays each
+    /// transition more often for the same samples, at that many times the
+    /// update cost (measured in docs/results.md).
+    pub updates_per_step: usize,
     /// Replay capacity in vehicle transitions, one buffer shared by the
     /// fleet (one environment step stores N). The paper's "10^5" belongs to
     /// its per-vehicle Algorithm 1; 400,000 (a 30,000-step run's whole
@@ -163,6 +169,7 @@ impl Default for TrainConfig {
             preact_margin: 0.0,
             twin_critics: false,
             batch_size: 256,
+            updates_per_step: 1,
             replay_capacity: 400_000,
             warmup_steps: 1_000,
             exploration_std: 0.1,
@@ -324,6 +331,7 @@ impl TrainConfig {
         in_range("preact_margin", self.preact_margin, 0.0, 20.0, false)?;
         in_range("max_grad_norm", self.max_grad_norm, 0.0, 1e9, false)?;
         int_in("batch_size", self.batch_size as u64, 1, 1 << 16)?;
+        int_in("updates_per_step", self.updates_per_step as u64, 1, 64)?;
         int_in("seq_len", self.seq_len as u64, 1, 64)?;
         int_in("n_step", self.n_step as u64, 1, 64)?;
         let n = self.world.num_vehicles;
@@ -448,6 +456,7 @@ mod tests {
             ("gamma", "1.0", "gamma"),
             ("rho", "-0.1", "rho"),
             ("batch_size", "0", "batch_size"),
+            ("updates_per_step", "0", "updates_per_step"),
             ("seq_len", "0", "seq_len"),
             ("n_step", "0", "n_step"),
             ("exploration_final_std", "-0.1", "exploration_final_std"),

@@ -101,7 +101,8 @@ impl Trainer {
             .map_err(|e| LearnError::Usage(format!("could not start {threads} threads: {e}")))
     }
 
-    /// One environment step and (after warm-up) one update of all networks.
+    /// One environment step and (after warm-up) `updates_per_step` updates
+    /// of all networks; returns the last update's statistics.
     pub fn step_once(&mut self) -> Result<Option<UpdateStats>> {
         let n = self.state.world.num_vehicles();
         let sc = &mut self.scratch;
@@ -170,8 +171,12 @@ impl Trainer {
         }
         // update
         if st.step > st.cfg.warmup_steps && st.replay.len >= st.cfg.seq_len {
-            let stats = st.agent.update(&st.replay, &mut st.rng)?;
+            let mut stats = st.agent.update(&st.replay, &mut st.rng)?;
             st.recent.add(&stats);
+            for _ in 1..st.cfg.updates_per_step {
+                stats = st.agent.update(&st.replay, &mut st.rng)?;
+                st.recent.add(&stats);
+            }
             return Ok(Some(stats));
         }
         Ok(None)

@@ -302,3 +302,34 @@ fn twin_critics_resume_bit_for_bit_and_change_training() {
     assert_ne!(full.state.agent.nets.critic, single.state.agent.nets.critic);
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn two_updates_per_step_resume_bit_for_bit_and_double_the_updates() {
+    let dir = common::temp_dir("resume-utd2");
+    let utd2 = |steps| TrainConfig {
+        updates_per_step: 2,
+        ..small(&dir, Algo::Concomm, steps, 1)
+    };
+    let (full_dir, part_dir) = (dir.join("full"), dir.join("part"));
+    let mut full = Trainer::new(utd2(180)).unwrap();
+    full.run(Some(&full_dir), false).unwrap();
+    let mut part = Trainer::new(utd2(120)).unwrap();
+    part.run(Some(&part_dir), false).unwrap();
+    drop(part);
+    let mut resumed = Trainer::resume(&part_dir).unwrap();
+    assert_eq!(resumed.state.cfg.updates_per_step, 2);
+    resumed.state.cfg.total_steps = 180;
+    resumed.run(Some(&part_dir), false).unwrap();
+    assert_eq!(
+        weights(&full),
+        weights(&resumed),
+        "weights differ after resume"
+    );
+    let mut single = Trainer::new(small(&dir, Algo::Concomm, 180, 1)).unwrap();
+    single.run(None, false).unwrap();
+    // Updates start after the 50 warm-up steps: 130 steps with updates.
+    assert_eq!(single.state.agent.updates, 130);
+    assert_eq!(full.state.agent.updates, 260);
+    assert_ne!(weights(&full), weights(&single));
+    std::fs::remove_dir_all(&dir).ok();
+}
