@@ -4,7 +4,7 @@ table and one chart: env steps per second through each library, wall time,
 and the execution-phase reward (docs/metrics.md) at equal env steps, next
 to the native ConComm and the greedy and random fleets.
 
-    python scripts/bench_external.py [--budget smoke|quick|full] [--out DIR] [--learners native,sb3,torchrl,rllib]
+    python scripts/bench_external.py [--budget smoke|quick|full] [--out DIR] [--learners native,sb3,torchrl,rllib,agilerl]
 
 Each learner runs as its own command, the one a user would type
 (``concomm train``, ``python -m mobile_sensing.integrations.sb3``,
@@ -23,9 +23,10 @@ made on first use (``pip install`` of its pins, so it needs PyPI once): it
 is layered over the test venv (it sees the test venv's packages, the built
 ``mobile_sensing`` among them, and installs its own pins over them), which
 makes it quick to create and keeps every library on one build of the
-world. RLlib is such a library (it pins Gymnasium 1.2.2): ask for it with
-``--learners native,sb3,torchrl,rllib``. BenchMARL (it pins TorchRL < 0.12),
-Tianshou and AgileRL are not included yet.
+world. RLlib (it pins Gymnasium 1.2.2) and AgileRL (it pins PettingZoo <
+1.27 and TensorDict 0.13) are such libraries: ask for them with
+``--learners native,sb3,torchrl,rllib,agilerl``. BenchMARL (it pins TorchRL
+< 0.12) and Tianshou (AEC only) are not included yet.
 """
 
 from __future__ import annotations
@@ -51,7 +52,7 @@ BUDGETS = {
     "full": {"steps": 30_000, "eval_every": 2_000, "seeds": [0, 1, 2], "eval_seeds": [1000, 1001, 1002], "eval_steps": 200},
 }  # fmt: skip
 
-LEARNERS = ("native", "sb3", "torchrl", "rllib")
+LEARNERS = ("native", "sb3", "torchrl", "rllib", "agilerl")
 #: The learners that run without a venv of their own (the default).
 DEFAULT_LEARNERS = ("native", "sb3", "torchrl")
 LABELS = {
@@ -59,11 +60,13 @@ LABELS = {
     "sb3": "SB3 PPO (SuperSuit)",
     "torchrl": "TorchRL MAPPO",
     "rllib": "RLlib PPO (shared policy)",
+    "agilerl": "AgileRL IPPO (shared policy)",
 }
 MODULES = {
     "sb3": "mobile_sensing.integrations.sb3",
     "torchrl": "mobile_sensing.integrations.torchrl",
     "rllib": "mobile_sensing.integrations.rllib",
+    "agilerl": "mobile_sensing.integrations.agilerl",
 }
 
 
@@ -73,6 +76,11 @@ def overlay_pins(learner: str) -> list[str] | None:
     the one the test venv has."""
     if learner == "rllib":
         return [f"ray[rllib]=={metadata.version('ray')}", "gymnasium==1.2.2"]
+    if learner == "agilerl":
+        # AgileRL pins PettingZoo < 1.27 and TensorDict 0.13 (the test venv has
+        # TorchRL's newer one); it takes PyTorch from the test venv. Its
+        # algorithms import peft, which it lists only in its LLM extra.
+        return ["agilerl==2.58.0", "peft==0.21.0"]
     return None
 
 
@@ -93,7 +101,7 @@ def python_for(learner: str) -> str:
         base_site = sysconfig.get_paths()["purelib"]
         # After the venv's own site-packages: its own pins win over the base's.
         (own_site / "zz_base_venv.pth").write_text(f"import site; site.addsitedir({base_site!r})\n")
-        installed = subprocess.run([str(python), "-m", "pip", "install", "-q", *pins])
+        installed = subprocess.run([str(python), "-m", "pip", "install", "-q", "--no-cache-dir", *pins])
         if installed.returncode != 0:
             raise SystemExit(
                 f"could not install {' '.join(pins)} into {venv_dir} (pip exit {installed.returncode}); "
@@ -209,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
         "--learners",
         default=",".join(DEFAULT_LEARNERS),
         help=f"comma-separated subset of {','.join(LEARNERS)} (default {','.join(DEFAULT_LEARNERS)}; "
-        "rllib runs in a venv of its own, made on first use)",
+        "rllib and agilerl run in venvs of their own, made on first use)",
     )
     args = ap.parse_args(argv)
     learners = [x for x in args.learners.split(",") if x]

@@ -15,6 +15,10 @@
   through its ``ParallelPettingZooEnv``, every vehicle mapped to one shared
   policy, in one process. RLlib pins its own Gymnasium: a venv of its own.
   ``python -m mobile_sensing.integrations.rllib --help``.
+- :mod:`mobile_sensing.integrations.agilerl`: AgileRL's IPPO with one actor
+  and critic shared by every vehicle (AgileRL's agent groups), in AgileRL's
+  single-env vectoriser. AgileRL pins its own PettingZoo: a venv of its own.
+  ``python -m mobile_sensing.integrations.agilerl --help``.
 
 Each integration imports its library only when it is used; install it with
 the matching extra, e.g. ``pip install "./py-env[sb3]"``.
