@@ -41,6 +41,6 @@ def test_unknown_learner_is_a_clear_error(capsys):
         module.main(["--learners", "tianshou"])
     assert exit_info.value.code == 2
     assert (
-        "unknown learner(s) ['tianshou']; expected a comma-separated subset of native,sb3,torchrl,rllib,agilerl"
+        "unknown learner(s) ['tianshou']; expected a comma-separated subset of native,sb3,torchrl,rllib,agilerl,benchmarl"
         in capsys.readouterr().err
     )

@@ -19,6 +19,11 @@
   and critic shared by every vehicle (AgileRL's agent groups), in AgileRL's
   single-env vectoriser. AgileRL pins its own PettingZoo: a venv of its own.
   ``python -m mobile_sensing.integrations.agilerl --help``.
+- :mod:`mobile_sensing.integrations.benchmarl`: a BenchMARL task of this
+  env (``MobileSensingTask`` and its YAML), so that BenchMARL's own
+  algorithms (MAPPO, IPPO, MADDPG, MASAC, ...) train on it. BenchMARL pins
+  TorchRL < 0.12: a venv of its own.
+  ``python -m mobile_sensing.integrations.benchmarl --help``.
 
 Each integration imports its library only when it is used; install it with
 the matching extra, e.g. ``pip install "./py-env[sb3]"``.
