@@ -8,7 +8,7 @@
 #   .venv/bin/python scripts/plot_runs.py RUNS ...  # the pictures
 #
 #   scripts/results_runs.sh [RUNS [PATTERN]]
-# RUNS defaults to runs/results (all of it: about 10 hours on 2 cores);
+# RUNS defaults to runs/results (all of it: about 11 hours on 2 cores);
 # PATTERN, an extended regex, keeps only the runs whose folder matches it,
 # e.g. scripts/results_runs.sh runs/results 'rb400k|vienna/' .
 set -euo pipefail
@@ -74,6 +74,13 @@ native v1-alr3e4-tau005 concomm 30000 "--set actor_lr=3e-4 --set tau=0.005 --set
 native v1-vienna-alr3e4-tau005 concomm 30000 "--map vienna --set actor_lr=3e-4 --set tau=0.005 --set replay_capacity=400000"
 native v1-dz025 concomm 30000 "--set world.action_deadzone=0.25"
 native v1-vienna-dz025 concomm 30000 "--map vienna --set world.action_deadzone=0.25"
+# A slower critic as well (the common 3e-4 for both, as in TD3), against
+# the late drift of longer runs.
+native v1-alr3e4-crit3e4 concomm 30000 "--set actor_lr=3e-4 --set critic_lr=3e-4 --set replay_capacity=400000"
+native v1-vienna-alr3e4-crit3e4 concomm 30000 "--map vienna --set actor_lr=3e-4 --set critic_lr=3e-4 --set replay_capacity=400000"
+# Two updates per environment step (the update-to-data ratio).
+native v1-utd2 concomm 30000 "--set updates_per_step=2 --set replay_capacity=400000"
+native v1-vienna-utd2 concomm 30000 "--map vienna --set updates_per_step=2 --set replay_capacity=400000"
 native v1-seq4 concomm 30000 "--set seq_len=4"
 native v1-vienna-seq4 concomm 30000 "--map vienna --set seq_len=4"
 native v1-seq4-alr3e4 concomm 30000 "--set seq_len=4 --set actor_lr=3e-4"
