@@ -4,7 +4,7 @@ table and one chart: env steps per second through each library, wall time,
 and the execution-phase reward (docs/metrics.md) at equal env steps, next
 to the native ConComm and the greedy and random fleets.
 
-    python scripts/bench_external.py [--budget smoke|quick|full] [--out DIR] [--learners native,sb3,torchrl,rllib,agilerl,benchmarl]
+    python scripts/bench_external.py [--budget smoke|quick|full] [--out DIR] [--learners native,sb3,torchrl,rllib,agilerl,benchmarl,tianshou]
 
 Each learner runs as its own command, the one a user would type
 (``concomm train``, ``python -m mobile_sensing.integrations.sb3``,
@@ -24,10 +24,9 @@ is layered over the test venv (it sees the test venv's packages, the built
 ``mobile_sensing`` among them, and installs its own pins over them), which
 makes it quick to create and keeps every library on one build of the
 world. RLlib (it pins Gymnasium 1.2.2), AgileRL (it pins PettingZoo <
-1.27 and TensorDict 0.13) and BenchMARL (it pins TorchRL < 0.12) are such
-libraries: ask for them with
-``--learners native,sb3,torchrl,rllib,agilerl,benchmarl``. Tianshou is not
-included (its PettingZoo env is AEC only: one vehicle per step).
+1.27 and TensorDict 0.13), BenchMARL (it pins TorchRL < 0.12) and Tianshou
+(its extras) are such libraries: ask for them with
+``--learners native,sb3,torchrl,rllib,agilerl,benchmarl,tianshou``.
 """
 
 from __future__ import annotations
@@ -53,7 +52,7 @@ BUDGETS = {
     "full": {"steps": 30_000, "eval_every": 2_000, "seeds": [0, 1, 2], "eval_seeds": [1000, 1001, 1002], "eval_steps": 200},
 }  # fmt: skip
 
-LEARNERS = ("native", "sb3", "torchrl", "rllib", "agilerl", "benchmarl")
+LEARNERS = ("native", "sb3", "torchrl", "rllib", "agilerl", "benchmarl", "tianshou")
 #: The learners that run without a venv of their own (the default).
 DEFAULT_LEARNERS = ("native", "sb3", "torchrl")
 LABELS = {
@@ -63,6 +62,7 @@ LABELS = {
     "rllib": "RLlib PPO (shared policy)",
     "agilerl": "AgileRL IPPO (shared policy)",
     "benchmarl": "BenchMARL MAPPO",
+    "tianshou": "Tianshou PPO (shared policy)",
 }
 MODULES = {
     "sb3": "mobile_sensing.integrations.sb3",
@@ -70,6 +70,7 @@ MODULES = {
     "rllib": "mobile_sensing.integrations.rllib",
     "agilerl": "mobile_sensing.integrations.agilerl",
     "benchmarl": "mobile_sensing.integrations.benchmarl",
+    "tianshou": "mobile_sensing.integrations.tianshou",
 }
 
 
@@ -87,6 +88,9 @@ def overlay_pins(learner: str) -> list[str] | None:
     if learner == "benchmarl":
         # BenchMARL 1.5 pins TorchRL < 0.12 (the test venv has 0.15).
         return ["benchmarl==1.5.2", "torchrl==0.11.1"]
+    if learner == "tianshou":
+        # No clash, but numba, tensorboard and more that the test venv does not need.
+        return ["tianshou==2.1.0"]
     return None
 
 
@@ -223,7 +227,7 @@ def main(argv: list[str] | None = None) -> int:
         "--learners",
         default=",".join(DEFAULT_LEARNERS),
         help=f"comma-separated subset of {','.join(LEARNERS)} (default {','.join(DEFAULT_LEARNERS)}; "
-        "rllib, agilerl and benchmarl run in venvs of their own, made on first use)",
+        "rllib, agilerl, benchmarl and tianshou run in venvs of their own, made on first use)",
     )
     args = ap.parse_args(argv)
     learners = [x for x in args.learners.split(",") if x]

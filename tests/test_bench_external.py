@@ -38,9 +38,9 @@ def test_unknown_learner_is_a_clear_error(capsys):
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     with pytest.raises(SystemExit) as exit_info:
-        module.main(["--learners", "tianshou"])
+        module.main(["--learners", "pymarl"])
     assert exit_info.value.code == 2
     assert (
-        "unknown learner(s) ['tianshou']; expected a comma-separated subset of native,sb3,torchrl,rllib,agilerl,benchmarl"
+        "unknown learner(s) ['pymarl']; expected a comma-separated subset of native,sb3,torchrl,rllib,agilerl,benchmarl,tianshou"
         in capsys.readouterr().err
     )

@@ -24,6 +24,10 @@
   algorithms (MAPPO, IPPO, MADDPG, MASAC, ...) train on it. BenchMARL pins
   TorchRL < 0.12: a venv of its own.
   ``python -m mobile_sensing.integrations.benchmarl --help``.
+- :mod:`mobile_sensing.integrations.tianshou`: Tianshou's PPO with one
+  policy shared by every vehicle, each vehicle one env of a Tianshou
+  vectorised env (``FleetVectorEnv``; Tianshou's own PettingZoo wrapper is
+  AEC only). ``python -m mobile_sensing.integrations.tianshou --help``.
 
 Each integration imports its library only when it is used; install it with
 the matching extra, e.g. ``pip install "./py-env[sb3]"``.
