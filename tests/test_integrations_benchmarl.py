@@ -44,9 +44,11 @@ def test_an_algorithm_writes_a_run_folder_with_the_metrics_schema(tmp_path, algo
     assert np.isfinite(rows[-1]["critic_loss"]) and np.isfinite(rows[-1]["actor_loss"])
 
 
-def test_same_seed_same_run():
+def test_same_seed_same_run_and_no_folder_left_without_out(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # BenchMARL writes into the working directory when given no folder
     _, first = ms_benchmarl.train(200, seed=3, **TINY)
     _, second = ms_benchmarl.train(200, seed=3, **TINY)
+    assert list(tmp_path.iterdir()) == []
     keep = [k for k in first[0] if k != "wall_time_s"]
     # Every column but the wall time, NaN equal to NaN (no critic is evaluated).
     np.testing.assert_equal([[r[k] for k in keep] for r in first], [[r[k] for k in keep] for r in second])

@@ -37,6 +37,7 @@ algorithms do not read, so a hard world is refused up front.
 from __future__ import annotations
 
 import os
+import tempfile
 import warnings
 from pathlib import Path
 from typing import Any
@@ -281,21 +282,29 @@ def train(
         out, algo=f"benchmarl-{algorithm}", seed=seed, total_steps=total_steps, hyper=hyper, world_config=world
     )
     scorer = _ExecutionPhase(log, world, eval_every, tuple(eval_seeds), eval_steps)
+    # BenchMARL always writes an experiment folder (into the working
+    # directory when given none): without ``out`` it goes to a temporary one.
+    scratch = None
     if log.out is not None:
         config.save_folder = str((log.out / "benchmarl").resolve())
         Path(config.save_folder).mkdir(parents=True, exist_ok=True)
     else:
-        config.checkpoint_at_end = False
+        scratch = tempfile.TemporaryDirectory(prefix="benchmarl-")
+        config.save_folder, config.checkpoint_at_end = scratch.name, False
     torch.manual_seed(seed)
-    experiment = Experiment(
-        task=the_task,
-        algorithm_config=ALGORITHMS[algorithm].get_from_yaml(),
-        model_config=MlpConfig.get_from_yaml(),
-        seed=seed,
-        config=config,
-        callbacks=[scorer],
-    )
-    experiment.run()
+    try:
+        experiment = Experiment(
+            task=the_task,
+            algorithm_config=ALGORITHMS[algorithm].get_from_yaml(),
+            model_config=MlpConfig.get_from_yaml(),
+            seed=seed,
+            config=config,
+            callbacks=[scorer],
+        )
+        experiment.run()
+    finally:
+        if scratch is not None:
+            scratch.cleanup()
     steps = experiment.total_frames
     if not log.rows or log.rows[-1]["step"] != steps:
         scorer.row(steps)
