@@ -91,8 +91,10 @@ for algo in concomm concomm-nomi ddpg; do
   native v1-gamma095 "$algo" 30000 "--set gamma=0.95 --set replay_capacity=400000"
   native v1-vienna-gamma095 "$algo" 30000 "--map vienna --set gamma=0.95 --set replay_capacity=400000"
 done
-native v1-gamma090 concomm 30000 "--set gamma=0.9 --set replay_capacity=400000"
-native v1-vienna-gamma090 concomm 30000 "--map vienna --set gamma=0.9 --set replay_capacity=400000"
+for algo in concomm concomm-nomi ddpg; do
+  native v1-gamma090 "$algo" 30000 "--set gamma=0.9 --set replay_capacity=400000"
+  native v1-vienna-gamma090 "$algo" 30000 "--map vienna --set gamma=0.9 --set replay_capacity=400000"
+done
 native v1-seq4 concomm 30000 "--set seq_len=4"
 native v1-vienna-seq4 concomm 30000 "--map vienna --set seq_len=4"
 native v1-seq4-alr3e4 concomm 30000 "--set seq_len=4 --set actor_lr=3e-4"
@@ -131,8 +133,8 @@ baseline v1-baselines-utd1 maddpg 30000 "--config $utd"
 baseline v1-baselines-rb400k maddpg 30000 ""
 baseline v1-baselines mappo 100000 ""
 # The native learners' discount since the "Discount" ablation.
-g095=$(mktemp) && echo "gamma = 0.95" >"$g095"
-baseline v1-baselines-gamma095 mappo 100000 "--config $g095"
+g090=$(mktemp) && echo "gamma = 0.9" >"$g090"
+baseline v1-baselines-gamma090 mappo 100000 "--config $g090"
 for s in 0 1 2; do
   printf '%s\t%s\n' "$runs/v1-sb3/ppo/$s" \
     "OMP_NUM_THREADS=1 $py -m mobile_sensing.integrations.sb3 --steps 100000 --seed $s --out $runs/v1-sb3/ppo/$s" >>"$jobs"

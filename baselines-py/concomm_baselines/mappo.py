@@ -32,8 +32,10 @@ class MAPPO(BaseAlgorithm):
     """``MAPPO(env, **hyperparameters)`` on a ``mobile_sensing.VectorEnv``."""
 
     algo = "mappo"
+    # gamma 0.9 as the native learners: 17.57 +- 0.51 over the last 10 evaluations at 100k
+    # steps against 15.23 +- 0.23 at 0.99 (docs/results.md, "Discount").
     DEFAULTS: dict[str, Any] = dict(
-        seed=0, policy="gru", hidden=64, gamma=0.99, gae_lambda=0.95, lr=5e-4, n_steps=64,
+        seed=0, policy="gru", hidden=64, gamma=0.9, gae_lambda=0.95, lr=5e-4, n_steps=64,
         n_epochs=5, n_minibatches=4, clip_range=0.2, ent_coef=0.01, vf_coef=0.5, log_std_init=-0.5,
         reward_scale=0.1, max_grad_norm=10.0, eval_every=200, eval_steps=200, eval_seeds=[1000, 1001, 1002],
         checkpoint_every=10_000,

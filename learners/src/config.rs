@@ -56,11 +56,12 @@ pub struct TrainConfig {
     /// Weight rho of the MI reward (eq. 12). Paper: 0.5. Forced to 0 for
     /// `concomm-nomi` and unused by `ddpg`.
     pub rho: f64,
-    /// Discount factor. Not given by the paper; 0.95 (a horizon of about 20
+    /// Discount factor. Not given by the paper; 0.9 (a horizon of about 10
     /// steps; a battery cycle of the default world lasts 13 to 40): against
-    /// 0.99 and 0.97 it raised every native learner on both maps (3 seeds,
-    /// docs/results.md "Discount"), ConComm over the last 10 evaluations
-    /// from 16.41 to 18.17 (procedural) and from 15.79 to 17.53 (Vienna).
+    /// 0.99, 0.97 and 0.95 it raised every native learner on both maps (3
+    /// seeds, docs/results.md "Discount"), ConComm over the last 10
+    /// evaluations from 16.41 to 19.35 (procedural) and from 15.79 to 18.51
+    /// (Vienna).
     pub gamma: f64,
     /// Target-network averaging rate. Not given; 0.01 as in common DDPG setups.
     pub tau: f64,
@@ -160,7 +161,7 @@ impl Default for TrainConfig {
             hidden: 64,
             message_dim: 6,
             rho: 0.5,
-            gamma: 0.95,
+            gamma: 0.9,
             tau: 0.01,
             actor_lr: 1e-3,
             comm_lr: 1e-3,
