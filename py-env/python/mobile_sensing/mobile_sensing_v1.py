@@ -177,6 +177,8 @@ INFO_KEYS = (
     "sensing",
     "penalty",
 )
+#: The per-world part of every agent's info (the same values for all agents).
+_WORLD_INFO_KEYS = INFO_KEYS[:6]
 
 
 _FLOAT32 = {np.dtype(np.float32)}
@@ -311,7 +313,7 @@ class MobileSensingParallelEnv(ParallelEnv):
             if len(bad):
                 as_action(self.possible_agents[int(bad[0, 0])], batch[int(bad[0, 0])], act_dim)
             raise
-        common = dict(zip(INFO_KEYS[:6], common_values, strict=True))
+        common = dict(zip(_WORLD_INFO_KEYS, common_values, strict=True))
         columns = (obs, r, alive, battery, sensing, penalty)
         if len(stepped) < n:  # only the live agents' rows
             rows_of_live = [self._index[a] for a in stepped]
@@ -319,13 +321,16 @@ class MobileSensingParallelEnv(ParallelEnv):
         o, r, alive, battery, sensing, penalty = columns
         observations = dict(zip(stepped, o, strict=True))
         rew = dict(zip(stepped, r, strict=True))
-        terms = {a: not x for a, x in zip(stepped, alive, strict=True)}
+        # Every vehicle alive is the common case (always, in relaxed mode).
+        terms = dict.fromkeys(stepped, False) if all(alive) else {a: not x for a, x in zip(stepped, alive, strict=True)}
         truncs = dict.fromkeys(stepped, trunc)
-        infos = {
-            a: {**common, "battery": b, "sensing": s, "penalty": p}
-            for a, b, s, p in zip(stepped, battery, sensing, penalty, strict=True)
-        }
-        self.agents = [a for a in stepped if not (terms[a] or trunc)]
+        infos = {}
+        for a, b, s, p in zip(stepped, battery, sensing, penalty, strict=True):
+            # A copy and three stores: 1.3 us of the step cheaper than {**common, ...} for 12 vehicles.
+            info = common.copy()
+            info["battery"], info["sensing"], info["penalty"] = b, s, p
+            infos[a] = info
+        self.agents = [] if trunc else [a for a in stepped if not terms[a]]
         if self.render_mode == "human":
             self.render()
         return observations, rew, terms, truncs, infos
