@@ -8,8 +8,17 @@ import argparse
 import sys
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from ..evaluation import EVAL_SEEDS, EVAL_STEPS
+
+
+def positive(name: str, value: Any) -> int:
+    """``value`` if it is a positive integer (not a bool), else a ValueError
+    that names ``name``: the budget check of every integration."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return value
 
 
 def parser(prog: str, description: str) -> argparse.ArgumentParser:

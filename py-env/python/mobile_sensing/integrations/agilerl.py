@@ -51,6 +51,7 @@ except ImportError as err:  # pragma: no cover - depends on the installation
 from ..evaluation import EVAL_SEEDS, EVAL_STEPS, execution_phase
 from ..mobile_sensing_v1 import parallel_env
 from . import _cli
+from ._cli import positive
 from ._run import RunLog
 
 #: AgileRL's group of the vehicles (the prefix of ``vehicle_<i>``).
@@ -102,12 +103,6 @@ def evaluate(
     return execution_phase(fleet_policy(agent), env_config, eval_seeds=eval_seeds, eval_steps=eval_steps)
 
 
-def _positive(name: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return value
-
-
 def _collect(agent: IPPO, env: PzDummyVecEnv, obs: dict, info: dict, steps: int):
     """``steps`` env steps with the exploring policy: the rollout in the
     layout ``IPPO.learn`` reads (per-agent lists over time), the next
@@ -154,11 +149,11 @@ def train_ippo(
     Learning rate, discount, entropy bonus, rollout, minibatch and epochs
     are those of the TorchRL integration's MAPPO (its minibatch of 250 env
     steps is 3,000 transitions of 12 vehicles)."""
-    total_steps = _positive("total_steps", total_steps)
-    learn_step = _positive("learn_step", learn_step)
-    epochs = _positive("epochs", epochs)
-    minibatch_agent_steps = _positive("minibatch_agent_steps", minibatch_agent_steps)
-    eval_every = _positive("eval_every", eval_every)
+    total_steps = positive("total_steps", total_steps)
+    learn_step = positive("learn_step", learn_step)
+    epochs = positive("epochs", epochs)
+    minibatch_agent_steps = positive("minibatch_agent_steps", minibatch_agent_steps)
+    eval_every = positive("eval_every", eval_every)
     scored_on = env_config(**env_kwargs)
     env = make_vec_env(env_kwargs)
     n = scored_on["num_vehicles"]

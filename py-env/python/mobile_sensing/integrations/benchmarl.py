@@ -67,6 +67,7 @@ from ..evaluation import EVAL_SEEDS, EVAL_STEPS
 from ..mobile_sensing_v1 import parallel_env
 from . import _cli
 from . import torchrl as ms_torchrl
+from ._cli import positive
 from ._run import RunLog
 
 #: The task's YAML: the world's keyword arguments.
@@ -213,12 +214,6 @@ class _ExecutionPhase(Callback):
         )  # fmt: skip
 
 
-def _positive(name: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return value
-
-
 def experiment_config(total_steps: int, *, batch_env_steps: int, epochs: int, minibatch: int, lr: float, gamma: float):
     """BenchMARL's default experiment config with this project's budget:
     one world on the CPU, the TorchRL MAPPO's batch, minibatch, passes, rate
@@ -267,10 +262,10 @@ def train(
     whole batches by BenchMARL's collector."""
     if algorithm not in ALGORITHMS:
         raise ValueError(f"algorithm must be one of {', '.join(ALGORITHMS)}, got {algorithm!r}")
-    total_steps = _positive("total_steps", total_steps)
-    batch_env_steps = _positive("batch_env_steps", batch_env_steps)
-    epochs, minibatch = _positive("epochs", epochs), _positive("minibatch", minibatch)
-    eval_every = _positive("eval_every", eval_every)
+    total_steps = positive("total_steps", total_steps)
+    batch_env_steps = positive("batch_env_steps", batch_env_steps)
+    epochs, minibatch = positive("epochs", epochs), positive("minibatch", minibatch)
+    eval_every = positive("eval_every", eval_every)
     the_task = task(**env_kwargs)
     world = _world(dict(the_task.config))
     config = experiment_config(

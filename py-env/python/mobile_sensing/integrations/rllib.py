@@ -48,6 +48,7 @@ except ImportError as err:  # pragma: no cover - depends on the installation
 from ..evaluation import EVAL_SEEDS, EVAL_STEPS, execution_phase
 from ..mobile_sensing_v1 import parallel_env
 from . import _cli
+from ._cli import positive
 from ._run import RunLog
 
 #: The RLlib policy (RLModule) every vehicle maps to.
@@ -93,12 +94,6 @@ def evaluate(algo, env_config: dict, *, eval_seeds: tuple[int, ...] = EVAL_SEEDS
     return execution_phase(fleet_policy(algo), env_config, eval_seeds=eval_seeds, eval_steps=eval_steps)
 
 
-def _positive(name: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return value
-
-
 def _env_steps(result: dict) -> int:
     runners = result.get("env_runners", {})
     return int(runners.get("num_env_steps_sampled_lifetime", 0))
@@ -132,12 +127,12 @@ def train_ppo(
     validation requires it to be at most the batch counted in env steps, so
     the default minibatch is ``batch_env_steps`` transitions, the largest it
     accepts (N times smaller than TorchRL's, so N times more updates)."""
-    total_steps = _positive("total_steps", total_steps)
-    batch_env_steps = _positive("batch_env_steps", batch_env_steps)
+    total_steps = positive("total_steps", total_steps)
+    batch_env_steps = positive("batch_env_steps", batch_env_steps)
     if minibatch_agent_steps is None:
         minibatch_agent_steps = batch_env_steps
-    minibatch_agent_steps = min(_positive("minibatch_agent_steps", minibatch_agent_steps), batch_env_steps)
-    epochs, eval_every = _positive("epochs", epochs), _positive("eval_every", eval_every)
+    minibatch_agent_steps = min(positive("minibatch_agent_steps", minibatch_agent_steps), batch_env_steps)
+    epochs, eval_every = positive("epochs", epochs), positive("eval_every", eval_every)
     scored_on = env_config(**env_kwargs)
     n = scored_on["num_vehicles"]
     register_env(ENV_NAME, make_env)

@@ -58,6 +58,7 @@ except ImportError as err:  # pragma: no cover - depends on the installation
 from ..evaluation import EVAL_SEEDS, EVAL_STEPS, execution_phase, write_atomically
 from ..vector import VectorEnv
 from . import _cli
+from ._cli import positive
 from ._run import RunLog
 
 
@@ -203,12 +204,6 @@ def evaluate(
     return execution_phase(fleet_policy(policy), env_config, eval_seeds=eval_seeds, eval_steps=eval_steps)
 
 
-def _positive(name: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return value
-
-
 def train_ppo(
     total_steps: int,
     *,
@@ -235,11 +230,11 @@ def train_ppo(
     Rate, discount, entropy bonus, rollout, minibatch, passes and width are
     those of the TorchRL integration's MAPPO (its minibatch of 250 env
     steps is 3,000 transitions of 12 vehicles)."""
-    total_steps = _positive("total_steps", total_steps)
-    batch_env_steps = _positive("batch_env_steps", batch_env_steps)
-    epochs = _positive("epochs", epochs)
-    minibatch_agent_steps = _positive("minibatch_agent_steps", minibatch_agent_steps)
-    eval_every, hidden = _positive("eval_every", eval_every), _positive("hidden", hidden)
+    total_steps = positive("total_steps", total_steps)
+    batch_env_steps = positive("batch_env_steps", batch_env_steps)
+    epochs = positive("epochs", epochs)
+    minibatch_agent_steps = positive("minibatch_agent_steps", minibatch_agent_steps)
+    eval_every, hidden = positive("eval_every", eval_every), positive("hidden", hidden)
     env = FleetVectorEnv(1, seed=seed, **env_kwargs)
     scored_on, n = env.config, env.env_num
     torch.manual_seed(seed)

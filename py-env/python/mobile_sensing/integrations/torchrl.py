@@ -58,6 +58,7 @@ except ImportError as err:  # pragma: no cover - depends on the installation
 from ..evaluation import EVAL_SEEDS, EVAL_STEPS, execution_phase, write_atomically
 from ..mobile_sensing_v1 import parallel_env
 from . import _cli
+from ._cli import positive
 from ._run import RunLog
 
 #: The TorchRL group that holds every vehicle.
@@ -173,12 +174,6 @@ def evaluate(
     return execution_phase(fleet_policy(policy), env_config, eval_seeds=eval_seeds, eval_steps=eval_steps)
 
 
-def _positive(name: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return value
-
-
 def train_mappo(
     total_steps: int,
     *,
@@ -201,10 +196,10 @@ def train_mappo(
     rows; with ``out``, writes the run folder: ``config.toml``,
     ``metrics.csv``, ``summary.json`` and ``policy.pt`` (the policy's
     ``state_dict``). ``env_kwargs`` go to :func:`make_env`."""
-    total_steps = _positive("total_steps", total_steps)
-    frames_per_batch = _positive("frames_per_batch", frames_per_batch)
-    minibatch = min(_positive("minibatch", minibatch), frames_per_batch)
-    epochs, eval_every = _positive("epochs", epochs), _positive("eval_every", eval_every)
+    total_steps = positive("total_steps", total_steps)
+    frames_per_batch = positive("frames_per_batch", frames_per_batch)
+    minibatch = min(positive("minibatch", minibatch), frames_per_batch)
+    epochs, eval_every = positive("epochs", epochs), positive("eval_every", eval_every)
     torch.manual_seed(seed)
     # MAPPO reads no info entries: leaving them out makes its steps faster.
     env = make_env(seed=seed, infos=False, **env_kwargs)
