@@ -10,6 +10,23 @@ import time
 from pathlib import Path
 
 from ..evaluation import world_toml, write_atomically, write_metrics, write_summary
+from ..mobile_sensing_v1 import parallel_env
+
+
+def env_config(**env_kwargs) -> dict:
+    """The resolved world config of ``parallel_env(**env_kwargs)``: what an
+    integration's ``evaluate`` scores on and its run folder records."""
+    env = parallel_env(**env_kwargs)
+    config = dict(env.config)
+    env.close()
+    return config
+
+
+def require_relaxed(config: dict, library: str, why: str) -> None:
+    """A ``ValueError`` unless the world of ``config`` has the relaxed
+    depletion mode, saying why ``library`` needs it."""
+    if config["depletion"] != "relaxed":
+        raise ValueError(f'the {library} integration needs depletion = "relaxed", got {config["depletion"]!r}: {why}')
 
 
 class RunLog:

@@ -52,7 +52,7 @@ from ..evaluation import EVAL_SEEDS, EVAL_STEPS, execution_phase
 from ..mobile_sensing_v1 import parallel_env
 from . import _cli
 from ._cli import positive
-from ._run import RunLog
+from ._run import RunLog, env_config, require_relaxed
 
 #: AgileRL's group of the vehicles (the prefix of ``vehicle_<i>``).
 GROUP = "vehicle"
@@ -63,22 +63,16 @@ def make_vec_env(env_kwargs: dict | None = None) -> PzDummyVecEnv:
     :func:`mobile_sensing.parallel_env`); it resets itself when an episode
     ends. A hard-depletion world is a ``ValueError`` (see the module doc)."""
     env = parallel_env(**dict(env_kwargs or {}))
-    if env.config["depletion"] != "relaxed":
-        env.close()
-        raise ValueError(
-            f'the AgileRL integration needs depletion = "relaxed", got {env.config["depletion"]!r}: '
-            "AgileRL's vectoriser gives every possible agent an action, and a removed vehicle takes none"
+    try:
+        require_relaxed(
+            env.config,
+            "AgileRL",
+            "AgileRL's vectoriser gives every possible agent an action, and a removed vehicle takes none",
         )
+    except ValueError:
+        env.close()
+        raise
     return PzDummyVecEnv(env)
-
-
-def env_config(**env_kwargs: Any) -> dict:
-    """The resolved world config of ``parallel_env(**env_kwargs)`` (what
-    :func:`evaluate` scores on)."""
-    env = parallel_env(**env_kwargs)
-    config = env.config
-    env.close()
-    return config
 
 
 def fleet_policy(agent: IPPO):

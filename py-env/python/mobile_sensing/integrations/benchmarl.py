@@ -64,11 +64,10 @@ except ImportError as err:  # pragma: no cover - depends on the installation
     ) from err
 
 from ..evaluation import EVAL_SEEDS, EVAL_STEPS
-from ..mobile_sensing_v1 import parallel_env
 from . import _cli
 from . import torchrl as ms_torchrl
 from ._cli import positive
-from ._run import RunLog
+from ._run import RunLog, env_config, require_relaxed
 
 #: The task's YAML: the world's keyword arguments.
 TASK_YAML = Path(__file__).with_name("benchmarl_task.yaml")
@@ -88,14 +87,9 @@ NAN = float("nan")
 def _world(config: dict) -> dict:
     """The resolved world config of the task's keyword arguments; a hard
     world is a ``ValueError`` (see the module doc)."""
-    env = parallel_env(**config)
-    world = dict(env.config)
-    env.close()
-    if world["depletion"] != "relaxed":
-        raise ValueError(
-            f'the BenchMARL task needs depletion = "relaxed", got {world["depletion"]!r}: the hard mode\'s '
-            "per-vehicle mask is not read by BenchMARL's continuous-action algorithms"
-        )
+    world = env_config(**config)
+    why = "the hard mode's per-vehicle mask is not read by BenchMARL's continuous-action algorithms"
+    require_relaxed(world, "BenchMARL", why)
     return world
 
 

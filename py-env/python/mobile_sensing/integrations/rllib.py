@@ -49,7 +49,7 @@ from ..evaluation import EVAL_SEEDS, EVAL_STEPS, execution_phase
 from ..mobile_sensing_v1 import parallel_env
 from . import _cli
 from ._cli import positive
-from ._run import RunLog
+from ._run import RunLog, env_config
 
 #: The RLlib policy (RLModule) every vehicle maps to.
 POLICY = "shared"
@@ -61,15 +61,6 @@ def make_env(env_kwargs: dict | None = None) -> ParallelPettingZooEnv:
     """The env as an RLlib ``MultiAgentEnv`` (``env_kwargs`` go to
     :func:`mobile_sensing.parallel_env`; RLlib seeds each reset itself)."""
     return ParallelPettingZooEnv(parallel_env(**dict(env_kwargs or {})))
-
-
-def env_config(**env_kwargs: Any) -> dict:
-    """The resolved world config of ``parallel_env(**env_kwargs)`` (what
-    :func:`evaluate` scores on)."""
-    env = parallel_env(**env_kwargs)
-    config = env.config
-    env.close()
-    return config
 
 
 def fleet_policy(algo):

@@ -59,7 +59,7 @@ from ..evaluation import EVAL_SEEDS, EVAL_STEPS, execution_phase, write_atomical
 from ..vector import VectorEnv
 from . import _cli
 from ._cli import positive
-from ._run import RunLog
+from ._run import RunLog, env_config, require_relaxed
 
 
 class FleetVectorEnv(BaseVectorEnv):
@@ -80,12 +80,13 @@ class FleetVectorEnv(BaseVectorEnv):
     def __init__(self, num_worlds: int = 1, seed: int = 0, **env_kwargs: Any) -> None:
         # No worker per env: one batched Rust VectorEnv steps them all.
         self._worlds = VectorEnv(num_worlds, threads=1, **env_kwargs)
-        if self._worlds.config["depletion"] != "relaxed":
-            self._worlds.close()
-            raise ValueError(
-                f'the Tianshou integration needs depletion = "relaxed", got {self._worlds.config["depletion"]!r}: '
-                "a stopped vehicle would leave its Tianshou env without transitions while its world runs on"
+        try:
+            require_relaxed(
+                self._worlds.config, "Tianshou", "a stopped vehicle would leave its Tianshou env without transitions"
             )
+        except ValueError:
+            self._worlds.close()
+            raise
         self.config = dict(self._worlds.config)
         self._n = self._worlds.num_vehicles
         self.env_num = num_worlds * self._n
@@ -144,14 +145,6 @@ class FleetVectorEnv(BaseVectorEnv):
         if not self.is_closed:
             self._worlds.close()
             self.is_closed = True
-
-
-def env_config(**env_kwargs: Any) -> dict:
-    """The resolved world config of ``env_kwargs`` (what :func:`evaluate` scores on)."""
-    env = VectorEnv(1, threads=1, **env_kwargs)
-    config = dict(env.config)
-    env.close()
-    return config
 
 
 def make_ppo(obs_dim: int, act_dim: int, action_space, *, hidden: int, lr: float, gamma: float, ent_coef: float):
@@ -236,7 +229,7 @@ def train_ppo(
     minibatch_agent_steps = positive("minibatch_agent_steps", minibatch_agent_steps)
     eval_every, hidden = positive("eval_every", eval_every), positive("hidden", hidden)
     env = FleetVectorEnv(1, seed=seed, **env_kwargs)
-    scored_on, n = env.config, env.env_num
+    scored_on, n = env_config(**env_kwargs), env.env_num
     torch.manual_seed(seed)
     # Tianshou shuffles its minibatches with NumPy's global generator.
     np.random.seed(seed)  # noqa: NPY002 - the global generator is the one Tianshou reads
