@@ -87,7 +87,6 @@ class FleetVectorEnv(BaseVectorEnv):
         except ValueError:
             self._worlds.close()
             raise
-        self.config = dict(self._worlds.config)
         self._n = self._worlds.num_vehicles
         self.env_num = num_worlds * self._n
         self.wait_num, self.timeout, self.is_async = self.env_num, None, False
