@@ -4,11 +4,29 @@
 //! `comm.range`), each lost with probability `comm.dropout` (a counter-based
 //! draw from the episode's dropout stream, the step and the pair, so the
 //! same episode loses the same messages whatever the thread count).
+//! For learners it also draws, per receiver, one sender uniformly among the
+//! messages it heard (its own included), from a second counter stream, so
+//! that a message can be trained by what it does for a receiver.
 
 use crate::config::{CommConfig, Receivers};
 use crate::error::{EnvError, Result};
-use crate::rng::counter_uniform;
+use crate::rng::{counter_uniform, mix64};
 use crate::world::check_len;
+
+/// What a learner needs of the channel besides the aggregates, per
+/// receiver (`[N]` each).
+pub struct LearnerView<'a> {
+    /// The receiver's weight on its own message (1 / messages it heard).
+    pub self_weight: &'a mut [f32],
+    /// One sender drawn uniformly among the messages the receiver heard,
+    /// its own included; with the mean, that sender's weight is
+    /// `self_weight` too.
+    pub sampled_sender: &'a mut [u32],
+}
+
+/// Salt of the sender draws' stream, derived from the dropout key so the
+/// world needs no extra state (any fixed odd constant works).
+const SENDER_SALT: u64 = 0x5E4D_E125_A3B1_0F27;
 
 /// What the channel reads of the world at one step.
 pub struct Channel<'a> {
@@ -26,14 +44,14 @@ pub struct Channel<'a> {
 
 impl Channel<'_> {
     /// The mean of the messages each vehicle receives (see
-    /// [`crate::World::aggregate_messages`]); with `self_weight`, each
-    /// receiver's weight on its own message as well.
+    /// [`crate::World::aggregate_messages`]); with `learner`, each
+    /// receiver's weight on its own message and a sampled sender as well.
     pub fn aggregate(
         &self,
         messages: &[f32],
         dim: usize,
         out: &mut [f32],
-        mut self_weight: Option<&mut [f32]>,
+        mut learner: Option<LearnerView>,
     ) -> Result<()> {
         let n = self.alive.len();
         check_len("messages", n * dim, messages.len())?;
@@ -49,11 +67,15 @@ impl Channel<'_> {
             });
         }
         if dim == 0 {
-            if let Some(w) = self_weight {
-                w.fill(1.0);
+            if let Some(view) = learner {
+                view.self_weight.fill(1.0);
+                for (i, s) in view.sampled_sender.iter_mut().enumerate() {
+                    *s = i as u32;
+                }
             }
             return Ok(());
         }
+        let sender_key = mix64(self.dropout_key ^ SENDER_SALT);
         let comm = self.config;
         let all_alive = self.alive.iter().all(|&a| a);
         if comm.receivers == Receivers::All && comm.dropout == 0.0 && all_alive {
@@ -70,8 +92,13 @@ impl Channel<'_> {
             for o in rest.chunks_exact_mut(dim) {
                 o.copy_from_slice(first);
             }
-            if let Some(w) = self_weight {
-                w.fill(inv);
+            if let Some(view) = learner {
+                view.self_weight.fill(inv);
+                let base = self.step as u64 * n as u64;
+                for (i, s) in view.sampled_sender.iter_mut().enumerate() {
+                    let u = counter_uniform(sender_key, base + i as u64);
+                    *s = ((u * n as f32) as usize).min(n - 1) as u32;
+                }
             }
             return Ok(());
         }
@@ -80,6 +107,9 @@ impl Channel<'_> {
         for (i, o) in out.chunks_exact_mut(dim).enumerate() {
             o.copy_from_slice(&messages[i * dim..(i + 1) * dim]);
             let mut count = 1u32;
+            // Reservoir sampling: the c-th heard message replaces the
+            // candidate with probability 1 / c, so each is drawn with 1 / count.
+            let mut sender = i as u32;
             for j in 0..n {
                 if j == i || !self.alive[j] {
                     continue;
@@ -103,11 +133,19 @@ impl Channel<'_> {
                     *acc += x;
                 }
                 count += 1;
+                if learner.is_some()
+                    && counter_uniform(sender_key, (base + i as u64) * n as u64 + j as u64)
+                        * (count as f32)
+                        < 1.0
+                {
+                    sender = j as u32;
+                }
             }
             let inv = 1.0 / count as f32;
             o.iter_mut().for_each(|a| *a *= inv);
-            if let Some(w) = self_weight.as_deref_mut() {
-                w[i] = inv;
+            if let Some(view) = learner.as_mut() {
+                view.self_weight[i] = inv;
+                view.sampled_sender[i] = sender;
             }
         }
         Ok(())

@@ -21,7 +21,7 @@
 
 use std::sync::Arc;
 
-use crate::comm::Channel;
+use crate::comm::{Channel, LearnerView};
 use crate::config::{Depletion, PatchValues, StartHour, WorldConfig};
 use crate::error::{EnvError, Result};
 use crate::map::{profile::MAX_LEVEL, EventMap};
@@ -618,18 +618,28 @@ impl World {
         self.aggregate(messages, dim, out, None)
     }
 
-    /// Like [`World::aggregate_messages`], and also writes each receiver's
-    /// weight on its own message (1 / number of messages it heard) into
-    /// `self_weight`, so that learners can pass gradients from m_g to m_i.
+    /// Like [`World::aggregate_messages`], and also writes, per receiver,
+    /// its weight on its own message (1 / number of messages it heard) into
+    /// `self_weight` and one sender drawn uniformly among the messages it
+    /// heard (its own included) into `sampled_sender`, so that learners can
+    /// pass gradients from m_g to the messages in it. The draws are
+    /// counter-based (episode seed, step, receiver), like the dropout.
     pub fn aggregate_messages_weighted(
         &self,
         messages: &[f32],
         dim: usize,
         out: &mut [f32],
         self_weight: &mut [f32],
+        sampled_sender: &mut [u32],
     ) -> Result<()> {
-        check_len("self weights", self.config.num_vehicles, self_weight.len())?;
-        self.aggregate(messages, dim, out, Some(self_weight))
+        let n = self.config.num_vehicles;
+        check_len("self weights", n, self_weight.len())?;
+        check_len("sampled senders", n, sampled_sender.len())?;
+        let view = LearnerView {
+            self_weight,
+            sampled_sender,
+        };
+        self.aggregate(messages, dim, out, Some(view))
     }
 
     fn aggregate(
@@ -637,7 +647,7 @@ impl World {
         messages: &[f32],
         dim: usize,
         out: &mut [f32],
-        self_weight: Option<&mut [f32]>,
+        learner: Option<LearnerView>,
     ) -> Result<()> {
         let channel = Channel {
             config: &self.config.comm,
@@ -646,7 +656,7 @@ impl World {
             dropout_key: self.dropout_key,
             step: self.t,
         };
-        channel.aggregate(messages, dim, out, self_weight)
+        channel.aggregate(messages, dim, out, learner)
     }
 
     /// Writes the current intensity tau_e(t) of every event point into `out`

@@ -453,6 +453,79 @@ fn message_dropout_loses_about_the_configured_share() {
     assert!((share - 0.7).abs() < 0.03, "heard {share}");
 }
 
+/// Draws of `sampled_sender` for every receiver over `steps` steps: counts
+/// `[receiver][sender]`, and whether each draw was a sender the receiver heard
+/// (its self weight is 1 / heard, so a message of 1 from the drawn sender and
+/// 0 from all others gives an aggregate of exactly the self weight).
+fn sender_draws(w: &mut World, steps: usize) -> (Vec<Vec<u32>>, bool) {
+    let n = w.num_vehicles();
+    let mut counts = vec![vec![0u32; n]; n];
+    let mut all_heard = true;
+    let (mut weight, mut sender, mut r) = (vec![0.0; n], vec![0u32; n], vec![0.0; n]);
+    for _ in 0..steps {
+        let mut out = vec![0.0; n];
+        w.aggregate_messages_weighted(&vec![0.0; n], 1, &mut out, &mut weight, &mut sender)
+            .unwrap();
+        for (i, &j) in sender.iter().enumerate() {
+            counts[i][j as usize] += 1;
+            let mut msgs = vec![0.0; n];
+            msgs[j as usize] = 1.0;
+            let mut heard = vec![0.0; n];
+            w.aggregate_messages(&msgs, 1, &mut heard).unwrap();
+            all_heard &= heard[i] == weight[i];
+        }
+        w.step(&vec![0.0; 2 * n], &mut r).unwrap();
+    }
+    (counts, all_heard)
+}
+
+#[test]
+fn sampled_senders_are_uniform_over_everyone_when_all_hear_all() {
+    let cfg = WorldConfig {
+        num_vehicles: 4,
+        ..WorldConfig::paper()
+    };
+    let mut w = World::new(cfg).unwrap();
+    w.reset(5);
+    let (counts, all_heard) = sender_draws(&mut w, 2000);
+    assert!(all_heard);
+    for row in &counts {
+        for &c in row {
+            // 500 expected per pair; 5 standard deviations is about 97.
+            assert!((c as i64 - 500).abs() < 100, "{counts:?}");
+        }
+    }
+}
+
+#[test]
+fn sampled_senders_are_only_ones_the_receiver_heard() {
+    let mut cfg = WorldConfig {
+        num_vehicles: 3,
+        ..WorldConfig::paper()
+    };
+    cfg.comm.receivers = env_core::Receivers::Range;
+    cfg.comm.range = 5.0;
+    cfg.comm.dropout = 0.2;
+    let mut w = World::new(cfg).unwrap();
+    w.reset(1);
+    w.place_vehicle(0, 10.0, 10.0).unwrap();
+    w.place_vehicle(1, 13.0, 10.0).unwrap();
+    w.place_vehicle(2, 30.0, 30.0).unwrap();
+    // Standing still: the same neighbours at every step.
+    let (counts, all_heard) = sender_draws(&mut w, 400);
+    assert!(
+        all_heard,
+        "a sampled sender was one the receiver did not hear"
+    );
+    assert_eq!(counts[2], [0, 0, 400], "vehicle 2 hears only itself");
+    // Vehicles 0 and 1 hear each other 80% of the time: the other is drawn
+    // with probability 0.8 * 1/2 = 0.4.
+    for (i, other) in [(0, 1), (1, 0)] {
+        let share = counts[i][other] as f64 / 400.0;
+        assert!((share - 0.4).abs() < 0.1, "{counts:?}");
+    }
+}
+
 #[test]
 fn restoring_a_snapshot_checks_every_vehicle_field_and_names_the_bad_one() {
     let mut w = World::new(WorldConfig::paper()).unwrap();

@@ -28,6 +28,10 @@ pub struct ActingState {
     pub received: Vec<f32>,
     /// Each receiver's weight on its own message, `[N]` (1 without messages).
     pub self_weight: Vec<f32>,
+    /// One sender drawn among the messages each receiver heard, `[N]` (the
+    /// receiver itself without messages); see
+    /// [`crate::config::MessageGradient`].
+    pub sampled_sender: Vec<u32>,
     caches: ActingCaches,
 }
 
@@ -42,6 +46,7 @@ impl ActingState {
             messages: vec![0.0; n * k],
             received: vec![0.0; n * k],
             self_weight: vec![1.0; n],
+            sampled_sender: (0..n as u32).collect(),
             caches: ActingCaches::new(nets, n),
         }
     }
@@ -61,6 +66,9 @@ impl ActingState {
         let k = nets.message_dim();
         if k == 0 {
             self.self_weight.fill(1.0);
+            for (i, s) in self.sampled_sender.iter_mut().enumerate() {
+                *s = i as u32;
+            }
             return Ok(());
         }
         self.caches.messages(
@@ -74,6 +82,7 @@ impl ActingState {
             k,
             &mut self.received,
             &mut self.self_weight,
+            &mut self.sampled_sender,
         )?;
         Ok(())
     }

@@ -7,7 +7,7 @@ use ndarray::Array2;
 
 use env_core::rng::SplitMix64;
 
-use crate::config::TrainConfig;
+use crate::config::{MessageGradient, TrainConfig};
 use crate::error::{LearnError, Result};
 use crate::mi::MiEstimator;
 use crate::nn::{
@@ -271,6 +271,7 @@ pub struct Agent {
     max_grad_norm: f64,
     seq_len: usize,
     n_step: usize,
+    message_gradient: MessageGradient,
     grads: Grads,
     buf: TrainBuffers,
 }
@@ -398,6 +399,7 @@ impl Agent {
             reward_scale: cfg.reward_scale as f32,
             max_grad_norm: cfg.max_grad_norm,
             seq_len: cfg.seq_len,
+            message_gradient: cfg.message_gradient,
             n_step: cfg.n_step,
             grads,
             buf,
@@ -438,6 +440,12 @@ impl Agent {
             *s = replay.sample(rng, l);
         }
         for (row, &(first, last, v)) in buf.samples.iter().enumerate() {
+            // Whose message the update re-computes: the receiver's own
+            // (eq. 10) or a sender it heard at the window's last step.
+            let sender = match self.message_gradient {
+                MessageGradient::Own => v,
+                MessageGradient::Receivers => replay.sampled_sender[last * n + v] as usize,
+            };
             for t in 0..l {
                 let slot = (first + t) % replay.slots;
                 let i = slot * n + v;
@@ -448,11 +456,12 @@ impl Agent {
                 fill_row(&mut buf.critic_pi.x[t], row, &[o, a, mg]);
                 fill_row(&mut buf.actor.x[t], row, &[o, mg]);
                 if let Some(c) = &mut buf.comm {
-                    fill_row(&mut c.x[t], row, &[o]);
+                    let i = slot * n + sender;
+                    fill_row(&mut c.x[t], row, &[&replay.obs[i * d..(i + 1) * d]]);
                 }
             }
-            let i0 = first * n + v;
             for net in [COMM, ACTOR, CRITIC] {
+                let i0 = first * n + if net == COMM { sender } else { v };
                 fill_row(
                     &mut buf.h0[net],
                     row,
@@ -470,10 +479,11 @@ impl Agent {
                 row,
                 &[&replay.received[i * k..(i + 1) * k]],
             );
+            let from = last * n + sender;
             fill_row(
                 &mut buf.message_last,
                 row,
-                &[&replay.messages[i * k..(i + 1) * k]],
+                &[&replay.messages[from * k..(from + 1) * k]],
             );
             buf.self_weight[row] = replay.self_weight[i];
             let ret = replay.n_step_return(last, v, self.n_step, self.gamma);
@@ -623,8 +633,10 @@ impl Agent {
         let (d, k) = (dims.obs, dims.msg);
         let l = self.seq_len;
         let b = buf.reward.len();
-        // m_g_new = m_g + w_self * (mu_m(o) - m_i): the receiver's share of
-        // its own, re-computed message.
+        // m_g_new = m_g + w * (mu_m(o_j) - m_j): the receiver's aggregate
+        // with one message re-computed, its own (j = i, eq. 10) or a
+        // sampled sender's (`message_gradient = "receivers"`); with the mean
+        // both weigh w = 1 / messages heard.
         let last = l - 1;
         if let (Some(comm), Some(cc)) = (&nets.comm, &mut buf.comm) {
             comm.forward(cc, buf.h0[COMM].view());
@@ -662,7 +674,8 @@ impl Agent {
     }
 
     /// The communication actor mu_m(o) (eq. 10): the gradient of Q and of the
-    /// moving actor with respect to m_g, through the receiver's own share.
+    /// moving actor with respect to m_g, through the re-computed message's
+    /// share (see [`MessageGradient`]).
     fn update_communication_actor(&mut self, dims: Dims) -> Result<()> {
         let u = self.updates;
         let (nets, buf, g) = (&mut self.nets, &mut self.buf, &mut self.grads);
@@ -670,9 +683,14 @@ impl Agent {
         let b = buf.reward.len();
         if let (Some(comm), Some(cc), Some(cg)) = (&nets.comm, &mut buf.comm, &mut g.comm) {
             for row in 0..b {
-                let w = buf.self_weight[row];
+                // The re-computed message's weight in m_g is w; a sampled
+                // sender stands for all 1 / w that were heard.
+                let w = match self.message_gradient {
+                    MessageGradient::Own => buf.self_weight[row],
+                    MessageGradient::Receivers => 1.0,
+                };
                 for j in 0..k {
-                    // d m_i = w * (dQ/dm_g + d(actor)/dm_g).
+                    // d m = w * (dQ/dm_g + d(actor)/dm_g).
                     cc.dy[[row, j]] =
                         w * (buf.critic_pi.dx[[row, d + 2 + j]] + buf.actor.dx[[row, d + j]]);
                 }

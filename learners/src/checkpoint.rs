@@ -363,6 +363,8 @@ pub fn save(t: &TrainState, dir: &Path, wall_time: f64) -> Result<()> {
     tensors.push(f32_tensor("state.messages", &acting.messages));
     tensors.push(f32_tensor("state.received", &acting.received));
     tensors.push(f32_tensor("state.self_weight", &acting.self_weight));
+    let senders: Vec<f32> = acting.sampled_sender.iter().map(|&j| j as f32).collect();
+    tensors.push(f32_tensor("state.sampled_sender", &senders));
     meta.insert("format_version".into(), FORMAT_VERSION.to_string());
     meta.insert("algo".into(), t.cfg.algo.name().into());
     meta.insert("config".into(), t.cfg.to_toml_string());
@@ -490,7 +492,7 @@ impl From<RecentFile> for Recent {
 /// Config fields added after checkpoint format 2, with their defaults (as
 /// TOML lines). At its default such a field is left out of the checksum, so
 /// a checkpoint written before the field existed still resumes.
-const FIELDS_ADDED_SINCE_V2: [&str; 8] = [
+const FIELDS_ADDED_SINCE_V2: [&str; 9] = [
     "n_step = 1",
     "position_features = 0",
     "agent_id = false",
@@ -499,6 +501,7 @@ const FIELDS_ADDED_SINCE_V2: [&str; 8] = [
     "action_deadzone = 0.0",
     "preact_margin = 0.0",
     "updates_per_step = 1",
+    "message_gradient = \"own\"",
 ];
 
 /// CRC-32 of a config's TOML text (all but `total_steps`, which `--resume
@@ -618,9 +621,18 @@ fn load_replay(
         Ok(values)
     };
     // Older replays also hold hidden_out.COMM; it is never read.
+    let n = r.dims.vehicles;
     for (name, column) in r.columns_mut() {
+        if name == "sampled_sender" && st.count(name).is_none() {
+            // Replays written before senders were sampled: each its own.
+            for (i, j) in column.iter_mut().enumerate() {
+                *j = (i % n) as f32;
+            }
+            continue;
+        }
         *column = read(name, column.len())?;
     }
+    check_senders(&st.path, "sampled_sender", &r.sampled_sender, n)?;
     let episodes = stored("episode", slots);
     r.episode = if st.dtype("episode") == Some(Dtype::F64) {
         // Format 2 stored the counters as F64 (exact below 2^53).
@@ -631,6 +643,24 @@ fn load_replay(
     };
     r.episode.resize(slots, 0);
     Ok(r)
+}
+
+/// Every sampled sender must be a vehicle index: a corrupted one would
+/// index past the replay.
+fn check_senders(path: &Path, name: &str, senders: &[f32], n: usize) -> Result<()> {
+    match senders
+        .iter()
+        .position(|&j| !(j >= 0.0 && j < n as f32 && j.fract() == 0.0))
+    {
+        Some(i) => Err(ck(
+            path,
+            format!(
+                "`{name}` value {i} is {}; expected a vehicle index 0..{n}",
+                senders[i]
+            ),
+        )),
+        None => Ok(()),
+    }
 }
 
 fn check_version(st: &SafeTensors) -> Result<()> {
@@ -761,6 +791,12 @@ pub fn load(dir: &Path) -> Result<TrainState> {
     acting.messages = st.f32s("state.messages", n * k)?;
     acting.received = st.f32s("state.received", n * k)?;
     acting.self_weight = st.f32s("state.self_weight", n)?;
+    // Checkpoints written before senders were sampled: each its own.
+    if st.count("state.sampled_sender").is_some() {
+        let senders = st.f32s("state.sampled_sender", n)?;
+        check_senders(&st.path, "state.sampled_sender", &senders, n)?;
+        acting.sampled_sender = senders.into_iter().map(|j| j as u32).collect();
+    }
     Ok(TrainState {
         cfg,
         world,
@@ -802,6 +838,10 @@ mod tests {
         for (_, values) in r.columns_mut() {
             fill(values);
         }
+        // Senders must be vehicle indices: each hears the other.
+        for (i, j) in r.sampled_sender[..2 * len].iter_mut().enumerate() {
+            *j = ((i + 1) % 2) as f32;
+        }
         for (i, e) in r.episode[..len].iter_mut().enumerate() {
             *e = i as u64;
         }
@@ -834,7 +874,8 @@ mod tests {
     }
 
     /// Format 2 stored the episode counters as F64; format 3 as U64. A
-    /// format-2 replay still loads, to the same buffer.
+    /// format-2 replay (which has no sampled senders either) still loads, to
+    /// the same buffer with every receiver its own sender.
     #[test]
     fn a_format_2_replay_with_f64_episodes_still_loads() {
         let dir = std::env::temp_dir().join(format!("replay-v2-{}", std::process::id()));
@@ -849,6 +890,7 @@ mod tests {
         let mut tensors: Vec<_> = r
             .columns()
             .into_iter()
+            .filter(|(name, _)| *name != "sampled_sender")
             .map(|(name, values)| f32_tensor(name, &values[..values.len() / r.slots * r.len]))
             .collect();
         let as_f64: Vec<f64> = r.episode[..r.len].iter().map(|&e| e as f64).collect();
@@ -862,7 +904,11 @@ mod tests {
             SafeTensors::read(&old).unwrap().dtype("episode"),
             Some(Dtype::F64)
         );
-        assert_eq!(load_replay(&old, 20, dims, 7, "run", "crc").unwrap(), r);
+        let mut own = r.clone();
+        for (i, j) in own.sampled_sender.iter_mut().enumerate() {
+            *j = (i % 2) as f32;
+        }
+        assert_eq!(load_replay(&old, 20, dims, 7, "run", "crc").unwrap(), own);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

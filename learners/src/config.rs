@@ -36,6 +36,23 @@ impl Algo {
     }
 }
 
+/// How the communication actor is trained (eq. 10 of the paper, or the
+/// gradient through every receiver).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MessageGradient {
+    /// The paper's eq. 10: vehicle i's message m_i is trained by its effect
+    /// on its own Q_i (through its own share 1/N of m_g), as a vehicle
+    /// training alone could.
+    Own,
+    /// A message is trained by its effect on the receivers' Q, as the
+    /// shared parameters allow: each replayed receiver re-computes one
+    /// sender drawn uniformly among the messages it heard (the world's
+    /// `sampled_sender`) and passes its gradient to that message, scaled by
+    /// the number heard (an unbiased estimate of the sum over senders).
+    Receivers,
+}
+
 /// Every training parameter. Defaults follow the paper (section 6.1) where
 /// it gives a value; `docs/choices.md` lists the others with their reasons.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -92,6 +109,10 @@ pub struct TrainConfig {
     /// evaluation diagnostics measure (Q about 1.3 to 1.45 times the
     /// return). Not in the paper; default off until measured to help.
     pub twin_critics: bool,
+    /// Whose Q trains a message: `own` (the paper's eq. 10) or
+    /// `receivers` (see [`MessageGradient`]). Default `own`. Unused
+    /// by `ddpg`.
+    pub message_gradient: MessageGradient,
     /// Minibatch size K. Paper: 256.
     pub batch_size: usize,
     /// Updates of all networks after each environment step (after warm-up),
@@ -171,6 +192,7 @@ impl Default for TrainConfig {
             preact_penalty: 1e-3,
             preact_margin: 0.0,
             twin_critics: false,
+            message_gradient: MessageGradient::Own,
             batch_size: 256,
             updates_per_step: 1,
             replay_capacity: 400_000,

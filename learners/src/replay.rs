@@ -44,6 +44,7 @@ macro_rules! replay_columns {
             ("messages", &$($m)? r.messages),
             ("received", &$($m)? r.received),
             ("self_weight", &$($m)? r.self_weight),
+            ("sampled_sender", &$($m)? r.sampled_sender),
             ("rewards", &$($m)? r.rewards),
             ("next_obs", &$($m)? r.next_obs),
             ("next_received", &$($m)? r.next_received),
@@ -69,6 +70,8 @@ pub struct StepRecord<'a> {
     pub received: &'a [f32],
     /// Each receiver's weight on its own message.
     pub self_weight: &'a [f32],
+    /// A sender each receiver heard (vehicle indices, exact in f32).
+    pub sampled_sender: &'a [f32],
     /// Rewards r_i.
     pub rewards: &'a [f32],
     /// Observations after the step (before any reset).
@@ -119,6 +122,8 @@ pub struct Replay {
     pub received: Vec<f32>,
     /// Self weights.
     pub self_weight: Vec<f32>,
+    /// Sampled senders (vehicle indices as f32, exact below 2^24).
+    pub sampled_sender: Vec<f32>,
     /// Rewards.
     pub rewards: Vec<f32>,
     /// Next observations.
@@ -142,7 +147,7 @@ impl Replay {
     /// allocating; kept beside `new` so the two agree).
     pub fn bytes_needed(capacity: usize, dims: Dims) -> u128 {
         let slots = (capacity / dims.vehicles).max(2) as u128;
-        let floats_per_vehicle = 2 * dims.obs + 2 + 3 * dims.msg + 3 + (2 * NETS - 1) * dims.hidden;
+        let floats_per_vehicle = 2 * dims.obs + 2 + 3 * dims.msg + 4 + (2 * NETS - 1) * dims.hidden;
         slots * dims.vehicles as u128 * floats_per_vehicle as u128 * 4 + slots * 8
     }
 
@@ -159,6 +164,7 @@ impl Replay {
             messages: per(dims.msg),
             received: per(dims.msg),
             self_weight: per(1),
+            sampled_sender: per(1),
             rewards: per(1),
             next_obs: per(dims.obs),
             next_received: per(dims.msg),
@@ -171,12 +177,12 @@ impl Replay {
 
     /// The per-slot f32 columns with their names in replay files (all but
     /// the u64 `episode`).
-    pub fn columns(&self) -> [(&'static str, &Vec<f32>); 14] {
+    pub fn columns(&self) -> [(&'static str, &Vec<f32>); 15] {
         replay_columns!(self)
     }
 
     /// Mutable version of [`Replay::columns`].
-    pub fn columns_mut(&mut self) -> [(&'static str, &mut Vec<f32>); 14] {
+    pub fn columns_mut(&mut self) -> [(&'static str, &mut Vec<f32>); 15] {
         replay_columns!(self, mut)
     }
 
@@ -309,6 +315,7 @@ mod tests {
             messages: &msg,
             received: &msg,
             self_weight: &one,
+            sampled_sender: &one,
             rewards: &one,
             next_obs: &obs,
             next_received: &msg,

@@ -28,6 +28,7 @@ struct StepScratch {
     messages: Vec<f32>,
     received: Vec<f32>,
     self_weight: Vec<f32>,
+    sampled_sender: Vec<f32>,
     hidden_in: [Array2<f32>; NETS],
     comm_out: Array2<f32>,
 }
@@ -44,6 +45,7 @@ impl StepScratch {
             messages: vec![0.0; n * k],
             received: vec![0.0; n * k],
             self_weight: vec![0.0; n],
+            sampled_sender: vec![0.0; n],
             hidden_in: [h(), h(), h()],
             comm_out: h(),
         }
@@ -135,6 +137,9 @@ impl Trainer {
         sc.messages.copy_from_slice(&st.acting.messages);
         sc.received.copy_from_slice(&st.acting.received);
         sc.self_weight.copy_from_slice(&st.acting.self_weight);
+        for (dst, &j) in sc.sampled_sender.iter_mut().zip(&st.acting.sampled_sender) {
+            *dst = j as f32;
+        }
         st.acting.listen(&st.agent.nets, &st.world)?;
         for (d, &alive) in sc.done.iter_mut().zip(st.world.alive()) {
             *d = if alive { 0.0 } else { 1.0 };
@@ -146,6 +151,7 @@ impl Trainer {
             messages: &sc.messages,
             received: &sc.received,
             self_weight: &sc.self_weight,
+            sampled_sender: &sc.sampled_sender,
             rewards: &sc.rewards,
             next_obs: st.world.observations(),
             next_received: &st.acting.received,
