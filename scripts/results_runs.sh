@@ -95,6 +95,19 @@ for algo in concomm concomm-nomi ddpg; do
   native v1-gamma090 "$algo" 30000 "--set gamma=0.9 --set replay_capacity=400000"
   native v1-vienna-gamma090 "$algo" 30000 "--map vienna --set gamma=0.9 --set replay_capacity=400000"
 done
+# Messages trained by what they do for their receivers, not the sender
+# alone (message_gradient; at the default gamma 0.9).
+for algo in concomm concomm-nomi; do
+  native v1-msgrad "$algo" 30000 "--set message_gradient=\"receivers\" --set replay_capacity=400000"
+  native v1-vienna-msgrad "$algo" 30000 "--map vienna --set message_gradient=\"receivers\" --set replay_capacity=400000"
+done
+# The same with local reception (neighbours within 8 cells), so that what a
+# receiver hears is about its surroundings, not a fleet-wide mean.
+range8="--set world.comm.receivers=\"range\" --set world.comm.range=8"
+native v1-msgrad-range8 concomm 30000 "$range8 --set message_gradient=\"receivers\" --set replay_capacity=400000"
+native v1-vienna-msgrad-range8 concomm 30000 "--map vienna $range8 --set message_gradient=\"receivers\" --set replay_capacity=400000"
+native v1-range8-g090 concomm 30000 "$range8 --set replay_capacity=400000"
+native v1-vienna-range8-g090 concomm 30000 "--map vienna $range8 --set replay_capacity=400000"
 native v1-seq4 concomm 30000 "--set seq_len=4"
 native v1-vienna-seq4 concomm 30000 "--map vienna --set seq_len=4"
 native v1-seq4-alr3e4 concomm 30000 "--set seq_len=4 --set actor_lr=3e-4"
@@ -125,16 +138,28 @@ baseline() { # variant algo steps extra-args
       "OMP_NUM_THREADS=1 $py -m concomm_baselines train --algo $2 --seed $s --steps $3 --out $runs/$1/$2/$s --quiet $4" >>"$jobs"
   done
 }
-# MADDPG's rows were measured with its buffer_size of the time, 100,000.
-old_buffer=$(mktemp) && echo "buffer_size = 100000" >"$old_buffer"
-utd=$(mktemp) && printf 'buffer_size = 100000\ntrain_freq = 8\n' >"$utd"
+# MADDPG's rows were measured with its buffer_size of the time, 100,000,
+# and, until the own-input rows, with the critic of the time (no o_i, a_i).
+old_buffer=$(mktemp) && printf 'buffer_size = 100000\ncritic_own_input = false\n' >"$old_buffer"
+utd=$(mktemp) && printf 'buffer_size = 100000\ntrain_freq = 8\ncritic_own_input = false\n' >"$utd"
+global_critic=$(mktemp) && echo "critic_own_input = false" >"$global_critic"
 baseline v1-baselines maddpg 30000 "--config $old_buffer"
 baseline v1-baselines-utd1 maddpg 30000 "--config $utd"
-baseline v1-baselines-rb400k maddpg 30000 ""
+baseline v1-baselines-rb400k maddpg 30000 "--config $global_critic"
 baseline v1-baselines mappo 100000 ""
 # The native learners' discount since the "Discount" ablation.
 g090=$(mktemp) && echo "gamma = 0.9" >"$g090"
 baseline v1-baselines-gamma090 mappo 100000 "--config $g090"
+g090_global=$(mktemp) && printf 'gamma = 0.9\ncritic_own_input = false\n' >"$g090_global"
+baseline v1-baselines-gamma090 maddpg 30000 "--config $g090_global"
+# MADDPG's critic with vehicle i's own observation and move up front (the
+# default since), at 0.9, at its default one update per vector step and at
+# the native learners' one per env step (train_freq 8 with 8 worlds).
+baseline v1-baselines-gamma090-own maddpg 30000 "--config $g090"
+g090_utd8=$(mktemp) && printf 'gamma = 0.9\ntrain_freq = 8\n' >"$g090_utd8"
+baseline v1-baselines-gamma090-own-utd8 maddpg 30000 "--config $g090_utd8"
+g099_utd8=$(mktemp) && printf 'gamma = 0.99\ntrain_freq = 8\n' >"$g099_utd8"
+baseline v1-baselines-gamma099-own-utd8 maddpg 30000 "--config $g099_utd8"
 for s in 0 1 2; do
   printf '%s\t%s\n' "$runs/v1-sb3/ppo/$s" \
     "OMP_NUM_THREADS=1 $py -m mobile_sensing.integrations.sb3 --steps 100000 --seed $s --out $runs/v1-sb3/ppo/$s" >>"$jobs"

@@ -14,7 +14,7 @@ from concomm_baselines import MADDPG, MAPPO
 from concomm_baselines.__main__ import main as cli_main
 
 ROOT = Path(__file__).resolve().parent.parent
-FAST = {MADDPG: dict(learning_starts=40, batch_size=32), MAPPO: dict(n_steps=16, n_epochs=2)}
+FAST = {MADDPG: dict(learning_starts=40, batch_size=32, train_freq=1), MAPPO: dict(n_steps=16, n_epochs=2)}
 
 
 def tiny_world(tmp_path: Path) -> dict:
@@ -154,6 +154,7 @@ def test_beats_random_moves_on_a_tiny_world(cls, steps, extra, tmp_path):
         (MADDPG, dict(actor_lr="fast"), "actor_lr must be a number, got 'fast'"),
         (MADDPG, dict(gamma=1.0), "gamma must be in"),
         (MADDPG, dict(policy="lstm"), "policy must be 'gru' or 'mlp', got 'lstm'"),
+        (MADDPG, dict(critic_own_input="yes"), "critic_own_input must be true or false, got 'yes'"),
         (MAPPO, dict(clip_range=-1.0), "clip_range must be in"),
         (MAPPO, dict(n_steps=2.5), "n_steps must be an integer, got 2.5"),
         (MAPPO, dict(eval_seeds=[]), "eval_seeds must be a non-empty list"),
@@ -180,6 +181,38 @@ def test_bad_env_and_corrupted_checkpoints(tmp_path):
     model.save(tmp_path / "mappo.pt")
     with pytest.raises(ValueError, match="holds a mappo model, not maddpg"):
         MADDPG.load(tmp_path / "mappo.pt")
+
+
+def test_maddpg_critic_reads_the_vehicles_own_observation_and_move():
+    """With ``critic_own_input`` the critic's input starts with (o_i, a_i):
+    changing vehicle i's own move changes Q_i through that slot as well."""
+    env = small_env()
+    model = MADDPG(env, **FAST[MADDPG])
+    n, d = model.n, model.obs_dim
+    state = torch.arange(n * d, dtype=torch.float32).reshape(1, -1)
+    joint = torch.rand(1, n, 2)
+    x = model._critic_input(state, joint, torch.tensor([1]))
+    assert x.shape == (1, d + 2 + n * d + 2 * n + n)
+    assert torch.equal(x[0, :d], state[0, d : 2 * d])
+    assert torch.equal(x[0, d : d + 2], joint[0, 1])
+    old = MADDPG(env, critic_own_input=False, **FAST[MADDPG])
+    assert old._critic_input(state, joint, torch.tensor([1])).shape == (1, n * d + 2 * n + n)
+
+
+def test_a_maddpg_checkpoint_from_before_the_own_input_critic_still_loads(tmp_path):
+    """Checkpoints written before ``critic_own_input`` existed hold the
+    critic without (o_i, a_i); they load with that critic, not a shape error."""
+    from concomm_baselines.common import read_checkpoint
+
+    model = MADDPG(small_env(), critic_own_input=False, **FAST[MADDPG])
+    model.save(tmp_path / "new.pt")
+    blob = read_checkpoint(tmp_path / "new.pt")
+    del blob["hyperparameters"]["critic_own_input"]
+    torch.save(blob, tmp_path / "old.pt")
+    loaded = MADDPG.load(tmp_path / "old.pt")
+    assert loaded.hp["critic_own_input"] is False
+    for a, b in zip(model.critic.parameters(), loaded.critic.parameters(), strict=True):
+        assert torch.equal(a, b)
 
 
 def test_sb3_logger_receives_every_metrics_row(tmp_path):

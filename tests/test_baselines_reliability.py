@@ -12,7 +12,7 @@ from concomm_baselines import MADDPG, MAPPO
 from concomm_baselines.__main__ import main as cli_main
 
 FAST = {
-    MADDPG: dict(learning_starts=40, batch_size=32),
+    MADDPG: dict(learning_starts=40, batch_size=32, train_freq=1),
     MAPPO: dict(n_steps=16, n_epochs=2),
 }
 # Budgets that are whole collection rounds (MADDPG: 2 worlds a step; MAPPO: 2 x 16).

@@ -130,6 +130,9 @@ class BaseAlgorithm(abc.ABC):
 
     algo = "base"
     DEFAULTS: dict[str, Any] = {}
+    # Hyperparameters added since checkpoint format 2, with the values that
+    # reproduce what older checkpoints were trained with.
+    ADDED_SINCE_FORMAT_2: dict[str, Any] = {}
 
     def __init__(self, env: ms.VectorEnv, **hyperparameters: Any) -> None:
         if not isinstance(env, ms.VectorEnv):
@@ -329,7 +332,7 @@ class BaseAlgorithm(abc.ABC):
             raise ValueError(f"checkpoint {os.fspath(path)!r} holds a {blob['algo']} model, not {cls.algo}")
         if env is None:
             env = ms.VectorEnv(1, None, config=blob["world_config"])
-        model = cls(env, **blob["hyperparameters"])
+        model = cls(env, **{**cls.ADDED_SINCE_FORMAT_2, **blob["hyperparameters"]})
         try:
             model._load_state_dict(blob["state"])
         except (KeyError, RuntimeError, ValueError, TypeError) as e:

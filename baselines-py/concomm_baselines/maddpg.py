@@ -1,7 +1,11 @@
 """MADDPG (Lowe et al. 2017) with parameters shared across vehicles, as the
 paper does for every algorithm: one deterministic actor mu(o_i) on local
-observations, one centralised critic Q(s, a_1..a_N, onehot(i)) on the
-global state and all vehicles' actions, target networks, a replay buffer.
+observations, one centralised critic Q(o_i, a_i, s, a_1..a_N, onehot(i)) on
+vehicle i's own observation and move, the global state and all vehicles'
+moves, target networks, a replay buffer. ``critic_own_input=False`` drops
+(o_i, a_i): the critic must then find vehicle i's part of s and of the joint
+move by the one-hot alone, and at 30,000 steps it never learned to recharge
+(docs/results.md).
 
 Recurrent networks train on the stored hidden state (seq_len 1), like the
 native learners."""
@@ -22,12 +26,19 @@ class MADDPG(BaseAlgorithm):
     """``MADDPG(env, **hyperparameters)`` on a ``mobile_sensing.VectorEnv``."""
 
     algo = "maddpg"
+    # gamma 0.9 as the native learners; train_freq 8 is one update per env step with the
+    # default 8 worlds, the native learners' ratio: with the own-input critic it learns to
+    # recharge (penalty 0.6), with one update per 8 env steps it does not (docs/results.md,
+    # "MADDPG's critic and update ratio").
     DEFAULTS: dict[str, Any] = dict(
-        seed=0, policy="gru", hidden=64, gamma=0.99, tau=0.01, actor_lr=1e-3, critic_lr=1e-3,
+        seed=0, policy="gru", hidden=64, gamma=0.9, tau=0.01, actor_lr=1e-3, critic_lr=1e-3,
         batch_size=256, buffer_size=400_000, learning_starts=1_000, exploration_std=0.2,
-        reward_scale=0.1, preact_penalty=1e-3, max_grad_norm=10.0, train_freq=1,
+        reward_scale=0.1, preact_penalty=1e-3, max_grad_norm=10.0, train_freq=8,
+        critic_own_input=True,
         eval_every=200, eval_steps=200, eval_seeds=[1000, 1001, 1002], checkpoint_every=10_000,
     )  # fmt: skip
+    # Checkpoints written before the own-input critic: the critic they hold.
+    ADDED_SINCE_FORMAT_2 = {"critic_own_input": False}
 
     def _validate(self) -> None:
         super()._validate()
@@ -42,12 +53,15 @@ class MADDPG(BaseAlgorithm):
         check("reward_scale", h["reward_scale"], float, 0.0, 1e6, lo_open=True)
         check("preact_penalty", h["preact_penalty"], float, 0.0, 1e3)
         check("train_freq", h["train_freq"], int, 1, 10**6)
+        if not isinstance(h["critic_own_input"], bool):
+            raise ValueError(f"critic_own_input must be true or false, got {h['critic_own_input']!r}")
 
     def _setup(self) -> None:
         h, n, d, s = self.hp["hidden"], self.n, self.obs_dim, self.state_dim
         kind = self.hp["policy"]
         self.actor, self.actor_target = Trunk(d, 2, h, kind), Trunk(d, 2, h, kind)
-        self.critic, self.critic_target = Trunk(s + 2 * n + n, 1, h, kind), Trunk(s + 2 * n + n, 1, h, kind)
+        critic_in = (d + 2 if self.hp["critic_own_input"] else 0) + s + 2 * n + n
+        self.critic, self.critic_target = Trunk(critic_in, 1, h, kind), Trunk(critic_in, 1, h, kind)
         self.actor_target.load_state_dict(self.actor.state_dict())
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=self.hp["actor_lr"])
@@ -84,7 +98,13 @@ class MADDPG(BaseAlgorithm):
         return act, h2.numpy().reshape(m, self.n, -1)
 
     def _critic_input(self, state: torch.Tensor, joint: torch.Tensor, agent: torch.Tensor) -> torch.Tensor:
-        return torch.cat([state, joint.reshape(joint.shape[0], -1), self.eye[agent]], dim=1)
+        """[B, (D + 2) + S + 2N + N]: (o_i, a_i), the state, the joint move, onehot(i)."""
+        b = joint.shape[0]
+        parts = [state, joint.reshape(b, -1), self.eye[agent]]
+        if self.hp["critic_own_input"]:
+            rows = torch.arange(b)
+            parts = [state.reshape(b, self.n, -1)[rows, agent], joint[rows, agent], *parts]
+        return torch.cat(parts, dim=1)
 
     def _train_steps(self, until: int) -> None:
         m, n = self.env.num_envs, self.n
