@@ -4,11 +4,13 @@
 //! `comm.range`), each lost with probability `comm.dropout` (a counter-based
 //! draw from the episode's dropout stream, the step and the pair, so the
 //! same episode loses the same messages whatever the thread count).
+//! With `comm.aggregation = "directional"` m_g also holds the means of the
+//! messages weighted by the direction to their senders.
 //! For learners it also draws, per receiver, one sender uniformly among the
 //! messages it heard (its own included), from a second counter stream, so
 //! that a message can be trained by what it does for a receiver.
 
-use crate::config::{CommConfig, Receivers};
+use crate::config::{Aggregation, CommConfig, Receivers};
 use crate::error::{EnvError, Result};
 use crate::rng::{counter_uniform, mix64};
 use crate::world::check_len;
@@ -22,6 +24,10 @@ pub struct LearnerView<'a> {
     /// its own included; with the mean, that sender's weight is
     /// `self_weight` too.
     pub sampled_sender: &'a mut [u32],
+    /// The direction weights (x, y) of the sampled sender (`[N, 2]`; zero
+    /// for the receiver itself and with `aggregation = "mean"`): its message
+    /// enters m_g's three blocks with `self_weight` times (1, x, y).
+    pub sampled_direction: &'a mut [f32],
 }
 
 /// Salt of the sender draws' stream, derived from the dropout key so the
@@ -32,7 +38,7 @@ const SENDER_SALT: u64 = 0x5E4D_E125_A3B1_0F27;
 pub struct Channel<'a> {
     /// Who hears whom, and the loss rate.
     pub config: &'a CommConfig,
-    /// Vehicle positions (for `receivers = range`).
+    /// Vehicle positions (for `receivers = range` and the directions).
     pub positions: &'a [[f32; 2]],
     /// Running vehicles; a stopped one broadcasts nothing.
     pub alive: &'a [bool],
@@ -43,9 +49,10 @@ pub struct Channel<'a> {
 }
 
 impl Channel<'_> {
-    /// The mean of the messages each vehicle receives (see
-    /// [`crate::World::aggregate_messages`]); with `learner`, each
-    /// receiver's weight on its own message and a sampled sender as well.
+    /// The aggregate of the messages each vehicle receives (see
+    /// [`crate::World::aggregate_messages`]; `out` is `[N,
+    /// comm.received_dim(dim)]`); with `learner`, each receiver's weight on
+    /// its own message and a sampled sender as well.
     pub fn aggregate(
         &self,
         messages: &[f32],
@@ -54,8 +61,10 @@ impl Channel<'_> {
         mut learner: Option<LearnerView>,
     ) -> Result<()> {
         let n = self.alive.len();
+        let comm = self.config;
+        let rd = comm.received_dim(dim);
         check_len("messages", n * dim, messages.len())?;
-        check_len("aggregated messages", n * dim, out.len())?;
+        check_len("aggregated messages", n * rd, out.len())?;
         if let Some(k) = messages.iter().position(|m| !m.is_finite()) {
             return Err(EnvError::InvalidMessage {
                 vehicle: k / dim.max(1),
@@ -69,6 +78,7 @@ impl Channel<'_> {
         if dim == 0 {
             if let Some(view) = learner {
                 view.self_weight.fill(1.0);
+                view.sampled_direction.fill(0.0);
                 for (i, s) in view.sampled_sender.iter_mut().enumerate() {
                     *s = i as u32;
                 }
@@ -76,9 +86,9 @@ impl Channel<'_> {
             return Ok(());
         }
         let sender_key = mix64(self.dropout_key ^ SENDER_SALT);
-        let comm = self.config;
         let all_alive = self.alive.iter().all(|&a| a);
-        if comm.receivers == Receivers::All && comm.dropout == 0.0 && all_alive {
+        let directional = comm.aggregation == Aggregation::Directional;
+        if comm.receivers == Receivers::All && comm.dropout == 0.0 && all_alive && !directional {
             // Everyone hears everyone: one mean serves all receivers.
             let (first, rest) = out.split_at_mut(dim);
             first.fill(0.0);
@@ -94,6 +104,7 @@ impl Channel<'_> {
             }
             if let Some(view) = learner {
                 view.self_weight.fill(inv);
+                view.sampled_direction.fill(0.0);
                 let base = self.step as u64 * n as u64;
                 for (i, s) in view.sampled_sender.iter_mut().enumerate() {
                     let u = counter_uniform(sender_key, base + i as u64);
@@ -104,24 +115,24 @@ impl Channel<'_> {
         }
         let range2 = comm.range * comm.range;
         let base = self.step as u64 * n as u64;
-        for (i, o) in out.chunks_exact_mut(dim).enumerate() {
-            o.copy_from_slice(&messages[i * dim..(i + 1) * dim]);
+        for (i, o) in out.chunks_exact_mut(rd).enumerate() {
+            o.fill(0.0);
+            o[..dim].copy_from_slice(&messages[i * dim..(i + 1) * dim]);
             let mut count = 1u32;
             // Reservoir sampling: the c-th heard message replaces the
             // candidate with probability 1 / c, so each is drawn with 1 / count.
-            let mut sender = i as u32;
+            let (mut sender, mut sender_dir) = (i as u32, [0.0f32; 2]);
             for j in 0..n {
                 if j == i || !self.alive[j] {
                     continue;
                 }
-                if comm.receivers == Receivers::Range {
-                    let (dx, dy) = (
-                        self.positions[j][0] - self.positions[i][0],
-                        self.positions[j][1] - self.positions[i][1],
-                    );
-                    if dx * dx + dy * dy > range2 {
-                        continue;
-                    }
+                let (dx, dy) = (
+                    self.positions[j][0] - self.positions[i][0],
+                    self.positions[j][1] - self.positions[i][1],
+                );
+                let d2 = dx * dx + dy * dy;
+                if comm.receivers == Receivers::Range && d2 > range2 {
+                    continue;
                 }
                 if comm.dropout > 0.0
                     && counter_uniform(self.dropout_key, (base + i as u64) * n as u64 + j as u64)
@@ -129,16 +140,29 @@ impl Channel<'_> {
                 {
                     continue;
                 }
-                for (acc, &x) in o.iter_mut().zip(&messages[j * dim..(j + 1) * dim]) {
+                let m = &messages[j * dim..(j + 1) * dim];
+                for (acc, &x) in o[..dim].iter_mut().zip(m) {
                     *acc += x;
                 }
+                let dir = if directional {
+                    let scale = 1.0 / d2.sqrt().max(1.0);
+                    let dir = [dx * scale, dy * scale];
+                    let (xs, ys) = o[dim..].split_at_mut(dim);
+                    for ((ax, ay), &x) in xs.iter_mut().zip(ys.iter_mut()).zip(m) {
+                        *ax += dir[0] * x;
+                        *ay += dir[1] * x;
+                    }
+                    dir
+                } else {
+                    [0.0; 2]
+                };
                 count += 1;
                 if learner.is_some()
                     && counter_uniform(sender_key, (base + i as u64) * n as u64 + j as u64)
                         * (count as f32)
                         < 1.0
                 {
-                    sender = j as u32;
+                    (sender, sender_dir) = (j as u32, dir);
                 }
             }
             let inv = 1.0 / count as f32;
@@ -146,6 +170,7 @@ impl Channel<'_> {
             if let Some(view) = learner.as_mut() {
                 view.self_weight[i] = inv;
                 view.sampled_sender[i] = sender;
+                view.sampled_direction[2 * i..2 * i + 2].copy_from_slice(&sender_dir);
             }
         }
         Ok(())

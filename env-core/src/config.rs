@@ -64,6 +64,19 @@ pub enum Receivers {
     Range,
 }
 
+/// How a receiver combines the messages it hears into m_g.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Aggregation {
+    /// The paper's mean of the messages heard: m_g has k values.
+    Mean,
+    /// The mean, then the means of the messages weighted by the x and the y
+    /// component of the offset from the receiver to each sender, divided by
+    /// max(distance, 1): m_g has 3k values, so that a receiver can tell from
+    /// which side what it hears comes. Not in the paper.
+    Directional,
+}
+
 /// Where the map's hourly event levels come from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -177,6 +190,8 @@ pub struct CommConfig {
     /// Probability that one message to one receiver is lost (0 <= p < 1).
     /// A vehicle never loses its own message. Default 0, the paper's setting.
     pub dropout: f32,
+    /// How the messages heard are combined. Default `mean`, the paper's.
+    pub aggregation: Aggregation,
 }
 
 impl Default for CommConfig {
@@ -185,6 +200,17 @@ impl Default for CommConfig {
             receivers: Receivers::All,
             range: 10.0,
             dropout: 0.0,
+            aggregation: Aggregation::Mean,
+        }
+    }
+}
+
+impl CommConfig {
+    /// Length of one receiver's m_g for messages of length `k`.
+    pub fn received_dim(&self, k: usize) -> usize {
+        match self.aggregation {
+            Aggregation::Mean => k,
+            Aggregation::Directional => 3 * k,
         }
     }
 }

@@ -43,8 +43,8 @@ pub mod vec_world;
 pub mod world;
 
 pub use config::{
-    ActionMapping, CommConfig, ConfigLayers, Depletion, MapConfig, MapSource, PatchValues,
-    Receivers, StartHour, WorldConfig,
+    ActionMapping, Aggregation, CommConfig, ConfigLayers, Depletion, MapConfig, MapSource,
+    PatchValues, Receivers, StartHour, WorldConfig,
 };
 pub use error::{EnvError, Result};
 pub use map::EventMap;

@@ -383,20 +383,24 @@ impl VecWorld {
         &self.last_step
     }
 
-    /// Aggregates messages for every world: `messages` and `out` are
-    /// `[M, N, dim]` (see [`World::aggregate_messages`]).
+    /// Aggregates messages for every world: `messages` is `[M, N, dim]` and
+    /// `out` `[M, N, received_dim(dim)]` (see [`World::aggregate_messages`]).
     pub fn aggregate_messages(&self, messages: &[f32], dim: usize, out: &mut [f32]) -> Result<()> {
-        let per = self.worlds[0].num_vehicles() * dim;
+        let n = self.worlds[0].num_vehicles();
+        let (per, per_out) = (n * dim, n * self.worlds[0].received_dim(dim));
         let m = self.worlds.len();
-        if messages.len() != m * per || out.len() != m * per {
+        if messages.len() != m * per {
             return Err(EnvError::Shape {
                 what: "messages",
                 expected: m * per,
-                got: if messages.len() != m * per {
-                    messages.len()
-                } else {
-                    out.len()
-                },
+                got: messages.len(),
+            });
+        }
+        if out.len() != m * per_out {
+            return Err(EnvError::Shape {
+                what: "aggregated messages",
+                expected: m * per_out,
+                got: out.len(),
             });
         }
         if per == 0 {
@@ -407,14 +411,14 @@ impl VecWorld {
             return worlds
                 .iter()
                 .zip(messages.chunks(per))
-                .zip(out.chunks_mut(per))
+                .zip(out.chunks_mut(per_out))
                 .try_for_each(|((w, msg), o)| w.aggregate_messages(msg, dim, o));
         }
         let run = move || {
             worlds
                 .par_iter()
                 .zip(messages.par_chunks(per))
-                .zip(out.par_chunks_mut(per))
+                .zip(out.par_chunks_mut(per_out))
                 .try_for_each(|((w, msg), o)| w.aggregate_messages(msg, dim, o))
         };
         in_pool(&self.pool, run)

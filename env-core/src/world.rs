@@ -613,33 +613,37 @@ impl World {
     /// vehicle i receives at this step: its own, plus every other running
     /// vehicle's that is in range (`comm.receivers`) and not lost
     /// (`comm.dropout`, drawn from the episode seed, the step and the pair).
-    /// A stopped vehicle (hard mode) broadcasts nothing.
+    /// A stopped vehicle (hard mode) broadcasts nothing. With
+    /// `comm.aggregation = "directional"` each `out[i]` holds
+    /// [`World::received_dim`] values: that mean, then the means weighted by
+    /// the x and the y direction to each sender.
     pub fn aggregate_messages(&self, messages: &[f32], dim: usize, out: &mut [f32]) -> Result<()> {
         self.aggregate(messages, dim, out, None)
     }
 
+    /// Length of one vehicle's aggregate for messages of length `dim`.
+    pub fn received_dim(&self, dim: usize) -> usize {
+        self.config.comm.received_dim(dim)
+    }
+
     /// Like [`World::aggregate_messages`], and also writes, per receiver,
-    /// its weight on its own message (1 / number of messages it heard) into
-    /// `self_weight` and one sender drawn uniformly among the messages it
-    /// heard (its own included) into `sampled_sender`, so that learners can
-    /// pass gradients from m_g to the messages in it. The draws are
-    /// counter-based (episode seed, step, receiver), like the dropout.
+    /// what learners need to pass gradients from m_g to the messages in it
+    /// (see [`LearnerView`]): its weight on its own message, one sender
+    /// drawn uniformly among the messages it heard (its own included) and
+    /// that sender's direction weights. The draws are counter-based
+    /// (episode seed, step, receiver, sender), like the dropout.
     pub fn aggregate_messages_weighted(
         &self,
         messages: &[f32],
         dim: usize,
         out: &mut [f32],
-        self_weight: &mut [f32],
-        sampled_sender: &mut [u32],
+        learner: LearnerView,
     ) -> Result<()> {
         let n = self.config.num_vehicles;
-        check_len("self weights", n, self_weight.len())?;
-        check_len("sampled senders", n, sampled_sender.len())?;
-        let view = LearnerView {
-            self_weight,
-            sampled_sender,
-        };
-        self.aggregate(messages, dim, out, Some(view))
+        check_len("self weights", n, learner.self_weight.len())?;
+        check_len("sampled senders", n, learner.sampled_sender.len())?;
+        check_len("sampled directions", 2 * n, learner.sampled_direction.len())?;
+        self.aggregate(messages, dim, out, Some(learner))
     }
 
     fn aggregate(

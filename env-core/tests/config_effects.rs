@@ -30,7 +30,7 @@ fn trace(cfg: &WorldConfig) -> Vec<u32> {
     w.set_battery(0, 5.0).unwrap();
     let mut rewards = vec![0.0; n];
     let mut obs = vec![0.0; n * w.obs_dim()];
-    let mut agg = vec![0.0; n * 2];
+    let mut agg = vec![0.0; n * w.received_dim(2)];
     let mut out = Vec::new();
     for t in 0..60 {
         let mut actions = common::actions_for(t, n, 2.0);
@@ -130,6 +130,7 @@ fn every_config_field_has_an_effect() {
         (&base, "comm.receivers", "\"range\"".into()),
         (&ranged, "comm.range", "3.0".into()),
         (&base, "comm.dropout", "0.5".into()),
+        (&base, "comm.aggregation", "\"directional\"".into()),
         (&base, "action_mapping", "\"polar\"".into()),
         (&base, "action_deadzone", "0.5".into()),
         (&base, "station_offset_cells", "3.0".into()),

@@ -3,7 +3,8 @@
 mod common;
 
 use common::quiet_world;
-use env_core::{Depletion, EnvError, ObservationLayout, World, WorldConfig};
+use env_core::comm::LearnerView;
+use env_core::{Aggregation, Depletion, EnvError, ObservationLayout, World, WorldConfig};
 
 fn level_at(world: &World, i: usize, j: usize) -> f32 {
     world.map().level(world.hour() as usize, i, j) as f32
@@ -462,9 +463,15 @@ fn sender_draws(w: &mut World, steps: usize) -> (Vec<Vec<u32>>, bool) {
     let mut counts = vec![vec![0u32; n]; n];
     let mut all_heard = true;
     let (mut weight, mut sender, mut r) = (vec![0.0; n], vec![0u32; n], vec![0.0; n]);
+    let mut direction = vec![0.0; 2 * n];
     for _ in 0..steps {
         let mut out = vec![0.0; n];
-        w.aggregate_messages_weighted(&vec![0.0; n], 1, &mut out, &mut weight, &mut sender)
+        let view = LearnerView {
+            self_weight: &mut weight,
+            sampled_sender: &mut sender,
+            sampled_direction: &mut direction,
+        };
+        w.aggregate_messages_weighted(&vec![0.0; n], 1, &mut out, view)
             .unwrap();
         for (i, &j) in sender.iter().enumerate() {
             counts[i][j as usize] += 1;
@@ -523,6 +530,77 @@ fn sampled_senders_are_only_ones_the_receiver_heard() {
     for (i, other) in [(0, 1), (1, 0)] {
         let share = counts[i][other] as f64 / 400.0;
         assert!((share - 0.4).abs() < 0.1, "{counts:?}");
+    }
+}
+
+#[test]
+fn directional_aggregates_weigh_each_message_by_the_direction_to_its_sender() {
+    let mut cfg = WorldConfig {
+        num_vehicles: 3,
+        ..WorldConfig::paper()
+    };
+    cfg.comm.aggregation = Aggregation::Directional;
+    let mut w = World::new(cfg).unwrap();
+    w.reset(1);
+    w.place_vehicle(0, 10.0, 10.0).unwrap();
+    w.place_vehicle(1, 14.0, 10.0).unwrap(); // 4 east of vehicle 0
+    w.place_vehicle(2, 10.0, 10.5).unwrap(); // 0.5 south: weighted by 0.5, not 1
+    assert_eq!(w.received_dim(1), 3);
+    let mut out = [0.0; 9];
+    w.aggregate_messages(&[3.0, 6.0, 9.0], 1, &mut out).unwrap();
+    // Vehicle 0: mean 6, x-weighted (0 + 6 * 1 + 9 * 0) / 3, y-weighted 9 * 0.5 / 3.
+    assert_eq!(&out[..3], &[6.0, 2.0, 1.5]);
+    // Vehicle 1 hears 0 and 2 from the west: x weights -1 and -4 / |(-4, 0.5)|.
+    let west2 = -4.0 / (16.25f32).sqrt();
+    assert!(
+        (out[4] - (-3.0 + 9.0 * west2) / 3.0).abs() < 1e-6,
+        "{out:?}"
+    );
+    // The mean block is the plain mean, the same for everyone.
+    assert_eq!([out[0], out[3], out[6]], [6.0, 6.0, 6.0]);
+    // A plain-length output is refused by name.
+    let err = w
+        .aggregate_messages(&[3.0, 6.0, 9.0], 1, &mut [0.0; 3])
+        .unwrap_err();
+    assert!(err.to_string().contains("aggregated messages"), "{err}");
+}
+
+#[test]
+fn a_sampled_senders_direction_is_its_weight_in_the_directional_blocks() {
+    let mut cfg = WorldConfig {
+        num_vehicles: 5,
+        ..WorldConfig::paper()
+    };
+    cfg.comm.aggregation = Aggregation::Directional;
+    let mut w = World::new(cfg).unwrap();
+    w.reset(4);
+    let n = 5;
+    let (mut weight, mut sender, mut direction) = (vec![0.0; n], vec![0u32; n], vec![0.0; 2 * n]);
+    let mut out = vec![0.0; 3 * n];
+    let view = LearnerView {
+        self_weight: &mut weight,
+        sampled_sender: &mut sender,
+        sampled_direction: &mut direction,
+    };
+    w.aggregate_messages_weighted(&vec![0.0; n], 1, &mut out, view)
+        .unwrap();
+    for i in 0..n {
+        // A message of 1 from the sampled sender alone: m_g = w (1, x, y).
+        let mut msgs = vec![0.0; n];
+        msgs[sender[i] as usize] = 1.0;
+        let mut heard = vec![0.0; 3 * n];
+        w.aggregate_messages(&msgs, 1, &mut heard).unwrap();
+        let expected = [
+            weight[i],
+            weight[i] * direction[2 * i],
+            weight[i] * direction[2 * i + 1],
+        ];
+        for (got, want) in heard[3 * i..3 * i + 3].iter().zip(expected) {
+            assert!(
+                (got - want).abs() < 1e-6,
+                "vehicle {i}: {heard:?} {expected:?}"
+            );
+        }
     }
 }
 

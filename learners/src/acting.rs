@@ -6,6 +6,7 @@
 
 use ndarray::Array2;
 
+use env_core::comm::LearnerView;
 use env_core::World;
 
 use crate::agent::{fill_row, Networks};
@@ -24,7 +25,8 @@ pub struct ActingState {
     pub comm_hidden_in: Array2<f32>,
     /// Current messages m_i, `[N, k]` (computed for the current observation).
     pub messages: Vec<f32>,
-    /// Current received aggregates m_g, `[N, k]`.
+    /// Current received aggregates m_g, `[N, r]` (r = k, or 3k with the
+    /// directional aggregation).
     pub received: Vec<f32>,
     /// Each receiver's weight on its own message, `[N]` (1 without messages).
     pub self_weight: Vec<f32>,
@@ -32,21 +34,24 @@ pub struct ActingState {
     /// receiver itself without messages); see
     /// [`crate::config::MessageGradient`].
     pub sampled_sender: Vec<u32>,
+    /// The sampled senders' direction weights, `[N, 2]`.
+    pub sampled_direction: Vec<f32>,
     caches: ActingCaches,
 }
 
 impl ActingState {
     /// Zero memories and no messages for `n` vehicles acting with `nets`.
     pub fn new(nets: &Networks, n: usize) -> Self {
-        let k = nets.message_dim();
+        let (k, r) = (nets.message_dim(), nets.received_dim());
         let zeros = || Array2::zeros((n, nets.hidden()));
         Self {
             hidden: [zeros(), zeros(), zeros()],
             comm_hidden_in: zeros(),
             messages: vec![0.0; n * k],
-            received: vec![0.0; n * k],
+            received: vec![0.0; n * r],
             self_weight: vec![1.0; n],
             sampled_sender: (0..n as u32).collect(),
+            sampled_direction: vec![0.0; 2 * n],
             caches: ActingCaches::new(nets, n),
         }
     }
@@ -69,6 +74,7 @@ impl ActingState {
             for (i, s) in self.sampled_sender.iter_mut().enumerate() {
                 *s = i as u32;
             }
+            self.sampled_direction.fill(0.0);
             return Ok(());
         }
         self.caches.messages(
@@ -77,13 +83,12 @@ impl ActingState {
             &mut self.hidden[COMM],
             &mut self.messages,
         );
-        world.aggregate_messages_weighted(
-            &self.messages,
-            k,
-            &mut self.received,
-            &mut self.self_weight,
-            &mut self.sampled_sender,
-        )?;
+        let view = LearnerView {
+            self_weight: &mut self.self_weight,
+            sampled_sender: &mut self.sampled_sender,
+            sampled_direction: &mut self.sampled_direction,
+        };
+        world.aggregate_messages_weighted(&self.messages, k, &mut self.received, view)?;
         Ok(())
     }
 
@@ -154,13 +159,13 @@ impl ActingCaches {
         h: &mut Array2<f32>,
         out: &mut [f32],
     ) {
-        let k = nets.message_dim();
+        let r = nets.received_dim();
         let d = nets.obs_dim();
         for v in 0..h.nrows() {
             fill_row(
                 &mut self.actor.x[0],
                 v,
-                &[&obs[v * d..(v + 1) * d], &received[v * k..(v + 1) * k]],
+                &[&obs[v * d..(v + 1) * d], &received[v * r..(v + 1) * r]],
             );
         }
         nets.actor.forward(&mut self.actor, h.view());
@@ -178,13 +183,13 @@ impl ActingCaches {
         received: &[f32],
         h: &mut Array2<f32>,
     ) {
-        let k = nets.message_dim();
+        let r = nets.received_dim();
         let d = nets.obs_dim();
         for v in 0..h.nrows() {
             let parts: [&[f32]; 3] = [
                 &obs[v * d..(v + 1) * d],
                 &actions[2 * v..2 * v + 2],
-                &received[v * k..(v + 1) * k],
+                &received[v * r..(v + 1) * r],
             ];
             fill_row(&mut self.critic.x[0], v, &parts);
         }
@@ -207,7 +212,7 @@ mod tests {
     fn world_and_nets(k: usize) -> (World, Networks) {
         let mut world = World::new(WorldConfig::paper()).expect("the paper world builds");
         world.reset(3);
-        let nets = Networks::new(world.obs_dim(), k, 16, 5);
+        let nets = Networks::new(world.obs_dim(), k, k, 16, 5);
         (world, nets)
     }
 

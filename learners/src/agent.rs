@@ -38,16 +38,24 @@ pub struct Networks {
 }
 
 impl Networks {
-    /// Fresh networks for observation length `obs` and message size `k`.
-    pub fn new(obs: usize, k: usize, hidden: usize, seed: u64) -> Self {
+    /// Fresh networks for observation length `obs`, message size `k` and
+    /// received aggregates of length `received` (k, or 3k with the
+    /// directional aggregation).
+    pub fn new(obs: usize, k: usize, received: usize, hidden: usize, seed: u64) -> Self {
         let mut init = Init::new(seed);
         let comm =
             (k > 0).then(|| RecurrentNet::new(obs, hidden, k, Activation::Sigmoid, &mut init));
-        let actor = RecurrentNet::new(obs + k, hidden, 2, Activation::Sigmoid, &mut init);
-        let critic = RecurrentNet::new(obs + 2 + k, hidden, 1, Activation::Identity, &mut init);
+        let actor = RecurrentNet::new(obs + received, hidden, 2, Activation::Sigmoid, &mut init);
+        let critic = RecurrentNet::new(
+            obs + 2 + received,
+            hidden,
+            1,
+            Activation::Identity,
+            &mut init,
+        );
         let variation = (k > 0).then(|| {
             Mlp::new(
-                &[obs + 2, hidden, hidden, hidden, k],
+                &[obs + 2, hidden, hidden, hidden, received],
                 Activation::Identity,
                 &mut init,
             )
@@ -83,9 +91,17 @@ impl Networks {
         self.comm.as_ref().map(|c| c.head.outputs()).unwrap_or(0)
     }
 
+    /// Length of one received aggregate m_g (0 without messages).
+    pub fn received_dim(&self) -> usize {
+        self.actor.fc.inputs() - self.obs_dim()
+    }
+
     /// Observation length.
     pub fn obs_dim(&self) -> usize {
-        self.actor.fc.inputs() - self.message_dim()
+        match &self.comm {
+            Some(c) => c.fc.inputs(),
+            None => self.actor.fc.inputs(),
+        }
     }
 
     /// Hidden width.
@@ -236,6 +252,8 @@ struct TrainBuffers {
     received_last: Array2<f32>,
     message_last: Array2<f32>,
     self_weight: Vec<f32>,
+    /// Direction weights of the re-computed message in m_g's blocks.
+    sender_direction: Vec<[f32; 2]>,
     /// n-step discounted task reward of each row.
     reward: Vec<f32>,
     /// Factor on each row's target Q (gamma^n, 0 after a termination).
@@ -243,6 +261,13 @@ struct TrainBuffers {
     mi: Vec<f32>,
     target: Vec<f32>,
     samples: Vec<(usize, usize, usize)>,
+}
+
+/// A message's weight in each block of m_g, per unit of its share: 1 in
+/// the mean block, then its direction weights (x, y) in the directional
+/// aggregation's two further blocks.
+fn block_weights(direction: [f32; 2]) -> [f32; 3] {
+    [1.0, direction[0], direction[1]]
 }
 
 /// Gradient accumulators, one per trained network.
@@ -319,6 +344,7 @@ impl Agent {
         let mut nets = Networks::new(
             obs,
             k,
+            cfg.effective_received_dim(),
             cfg.hidden,
             env_core::rng::stream_key(cfg.seed, 0x6e6574),
         ); // "net"
@@ -327,7 +353,8 @@ impl Agent {
             // "twin"
         }
         let opt = Optimizers::new(&nets, cfg);
-        Self::from_parts(cfg, nets, opt, (k > 0).then(|| MiEstimator::new(k)), 0)
+        let r = cfg.effective_received_dim();
+        Self::from_parts(cfg, nets, opt, (k > 0).then(|| MiEstimator::new(r)), 0)
     }
 
     /// An agent from saved parts (checkpoints).
@@ -338,11 +365,12 @@ impl Agent {
         mi: Option<MiEstimator>,
         updates: u64,
     ) -> Self {
-        let (b, l, h, k) = (
+        let (b, l, h, k, r) = (
             cfg.batch_size,
             cfg.seq_len,
             nets.hidden(),
             nets.message_dim(),
+            nets.received_dim(),
         );
         let penalised = |mut c: RecurrentCache<f32>| {
             c.preact_penalty = cfg.preact_penalty as f32;
@@ -372,9 +400,10 @@ impl Agent {
                 Array2::zeros((b, h)),
             ],
             h_next: [Array2::zeros((b, h)), Array2::zeros((b, h))],
-            received_last: Array2::zeros((b, k)),
+            received_last: Array2::zeros((b, r)),
             message_last: Array2::zeros((b, k)),
             self_weight: vec![0.0; b],
+            sender_direction: vec![[0.0; 2]; b],
             reward: vec![0.0; b],
             bootstrap: vec![0.0; b],
             mi: vec![0.0; b],
@@ -432,7 +461,7 @@ impl Agent {
     /// input buffers (and the hidden states, rewards and next inputs).
     fn gather_minibatch(&mut self, replay: &Replay, rng: &mut SplitMix64) {
         let buf = &mut self.buf;
-        let (d, k) = (replay.dims.obs, replay.dims.msg);
+        let (d, k, r) = (replay.dims.obs, replay.dims.msg, replay.dims.received);
         let n = replay.dims.vehicles;
         let h = replay.dims.hidden;
         let l = self.seq_len;
@@ -451,7 +480,7 @@ impl Agent {
                 let i = slot * n + v;
                 let o = &replay.obs[i * d..(i + 1) * d];
                 let a = &replay.actions[i * 2..i * 2 + 2];
-                let mg = &replay.received[i * k..(i + 1) * k];
+                let mg = &replay.received[i * r..(i + 1) * r];
                 fill_row(&mut buf.critic.x[t], row, &[o, a, mg]);
                 fill_row(&mut buf.critic_pi.x[t], row, &[o, a, mg]);
                 fill_row(&mut buf.actor.x[t], row, &[o, mg]);
@@ -477,7 +506,7 @@ impl Agent {
             fill_row(
                 &mut buf.received_last,
                 row,
-                &[&replay.received[i * k..(i + 1) * k]],
+                &[&replay.received[i * r..(i + 1) * r]],
             );
             let from = last * n + sender;
             fill_row(
@@ -486,13 +515,20 @@ impl Agent {
                 &[&replay.messages[from * k..(from + 1) * k]],
             );
             buf.self_weight[row] = replay.self_weight[i];
+            buf.sender_direction[row] = match self.message_gradient {
+                MessageGradient::Own => [0.0; 2],
+                MessageGradient::Receivers => [
+                    replay.sampled_direction[2 * i],
+                    replay.sampled_direction[2 * i + 1],
+                ],
+            };
             let ret = replay.n_step_return(last, v, self.n_step, self.gamma);
             buf.reward[row] = ret.reward;
             buf.bootstrap[row] = ret.bootstrap;
             // The target reads the state after the window's last step.
             let i = ret.bootstrap_slot * n + v;
             let next_o = &replay.next_obs[i * d..(i + 1) * d];
-            let next_mg = &replay.next_received[i * k..(i + 1) * k];
+            let next_mg = &replay.next_received[i * r..(i + 1) * r];
             fill_row(&mut buf.actor_target.x[0], row, &[next_o, next_mg]);
             fill_row(
                 &mut buf.critic_target.x[0],
@@ -517,7 +553,7 @@ impl Agent {
     fn update_variation(&mut self, dims: Dims, stats: &mut UpdateStats) -> Result<()> {
         let u = self.updates;
         let (nets, buf, g) = (&mut self.nets, &mut self.buf, &mut self.grads);
-        let k = dims.msg;
+        let k = dims.received;
         let b = buf.reward.len();
         buf.mi.fill(0.0);
         if let (Some(q), Some(qc), Some(qg), Some(est)) = (
@@ -630,23 +666,28 @@ impl Agent {
     fn update_moving_actor(&mut self, dims: Dims, stats: &mut UpdateStats) -> Result<()> {
         let u = self.updates;
         let (nets, buf, g) = (&mut self.nets, &mut self.buf, &mut self.grads);
-        let (d, k) = (dims.obs, dims.msg);
+        let (d, k, r) = (dims.obs, dims.msg, dims.received);
         let l = self.seq_len;
         let b = buf.reward.len();
-        // m_g_new = m_g + w * (mu_m(o_j) - m_j): the receiver's aggregate
+        // m_g_new = m_g + w c (mu_m(o_j) - m_j): the receiver's aggregate
         // with one message re-computed, its own (j = i, eq. 10) or a
         // sampled sender's (`message_gradient = "receivers"`); with the mean
-        // both weigh w = 1 / messages heard.
+        // both weigh w = 1 / messages heard, in each block b of m_g times
+        // c_b (1, then the direction weights with the directional aggregation).
         let last = l - 1;
         if let (Some(comm), Some(cc)) = (&nets.comm, &mut buf.comm) {
             comm.forward(cc, buf.h0[COMM].view());
             for row in 0..b {
                 let w = buf.self_weight[row];
-                for j in 0..k {
-                    let mg_new = buf.received_last[[row, j]]
-                        + w * (cc.y[[row, j]] - buf.message_last[[row, j]]);
-                    buf.actor.x[last][[row, d + j]] = mg_new;
-                    buf.critic_pi.x[last][[row, d + 2 + j]] = mg_new;
+                let c = block_weights(buf.sender_direction[row]);
+                for (block, &cb) in c.iter().enumerate().take(r / k.max(1)) {
+                    for j in 0..k {
+                        let at = block * k + j;
+                        let mg_new = buf.received_last[[row, at]]
+                            + w * cb * (cc.y[[row, j]] - buf.message_last[[row, j]]);
+                        buf.actor.x[last][[row, d + at]] = mg_new;
+                        buf.critic_pi.x[last][[row, d + 2 + at]] = mg_new;
+                    }
                 }
             }
         }
@@ -679,7 +720,7 @@ impl Agent {
     fn update_communication_actor(&mut self, dims: Dims) -> Result<()> {
         let u = self.updates;
         let (nets, buf, g) = (&mut self.nets, &mut self.buf, &mut self.grads);
-        let (d, k) = (dims.obs, dims.msg);
+        let (d, k, r) = (dims.obs, dims.msg, dims.received);
         let b = buf.reward.len();
         if let (Some(comm), Some(cc), Some(cg)) = (&nets.comm, &mut buf.comm, &mut g.comm) {
             for row in 0..b {
@@ -689,10 +730,16 @@ impl Agent {
                     MessageGradient::Own => buf.self_weight[row],
                     MessageGradient::Receivers => 1.0,
                 };
+                let c = block_weights(buf.sender_direction[row]);
                 for j in 0..k {
-                    // d m = w * (dQ/dm_g + d(actor)/dm_g).
-                    cc.dy[[row, j]] =
-                        w * (buf.critic_pi.dx[[row, d + 2 + j]] + buf.actor.dx[[row, d + j]]);
+                    // d m = w sum_b c_b (dQ/dm_g + d(actor)/dm_g) in block b.
+                    let mut grad = 0.0;
+                    for (block, &cb) in c.iter().enumerate().take(r / k.max(1)) {
+                        let at = block * k + j;
+                        grad += cb
+                            * (buf.critic_pi.dx[[row, d + 2 + at]] + buf.actor.dx[[row, d + at]]);
+                    }
+                    cc.dy[[row, j]] = w * grad;
                 }
             }
             cg.zero();

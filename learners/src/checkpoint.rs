@@ -365,6 +365,10 @@ pub fn save(t: &TrainState, dir: &Path, wall_time: f64) -> Result<()> {
     tensors.push(f32_tensor("state.self_weight", &acting.self_weight));
     let senders: Vec<f32> = acting.sampled_sender.iter().map(|&j| j as f32).collect();
     tensors.push(f32_tensor("state.sampled_sender", &senders));
+    tensors.push(f32_tensor(
+        "state.sampled_direction",
+        &acting.sampled_direction,
+    ));
     meta.insert("format_version".into(), FORMAT_VERSION.to_string());
     meta.insert("algo".into(), t.cfg.algo.name().into());
     meta.insert("config".into(), t.cfg.to_toml_string());
@@ -492,7 +496,7 @@ impl From<RecentFile> for Recent {
 /// Config fields added after checkpoint format 2, with their defaults (as
 /// TOML lines). At its default such a field is left out of the checksum, so
 /// a checkpoint written before the field existed still resumes.
-const FIELDS_ADDED_SINCE_V2: [&str; 9] = [
+const FIELDS_ADDED_SINCE_V2: [&str; 10] = [
     "n_step = 1",
     "position_features = 0",
     "agent_id = false",
@@ -502,6 +506,7 @@ const FIELDS_ADDED_SINCE_V2: [&str; 9] = [
     "preact_margin = 0.0",
     "updates_per_step = 1",
     "message_gradient = \"own\"",
+    "aggregation = \"mean\"",
 ];
 
 /// CRC-32 of a config's TOML text (all but `total_steps`, which `--resume
@@ -630,6 +635,11 @@ fn load_replay(
             }
             continue;
         }
+        if name == "sampled_direction" && st.count(name).is_none() {
+            // ... and its own message has no direction.
+            column.fill(0.0);
+            continue;
+        }
         *column = read(name, column.len())?;
     }
     check_senders(&st.path, "sampled_sender", &r.sampled_sender, n)?;
@@ -695,7 +705,13 @@ pub fn load_networks(path: &Path) -> Result<(TrainConfig, Networks, SafeTensors)
     let cfg = TrainConfig::from_toml_str(st.meta("config")?)
         .map_err(|e| ck(path, format!("stored config is invalid: {e}")))?;
     let obs = env_core::ObservationLayout::for_config(&cfg.world).obs_dim;
-    let mut nets = Networks::new(obs, cfg.effective_message_dim(), cfg.hidden, 0);
+    let mut nets = Networks::new(
+        obs,
+        cfg.effective_message_dim(),
+        cfg.effective_received_dim(),
+        cfg.hidden,
+        0,
+    );
     if cfg.twin_critics {
         nets.add_twin_critic(0); // every weight is then read from the file
     }
@@ -732,12 +748,12 @@ pub fn load(dir: &Path) -> Result<TrainState> {
         }
         adam.step = st.meta_parse(&format!("adam.{prefix}.step"))?;
     }
-    let k = cfg.effective_message_dim();
+    let (k, r) = (cfg.effective_message_dim(), cfg.effective_received_dim());
     let mi = if k > 0 {
         Some(MiEstimator {
-            var_q: st.f64s("mi.var_q", k)?,
-            mean_p: st.f64s("mi.mean_p", k)?,
-            var_p: st.f64s("mi.var_p", k)?,
+            var_q: st.f64s("mi.var_q", r)?,
+            mean_p: st.f64s("mi.mean_p", r)?,
+            var_p: st.f64s("mi.var_p", r)?,
             started: st.meta_parse("mi.started")?,
         })
     } else {
@@ -766,6 +782,7 @@ pub fn load(dir: &Path) -> Result<TrainState> {
         vehicles: n,
         obs: world.obs_dim(),
         msg: k,
+        received: cfg.effective_received_dim(),
         hidden: h,
     };
     let run_id = st.meta("run_id")?.to_string();
@@ -789,13 +806,17 @@ pub fn load(dir: &Path) -> Result<TrainState> {
     let rows: Vec<MetricsRow> = serde_json::from_str(st.meta("rows")?)
         .map_err(|e| ck(&path, format!("metrics rows: {e}")))?;
     acting.messages = st.f32s("state.messages", n * k)?;
-    acting.received = st.f32s("state.received", n * k)?;
+    acting.received = st.f32s("state.received", n * r)?;
     acting.self_weight = st.f32s("state.self_weight", n)?;
     // Checkpoints written before senders were sampled: each its own.
     if st.count("state.sampled_sender").is_some() {
         let senders = st.f32s("state.sampled_sender", n)?;
         check_senders(&st.path, "state.sampled_sender", &senders, n)?;
         acting.sampled_sender = senders.into_iter().map(|j| j as u32).collect();
+    }
+    if st.count("state.sampled_direction").is_some() {
+        acting.sampled_direction = st.f32s("state.sampled_direction", 2 * n)?;
+        check_finite(&path, "state.sampled_direction", &acting.sampled_direction)?;
     }
     Ok(TrainState {
         cfg,
@@ -824,6 +845,7 @@ mod tests {
             vehicles: 2,
             obs: 3,
             msg: 1,
+            received: 1,
             hidden: 2,
         };
         let mut r = Replay::new(20, dims);
@@ -875,7 +897,7 @@ mod tests {
 
     /// Format 2 stored the episode counters as F64; format 3 as U64. A
     /// format-2 replay (which has no sampled senders either) still loads, to
-    /// the same buffer with every receiver its own sender.
+    /// the same buffer with every receiver its own sender, of no direction.
     #[test]
     fn a_format_2_replay_with_f64_episodes_still_loads() {
         let dir = std::env::temp_dir().join(format!("replay-v2-{}", std::process::id()));
@@ -890,7 +912,7 @@ mod tests {
         let mut tensors: Vec<_> = r
             .columns()
             .into_iter()
-            .filter(|(name, _)| *name != "sampled_sender")
+            .filter(|(name, _)| !name.starts_with("sampled_"))
             .map(|(name, values)| f32_tensor(name, &values[..values.len() / r.slots * r.len]))
             .collect();
         let as_f64: Vec<f64> = r.episode[..r.len].iter().map(|&e| e as f64).collect();
@@ -908,6 +930,7 @@ mod tests {
         for (i, j) in own.sampled_sender.iter_mut().enumerate() {
             *j = (i % 2) as f32;
         }
+        own.sampled_direction.fill(0.0);
         assert_eq!(load_replay(&old, 20, dims, 7, "run", "crc").unwrap(), own);
         std::fs::remove_dir_all(&dir).unwrap();
     }

@@ -423,6 +423,12 @@ impl TrainConfig {
         }
     }
 
+    /// Length of one received aggregate m_g actually used: the message size,
+    /// times 3 with `world.comm.aggregation = "directional"` (0 for DDPG).
+    pub fn effective_received_dim(&self) -> usize {
+        self.world.comm.received_dim(self.effective_message_dim())
+    }
+
     /// MI weight actually used (0 unless ConComm).
     pub fn effective_rho(&self) -> f64 {
         if self.algo == Algo::Concomm {

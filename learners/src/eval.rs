@@ -175,7 +175,7 @@ struct Episode {
     msg_std_vehicles: f64,
     msg_std_time: f64,
     visits: Vec<u64>,
-    /// The m_g each vehicle received per step, `[steps, N, k]` (for shuffle).
+    /// The m_g each vehicle received per step, `[steps, N, r]` (for shuffle).
     received_log: Vec<f32>,
 }
 
@@ -214,9 +214,9 @@ fn run_episode(
         Mover::Policy(nets) => Ok((nets, ActingState::new(nets, n))),
         Mover::Reference(fleet) => Err(fleet),
     };
-    let k = match mover {
-        Mover::Policy(nets) => nets.message_dim(),
-        Mover::Reference(_) => 0,
+    let (k, r) = match mover {
+        Mover::Policy(nets) => (nets.message_dim(), nets.received_dim()),
+        Mover::Reference(_) => (0, 0),
     };
     let (mut unit, mut physical, mut rewards) = (vec![0.0; 2 * n], vec![0.0; 2 * n], vec![0.0; n]);
     let mut obs = vec![0.0; n * world.obs_dim()];
@@ -236,7 +236,7 @@ fn run_episode(
         msg_std_vehicles: 0.0,
         msg_std_time: 0.0,
         visits: vec![0; cfg.width * cfg.height],
-        received_log: Vec::with_capacity(steps * n * k),
+        received_log: Vec::with_capacity(steps * n * r),
     };
     // Q and reward per step and vehicle, for the return comparison.
     let mut q_log = Vec::with_capacity(steps * n);
@@ -258,11 +258,11 @@ fn run_episode(
                     match (setup.messages, shuffled) {
                         (MessageMode::Normal, _) => {}
                         (MessageMode::Zero, _) => received.fill(0.0),
-                        (MessageMode::Shuffle, Some(log)) if log.len() >= n * k => {
+                        (MessageMode::Shuffle, Some(log)) if log.len() >= n * r => {
                             // Half the normal run away (it may be shorter in hard mode).
-                            let logged = log.len() / (n * k);
-                            let from = ((t + logged / 2) % logged) * n * k;
-                            received.copy_from_slice(&log[from..from + n * k]);
+                            let logged = log.len() / (n * r);
+                            let from = ((t + logged / 2) % logged) * n * r;
+                            received.copy_from_slice(&log[from..from + n * r]);
                         }
                         (MessageMode::Shuffle, Some(_)) => {}
                         (MessageMode::Shuffle, None) => {}
@@ -311,9 +311,10 @@ fn run_episode(
     if k > 0 && taken > 1 {
         let log = &ep.received_log;
         let mut sum = 0.0;
+        // Over the mean block of m_g (its first k values).
         for v in 0..n {
             for j in 0..k {
-                sum += std_dev((0..taken).map(|t| log[(t * n + v) * k + j] as f64));
+                sum += std_dev((0..taken).map(|t| log[(t * n + v) * r + j] as f64));
             }
         }
         ep.msg_std_time = sum / (n * k) as f64;

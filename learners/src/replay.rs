@@ -14,6 +14,9 @@ pub struct Dims {
     pub obs: usize,
     /// Message length k (0 without messages).
     pub msg: usize,
+    /// Length of one received aggregate m_g (k, or 3k with the directional
+    /// aggregation; 0 without messages).
+    pub received: usize,
     /// Hidden width of the GRUs.
     pub hidden: usize,
 }
@@ -45,6 +48,7 @@ macro_rules! replay_columns {
             ("received", &$($m)? r.received),
             ("self_weight", &$($m)? r.self_weight),
             ("sampled_sender", &$($m)? r.sampled_sender),
+            ("sampled_direction", &$($m)? r.sampled_direction),
             ("rewards", &$($m)? r.rewards),
             ("next_obs", &$($m)? r.next_obs),
             ("next_received", &$($m)? r.next_received),
@@ -72,6 +76,8 @@ pub struct StepRecord<'a> {
     pub self_weight: &'a [f32],
     /// A sender each receiver heard (vehicle indices, exact in f32).
     pub sampled_sender: &'a [f32],
+    /// That sender's direction weights (x, y), `[N, 2]`.
+    pub sampled_direction: &'a [f32],
     /// Rewards r_i.
     pub rewards: &'a [f32],
     /// Observations after the step (before any reset).
@@ -124,6 +130,8 @@ pub struct Replay {
     pub self_weight: Vec<f32>,
     /// Sampled senders (vehicle indices as f32, exact below 2^24).
     pub sampled_sender: Vec<f32>,
+    /// The sampled senders' direction weights (x, y).
+    pub sampled_direction: Vec<f32>,
     /// Rewards.
     pub rewards: Vec<f32>,
     /// Next observations.
@@ -147,7 +155,8 @@ impl Replay {
     /// allocating; kept beside `new` so the two agree).
     pub fn bytes_needed(capacity: usize, dims: Dims) -> u128 {
         let slots = (capacity / dims.vehicles).max(2) as u128;
-        let floats_per_vehicle = 2 * dims.obs + 2 + 3 * dims.msg + 4 + (2 * NETS - 1) * dims.hidden;
+        let floats_per_vehicle =
+            2 * dims.obs + 2 + dims.msg + 2 * dims.received + 6 + (2 * NETS - 1) * dims.hidden;
         slots * dims.vehicles as u128 * floats_per_vehicle as u128 * 4 + slots * 8
     }
 
@@ -162,12 +171,13 @@ impl Replay {
             obs: per(dims.obs),
             actions: per(2),
             messages: per(dims.msg),
-            received: per(dims.msg),
+            received: per(dims.received),
             self_weight: per(1),
             sampled_sender: per(1),
+            sampled_direction: per(2),
             rewards: per(1),
             next_obs: per(dims.obs),
-            next_received: per(dims.msg),
+            next_received: per(dims.received),
             done: per(1),
             hidden_in: [per(dims.hidden), per(dims.hidden), per(dims.hidden)],
             hidden_out: [Vec::new(), per(dims.hidden), per(dims.hidden)],
@@ -177,12 +187,12 @@ impl Replay {
 
     /// The per-slot f32 columns with their names in replay files (all but
     /// the u64 `episode`).
-    pub fn columns(&self) -> [(&'static str, &Vec<f32>); 15] {
+    pub fn columns(&self) -> [(&'static str, &Vec<f32>); 16] {
         replay_columns!(self)
     }
 
     /// Mutable version of [`Replay::columns`].
-    pub fn columns_mut(&mut self) -> [(&'static str, &mut Vec<f32>); 15] {
+    pub fn columns_mut(&mut self) -> [(&'static str, &mut Vec<f32>); 16] {
         replay_columns!(self, mut)
     }
 
@@ -316,6 +326,7 @@ mod tests {
             received: &msg,
             self_weight: &one,
             sampled_sender: &one,
+            sampled_direction: &w(2),
             rewards: &one,
             next_obs: &obs,
             next_received: &msg,
@@ -332,6 +343,7 @@ mod tests {
             vehicles: 2,
             obs: 3,
             msg: 1,
+            received: 1,
             hidden: 2,
         };
         let mut r = Replay::new(10, d); // 5 slots
@@ -357,6 +369,7 @@ mod tests {
         vehicles: 1,
         obs: 1,
         msg: 0,
+        received: 0,
         hidden: 1,
     };
 
@@ -421,6 +434,7 @@ mod tests {
             vehicles: 2,
             obs: 1,
             msg: 0,
+            received: 0,
             hidden: 1,
         };
         let mut r = Replay::new(8, d); // 4 slots

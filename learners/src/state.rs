@@ -100,6 +100,7 @@ impl TrainState {
             vehicles: n,
             obs: world.obs_dim(),
             msg: k,
+            received: cfg.effective_received_dim(),
             hidden: cfg.hidden,
         };
         // Regression: replay_capacity = 100000000 aborted the process

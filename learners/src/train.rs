@@ -29,12 +29,13 @@ struct StepScratch {
     received: Vec<f32>,
     self_weight: Vec<f32>,
     sampled_sender: Vec<f32>,
+    sampled_direction: Vec<f32>,
     hidden_in: [Array2<f32>; NETS],
     comm_out: Array2<f32>,
 }
 
 impl StepScratch {
-    fn new(n: usize, obs_dim: usize, k: usize, hidden: usize) -> Self {
+    fn new(n: usize, obs_dim: usize, (k, r): (usize, usize), hidden: usize) -> Self {
         let h = || Array2::zeros((n, hidden));
         Self {
             obs: vec![0.0; n * obs_dim],
@@ -43,9 +44,10 @@ impl StepScratch {
             rewards: vec![0.0; n],
             done: vec![0.0; n],
             messages: vec![0.0; n * k],
-            received: vec![0.0; n * k],
+            received: vec![0.0; n * r],
             self_weight: vec![0.0; n],
             sampled_sender: vec![0.0; n],
+            sampled_direction: vec![0.0; 2 * n],
             hidden_in: [h(), h(), h()],
             comm_out: h(),
         }
@@ -84,7 +86,10 @@ impl Trainer {
         let scratch = StepScratch::new(
             state.cfg.world.num_vehicles,
             state.world.obs_dim(),
-            state.agent.nets.message_dim(),
+            (
+                state.agent.nets.message_dim(),
+                state.agent.nets.received_dim(),
+            ),
             state.cfg.hidden,
         );
         Ok(Self {
@@ -140,6 +145,8 @@ impl Trainer {
         for (dst, &j) in sc.sampled_sender.iter_mut().zip(&st.acting.sampled_sender) {
             *dst = j as f32;
         }
+        sc.sampled_direction
+            .copy_from_slice(&st.acting.sampled_direction);
         st.acting.listen(&st.agent.nets, &st.world)?;
         for (d, &alive) in sc.done.iter_mut().zip(st.world.alive()) {
             *d = if alive { 0.0 } else { 1.0 };
@@ -152,6 +159,7 @@ impl Trainer {
             received: &sc.received,
             self_weight: &sc.self_weight,
             sampled_sender: &sc.sampled_sender,
+            sampled_direction: &sc.sampled_direction,
             rewards: &sc.rewards,
             next_obs: st.world.observations(),
             next_received: &st.acting.received,

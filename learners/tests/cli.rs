@@ -360,7 +360,7 @@ fn bad_input_gives_a_clear_error_and_exit_code_2() {
         assert_eq!(code, 2, "{stderr}");
         assert!(
             stderr.contains(
-                "invalid config field `replay_capacity`: needs 164.1 GB for the replay buffer"
+                "invalid config field `replay_capacity`: needs 164.9 GB for the replay buffer"
             ),
             "{stderr}"
         );

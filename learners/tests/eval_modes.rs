@@ -25,7 +25,7 @@ fn setup(messages: MessageMode) -> EvalSetup {
 
 fn fresh_policy(k: usize) -> Networks {
     let obs = env_core::ObservationLayout::for_config(&WorldConfig::paper()).obs_dim;
-    Networks::new(obs, k, 16, 3)
+    Networks::new(obs, k, k, 16, 3)
 }
 
 #[test]

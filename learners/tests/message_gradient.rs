@@ -1,14 +1,26 @@
 //! `message_gradient`: whose Q trains a message (the paper's eq. 10, or the
-//! receivers'), its replay column, and its checkpoints.
+//! receivers'), its replay columns and its checkpoints, with the mean and
+//! the directional aggregation.
 
 mod common;
 
+use env_core::Aggregation;
 use learners::config::MessageGradient;
 use learners::train::Trainer;
 use learners::{Algo, TrainConfig};
 
 fn config(dir: &std::path::Path, gradient: MessageGradient, steps: u64) -> TrainConfig {
+    with_aggregation(dir, gradient, Aggregation::Mean, steps)
+}
+
+fn with_aggregation(
+    dir: &std::path::Path,
+    gradient: MessageGradient,
+    aggregation: Aggregation,
+    steps: u64,
+) -> TrainConfig {
     let mut c = common::tiny_config(dir, Algo::Concomm, steps);
+    c.world.comm.aggregation = aggregation;
     c.world.num_vehicles = 4;
     c.warmup_steps = 50;
     c.batch_size = 16;
@@ -39,11 +51,18 @@ fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
 
 #[test]
 fn the_receivers_gradient_changes_only_the_communication_actors_update() {
+    for aggregation in [Aggregation::Mean, Aggregation::Directional] {
+        one_update_with_each_gradient(aggregation);
+    }
+}
+
+fn one_update_with_each_gradient(aggregation: Aggregation) {
     let dir = common::temp_dir("message-gradient-one-update");
     // Warm-up plus one step: exactly one update, from the same replay.
-    let mut own = Trainer::new(config(&dir, MessageGradient::Own, 51)).unwrap();
+    let cfg = |gradient| with_aggregation(&dir, gradient, aggregation, 51);
+    let mut own = Trainer::new(cfg(MessageGradient::Own)).unwrap();
     own.run(None, false).unwrap();
-    let mut receivers = Trainer::new(config(&dir, MessageGradient::Receivers, 51)).unwrap();
+    let mut receivers = Trainer::new(cfg(MessageGradient::Receivers)).unwrap();
     receivers.run(None, false).unwrap();
     assert_eq!(own.state.agent.updates, 1);
     assert_eq!(receivers.state.agent.updates, 1);
@@ -52,12 +71,15 @@ fn the_receivers_gradient_changes_only_the_communication_actors_update() {
     // moving actor take the same step, up to rounding of the batched forward.
     for net in ["critic", "actor", "variation"] {
         let d = max_abs_diff(&net_weights(&own, net), &net_weights(&receivers, net));
-        assert!(d < 1e-6, "{net} differs by {d}");
+        assert!(d < 1e-6, "{aggregation:?}: {net} differs by {d}");
     }
     // The message is trained from other vehicles' observations: a
     // different first Adam step (about lr = 1e-3 per weight).
     let d = max_abs_diff(&net_weights(&own, "comm"), &net_weights(&receivers, "comm"));
-    assert!(d > 1e-4, "the communication actor moved the same way ({d})");
+    assert!(
+        d > 1e-4,
+        "{aggregation:?}: the communication actor moved the same way ({d})"
+    );
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -83,12 +105,19 @@ fn the_replay_stores_senders_each_receiver_heard() {
 }
 
 #[test]
-fn the_receivers_gradient_resumes_bit_for_bit() {
+fn the_receivers_gradient_resumes_bit_for_bit_with_either_aggregation() {
+    for aggregation in [Aggregation::Mean, Aggregation::Directional] {
+        resume_with(aggregation);
+    }
+}
+
+fn resume_with(aggregation: Aggregation) {
     let dir = common::temp_dir("message-gradient-resume");
     let (full_dir, part_dir) = (dir.join("full"), dir.join("part"));
-    let mut full = Trainer::new(config(&dir, MessageGradient::Receivers, 180)).unwrap();
+    let cfg = |steps| with_aggregation(&dir, MessageGradient::Receivers, aggregation, steps);
+    let mut full = Trainer::new(cfg(180)).unwrap();
     full.run(Some(&full_dir), false).unwrap();
-    let mut part = Trainer::new(config(&dir, MessageGradient::Receivers, 120)).unwrap();
+    let mut part = Trainer::new(cfg(120)).unwrap();
     part.run(Some(&part_dir), false).unwrap();
     drop(part);
     let mut resumed = Trainer::resume(&part_dir).unwrap();
@@ -102,10 +131,45 @@ fn the_receivers_gradient_resumes_bit_for_bit() {
         let (a, b) = (net_weights(&full, net), net_weights(&resumed, net));
         assert!(
             a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()),
-            "{net} differs after resume"
+            "{aggregation:?}: {net} differs after resume"
         );
     }
     assert_eq!(full.state.replay, resumed.state.replay);
+    let r = full.state.agent.nets.received_dim();
+    assert_eq!(r, full.state.world.received_dim(full.state.cfg.message_dim));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn directional_aggregates_reach_the_actor_and_the_replay_holds_sender_directions() {
+    let dir = common::temp_dir("message-gradient-directional");
+    let cfg = with_aggregation(
+        &dir,
+        MessageGradient::Receivers,
+        Aggregation::Directional,
+        60,
+    );
+    let k = cfg.message_dim;
+    let mut t = Trainer::new(cfg).unwrap();
+    t.run(None, false).unwrap();
+    let nets = &t.state.agent.nets;
+    assert_eq!(nets.received_dim(), 3 * k);
+    assert_eq!(nets.actor.fc.inputs(), nets.obs_dim() + 3 * k);
+    let replay = &t.state.replay;
+    let n = replay.dims.vehicles;
+    for i in 0..replay.len * n {
+        let j = replay.sampled_sender[i] as usize;
+        let dir = &replay.sampled_direction[2 * i..2 * i + 2];
+        let len = (dir[0] * dir[0] + dir[1] * dir[1]).sqrt();
+        // The receiver itself has no direction; another sender one of length
+        // at most 1 (its offset divided by max(distance, 1)).
+        if j == i % n {
+            assert_eq!(dir, [0.0, 0.0]);
+        } else {
+            assert!(len <= 1.0 + 1e-6, "{dir:?}");
+        }
+    }
+    assert!(replay.sampled_direction.iter().any(|&x| x != 0.0));
     std::fs::remove_dir_all(&dir).ok();
 }
 

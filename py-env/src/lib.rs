@@ -258,6 +258,14 @@ impl Batch {
                 "comm_dim must be in [0, 64], got {comm_dim}"
             )));
         }
+        if comm_dim > 0 && config.comm.received_dim(comm_dim) != comm_dim {
+            return Err(PyValueError::new_err(format!(
+                "comm.aggregation = \"{}\" is for the native learners only: the Python \
+                 environments deliver comm_dim = {comm_dim} received values per vehicle, \
+                 expected the \"mean\" aggregation (or comm_dim = 0)",
+                format!("{:?}", config.comm.aggregation).to_lowercase()
+            )));
+        }
         let map = Arc::new(EventMap::build(&config).map_err(value_error)?);
         let mut inner =
             VecWorld::with_map(config.clone(), map, num_envs, threads).map_err(value_error)?;
@@ -595,7 +603,7 @@ impl Batch {
         let m = messages
             .as_slice()
             .map_err(|_| PyTypeError::new_err("messages must be C-contiguous float32"))?;
-        let mut out = vec![0.0; m.len()];
+        let mut out = vec![0.0; w.num_vehicles() * w.received_dim(dim)];
         w.aggregate_messages(m, dim, &mut out)
             .map_err(value_error)?;
         Ok(PyArray1::from_vec(py, out))
