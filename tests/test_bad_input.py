@@ -136,6 +136,11 @@ def test_done_agent_must_not_act():
         (dict(max_speed=float("nan")), ValueError, "config values must be numbers"),
         (dict(map={"source": "street_graph", "path": "/no/such.csv"}), ValueError, "could not read street graph"),
         (dict(comm_dim=-1), ValueError, r"comm_dim must be in \[0, 64\], got -1"),
+        (
+            dict(comm={"aggregation": "directional"}, comm_dim=2),
+            ValueError,
+            r'comm.aggregation = "directional" is for the native learners only.*expected the "mean"',
+        ),
         (dict(comm_dim=2.5), TypeError, "comm_dim must be an integer, got float"),
         (dict(render_mode="video"), ValueError, "render_mode must be one of"),
         (dict(scenario="huge"), ValueError, "unknown scenario `huge`"),

@@ -190,7 +190,9 @@ pub struct CommConfig {
     /// Probability that one message to one receiver is lost (0 <= p < 1).
     /// A vehicle never loses its own message. Default 0, the paper's setting.
     pub dropout: f32,
-    /// How the messages heard are combined. Default `mean`, the paper's.
+    /// How the messages heard are combined. Default `mean`, the paper's;
+    /// `directional` made the native policies read their messages but
+    /// lowered their reward (docs/results.md, "Whose Q trains a message").
     pub aggregation: Aggregation,
 }
 

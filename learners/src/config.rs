@@ -110,8 +110,10 @@ pub struct TrainConfig {
     /// return). Not in the paper; default off until measured to help.
     pub twin_critics: bool,
     /// Whose Q trains a message: `own` (the paper's eq. 10) or
-    /// `receivers` (see [`MessageGradient`]). Default `own`. Unused
-    /// by `ddpg`.
+    /// `receivers` (see [`MessageGradient`]). Default `own`: with the
+    /// paper's mean `receivers` changed neither the reward nor the messages'
+    /// use (3 seeds, both maps, docs/results.md "Whose Q trains a
+    /// message"). Unused by `ddpg`.
     pub message_gradient: MessageGradient,
     /// Minibatch size K. Paper: 256.
     pub batch_size: usize,

@@ -43,7 +43,9 @@ stands still, and ``max_speed`` stays reachable.
 The vehicle moves by ``(v sin phi, v cos phi)`` (x east, y north).
 The ``k = comm_dim`` message values (only when ``comm_dim > 0``) are broadcast
 before the vehicles move and aggregated by the world (mean over the vehicles
-each one hears: everybody by default, see ``comm``).
+each one hears: everybody by default, see ``comm``). The native learners'
+``comm.aggregation = "directional"`` (3k received values) is refused here
+with ``comm_dim > 0``: this env delivers k received values per vehicle.
 
 Observation space
 -----------------
