@@ -533,15 +533,21 @@ fn sampled_senders_are_only_ones_the_receiver_heard() {
     }
 }
 
-#[test]
-fn directional_aggregates_weigh_each_message_by_the_direction_to_its_sender() {
+/// A `paper` world of `n` vehicles with the directional aggregation, reset.
+fn directional_world(n: usize, seed: u64) -> World {
     let mut cfg = WorldConfig {
-        num_vehicles: 3,
+        num_vehicles: n,
         ..WorldConfig::paper()
     };
     cfg.comm.aggregation = Aggregation::Directional;
     let mut w = World::new(cfg).unwrap();
-    w.reset(1);
+    w.reset(seed);
+    w
+}
+
+#[test]
+fn directional_aggregates_weigh_each_message_by_the_direction_to_its_sender() {
+    let mut w = directional_world(3, 1);
     w.place_vehicle(0, 10.0, 10.0).unwrap();
     w.place_vehicle(1, 14.0, 10.0).unwrap(); // 4 east of vehicle 0
     w.place_vehicle(2, 10.0, 10.5).unwrap(); // 0.5 south: weighted by 0.5, not 1
@@ -567,14 +573,8 @@ fn directional_aggregates_weigh_each_message_by_the_direction_to_its_sender() {
 
 #[test]
 fn a_sampled_senders_direction_is_its_weight_in_the_directional_blocks() {
-    let mut cfg = WorldConfig {
-        num_vehicles: 5,
-        ..WorldConfig::paper()
-    };
-    cfg.comm.aggregation = Aggregation::Directional;
-    let mut w = World::new(cfg).unwrap();
-    w.reset(4);
     let n = 5;
+    let w = directional_world(n, 4);
     let (mut weight, mut sender, mut direction) = (vec![0.0; n], vec![0u32; n], vec![0.0; 2 * n]);
     let mut out = vec![0.0; 3 * n];
     let view = LearnerView {

@@ -261,21 +261,6 @@ fn a_non_finite_loss_stops_training_and_says_where() {
     assert!(err.to_string().contains("critic loss"), "{err}");
 }
 
-/// A run of 180 steps straight through, and the same run stopped at 120 and
-/// resumed from its checkpoint to 180, both from `cfg(steps)`.
-fn full_and_resumed(dir: &std::path::Path, cfg: impl Fn(u64) -> TrainConfig) -> (Trainer, Trainer) {
-    let (full_dir, part_dir) = (dir.join("full"), dir.join("part"));
-    let mut full = Trainer::new(cfg(180)).unwrap();
-    full.run(Some(&full_dir), false).unwrap();
-    let mut part = Trainer::new(cfg(120)).unwrap();
-    part.run(Some(&part_dir), false).unwrap();
-    drop(part);
-    let mut resumed = Trainer::resume(&part_dir).unwrap();
-    resumed.state.cfg.total_steps = 180;
-    resumed.run(Some(&part_dir), false).unwrap();
-    (full, resumed)
-}
-
 #[test]
 fn twin_critics_resume_bit_for_bit_and_change_training() {
     let dir = common::temp_dir("resume-twin");
@@ -283,7 +268,7 @@ fn twin_critics_resume_bit_for_bit_and_change_training() {
         twin_critics: true,
         ..small(&dir, Algo::Concomm, steps, 1)
     };
-    let (full, resumed) = full_and_resumed(&dir, twin);
+    let (full, resumed) = common::full_and_resumed(&dir, twin);
     let names: Vec<&str> = full
         .state
         .agent
@@ -317,7 +302,7 @@ fn two_updates_per_step_resume_bit_for_bit_and_double_the_updates() {
         updates_per_step: 2,
         ..small(&dir, Algo::Concomm, steps, 1)
     };
-    let (full, resumed) = full_and_resumed(&dir, utd2);
+    let (full, resumed) = common::full_and_resumed(&dir, utd2);
     assert_eq!(resumed.state.cfg.updates_per_step, 2);
     assert_eq!(
         weights(&full),

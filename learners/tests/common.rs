@@ -4,6 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use env_core::{EventMap, WorldConfig};
+use learners::train::Trainer;
 use learners::{Algo, TrainConfig};
 
 /// A fresh temporary folder for one test.
@@ -65,4 +66,19 @@ pub fn tiny_config(dir: &Path, algo: Algo, steps: u64) -> TrainConfig {
         world: tiny_world(dir),
         ..TrainConfig::default()
     }
+}
+
+/// A run of 180 steps straight through, and the same run stopped at 120 and
+/// resumed from its checkpoint to 180, both from `cfg(steps)`.
+pub fn full_and_resumed(dir: &Path, cfg: impl Fn(u64) -> TrainConfig) -> (Trainer, Trainer) {
+    let (full_dir, part_dir) = (dir.join("full"), dir.join("part"));
+    let mut full = Trainer::new(cfg(180)).unwrap();
+    full.run(Some(&full_dir), false).unwrap();
+    let mut part = Trainer::new(cfg(120)).unwrap();
+    part.run(Some(&part_dir), false).unwrap();
+    drop(part);
+    let mut resumed = Trainer::resume(&part_dir).unwrap();
+    resumed.state.cfg.total_steps = 180;
+    resumed.run(Some(&part_dir), false).unwrap();
+    (full, resumed)
 }

@@ -113,20 +113,12 @@ fn the_receivers_gradient_resumes_bit_for_bit_with_either_aggregation() {
 
 fn resume_with(aggregation: Aggregation) {
     let dir = common::temp_dir("message-gradient-resume");
-    let (full_dir, part_dir) = (dir.join("full"), dir.join("part"));
     let cfg = |steps| with_aggregation(&dir, MessageGradient::Receivers, aggregation, steps);
-    let mut full = Trainer::new(cfg(180)).unwrap();
-    full.run(Some(&full_dir), false).unwrap();
-    let mut part = Trainer::new(cfg(120)).unwrap();
-    part.run(Some(&part_dir), false).unwrap();
-    drop(part);
-    let mut resumed = Trainer::resume(&part_dir).unwrap();
+    let (full, resumed) = common::full_and_resumed(&dir, cfg);
     assert_eq!(
         resumed.state.cfg.message_gradient,
         MessageGradient::Receivers
     );
-    resumed.state.cfg.total_steps = 180;
-    resumed.run(Some(&part_dir), false).unwrap();
     for net in ["comm", "actor", "critic", "variation"] {
         let (a, b) = (net_weights(&full, net), net_weights(&resumed, net));
         assert!(
