@@ -409,18 +409,27 @@ fn messages_mean_over_all_vehicles_by_default() {
     assert!(err.to_string().contains("vehicle 0"), "{err}");
 }
 
-#[test]
-fn messages_in_range_mode_reach_only_neighbours() {
+/// Three vehicles with a reception range of 5 and message loss `dropout`:
+/// 0 and 1 are 3 apart, 2 is far from both.
+fn two_neighbours_and_a_loner(dropout: f32) -> World {
     let mut cfg = WorldConfig {
         num_vehicles: 3,
         ..WorldConfig::paper()
     };
     cfg.comm.receivers = env_core::Receivers::Range;
     cfg.comm.range = 5.0;
+    cfg.comm.dropout = dropout;
     let mut w = World::new(cfg).unwrap();
+    w.reset(1);
     w.place_vehicle(0, 10.0, 10.0).unwrap();
     w.place_vehicle(1, 13.0, 10.0).unwrap();
     w.place_vehicle(2, 30.0, 30.0).unwrap();
+    w
+}
+
+#[test]
+fn messages_in_range_mode_reach_only_neighbours() {
+    let w = two_neighbours_and_a_loner(0.0);
     let mut out = [0.0; 3];
     w.aggregate_messages(&[1.0, 3.0, 8.0], 1, &mut out).unwrap();
     assert_eq!(out, [2.0, 2.0, 8.0]);
@@ -506,18 +515,7 @@ fn sampled_senders_are_uniform_over_everyone_when_all_hear_all() {
 
 #[test]
 fn sampled_senders_are_only_ones_the_receiver_heard() {
-    let mut cfg = WorldConfig {
-        num_vehicles: 3,
-        ..WorldConfig::paper()
-    };
-    cfg.comm.receivers = env_core::Receivers::Range;
-    cfg.comm.range = 5.0;
-    cfg.comm.dropout = 0.2;
-    let mut w = World::new(cfg).unwrap();
-    w.reset(1);
-    w.place_vehicle(0, 10.0, 10.0).unwrap();
-    w.place_vehicle(1, 13.0, 10.0).unwrap();
-    w.place_vehicle(2, 30.0, 30.0).unwrap();
+    let mut w = two_neighbours_and_a_loner(0.2);
     // Standing still: the same neighbours at every step.
     let (counts, all_heard) = sender_draws(&mut w, 400);
     assert!(
