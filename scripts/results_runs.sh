@@ -108,6 +108,25 @@ native v1-msgrad-range8 concomm 30000 "$range8 --set message_gradient=\"receiver
 native v1-vienna-msgrad-range8 concomm 30000 "--map vienna $range8 --set message_gradient=\"receivers\" --set replay_capacity=400000"
 native v1-range8-g090 concomm 30000 "$range8 --set replay_capacity=400000"
 native v1-vienna-range8-g090 concomm 30000 "--map vienna $range8 --set replay_capacity=400000"
+# The directional aggregation (m_g also weighted by the direction to each
+# sender), with messages trained by their receivers, then by their senders.
+directional="--set world.comm.aggregation=\"directional\""
+native v1-dir-msgrad concomm 30000 "$directional --set message_gradient=\"receivers\" --set replay_capacity=400000"
+native v1-vienna-dir-msgrad concomm 30000 "--map vienna $directional --set message_gradient=\"receivers\" --set replay_capacity=400000"
+# The MI estimate grows with the length of m_g (about 16 nats with 3k
+# values against 6 with k); without the MI reward:
+native v1-dir-msgrad concomm-nomi 30000 "$directional --set message_gradient=\"receivers\" --set replay_capacity=400000"
+native v1-vienna-dir-msgrad concomm-nomi 30000 "--map vienna $directional --set message_gradient=\"receivers\" --set replay_capacity=400000"
+# ... or with the MI weight cut by the factor m_g grew by (0.5 / 3).
+native v1-dir-msgrad-rho017 concomm 30000 "$directional --set message_gradient=\"receivers\" --set rho=0.1667 --set replay_capacity=400000"
+native v1-vienna-dir-msgrad-rho017 concomm 30000 "--map vienna $directional --set message_gradient=\"receivers\" --set rho=0.1667 --set replay_capacity=400000"
+for algo in concomm concomm-nomi; do
+  native v1-dir "$algo" 30000 "$directional --set replay_capacity=400000"
+  native v1-vienna-dir "$algo" 30000 "--map vienna $directional --set replay_capacity=400000"
+done
+# With position features, so that a message can say where its sender is.
+native v1-msgrad-pf4 concomm 30000 "--set world.position_features=4 --set message_gradient=\"receivers\" --set replay_capacity=400000"
+native v1-vienna-msgrad-pf4 concomm 30000 "--map vienna --set world.position_features=4 --set message_gradient=\"receivers\" --set replay_capacity=400000"
 native v1-seq4 concomm 30000 "--set seq_len=4"
 native v1-vienna-seq4 concomm 30000 "--map vienna --set seq_len=4"
 native v1-seq4-alr3e4 concomm 30000 "--set seq_len=4 --set actor_lr=3e-4"
