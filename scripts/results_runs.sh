@@ -8,7 +8,7 @@
 #   .venv/bin/python scripts/plot_runs.py RUNS ...  # the pictures
 #
 #   scripts/results_runs.sh [RUNS [PATTERN]]
-# RUNS defaults to runs/results (all of it: about 12 hours on 2 cores);
+# RUNS defaults to runs/results (all of it: about 14 hours on 2 cores, 0.6 GB of disk per native run);
 # PATTERN, an extended regex, keeps only the runs whose folder matches it,
 # e.g. scripts/results_runs.sh runs/results 'rb400k|vienna/' .
 set -euo pipefail

@@ -231,6 +231,46 @@ fn scenario_then_file_then_set_in_one_order() {
     assert!(stderr.contains("give one of them"), "{stderr}");
 }
 
+/// The README's main job trains with this file: it must stay a valid config
+/// that sets what it says it sets.
+#[test]
+fn the_main_jobs_config_file_trains_with_its_three_settings() {
+    let dir = common::temp_dir("cli-main-config");
+    let run = dir.join("run");
+    let file = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../configs/directional_receivers.toml"
+    );
+    let mut args = vec![
+        "train",
+        "--config",
+        file,
+        "--steps",
+        "60",
+        "--out",
+        run.to_str().unwrap(),
+        "--quiet",
+    ];
+    args.extend(TINY);
+    let (code, _, stderr) = concomm(&args);
+    assert_eq!(code, 0, "{stderr}");
+    let cfg = learners::TrainConfig::from_toml_str(
+        &std::fs::read_to_string(run.join("config.toml")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(cfg.algo, learners::Algo::Concomm);
+    assert_eq!(
+        cfg.message_gradient,
+        learners::config::MessageGradient::Receivers
+    );
+    assert_eq!(
+        cfg.world.comm.aggregation,
+        env_core::Aggregation::Directional
+    );
+    assert!((cfg.rho - 0.1667).abs() < 1e-12, "{}", cfg.rho);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 #[test]
 fn reference_fleets_run_the_execution_protocol() {
     let (code, stdout, stderr) = concomm(&[
