@@ -463,6 +463,22 @@ fn message_dropout_loses_about_the_configured_share() {
     assert!((share - 0.7).abs() < 0.03, "heard {share}");
 }
 
+/// What `aggregate_messages_weighted` tells a learner at the world's
+/// current step, per receiver: self weight, sampled sender, its direction.
+fn learner_view(w: &World) -> (Vec<f32>, Vec<u32>, Vec<f32>) {
+    let n = w.num_vehicles();
+    let (mut weight, mut sender, mut direction) = (vec![0.0; n], vec![0u32; n], vec![0.0; 2 * n]);
+    let mut out = vec![0.0; n * w.received_dim(1)];
+    let view = LearnerView {
+        self_weight: &mut weight,
+        sampled_sender: &mut sender,
+        sampled_direction: &mut direction,
+    };
+    w.aggregate_messages_weighted(&vec![0.0; n], 1, &mut out, view)
+        .unwrap();
+    (weight, sender, direction)
+}
+
 /// Draws of `sampled_sender` for every receiver over `steps` steps: counts
 /// `[receiver][sender]`, and whether each draw was a sender the receiver heard
 /// (its self weight is 1 / heard, so a message of 1 from the drawn sender and
@@ -471,17 +487,9 @@ fn sender_draws(w: &mut World, steps: usize) -> (Vec<Vec<u32>>, bool) {
     let n = w.num_vehicles();
     let mut counts = vec![vec![0u32; n]; n];
     let mut all_heard = true;
-    let (mut weight, mut sender, mut r) = (vec![0.0; n], vec![0u32; n], vec![0.0; n]);
-    let mut direction = vec![0.0; 2 * n];
+    let mut r = vec![0.0; n];
     for _ in 0..steps {
-        let mut out = vec![0.0; n];
-        let view = LearnerView {
-            self_weight: &mut weight,
-            sampled_sender: &mut sender,
-            sampled_direction: &mut direction,
-        };
-        w.aggregate_messages_weighted(&vec![0.0; n], 1, &mut out, view)
-            .unwrap();
+        let (weight, sender, _) = learner_view(w);
         for (i, &j) in sender.iter().enumerate() {
             counts[i][j as usize] += 1;
             let mut msgs = vec![0.0; n];
@@ -573,15 +581,7 @@ fn directional_aggregates_weigh_each_message_by_the_direction_to_its_sender() {
 fn a_sampled_senders_direction_is_its_weight_in_the_directional_blocks() {
     let n = 5;
     let w = directional_world(n, 4);
-    let (mut weight, mut sender, mut direction) = (vec![0.0; n], vec![0u32; n], vec![0.0; 2 * n]);
-    let mut out = vec![0.0; 3 * n];
-    let view = LearnerView {
-        self_weight: &mut weight,
-        sampled_sender: &mut sender,
-        sampled_direction: &mut direction,
-    };
-    w.aggregate_messages_weighted(&vec![0.0; n], 1, &mut out, view)
-        .unwrap();
+    let (weight, sender, direction) = learner_view(&w);
     for i in 0..n {
         // A message of 1 from the sampled sender alone: m_g = w (1, x, y).
         let mut msgs = vec![0.0; n];
