@@ -120,6 +120,9 @@ native v1-vienna-dir-msgrad concomm-nomi 30000 "--map vienna $directional --set 
 # ... or with the MI weight cut by the factor m_g grew by (0.5 / 3).
 native v1-dir-msgrad-rho017 concomm 30000 "$directional --set message_gradient=\"receivers\" --set rho=0.1667 --set replay_capacity=400000"
 native v1-vienna-dir-msgrad-rho017 concomm 30000 "--map vienna $directional --set message_gradient=\"receivers\" --set rho=0.1667 --set replay_capacity=400000"
+# ... and that weight with the paper's own gradient: is the receivers' part needed?
+native v1-dir-rho017 concomm 30000 "$directional --set rho=0.1667 --set replay_capacity=400000"
+native v1-vienna-dir-rho017 concomm 30000 "--map vienna $directional --set rho=0.1667 --set replay_capacity=400000"
 for algo in concomm concomm-nomi; do
   native v1-dir "$algo" 30000 "$directional --set replay_capacity=400000"
   native v1-vienna-dir "$algo" 30000 "--map vienna $directional --set replay_capacity=400000"
