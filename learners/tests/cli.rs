@@ -234,13 +234,10 @@ fn scenario_then_file_then_set_in_one_order() {
 /// The README's main job trains with this file: it must stay a valid config
 /// that sets what it says it sets.
 #[test]
-fn the_main_jobs_config_file_trains_with_its_three_settings() {
+fn the_main_jobs_config_file_trains_with_its_two_settings() {
     let dir = common::temp_dir("cli-main-config");
     let run = dir.join("run");
-    let file = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../configs/directional_receivers.toml"
-    );
+    let file = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/directional.toml");
     let mut args = vec![
         "train",
         "--config",
@@ -258,16 +255,16 @@ fn the_main_jobs_config_file_trains_with_its_three_settings() {
         &std::fs::read_to_string(run.join("config.toml")).unwrap(),
     )
     .unwrap();
+    let paper = learners::TrainConfig::default();
     assert_eq!(cfg.algo, learners::Algo::Concomm);
-    assert_eq!(
-        cfg.message_gradient,
-        learners::config::MessageGradient::Receivers
-    );
     assert_eq!(
         cfg.world.comm.aggregation,
         env_core::Aggregation::Directional
     );
     assert!((cfg.rho - 0.1667).abs() < 1e-12, "{}", cfg.rho);
+    // Everything else is the paper's (the library defaults).
+    assert_eq!(cfg.message_gradient, paper.message_gradient);
+    assert_eq!(cfg.gamma, paper.gamma);
     std::fs::remove_dir_all(&dir).ok();
 }
 
