@@ -252,3 +252,15 @@ def test_a_config_files_scenario_is_kept(tmp_path):
     assert ms.parallel_env(config=path).config["width"] == 80
     with pytest.raises(ValueError, match="scenario='paper', but the config says scenario = 'scale'"):
         ms.parallel_env("paper", config=path)
+
+
+def test_aggregate_messages_checks_dim_against_the_messages_before_allocating():
+    """Regression: the output was sized from ``dim`` alone, so a huge ``dim``
+    from Python could ask for an allocation the process cannot survive."""
+    batch = ms.parallel_env()._batch
+    n = batch.num_vehicles
+    out = batch.aggregate_messages(0, np.ones(n * 2, np.float32), 2)
+    assert out.shape == (n * 2,)
+    for dim in (3, 2**40, 2**63):
+        with pytest.raises(ValueError, match=rf"messages has {n * 2} values; expected {n} vehicles x dim {dim}"):
+            batch.aggregate_messages(0, np.ones(n * 2, np.float32), dim)

@@ -603,7 +603,16 @@ impl Batch {
         let m = messages
             .as_slice()
             .map_err(|_| PyTypeError::new_err("messages must be C-contiguous float32"))?;
-        let mut out = vec![0.0; w.num_vehicles() * w.received_dim(dim)];
+        // The output is sized from `dim`, so check it against the messages
+        // first: a huge `dim` from Python must not size an allocation.
+        let n = w.num_vehicles();
+        if n.checked_mul(dim) != Some(m.len()) {
+            return Err(PyValueError::new_err(format!(
+                "messages has {} values; expected {n} vehicles x dim {dim}",
+                m.len()
+            )));
+        }
+        let mut out = vec![0.0; n * w.received_dim(dim)];
         w.aggregate_messages(m, dim, &mut out)
             .map_err(value_error)?;
         Ok(PyArray1::from_vec(py, out))
