@@ -182,6 +182,16 @@ g090_utd8=$(mktemp) && printf 'gamma = 0.9\ntrain_freq = 8\n' >"$g090_utd8"
 baseline v1-baselines-gamma090-own-utd8 maddpg 30000 "--config $g090_utd8"
 g099_utd8=$(mktemp) && printf 'gamma = 0.99\ntrain_freq = 8\n' >"$g099_utd8"
 baseline v1-baselines-gamma099-own-utd8 maddpg 30000 "--config $g099_utd8"
+# MADDPG's own-input row continued from 30,000 to 60,000 steps (exact
+# resume from checkpoint.pt, replay included), in a copy.
+continued_baseline() { # variant from-variant algo steps
+  for s in 0 1 2; do
+    local from="$runs/$2/$3/$s" to="$runs/$1/$3/$s"
+    printf '%s\t%s\n' "$to" \
+      "rm -rf $to $to.tmp && mkdir -p $(dirname "$to") && cp -r $from $to.tmp && rm $to.tmp/summary.json && mv $to.tmp $to && OMP_NUM_THREADS=1 $py -m concomm_baselines train --resume $to --steps $4 --quiet" >>"$jobs"
+  done
+}
+continued_baseline v1-baselines-gamma090-own-utd8-60k v1-baselines-gamma090-own-utd8 maddpg 60000
 for s in 0 1 2; do
   printf '%s\t%s\n' "$runs/v1-sb3/ppo/$s" \
     "OMP_NUM_THREADS=1 $py -m mobile_sensing.integrations.sb3 --steps 100000 --seed $s --out $runs/v1-sb3/ppo/$s" >>"$jobs"
