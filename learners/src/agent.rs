@@ -237,6 +237,26 @@ pub struct UpdateStats {
     pub mutual_information: f64,
 }
 
+/// One part of the minibatch (`update_shards`): the networks' input,
+/// activation and gradient buffers for its rows. Every pass over a part
+/// reads only its own rows and the shared, unchanged networks, so the parts
+/// of one phase can run on different threads.
+struct Part {
+    buf: TrainBuffers,
+    grads: Grads,
+    /// Sums over this part's rows, added over the parts in order.
+    sums: PartSums,
+}
+
+/// Per-part sums behind the update's statistics.
+#[derive(Clone, Copy, Default)]
+struct PartSums {
+    variation_sq: f64,
+    critic_sq: f64,
+    critic2_sq: f64,
+    q: f64,
+}
+
 struct TrainBuffers {
     critic: RecurrentCache<f32>,
     critic_pi: RecurrentCache<f32>,
@@ -260,6 +280,7 @@ struct TrainBuffers {
     bootstrap: Vec<f32>,
     mi: Vec<f32>,
     target: Vec<f32>,
+    /// (first slot, last slot, vehicle) of each row's window.
     samples: Vec<(usize, usize, usize)>,
 }
 
@@ -279,6 +300,31 @@ struct Grads {
     critic2: Option<RecurrentNet<f32>>,
 }
 
+impl Grads {
+    fn zeros_like(nets: &Networks) -> Self {
+        Self {
+            comm: nets.comm.as_ref().map(RecurrentNet::zeros_like),
+            actor: nets.actor.zeros_like(),
+            critic: nets.critic.zeros_like(),
+            variation: nets.variation.as_ref().map(Mlp::zeros_like),
+            critic2: nets.twin.as_ref().map(|(c2, _)| c2.zeros_like()),
+        }
+    }
+}
+
+/// The update's settings that every part reads.
+#[derive(Clone, Copy)]
+struct UpdateSettings {
+    /// Rows of the whole minibatch (the mean's divisor in every loss).
+    batch: usize,
+    seq_len: usize,
+    n_step: usize,
+    gamma: f32,
+    rho: f32,
+    reward_scale: f32,
+    message_gradient: MessageGradient,
+}
+
 /// Networks, optimisers, MI moments and all buffers of the learner.
 pub struct Agent {
     /// The networks.
@@ -289,16 +335,18 @@ pub struct Agent {
     pub mi: Option<MiEstimator>,
     /// Updates done so far.
     pub updates: u64,
-    gamma: f32,
     tau: f32,
-    rho: f32,
-    reward_scale: f32,
     max_grad_norm: f64,
-    seq_len: usize,
-    n_step: usize,
-    message_gradient: MessageGradient,
-    grads: Grads,
-    buf: TrainBuffers,
+    settings: UpdateSettings,
+    /// The minibatch's parts, in row order; their gradients are added into
+    /// the first.
+    parts: Vec<Part>,
+    /// The whole minibatch's received aggregates, the variation network's
+    /// predictions of them and the MI reward: the MI estimator's running
+    /// moments see the minibatch as one.
+    mi_received: Vec<f32>,
+    mi_predicted: Vec<f32>,
+    mi_reward: Vec<f32>,
 }
 
 fn check_finite(update: u64, value: f64, what: &str) -> Result<()> {
@@ -312,17 +360,17 @@ fn check_finite(update: u64, value: f64, what: &str) -> Result<()> {
     }
 }
 
-/// Mean squared TD error of a critic's outputs (`cache.y`, `[B, 1]`)
-/// against `target`, writing its gradient into `cache.dy` (eq. 11).
-fn td_loss(cache: &mut RecurrentCache<f32>, target: &[f32]) -> f64 {
-    let b = target.len();
+/// Squared TD error of a critic's outputs (`cache.y`, `[rows, 1]`) against
+/// `target`, summed over the rows, writing the gradient of the minibatch's
+/// mean (over `batch` rows) into `cache.dy` (eq. 11).
+fn td_loss(cache: &mut RecurrentCache<f32>, target: &[f32], batch: usize) -> f64 {
     let mut loss = 0.0f64;
     for (row, &t) in target.iter().enumerate() {
         let e = cache.y[[row, 0]] - t;
         loss += (e * e) as f64;
-        cache.dy[[row, 0]] = 2.0 * e / b as f32;
+        cache.dy[[row, 0]] = 2.0 * e / batch as f32;
     }
-    loss / b as f64
+    loss
 }
 
 fn check_grads(update: u64, grads: &dyn Params<f32>, net: &str) -> Result<()> {
@@ -335,6 +383,43 @@ fn check_grads(update: u64, grads: &dyn Params<f32>, net: &str) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// Runs `pass` on every part: on the current rayon pool's threads when
+/// there are several, in place when there is one.
+fn each_part(parts: &mut [Part], pass: impl Fn(&mut Part) + Sync + Send) {
+    use rayon::prelude::*;
+    if parts.len() == 1 {
+        pass(&mut parts[0]);
+    } else {
+        parts.par_iter_mut().for_each(pass);
+    }
+}
+
+/// Adds the later parts' gradients of one network into the first part's,
+/// in part order, so that the sum does not depend on the threads.
+fn add_part_grads<P: Params<f32>>(parts: &mut [Part], pick: impl Fn(&mut Grads) -> Option<&mut P>) {
+    let (first, rest) = parts.split_at_mut(1);
+    let Some(total) = pick(&mut first[0].grads) else {
+        return;
+    };
+    for part in rest {
+        if let Some(g) = pick(&mut part.grads) {
+            for k in 0..total.tensor_count() {
+                for (t, &v) in total.tensor_mut(k).iter_mut().zip(g.tensor(k)) {
+                    *t += v;
+                }
+            }
+        }
+    }
+}
+
+/// The rows of each of `shards` parts of a minibatch of `batch`: as even
+/// as possible, the first parts one row longer.
+fn part_sizes(batch: usize, shards: usize) -> Vec<usize> {
+    (0..shards)
+        .map(|i| batch / shards + usize::from(i < batch % shards))
+        .collect()
 }
 
 impl Agent {
@@ -365,26 +450,33 @@ impl Agent {
         mi: Option<MiEstimator>,
         updates: u64,
     ) -> Self {
-        let (b, l, h, k, r) = (
-            cfg.batch_size,
+        let (l, h, k, r) = (
             cfg.seq_len,
             nets.hidden(),
             nets.message_dim(),
             nets.received_dim(),
         );
-        let penalised = |mut c: RecurrentCache<f32>| {
-            c.preact_penalty = cfg.preact_penalty as f32;
+        // The pre-activation penalty is a mean over a cache's rows: a part
+        // weighs it by its share of the minibatch, so that the parts add up
+        // to the whole minibatch's mean (a share of exactly 1 with one part).
+        let penalised = |mut c: RecurrentCache<f32>, share: f64| {
+            c.preact_penalty = (cfg.preact_penalty * share) as f32;
             c.preact_margin = cfg.preact_margin as f32;
             c
         };
-        let buf = TrainBuffers {
+        let buffers = |b: usize| TrainBuffers {
             critic: RecurrentCache::new(&nets.critic, b, l),
             critic_pi: RecurrentCache::new(&nets.critic, b, l),
-            actor: penalised(RecurrentCache::new(&nets.actor, b, l)),
-            comm: nets
-                .comm
-                .as_ref()
-                .map(|c| penalised(RecurrentCache::new(c, b, l))),
+            actor: penalised(
+                RecurrentCache::new(&nets.actor, b, l),
+                b as f64 / cfg.batch_size as f64,
+            ),
+            comm: nets.comm.as_ref().map(|c| {
+                penalised(
+                    RecurrentCache::new(c, b, l),
+                    b as f64 / cfg.batch_size as f64,
+                )
+            }),
             actor_target: RecurrentCache::new(&nets.actor_target, b, 1),
             critic_target: RecurrentCache::new(&nets.critic_target, b, 1),
             variation: nets.variation.as_ref().map(|q| MlpCache::new(q, b)),
@@ -410,28 +502,35 @@ impl Agent {
             target: vec![0.0; b],
             samples: vec![(0, 0, 0); b],
         };
-        let grads = Grads {
-            comm: nets.comm.as_ref().map(RecurrentNet::zeros_like),
-            actor: nets.actor.zeros_like(),
-            critic: nets.critic.zeros_like(),
-            variation: nets.variation.as_ref().map(Mlp::zeros_like),
-            critic2: nets.twin.as_ref().map(|(c2, _)| c2.zeros_like()),
-        };
+        let parts = part_sizes(cfg.batch_size, cfg.update_shards)
+            .into_iter()
+            .map(|rows| Part {
+                buf: buffers(rows),
+                grads: Grads::zeros_like(&nets),
+                sums: PartSums::default(),
+            })
+            .collect();
+        let b = cfg.batch_size;
         Self {
             nets,
             opt,
             mi,
             updates,
-            gamma: cfg.gamma as f32,
             tau: cfg.tau as f32,
-            rho: cfg.effective_rho() as f32,
-            reward_scale: cfg.reward_scale as f32,
             max_grad_norm: cfg.max_grad_norm,
-            seq_len: cfg.seq_len,
-            message_gradient: cfg.message_gradient,
-            n_step: cfg.n_step,
-            grads,
-            buf,
+            settings: UpdateSettings {
+                batch: b,
+                seq_len: cfg.seq_len,
+                n_step: cfg.n_step,
+                gamma: cfg.gamma as f32,
+                rho: cfg.effective_rho() as f32,
+                reward_scale: cfg.reward_scale as f32,
+                message_gradient: cfg.message_gradient,
+            },
+            parts,
+            mi_received: vec![0.0; b * r],
+            mi_predicted: vec![0.0; b * r],
+            mi_reward: vec![0.0; b],
         }
     }
 
@@ -439,315 +538,154 @@ impl Agent {
     /// paper's order: the variation network and the MI reward (eqs. 12-14),
     /// the critic (eq. 11), the moving actor (eq. 9), the communication
     /// actor (eq. 10), then the target networks.
+    ///
+    /// Each phase's passes run part by part (`update_shards`), on the
+    /// current rayon pool; between them, on one thread, the MI estimate
+    /// over the whole minibatch and each network's step: its parts'
+    /// gradients added in order, checked, clipped, then Adam.
     pub fn update(&mut self, replay: &Replay, rng: &mut SplitMix64) -> Result<UpdateStats> {
-        if replay.len < self.seq_len {
+        let set = self.settings;
+        if replay.len < set.seq_len {
             return Err(LearnError::Usage(format!(
                 "the replay holds {} steps; an update needs at least seq_len = {}",
-                replay.len, self.seq_len
+                replay.len, set.seq_len
             )));
         }
         self.updates += 1;
+        let u = self.updates;
+        let dims = replay.dims;
         let mut stats = UpdateStats::default();
-        self.gather_minibatch(replay, rng);
-        self.update_variation(replay.dims, &mut stats)?;
-        self.update_critic(replay.dims, &mut stats)?;
-        self.update_moving_actor(replay.dims, &mut stats)?;
-        self.update_communication_actor(replay.dims)?;
+        // The windows are drawn in row order from one stream, whatever the
+        // parts.
+        for part in &mut self.parts {
+            for s in part.buf.samples.iter_mut() {
+                *s = replay.sample(rng, set.seq_len);
+            }
+        }
+        let nets = &self.nets;
+        each_part(&mut self.parts, |p| {
+            gather_minibatch(&mut p.buf, replay, set);
+            p.sums = PartSums::default();
+            forward_variation(p, nets, dims, set);
+            forward_critics(p, nets, dims);
+        });
+        self.step_variation(dims, &mut stats)?;
+        let nets = &self.nets;
+        each_part(&mut self.parts, |p| backward_critics(p, nets, set));
+        self.step_critics(&mut stats)?;
+        let nets = &self.nets;
+        each_part(&mut self.parts, |p| backward_actors(p, nets, dims, set));
+        let q: f64 = self.parts.iter().map(|p| p.sums.q).sum();
+        stats.actor_loss = -(q / set.batch as f64);
+        check_finite(u, stats.actor_loss, "actor loss (-Q of the actor's moves)")?;
+        self.step_actors()?;
         self.update_targets();
         Ok(stats)
     }
 
-    /// Copies a minibatch of sequences from the replay into the networks'
-    /// input buffers (and the hidden states, rewards and next inputs).
-    fn gather_minibatch(&mut self, replay: &Replay, rng: &mut SplitMix64) {
-        let buf = &mut self.buf;
-        let (d, k, r) = (replay.dims.obs, replay.dims.msg, replay.dims.received);
-        let n = replay.dims.vehicles;
-        let h = replay.dims.hidden;
-        let l = self.seq_len;
-        for s in buf.samples.iter_mut() {
-            *s = replay.sample(rng, l);
-        }
-        for (row, &(first, last, v)) in buf.samples.iter().enumerate() {
-            // Whose message the update re-computes: the receiver's own
-            // (eq. 10) or a sender it heard at the window's last step.
-            let sender = match self.message_gradient {
-                MessageGradient::Own => v,
-                MessageGradient::Receivers => replay.sampled_sender[last * n + v] as usize,
-            };
-            for t in 0..l {
-                let slot = (first + t) % replay.slots;
-                let i = slot * n + v;
-                let o = &replay.obs[i * d..(i + 1) * d];
-                let a = &replay.actions[i * 2..i * 2 + 2];
-                let mg = &replay.received[i * r..(i + 1) * r];
-                fill_row(&mut buf.critic.x[t], row, &[o, a, mg]);
-                fill_row(&mut buf.critic_pi.x[t], row, &[o, a, mg]);
-                fill_row(&mut buf.actor.x[t], row, &[o, mg]);
-                if let Some(c) = &mut buf.comm {
-                    let i = slot * n + sender;
-                    fill_row(&mut c.x[t], row, &[&replay.obs[i * d..(i + 1) * d]]);
-                }
-            }
-            for net in [COMM, ACTOR, CRITIC] {
-                let i0 = first * n + if net == COMM { sender } else { v };
-                fill_row(
-                    &mut buf.h0[net],
-                    row,
-                    &[&replay.hidden_in[net][i0 * h..(i0 + 1) * h]],
-                );
-            }
-            let i = last * n + v;
-            let o = &replay.obs[i * d..(i + 1) * d];
-            let a = &replay.actions[i * 2..i * 2 + 2];
-            if let Some(q) = &mut buf.variation {
-                fill_row(&mut q.x, row, &[o, a]);
-            }
-            fill_row(
-                &mut buf.received_last,
-                row,
-                &[&replay.received[i * r..(i + 1) * r]],
-            );
-            let from = last * n + sender;
-            fill_row(
-                &mut buf.message_last,
-                row,
-                &[&replay.messages[from * k..(from + 1) * k]],
-            );
-            buf.self_weight[row] = replay.self_weight[i];
-            buf.sender_direction[row] = match self.message_gradient {
-                MessageGradient::Own => [0.0; 2],
-                MessageGradient::Receivers => [
-                    replay.sampled_direction[2 * i],
-                    replay.sampled_direction[2 * i + 1],
-                ],
-            };
-            let ret = replay.n_step_return(last, v, self.n_step, self.gamma);
-            buf.reward[row] = ret.reward;
-            buf.bootstrap[row] = ret.bootstrap;
-            // The target reads the state after the window's last step.
-            let i = ret.bootstrap_slot * n + v;
-            let next_o = &replay.next_obs[i * d..(i + 1) * d];
-            let next_mg = &replay.next_received[i * r..(i + 1) * r];
-            fill_row(&mut buf.actor_target.x[0], row, &[next_o, next_mg]);
-            fill_row(
-                &mut buf.critic_target.x[0],
-                row,
-                &[next_o, &[0.0, 0.0], next_mg],
-            );
-            fill_row(
-                &mut buf.h_next[0],
-                row,
-                &[&replay.hidden_out[ACTOR][i * h..(i + 1) * h]],
-            );
-            fill_row(
-                &mut buf.h_next[1],
-                row,
-                &[&replay.hidden_out[CRITIC][i * h..(i + 1) * h]],
-            );
-        }
-    }
-
-    /// The variation network q(m_g | o, a) and the Gaussian MI reward
-    /// (eqs. 12-14); nothing without messages.
-    fn update_variation(&mut self, dims: Dims, stats: &mut UpdateStats) -> Result<()> {
+    /// The MI reward of every row from the variation network's predictions
+    /// over the whole minibatch (eqs. 12-14), then the variation network's
+    /// step; nothing without messages.
+    fn step_variation(&mut self, dims: Dims, stats: &mut UpdateStats) -> Result<()> {
         let u = self.updates;
-        let (nets, buf, g) = (&mut self.nets, &mut self.buf, &mut self.grads);
-        let k = dims.received;
-        let b = buf.reward.len();
-        buf.mi.fill(0.0);
-        if let (Some(q), Some(qc), Some(qg), Some(est)) = (
-            &nets.variation,
-            &mut buf.variation,
-            &mut g.variation,
-            &mut self.mi,
+        let Some(est) = &mut self.mi else {
+            return Ok(());
+        };
+        let r = dims.received;
+        let mut at = 0;
+        for p in &mut self.parts {
+            let (Some(qc), n) = (&mut p.buf.variation, p.buf.reward.len() * r) else {
+                return Ok(());
+            };
+            let (y, _) = qc.y_and_dy();
+            self.mi_predicted[at..at + n].copy_from_slice(y.as_slice().expect("contiguous"));
+            self.mi_received[at..at + n]
+                .copy_from_slice(p.buf.received_last.as_slice().expect("contiguous"));
+            at += n;
+        }
+        let batch = est.evaluate(
+            &self.mi_received,
+            &self.mi_predicted,
+            r,
+            &mut self.mi_reward,
+        );
+        stats.cross_entropy = batch.cross_entropy;
+        stats.mutual_information = batch.mean_mi;
+        let mut row = 0;
+        for p in &mut self.parts {
+            let rows = p.buf.mi.len();
+            p.buf.mi.copy_from_slice(&self.mi_reward[row..row + rows]);
+            row += rows;
+        }
+        let sq: f64 = self.parts.iter().map(|p| p.sums.variation_sq).sum();
+        stats.variation_loss = sq / (self.settings.batch * r) as f64;
+        check_finite(
+            u,
+            stats.variation_loss,
+            "variation-network loss (MSE to the received messages)",
+        )?;
+        add_part_grads(&mut self.parts, |g| g.variation.as_mut());
+        if let (Some(q), Some(qg), Some(opt)) = (
+            &mut self.nets.variation,
+            &mut self.parts[0].grads.variation,
+            &mut self.opt.variation,
         ) {
-            q.forward(qc);
-            let (y, qdy) = qc.y_and_dy();
-            let pred = y.as_slice().expect("contiguous");
-            let mg = buf.received_last.as_slice().expect("contiguous");
-            let r = est.evaluate(mg, pred, k, &mut buf.mi);
-            stats.cross_entropy = r.cross_entropy;
-            stats.mutual_information = r.mean_mi;
-            let scale = 2.0 / (b * k) as f32;
-            let mut loss = 0.0f64;
-            for ((dy, &p), &m) in qdy.iter_mut().zip(pred).zip(mg) {
-                let e = p - m;
-                loss += (e * e) as f64;
-                *dy = scale * e;
-            }
-            stats.variation_loss = loss / (b * k) as f64;
-            check_finite(
-                u,
-                stats.variation_loss,
-                "variation-network loss (MSE to the received messages)",
-            )?;
-            qg.zero();
-            q.backward(qc, qg);
             check_grads(u, qg, "variation")?;
             clip_grad_norm(qg, self.max_grad_norm);
-        }
-        if let (Some(q), Some(qg), Some(opt)) =
-            (&mut nets.variation, &g.variation, &mut self.opt.variation)
-        {
             opt.update(q, qg);
         }
         Ok(())
     }
 
-    /// The critic's TD update against r_hat = (1 - rho) r + rho MI and the
-    /// target networks (eq. 11), with the optional twin critic.
-    fn update_critic(&mut self, dims: Dims, stats: &mut UpdateStats) -> Result<()> {
+    /// The critic's step (and the second critic's) from the parts' TD
+    /// gradients (eq. 11).
+    fn step_critics(&mut self, stats: &mut UpdateStats) -> Result<()> {
         let u = self.updates;
-        let (nets, buf, g) = (&mut self.nets, &mut self.buf, &mut self.grads);
-        let d = dims.obs;
-        let l = self.seq_len;
-        let b = buf.reward.len();
-        nets.actor_target
-            .forward(&mut buf.actor_target, buf.h_next[0].view());
-        for row in 0..b {
-            let a = buf.actor_target.y.row(row);
-            let mut x = buf.critic_target.x[0].row_mut(row);
-            x[d] = a[0];
-            x[d + 1] = a[1];
-        }
-        nets.critic_target
-            .forward(&mut buf.critic_target, buf.h_next[1].view());
-        // Clipped double Q: the smaller of the two target critics' values.
-        if let (Some((_, c2t)), Some((_, c2tc))) = (&nets.twin, &mut buf.twin) {
-            c2tc.x[0].assign(&buf.critic_target.x[0]);
-            c2t.forward(c2tc, buf.h_next[1].view());
-            for row in 0..b {
-                let q2 = c2tc.y[[row, 0]];
-                let q = &mut buf.critic_target.y[[row, 0]];
-                *q = q.min(q2);
-            }
-        }
-        for row in 0..b {
-            let r_hat = (1.0 - self.rho) * buf.reward[row] + self.rho * buf.mi[row];
-            let next_q = buf.critic_target.y[[row, 0]];
-            buf.target[row] = self.reward_scale * r_hat + buf.bootstrap[row] * next_q;
-        }
-        nets.critic.forward(&mut buf.critic, buf.h0[CRITIC].view());
-        stats.critic_loss = td_loss(&mut buf.critic, &buf.target);
+        let batch = self.settings.batch as f64;
+        let sq: f64 = self.parts.iter().map(|p| p.sums.critic_sq).sum();
+        stats.critic_loss = sq / batch;
         check_finite(
             u,
             stats.critic_loss,
             "critic loss (TD error against reward and target Q)",
         )?;
-        g.critic.zero();
-        nets.critic.backward(&mut buf.critic, &mut g.critic, false);
-        check_grads(u, &g.critic, "critic")?;
-        clip_grad_norm(&mut g.critic, self.max_grad_norm);
-        self.opt.critic.update(&mut nets.critic, &g.critic);
-        if let (Some((c2, _)), Some((c2c, _)), Some(g2), Some(opt2)) = (
-            &mut nets.twin,
-            &mut buf.twin,
-            &mut g.critic2,
-            &mut self.opt.critic2,
+        add_part_grads(&mut self.parts, |g| Some(&mut g.critic));
+        let g = &mut self.parts[0].grads.critic;
+        check_grads(u, g, "critic")?;
+        clip_grad_norm(g, self.max_grad_norm);
+        self.opt.critic.update(&mut self.nets.critic, g);
+        if let Some((c2, _)) = &mut self.nets.twin {
+            let sq2: f64 = self.parts.iter().map(|p| p.sums.critic2_sq).sum();
+            check_finite(u, sq2 / batch, "second critic loss (TD error)")?;
+            add_part_grads(&mut self.parts, |g| g.critic2.as_mut());
+            if let (Some(g2), Some(opt2)) =
+                (&mut self.parts[0].grads.critic2, &mut self.opt.critic2)
+            {
+                check_grads(u, g2, "critic2")?;
+                clip_grad_norm(g2, self.max_grad_norm);
+                opt2.update(c2, g2);
+            }
+        }
+        Ok(())
+    }
+
+    /// The moving actor's step (eq. 9), then the communication actor's
+    /// (eq. 10).
+    fn step_actors(&mut self) -> Result<()> {
+        let u = self.updates;
+        add_part_grads(&mut self.parts, |g| Some(&mut g.actor));
+        let g = &mut self.parts[0].grads.actor;
+        check_grads(u, g, "actor")?;
+        clip_grad_norm(g, self.max_grad_norm);
+        self.opt.actor.update(&mut self.nets.actor, g);
+        add_part_grads(&mut self.parts, |g| g.comm.as_mut());
+        if let (Some(comm), Some(cg), Some(opt)) = (
+            &mut self.nets.comm,
+            &mut self.parts[0].grads.comm,
+            &mut self.opt.comm,
         ) {
-            for t in 0..l {
-                c2c.x[t].assign(&buf.critic.x[t]);
-            }
-            c2.forward(c2c, buf.h0[CRITIC].view());
-            let loss2 = td_loss(c2c, &buf.target);
-            check_finite(u, loss2, "second critic loss (TD error)")?;
-            g2.zero();
-            c2.backward(c2c, g2, false);
-            check_grads(u, g2, "critic2")?;
-            clip_grad_norm(g2, self.max_grad_norm);
-            opt2.update(c2, g2);
-        }
-        Ok(())
-    }
-
-    /// The moving actor mu(o, m_g) up the critic's Q (eq. 9), with m_g
-    /// re-computed from the communication actor's current message.
-    fn update_moving_actor(&mut self, dims: Dims, stats: &mut UpdateStats) -> Result<()> {
-        let u = self.updates;
-        let (nets, buf, g) = (&mut self.nets, &mut self.buf, &mut self.grads);
-        let (d, k, r) = (dims.obs, dims.msg, dims.received);
-        let l = self.seq_len;
-        let b = buf.reward.len();
-        // m_g_new = m_g + w c (mu_m(o_j) - m_j): the receiver's aggregate
-        // with one message re-computed, its own (j = i, eq. 10) or a
-        // sampled sender's (`message_gradient = "receivers"`); with the mean
-        // both weigh w = 1 / messages heard, in each block b of m_g times
-        // c_b (1, then the direction weights with the directional aggregation).
-        let last = l - 1;
-        if let (Some(comm), Some(cc)) = (&nets.comm, &mut buf.comm) {
-            comm.forward(cc, buf.h0[COMM].view());
-            for row in 0..b {
-                let w = buf.self_weight[row];
-                let c = block_weights(buf.sender_direction[row]);
-                for (block, &cb) in c.iter().enumerate().take(r / k.max(1)) {
-                    for j in 0..k {
-                        let at = block * k + j;
-                        let mg_new = buf.received_last[[row, at]]
-                            + w * cb * (cc.y[[row, j]] - buf.message_last[[row, j]]);
-                        buf.actor.x[last][[row, d + at]] = mg_new;
-                        buf.critic_pi.x[last][[row, d + 2 + at]] = mg_new;
-                    }
-                }
-            }
-        }
-        nets.actor.forward(&mut buf.actor, buf.h0[ACTOR].view());
-        for row in 0..b {
-            buf.critic_pi.x[last][[row, d]] = buf.actor.y[[row, 0]];
-            buf.critic_pi.x[last][[row, d + 1]] = buf.actor.y[[row, 1]];
-        }
-        nets.critic
-            .forward(&mut buf.critic_pi, buf.h0[CRITIC].view());
-        stats.actor_loss = -(buf.critic_pi.y.iter().map(|&q| q as f64).sum::<f64>() / b as f64);
-        check_finite(u, stats.actor_loss, "actor loss (-Q of the actor's moves)")?;
-        buf.critic_pi.dy.fill(-1.0 / b as f32);
-        nets.critic.backward_input(&mut buf.critic_pi);
-        for row in 0..b {
-            buf.actor.dy[[row, 0]] = buf.critic_pi.dx[[row, d]];
-            buf.actor.dy[[row, 1]] = buf.critic_pi.dx[[row, d + 1]];
-        }
-        g.actor.zero();
-        nets.actor.backward(&mut buf.actor, &mut g.actor, k > 0);
-        check_grads(u, &g.actor, "actor")?;
-        clip_grad_norm(&mut g.actor, self.max_grad_norm);
-        self.opt.actor.update(&mut nets.actor, &g.actor);
-        Ok(())
-    }
-
-    /// The communication actor mu_m(o) (eq. 10): the gradient of Q and of the
-    /// moving actor with respect to m_g, through the re-computed message's
-    /// share (see [`MessageGradient`]).
-    fn update_communication_actor(&mut self, dims: Dims) -> Result<()> {
-        let u = self.updates;
-        let (nets, buf, g) = (&mut self.nets, &mut self.buf, &mut self.grads);
-        let (d, k, r) = (dims.obs, dims.msg, dims.received);
-        let b = buf.reward.len();
-        if let (Some(comm), Some(cc), Some(cg)) = (&nets.comm, &mut buf.comm, &mut g.comm) {
-            for row in 0..b {
-                // The re-computed message's weight in m_g is w; a sampled
-                // sender stands for all 1 / w that were heard.
-                let w = match self.message_gradient {
-                    MessageGradient::Own => buf.self_weight[row],
-                    MessageGradient::Receivers => 1.0,
-                };
-                let c = block_weights(buf.sender_direction[row]);
-                for j in 0..k {
-                    // d m = w sum_b c_b (dQ/dm_g + d(actor)/dm_g) in block b.
-                    let mut grad = 0.0;
-                    for (block, &cb) in c.iter().enumerate().take(r / k.max(1)) {
-                        let at = block * k + j;
-                        grad += cb
-                            * (buf.critic_pi.dx[[row, d + 2 + at]] + buf.actor.dx[[row, d + at]]);
-                    }
-                    cc.dy[[row, j]] = w * grad;
-                }
-            }
-            cg.zero();
-            comm.backward(cc, cg, false);
             check_grads(u, cg, "communication actor")?;
             clip_grad_norm(cg, self.max_grad_norm);
-        }
-        if let (Some(comm), Some(cg), Some(opt)) = (&mut nets.comm, &g.comm, &mut self.opt.comm) {
             opt.update(comm, cg);
         }
         Ok(())
@@ -760,6 +698,317 @@ impl Agent {
         soft_update(&mut nets.critic_target, &nets.critic, self.tau);
         if let Some((c2, c2t)) = &mut nets.twin {
             soft_update(c2t, c2, self.tau);
+        }
+    }
+}
+
+/// Copies a part's sequences (`buf.samples`) from the replay into the
+/// networks' input buffers (and the hidden states, rewards and next inputs).
+fn gather_minibatch(buf: &mut TrainBuffers, replay: &Replay, set: UpdateSettings) {
+    let (d, k, r) = (replay.dims.obs, replay.dims.msg, replay.dims.received);
+    let n = replay.dims.vehicles;
+    let h = replay.dims.hidden;
+    let l = set.seq_len;
+    for (row, &(first, last, v)) in buf.samples.iter().enumerate() {
+        // Whose message the update re-computes: the receiver's own
+        // (eq. 10) or a sender it heard at the window's last step.
+        let sender = match set.message_gradient {
+            MessageGradient::Own => v,
+            MessageGradient::Receivers => replay.sampled_sender[last * n + v] as usize,
+        };
+        for t in 0..l {
+            let slot = (first + t) % replay.slots;
+            let i = slot * n + v;
+            let o = &replay.obs[i * d..(i + 1) * d];
+            let a = &replay.actions[i * 2..i * 2 + 2];
+            let mg = &replay.received[i * r..(i + 1) * r];
+            fill_row(&mut buf.critic.x[t], row, &[o, a, mg]);
+            fill_row(&mut buf.critic_pi.x[t], row, &[o, a, mg]);
+            fill_row(&mut buf.actor.x[t], row, &[o, mg]);
+            if let Some(c) = &mut buf.comm {
+                let i = slot * n + sender;
+                fill_row(&mut c.x[t], row, &[&replay.obs[i * d..(i + 1) * d]]);
+            }
+        }
+        for net in [COMM, ACTOR, CRITIC] {
+            let i0 = first * n + if net == COMM { sender } else { v };
+            fill_row(
+                &mut buf.h0[net],
+                row,
+                &[&replay.hidden_in[net][i0 * h..(i0 + 1) * h]],
+            );
+        }
+        let i = last * n + v;
+        let o = &replay.obs[i * d..(i + 1) * d];
+        let a = &replay.actions[i * 2..i * 2 + 2];
+        if let Some(q) = &mut buf.variation {
+            fill_row(&mut q.x, row, &[o, a]);
+        }
+        fill_row(
+            &mut buf.received_last,
+            row,
+            &[&replay.received[i * r..(i + 1) * r]],
+        );
+        let from = last * n + sender;
+        fill_row(
+            &mut buf.message_last,
+            row,
+            &[&replay.messages[from * k..(from + 1) * k]],
+        );
+        buf.self_weight[row] = replay.self_weight[i];
+        buf.sender_direction[row] = match set.message_gradient {
+            MessageGradient::Own => [0.0; 2],
+            MessageGradient::Receivers => [
+                replay.sampled_direction[2 * i],
+                replay.sampled_direction[2 * i + 1],
+            ],
+        };
+        let ret = replay.n_step_return(last, v, set.n_step, set.gamma);
+        buf.reward[row] = ret.reward;
+        buf.bootstrap[row] = ret.bootstrap;
+        // The target reads the state after the window's last step.
+        let i = ret.bootstrap_slot * n + v;
+        let next_o = &replay.next_obs[i * d..(i + 1) * d];
+        let next_mg = &replay.next_received[i * r..(i + 1) * r];
+        fill_row(&mut buf.actor_target.x[0], row, &[next_o, next_mg]);
+        fill_row(
+            &mut buf.critic_target.x[0],
+            row,
+            &[next_o, &[0.0, 0.0], next_mg],
+        );
+        fill_row(
+            &mut buf.h_next[0],
+            row,
+            &[&replay.hidden_out[ACTOR][i * h..(i + 1) * h]],
+        );
+        fill_row(
+            &mut buf.h_next[1],
+            row,
+            &[&replay.hidden_out[CRITIC][i * h..(i + 1) * h]],
+        );
+    }
+}
+
+/// The variation network q(m_g | o, a) on a part: its predictions (the MI
+/// estimate reads them) and the gradient of its MSE to the received
+/// aggregates; nothing without messages.
+fn forward_variation(p: &mut Part, nets: &Networks, dims: Dims, set: UpdateSettings) {
+    let (buf, g) = (&mut p.buf, &mut p.grads);
+    let k = dims.received;
+    if let (Some(q), Some(qc), Some(qg)) = (&nets.variation, &mut buf.variation, &mut g.variation) {
+        q.forward(qc);
+        let (y, qdy) = qc.y_and_dy();
+        let pred = y.as_slice().expect("contiguous");
+        let mg = buf.received_last.as_slice().expect("contiguous");
+        let scale = 2.0 / (set.batch * k) as f32;
+        let mut loss = 0.0f64;
+        for ((dy, &p), &m) in qdy.iter_mut().zip(pred).zip(mg) {
+            let e = p - m;
+            loss += (e * e) as f64;
+            *dy = scale * e;
+        }
+        p.sums.variation_sq = loss;
+        qg.zero();
+        q.backward(qc, qg);
+    }
+}
+
+/// The target networks' value of the state after each window (clipped
+/// double Q with the twin critic) and the online critics' forward pass, on
+/// a part; neither reads what the update changes before the critics' step.
+fn forward_critics(p: &mut Part, nets: &Networks, dims: Dims) {
+    let buf = &mut p.buf;
+    let d = dims.obs;
+    let b = buf.reward.len();
+    nets.actor_target
+        .forward(&mut buf.actor_target, buf.h_next[0].view());
+    for row in 0..b {
+        let a = buf.actor_target.y.row(row);
+        let mut x = buf.critic_target.x[0].row_mut(row);
+        x[d] = a[0];
+        x[d + 1] = a[1];
+    }
+    nets.critic_target
+        .forward(&mut buf.critic_target, buf.h_next[1].view());
+    if let (Some((c2, c2t)), Some((c2c, c2tc))) = (&nets.twin, &mut buf.twin) {
+        c2tc.x[0].assign(&buf.critic_target.x[0]);
+        c2t.forward(c2tc, buf.h_next[1].view());
+        for row in 0..b {
+            let q2 = c2tc.y[[row, 0]];
+            let q = &mut buf.critic_target.y[[row, 0]];
+            *q = q.min(q2);
+        }
+        for (x2, x) in c2c.x.iter_mut().zip(&buf.critic.x) {
+            x2.assign(x);
+        }
+        c2.forward(c2c, buf.h0[CRITIC].view());
+    }
+    nets.critic.forward(&mut buf.critic, buf.h0[CRITIC].view());
+}
+
+/// The critics' TD gradients on a part against r_hat = (1 - rho) r + rho
+/// MI and the target networks (eq. 11).
+fn backward_critics(p: &mut Part, nets: &Networks, set: UpdateSettings) {
+    let (buf, g) = (&mut p.buf, &mut p.grads);
+    for row in 0..buf.reward.len() {
+        let r_hat = (1.0 - set.rho) * buf.reward[row] + set.rho * buf.mi[row];
+        let next_q = buf.critic_target.y[[row, 0]];
+        buf.target[row] = set.reward_scale * r_hat + buf.bootstrap[row] * next_q;
+    }
+    p.sums.critic_sq = td_loss(&mut buf.critic, &buf.target, set.batch);
+    g.critic.zero();
+    nets.critic.backward(&mut buf.critic, &mut g.critic, false);
+    if let (Some((c2, _)), Some((c2c, _)), Some(g2)) = (&nets.twin, &mut buf.twin, &mut g.critic2) {
+        p.sums.critic2_sq = td_loss(c2c, &buf.target, set.batch);
+        g2.zero();
+        c2.backward(c2c, g2, false);
+    }
+}
+
+/// The actors' gradients on a part: the moving actor mu(o, m_g) up the
+/// (just stepped) critic's Q (eq. 9), with m_g re-computed from the
+/// communication actor's current message, and the communication actor's
+/// through that message's share of m_g (eq. 10, see [`MessageGradient`]).
+fn backward_actors(p: &mut Part, nets: &Networks, dims: Dims, set: UpdateSettings) {
+    let (buf, g) = (&mut p.buf, &mut p.grads);
+    let (d, k, r) = (dims.obs, dims.msg, dims.received);
+    let b = buf.reward.len();
+    // m_g_new = m_g + w c (mu_m(o_j) - m_j): the receiver's aggregate
+    // with one message re-computed, its own (j = i, eq. 10) or a
+    // sampled sender's (`message_gradient = "receivers"`); with the mean
+    // both weigh w = 1 / messages heard, in each block b of m_g times
+    // c_b (1, then the direction weights with the directional aggregation).
+    let last = set.seq_len - 1;
+    if let (Some(comm), Some(cc)) = (&nets.comm, &mut buf.comm) {
+        comm.forward(cc, buf.h0[COMM].view());
+        for row in 0..b {
+            let w = buf.self_weight[row];
+            let c = block_weights(buf.sender_direction[row]);
+            for (block, &cb) in c.iter().enumerate().take(r / k.max(1)) {
+                for j in 0..k {
+                    let at = block * k + j;
+                    let mg_new = buf.received_last[[row, at]]
+                        + w * cb * (cc.y[[row, j]] - buf.message_last[[row, j]]);
+                    buf.actor.x[last][[row, d + at]] = mg_new;
+                    buf.critic_pi.x[last][[row, d + 2 + at]] = mg_new;
+                }
+            }
+        }
+    }
+    nets.actor.forward(&mut buf.actor, buf.h0[ACTOR].view());
+    for row in 0..b {
+        buf.critic_pi.x[last][[row, d]] = buf.actor.y[[row, 0]];
+        buf.critic_pi.x[last][[row, d + 1]] = buf.actor.y[[row, 1]];
+    }
+    nets.critic
+        .forward(&mut buf.critic_pi, buf.h0[CRITIC].view());
+    p.sums.q = buf.critic_pi.y.iter().map(|&q| q as f64).sum::<f64>();
+    buf.critic_pi.dy.fill(-1.0 / set.batch as f32);
+    nets.critic.backward_input(&mut buf.critic_pi);
+    for row in 0..b {
+        buf.actor.dy[[row, 0]] = buf.critic_pi.dx[[row, d]];
+        buf.actor.dy[[row, 1]] = buf.critic_pi.dx[[row, d + 1]];
+    }
+    g.actor.zero();
+    nets.actor.backward(&mut buf.actor, &mut g.actor, k > 0);
+    if let (Some(comm), Some(cc), Some(cg)) = (&nets.comm, &mut buf.comm, &mut g.comm) {
+        for row in 0..b {
+            // The re-computed message's weight in m_g is w; a sampled
+            // sender stands for all 1 / w that were heard.
+            let w = match set.message_gradient {
+                MessageGradient::Own => buf.self_weight[row],
+                MessageGradient::Receivers => 1.0,
+            };
+            let c = block_weights(buf.sender_direction[row]);
+            for j in 0..k {
+                // d m = w sum_b c_b (dQ/dm_g + d(actor)/dm_g) in block b.
+                let mut grad = 0.0;
+                for (block, &cb) in c.iter().enumerate().take(r / k.max(1)) {
+                    let at = block * k + j;
+                    grad +=
+                        cb * (buf.critic_pi.dx[[row, d + 2 + at]] + buf.actor.dx[[row, d + at]]);
+                }
+                cc.dy[[row, j]] = w * grad;
+            }
+        }
+        cg.zero();
+        comm.backward(cc, cg, false);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::train::Trainer;
+    use crate::Algo;
+
+    /// The gradients of every trained network after the first update of a
+    /// fresh run. Learning rates of 1e-12 leave the f32 weights as they
+    /// were, so the actors' gradients read the same critic in both runs.
+    fn first_gradients(algo: Algo, shards: usize, seq_len: usize) -> Vec<(String, Vec<f32>)> {
+        let cfg = TrainConfig {
+            algo,
+            warmup_steps: 40,
+            batch_size: 24,
+            seq_len,
+            update_shards: shards,
+            threads: 2,
+            actor_lr: 1e-12,
+            comm_lr: 1e-12,
+            critic_lr: 1e-12,
+            variation_lr: 1e-12,
+            twin_critics: true,
+            ..TrainConfig::default()
+        };
+        let mut t = Trainer::new(cfg).unwrap();
+        while t.step_once().unwrap().is_none() {}
+        let g = &t.state.agent.parts[0].grads;
+        let mut nets: Vec<(&str, &dyn Params<f32>)> =
+            vec![("actor", &g.actor), ("critic", &g.critic)];
+        nets.extend(g.comm.as_ref().map(|c| ("comm", c as &dyn Params<f32>)));
+        nets.extend(
+            g.variation
+                .as_ref()
+                .map(|q| ("variation", q as &dyn Params<f32>)),
+        );
+        nets.extend(
+            g.critic2
+                .as_ref()
+                .map(|c| ("critic2", c as &dyn Params<f32>)),
+        );
+        nets.iter()
+            .flat_map(|(net, p)| {
+                (0..p.tensor_count())
+                    .map(move |k| (format!("{net}.{}", p.tensor_name(k)), p.tensor(k).to_vec()))
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_sharded_update_has_the_gradients_of_one_pass_over_the_minibatch() {
+        // Uneven parts (24 rows in 5) and a recurrent window included.
+        for (algo, shards, seq_len) in [
+            (Algo::Concomm, 2, 1),
+            (Algo::Concomm, 5, 2),
+            (Algo::ConcommNomi, 3, 1),
+            (Algo::Ddpg, 2, 1),
+        ] {
+            let whole = first_gradients(algo, 1, seq_len);
+            let parts = first_gradients(algo, shards, seq_len);
+            assert_eq!(whole.len(), parts.len());
+            assert!(whole.iter().any(|(_, g)| g.iter().any(|&v| v != 0.0)));
+            for ((name, a), (_, b)) in whole.iter().zip(&parts) {
+                let scale = a.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+                let worst = a
+                    .iter()
+                    .zip(b)
+                    .fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
+                assert!(
+                    worst <= 1e-5 * scale + 1e-9,
+                    "{} in {shards} parts: {name} differs by {worst} (largest {scale})",
+                    algo.name()
+                );
+            }
         }
     }
 }

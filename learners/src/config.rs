@@ -117,6 +117,14 @@ pub struct TrainConfig {
     pub message_gradient: MessageGradient,
     /// Minibatch size K. Paper: 256.
     pub batch_size: usize,
+    /// Parts the minibatch is split into for an update: each part's
+    /// forward and backward passes run on their own thread (up to
+    /// `threads`), and their gradients are added in a fixed order. Results
+    /// depend on this number (a sum in two halves rounds differently from
+    /// one sum), never on `threads`. Default 1, one pass over the whole
+    /// minibatch, so that earlier runs repeat bit for bit; 2 lets an update
+    /// use both cores of a 2-core machine (docs/performance.md).
+    pub update_shards: usize,
     /// Updates of all networks after each environment step (after warm-up),
     /// each on a fresh minibatch: the update-to-data ratio. The paper's
     /// Algorithm 1 updates once per step, the default; more replays each
@@ -169,7 +177,8 @@ pub struct TrainConfig {
     pub eval_steps: u32,
     /// Environment steps between checkpoints (0: only at the end).
     pub checkpoint_every: u64,
-    /// Worker threads for evaluation episodes (results do not depend on it).
+    /// Worker threads for evaluation episodes and for the minibatch parts
+    /// of an update (`update_shards`); results do not depend on it.
     pub threads: usize,
     /// The world.
     pub world: WorldConfig,
@@ -196,6 +205,7 @@ impl Default for TrainConfig {
             twin_critics: false,
             message_gradient: MessageGradient::Own,
             batch_size: 256,
+            update_shards: 1,
             updates_per_step: 1,
             replay_capacity: 400_000,
             warmup_steps: 1_000,
@@ -358,6 +368,16 @@ impl TrainConfig {
         in_range("preact_margin", self.preact_margin, 0.0, 20.0, false)?;
         in_range("max_grad_norm", self.max_grad_norm, 0.0, 1e9, false)?;
         int_in("batch_size", self.batch_size as u64, 1, 1 << 16)?;
+        int_in("update_shards", self.update_shards as u64, 1, 64)?;
+        if self.update_shards > self.batch_size {
+            return bad(
+                "update_shards",
+                format!(
+                    "expected at most batch_size = {} parts of the minibatch, got {}",
+                    self.batch_size, self.update_shards
+                ),
+            );
+        }
         int_in("updates_per_step", self.updates_per_step as u64, 1, 64)?;
         int_in("seq_len", self.seq_len as u64, 1, 64)?;
         int_in("n_step", self.n_step as u64, 1, 64)?;
@@ -490,6 +510,7 @@ mod tests {
             ("rho", "-0.1", "rho"),
             ("batch_size", "0", "batch_size"),
             ("updates_per_step", "0", "updates_per_step"),
+            ("update_shards", "0", "update_shards"),
             ("seq_len", "0", "seq_len"),
             ("n_step", "0", "n_step"),
             ("exploration_final_std", "-0.1", "exploration_final_std"),

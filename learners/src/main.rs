@@ -167,6 +167,12 @@ struct BenchArgs {
     /// Timed updates.
     #[arg(long, default_value_t = 200)]
     iters: usize,
+    /// Parts of the minibatch in an update (the config's `update_shards`).
+    #[arg(long, default_value_t = 1)]
+    update_shards: usize,
+    /// Threads for the parts and the evaluations (the config's `threads`).
+    #[arg(long, default_value_t = 2)]
+    threads: usize,
 }
 
 fn data_dir() -> PathBuf {
@@ -571,17 +577,24 @@ fn bench(a: BenchArgs) -> Result<(), LearnError> {
         algo: a.algo.into(),
         warmup_steps: 300,
         total_steps: 1_000_000,
+        update_shards: a.update_shards,
+        threads: a.threads,
         ..TrainConfig::default()
     };
+    cfg.validate()?;
     let mut t = Trainer::new(cfg)?;
     for _ in 0..300 {
         t.step_once()?;
     }
     let mut rng = env_core::rng::SplitMix64::new(1);
+    let pool = Trainer::pool_for(a.threads)?;
     let start = std::time::Instant::now();
-    for _ in 0..a.iters {
-        t.state.agent.update(&t.state.replay, &mut rng)?;
-    }
+    pool.install(|| -> Result<(), LearnError> {
+        for _ in 0..a.iters {
+            t.state.agent.update(&t.state.replay, &mut rng)?;
+        }
+        Ok(())
+    })?;
     let update_s = start.elapsed().as_secs_f64() / a.iters as f64;
     let n = t.state.world.num_vehicles();
     let obs = t.state.world.observations().to_vec();
@@ -610,6 +623,8 @@ fn bench(a: BenchArgs) -> Result<(), LearnError> {
         serde_json::json!({
             "algo": Algo::from(a.algo).name(),
             "batch": t.state.cfg.batch_size,
+            "update_shards": t.state.cfg.update_shards,
+            "threads": t.state.cfg.threads,
             "update_ms": update_s * 1e3,
             "update_mflop": flop / 1e6,
             "update_gflop_per_s": flop / update_s / 1e9,

@@ -99,8 +99,8 @@ impl Trainer {
         })
     }
 
-    /// A pool of `threads` threads for evaluation (and, on training worlds,
-    /// nothing else).
+    /// A pool of `threads` threads for the evaluation episodes and the
+    /// minibatch's parts of an update.
     pub fn pool_for(threads: usize) -> Result<rayon::ThreadPool> {
         rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
@@ -185,10 +185,12 @@ impl Trainer {
         }
         // update
         if st.step > st.cfg.warmup_steps && st.replay.len >= st.cfg.seq_len {
-            let mut stats = st.agent.update(&st.replay, &mut st.rng)?;
+            // The pool runs the minibatch's parts (`update_shards`).
+            let (agent, replay, rng) = (&mut st.agent, &st.replay, &mut st.rng);
+            let mut stats = self.pool.install(|| agent.update(replay, rng))?;
             st.recent.add(&stats);
             for _ in 1..st.cfg.updates_per_step {
-                stats = st.agent.update(&st.replay, &mut st.rng)?;
+                stats = self.pool.install(|| agent.update(replay, rng))?;
                 st.recent.add(&stats);
             }
             return Ok(Some(stats));
