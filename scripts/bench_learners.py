@@ -18,7 +18,11 @@ count:
 
 and prints the ratios, each against PyTorch at its best thread setting.
 
-Usage: python scripts/bench_learners.py [--iters 200] [--loop-steps 300] [--concomm target/release/concomm]
+The Rust numbers are medians of ``--rounds`` runs, alternating one thread
+(``update_shards = 1``) with the minibatch in two parts on two threads
+(``update_shards = 2, threads = 2``).
+
+Usage: python scripts/bench_learners.py [--iters 200] [--loop-steps 300] [--rounds 3] [--concomm target/release/concomm]
 """
 
 from __future__ import annotations
@@ -218,12 +222,25 @@ def main() -> None:
     p.add_argument("--iters", type=int, default=200, help="timed updates")
     p.add_argument("--loop-steps", type=int, default=300, help="timed env steps of the training loop")
     p.add_argument("--concomm", default="target/release/concomm")
+    p.add_argument("--rounds", type=int, default=3, help="interleaved runs of each Rust setting (the median is shown)")
     a = p.parse_args()
-    rust = json.loads(
-        subprocess.run(
-            [a.concomm, "bench-update", "--iters", str(a.iters)], check=True, capture_output=True, text=True
-        ).stdout
-    )
+
+    def bench_update(shards: int) -> dict:
+        cmd = [a.concomm, "bench-update", "--iters", str(a.iters)]
+        cmd += ["--update-shards", str(shards), "--threads", str(shards)]
+        return json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout)
+
+    # One thread, then the minibatch in two parts on two threads, alternately.
+    runs = {1: [], 2: []}
+    for _ in range(a.rounds):
+        for shards in runs:
+            runs[shards].append(bench_update(shards))
+
+    def median(shards: int, key: str) -> float:
+        return float(np.median([r[key] for r in runs[shards]]))
+
+    rust = {key: median(1, key) for key in runs[1][0] if isinstance(runs[1][0][key], float)}
+    rust2 = {key: median(2, key) for key in ("update_ms", "loop_env_steps_per_s")}
     default_threads = torch.get_num_threads()
     t1, td = with_threads(1, lambda: time_update(a.iters)), with_threads(None, lambda: time_update(a.iters))
     l1 = with_threads(1, lambda: loop_rate(a.loop_steps))
@@ -232,15 +249,24 @@ def main() -> None:
     print(f"ConComm, batch {B}, seq_len 1 (torch {torch.__version__}, default threads {default_threads})")
     print(f"\n{'update':<34} {'ms / update':>12} {'x Rust':>8}")
     print(f"{'Rust (learners, 1 thread)':<34} {rust['update_ms']:>12.3f} {1.0:>8.2f}")
+    print(
+        f"{'Rust, 2 parts on 2 threads':<34} {rust2['update_ms']:>12.3f} {rust2['update_ms'] / rust['update_ms']:>8.2f}"
+    )
     print(f"{'PyTorch, 1 thread':<34} {t1:>12.3f} {t1 / rust['update_ms']:>8.2f}")
     print(f"{f'PyTorch, {default_threads} threads':<34} {td:>12.3f} {td / rust['update_ms']:>8.2f}")
     print(f"\n{'training loop on paper':<34} {'env-steps/s':>12} {'Rust x':>8}")
     rust_loop = rust["loop_env_steps_per_s"]
     print(f"{'Rust (concomm train, 1 thread)':<34} {rust_loop:>12.1f} {1.0:>8.2f}")
+    rust_loop2 = rust2["loop_env_steps_per_s"]
+    print(f"{'Rust, update_shards 2, 2 threads':<34} {rust_loop2:>12.1f} {rust_loop / rust_loop2:>8.2f}")
     print(f"{'PyTorch, 1 thread':<34} {l1:>12.1f} {rust_loop / l1:>8.2f}")
     print(f"{f'PyTorch, {default_threads} threads':<34} {ld:>12.1f} {rust_loop / ld:>8.2f}")
     print(f"\nRust update: {best / rust['update_ms']:.2f}x the PyTorch update at its best thread setting")
     print(f"Rust loop: {rust_loop / best_loop:.2f}x the PyTorch loop at its best thread setting")
+    print(
+        f"Rust, update_shards 2 on 2 threads: update {rust['update_ms'] / rust2['update_ms']:.2f}x, "
+        f"loop {rust_loop2 / rust_loop:.2f}x the one-thread Rust; loop {rust_loop2 / best_loop:.2f}x PyTorch's best"
+    )
     rate, peak = rust["update_gflop_per_s"], rust["sgemm_1024_gflop_per_s"]
     print(
         f"Rust update: {rust['update_mflop']:.1f} MFLOP of matrix products (from the shapes) at {rate:.1f} GFLOP/s, "

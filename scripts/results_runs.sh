@@ -153,6 +153,8 @@ continued() { # variant from-variant algo steps
 continued v1-alr3e4-60k v1-alr3e4 concomm 60000
 continued v1-vienna-alr3e4-60k v1-vienna-alr3e4 concomm 60000
 native v1-100k concomm 100000 ""
+# DDPG at MADDPG's 60,000-step budget (below), at the defaults of the day.
+native v1-60k ddpg 60000 "--set gamma=0.9 --set replay_capacity=400000"
 native v1-vienna-100k concomm 100000 "--map vienna"
 baseline() { # variant algo steps extra-args
   for s in 0 1 2; do
