@@ -141,13 +141,15 @@ native v1-seq4-margin2 concomm 30000 "--set seq_len=4 --set preact_penalty=1e-2 
 native v1-seq4-pp1e2 concomm 30000 "--set seq_len=4 --set preact_penalty=1e-2 --set replay_capacity=400000"
 # Cut for time after the procedural seeds (the stronger penalty made the fleet sluggish):
 # native v1-vienna-seq4-pp1e2 concomm 30000 "--map vienna --set seq_len=4 --set preact_penalty=1e-2 --set replay_capacity=400000"
-# Continues a finished 30k run to more steps in a copy (exact resume), so
-# the 30k folder stays as it is.
-continued() { # variant from-variant algo steps
+# Continues a finished run to more steps in a copy (exact resume), so the
+# shorter run's folder stays as it is. The trainer defaults to the native
+# one; the Python baselines pass theirs.
+continued() { # variant from-variant algo steps [trainer]
+  local trainer="${5:-$bin train}"
   for s in 0 1 2; do
     local from="$runs/$2/$3/$s" to="$runs/$1/$3/$s"
     printf '%s\t%s\n' "$to" \
-      "rm -rf $to $to.tmp && mkdir -p $(dirname "$to") && cp -r $from $to.tmp && rm $to.tmp/summary.json && mv $to.tmp $to && $bin train --resume $to --steps $4 --quiet" >>"$jobs"
+      "rm -rf $to $to.tmp && mkdir -p $(dirname "$to") && cp -r $from $to.tmp && rm $to.tmp/summary.json && mv $to.tmp $to && $trainer --resume $to --steps $4 --quiet" >>"$jobs"
   done
 }
 continued v1-alr3e4-60k v1-alr3e4 concomm 60000
@@ -186,14 +188,8 @@ g099_utd8=$(mktemp) && printf 'gamma = 0.99\ntrain_freq = 8\n' >"$g099_utd8"
 baseline v1-baselines-gamma099-own-utd8 maddpg 30000 "--config $g099_utd8"
 # MADDPG's own-input row continued from 30,000 to 60,000 steps (exact
 # resume from checkpoint.pt, replay included), in a copy.
-continued_baseline() { # variant from-variant algo steps
-  for s in 0 1 2; do
-    local from="$runs/$2/$3/$s" to="$runs/$1/$3/$s"
-    printf '%s\t%s\n' "$to" \
-      "rm -rf $to $to.tmp && mkdir -p $(dirname "$to") && cp -r $from $to.tmp && rm $to.tmp/summary.json && mv $to.tmp $to && OMP_NUM_THREADS=1 $py -m concomm_baselines train --resume $to --steps $4 --quiet" >>"$jobs"
-  done
-}
-continued_baseline v1-baselines-gamma090-own-utd8-60k v1-baselines-gamma090-own-utd8 maddpg 60000
+continued v1-baselines-gamma090-own-utd8-60k v1-baselines-gamma090-own-utd8 maddpg 60000 \
+  "OMP_NUM_THREADS=1 $py -m concomm_baselines train"
 for s in 0 1 2; do
   printf '%s\t%s\n' "$runs/v1-sb3/ppo/$s" \
     "OMP_NUM_THREADS=1 $py -m mobile_sensing.integrations.sb3 --steps 100000 --seed $s --out $runs/v1-sb3/ppo/$s" >>"$jobs"
@@ -206,7 +202,7 @@ awk -F '\t' -v pattern="$pattern" '$1 ~ pattern' "$jobs" >"$jobs.kept"
 mv "$jobs.kept" "$jobs"
 echo "$(wc -l <"$jobs") runs into $runs (logs: RUN.log); finished ones are skipped"
 # shellcheck disable=SC2016
-xargs -P 2 -d '\n' -n 1 bash -c '
+xargs -r -P 2 -d '\n' -n 1 bash -c '
   out="${0%%	*}"; cmd="${0#*	}"
   [ -f "$out/summary.json" ] && exit 0
   mkdir -p "$(dirname "$out")"

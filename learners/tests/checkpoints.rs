@@ -18,19 +18,6 @@ fn small(dir: &std::path::Path, algo: Algo, steps: u64, threads: usize) -> Train
     c
 }
 
-fn weights(t: &Trainer) -> Vec<u32> {
-    t.state
-        .agent
-        .nets
-        .named()
-        .iter()
-        .flat_map(|(_, p)| {
-            (0..p.tensor_count())
-                .flat_map(|k| p.tensor(k).iter().map(|v| v.to_bits()).collect::<Vec<_>>())
-        })
-        .collect()
-}
-
 fn rows_without_wall_time(t: &Trainer) -> Vec<String> {
     t.state
         .rows
@@ -51,7 +38,12 @@ fn same_seed_same_run_with_one_or_two_threads() {
         a.run(None, false).unwrap();
         let mut b = Trainer::new(small(&dir, algo, 150, 2)).unwrap();
         b.run(None, false).unwrap();
-        assert_eq!(weights(&a), weights(&b), "{}: weights differ", algo.name());
+        assert_eq!(
+            common::weight_bits(&a),
+            common::weight_bits(&b),
+            "{}: weights differ",
+            algo.name()
+        );
         assert_eq!(rows_without_wall_time(&a), rows_without_wall_time(&b));
         assert!(a.state.agent.updates > 50);
         let mut c = Trainer::new(TrainConfig {
@@ -61,8 +53,8 @@ fn same_seed_same_run_with_one_or_two_threads() {
         .unwrap();
         c.run(None, false).unwrap();
         assert_ne!(
-            weights(&a),
-            weights(&c),
+            common::weight_bits(&a),
+            common::weight_bits(&c),
             "another seed must give another run"
         );
     }
@@ -84,8 +76,8 @@ fn resumed_run_equals_an_uninterrupted_one_bit_for_bit() {
         resumed.state.cfg.total_steps = 180;
         resumed.run(Some(&part_dir), false).unwrap();
         assert_eq!(
-            weights(&full),
-            weights(&resumed),
+            common::weight_bits(&full),
+            common::weight_bits(&resumed),
             "{}: weights differ after resume",
             algo.name()
         );
@@ -283,8 +275,8 @@ fn twin_critics_resume_bit_for_bit_and_change_training() {
     );
     assert!(resumed.state.cfg.twin_critics && resumed.state.agent.nets.twin.is_some());
     assert_eq!(
-        weights(&full),
-        weights(&resumed),
+        common::weight_bits(&full),
+        common::weight_bits(&resumed),
         "weights differ after resume"
     );
     assert_eq!(full.state.agent.opt, resumed.state.agent.opt);
@@ -305,8 +297,8 @@ fn two_updates_per_step_resume_bit_for_bit_and_double_the_updates() {
     let (full, resumed) = common::full_and_resumed(&dir, utd2);
     assert_eq!(resumed.state.cfg.updates_per_step, 2);
     assert_eq!(
-        weights(&full),
-        weights(&resumed),
+        common::weight_bits(&full),
+        common::weight_bits(&resumed),
         "weights differ after resume"
     );
     let mut single = Trainer::new(small(&dir, Algo::Concomm, 180, 1)).unwrap();
@@ -314,6 +306,6 @@ fn two_updates_per_step_resume_bit_for_bit_and_double_the_updates() {
     // Updates start after the 50 warm-up steps: 130 steps with updates.
     assert_eq!(single.state.agent.updates, 130);
     assert_eq!(full.state.agent.updates, 260);
-    assert_ne!(weights(&full), weights(&single));
+    assert_ne!(common::weight_bits(&full), common::weight_bits(&single));
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -82,3 +82,17 @@ pub fn full_and_resumed(dir: &Path, cfg: impl Fn(u64) -> TrainConfig) -> (Traine
     resumed.run(Some(&part_dir), false).unwrap();
     (full, resumed)
 }
+
+/// Every network weight of a run, as bits, in checkpoint order.
+pub fn weight_bits(t: &Trainer) -> Vec<u32> {
+    t.state
+        .agent
+        .nets
+        .named()
+        .iter()
+        .flat_map(|(_, p)| {
+            (0..p.tensor_count())
+                .flat_map(|k| p.tensor(k).iter().map(|v| v.to_bits()).collect::<Vec<_>>())
+        })
+        .collect()
+}

@@ -19,16 +19,6 @@ fn small(dir: &std::path::Path, algo: Algo, shards: usize, threads: usize) -> Tr
     c
 }
 
-fn weights(t: &Trainer) -> Vec<f32> {
-    t.state
-        .agent
-        .nets
-        .named()
-        .iter()
-        .flat_map(|(_, p)| (0..p.tensor_count()).flat_map(|k| p.tensor(k).to_vec()))
-        .collect()
-}
-
 #[test]
 fn a_sharded_run_is_bit_identical_with_one_or_two_threads() {
     for (algo, twin) in [
@@ -46,8 +36,12 @@ fn a_sharded_run_is_bit_identical_with_one_or_two_threads() {
         };
         let (one, two) = (run(1), run(2));
         assert!(one.state.agent.updates > 50);
-        let bits = |t: &Trainer| weights(t).iter().map(|v| v.to_bits()).collect::<Vec<_>>();
-        assert_eq!(bits(&one), bits(&two), "{} twin={twin}", algo.name());
+        assert_eq!(
+            common::weight_bits(&one),
+            common::weight_bits(&two),
+            "{} twin={twin}",
+            algo.name()
+        );
         let rows = |t: &Trainer| {
             t.state
                 .rows
