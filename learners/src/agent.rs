@@ -540,9 +540,12 @@ impl Agent {
     /// actor (eq. 10), then the target networks.
     ///
     /// Each phase's passes run part by part (`update_shards`), on the
-    /// current rayon pool; between them, on one thread, the MI estimate
-    /// over the whole minibatch and each network's step: its parts'
-    /// gradients added in order, checked, clipped, then Adam.
+    /// current rayon pool; between them, the MI estimate over the whole
+    /// minibatch and each network's step: its parts' gradients added in
+    /// order, checked, clipped, then Adam. With several parts, steps that
+    /// touch different networks run side by side (the variation network's
+    /// beside the critics' backward passes, the two actors' beside each
+    /// other); each network's arithmetic is the same either way.
     pub fn update(&mut self, replay: &Replay, rng: &mut SplitMix64) -> Result<UpdateStats> {
         let set = self.settings;
         if replay.len < set.seq_len {
@@ -554,6 +557,7 @@ impl Agent {
         self.updates += 1;
         let u = self.updates;
         let dims = replay.dims;
+        let parallel = self.parts.len() > 1;
         let mut stats = UpdateStats::default();
         // The windows are drawn in row order from one stream, whatever the
         // parts.
@@ -569,25 +573,42 @@ impl Agent {
             forward_variation(p, nets, dims, set);
             forward_critics(p, nets, dims);
         });
-        self.step_variation(dims, &mut stats)?;
-        let nets = &self.nets;
-        each_part(&mut self.parts, |p| backward_critics(p, nets, set));
+        self.estimate_mi(dims, &mut stats)?;
+        // The variation network's step, beside the critics' backward
+        // passes (which read neither it nor its gradients).
+        add_part_grads(&mut self.parts, |g| g.variation.as_mut());
+        let mut variation_grads = self.parts[0].grads.variation.take();
+        let (nets, parts, max_norm) = (&mut self.nets, &mut self.parts, self.max_grad_norm);
+        let (critic, twin) = (&nets.critic, &nets.twin);
+        let (variation_step, ()) = join_if(
+            parallel,
+            || match (
+                &mut nets.variation,
+                &mut variation_grads,
+                &mut self.opt.variation,
+            ) {
+                (Some(q), Some(qg), Some(opt)) => {
+                    step_network(u, q, qg, opt, max_norm, "variation")
+                }
+                _ => Ok(()),
+            },
+            || each_part(parts, |p| backward_critics(p, critic, twin, set)),
+        );
+        self.parts[0].grads.variation = variation_grads;
+        variation_step?;
         self.step_critics(&mut stats)?;
         let nets = &self.nets;
         each_part(&mut self.parts, |p| backward_actors(p, nets, dims, set));
         let q: f64 = self.parts.iter().map(|p| p.sums.q).sum();
         stats.actor_loss = -(q / set.batch as f64);
         check_finite(u, stats.actor_loss, "actor loss (-Q of the actor's moves)")?;
-        self.step_actors()?;
-        self.update_targets();
+        self.step_actors_and_targets()?;
         Ok(stats)
     }
 
     /// The MI reward of every row from the variation network's predictions
-    /// over the whole minibatch (eqs. 12-14), then the variation network's
-    /// step; nothing without messages.
-    fn step_variation(&mut self, dims: Dims, stats: &mut UpdateStats) -> Result<()> {
-        let u = self.updates;
+    /// over the whole minibatch (eqs. 12-14); nothing without messages.
+    fn estimate_mi(&mut self, dims: Dims, stats: &mut UpdateStats) -> Result<()> {
         let Some(est) = &mut self.mi else {
             return Ok(());
         };
@@ -620,21 +641,10 @@ impl Agent {
         let sq: f64 = self.parts.iter().map(|p| p.sums.variation_sq).sum();
         stats.variation_loss = sq / (self.settings.batch * r) as f64;
         check_finite(
-            u,
+            self.updates,
             stats.variation_loss,
             "variation-network loss (MSE to the received messages)",
-        )?;
-        add_part_grads(&mut self.parts, |g| g.variation.as_mut());
-        if let (Some(q), Some(qg), Some(opt)) = (
-            &mut self.nets.variation,
-            &mut self.parts[0].grads.variation,
-            &mut self.opt.variation,
-        ) {
-            check_grads(u, qg, "variation")?;
-            clip_grad_norm(qg, self.max_grad_norm);
-            opt.update(q, qg);
-        }
-        Ok(())
+        )
     }
 
     /// The critic's step (and the second critic's) from the parts' TD
@@ -650,10 +660,15 @@ impl Agent {
             "critic loss (TD error against reward and target Q)",
         )?;
         add_part_grads(&mut self.parts, |g| Some(&mut g.critic));
-        let g = &mut self.parts[0].grads.critic;
-        check_grads(u, g, "critic")?;
-        clip_grad_norm(g, self.max_grad_norm);
-        self.opt.critic.update(&mut self.nets.critic, g);
+        let (nets, g) = (&mut self.nets, &mut self.parts[0].grads);
+        step_network(
+            u,
+            &mut nets.critic,
+            &mut g.critic,
+            &mut self.opt.critic,
+            self.max_grad_norm,
+            "critic",
+        )?;
         if let Some((c2, _)) = &mut self.nets.twin {
             let sq2: f64 = self.parts.iter().map(|p| p.sums.critic2_sq).sum();
             check_finite(u, sq2 / batch, "second critic loss (TD error)")?;
@@ -661,44 +676,79 @@ impl Agent {
             if let (Some(g2), Some(opt2)) =
                 (&mut self.parts[0].grads.critic2, &mut self.opt.critic2)
             {
-                check_grads(u, g2, "critic2")?;
-                clip_grad_norm(g2, self.max_grad_norm);
-                opt2.update(c2, g2);
+                step_network(u, c2, g2, opt2, self.max_grad_norm, "critic2")?;
             }
         }
         Ok(())
     }
 
-    /// The moving actor's step (eq. 9), then the communication actor's
-    /// (eq. 10).
-    fn step_actors(&mut self) -> Result<()> {
+    /// The moving actor's step (eq. 9) and the communication actor's (eq.
+    /// 10), side by side with several parts, then Polyak averaging of the
+    /// target networks.
+    fn step_actors_and_targets(&mut self) -> Result<()> {
         let u = self.updates;
         add_part_grads(&mut self.parts, |g| Some(&mut g.actor));
-        let g = &mut self.parts[0].grads.actor;
-        check_grads(u, g, "actor")?;
-        clip_grad_norm(g, self.max_grad_norm);
-        self.opt.actor.update(&mut self.nets.actor, g);
         add_part_grads(&mut self.parts, |g| g.comm.as_mut());
-        if let (Some(comm), Some(cg), Some(opt)) = (
-            &mut self.nets.comm,
-            &mut self.parts[0].grads.comm,
-            &mut self.opt.comm,
-        ) {
-            check_grads(u, cg, "communication actor")?;
-            clip_grad_norm(cg, self.max_grad_norm);
-            opt.update(comm, cg);
+        let parallel = self.parts.len() > 1;
+        let (nets, opt, g) = (&mut self.nets, &mut self.opt, &mut self.parts[0].grads);
+        let (max_norm, tau) = (self.max_grad_norm, self.tau);
+        let (actor_step, comm_step) = join_if(
+            parallel,
+            || {
+                step_network(
+                    u,
+                    &mut nets.actor,
+                    &mut g.actor,
+                    &mut opt.actor,
+                    max_norm,
+                    "actor",
+                )
+            },
+            || match (&mut nets.comm, &mut g.comm, &mut opt.comm) {
+                (Some(comm), Some(cg), Some(opt)) => {
+                    step_network(u, comm, cg, opt, max_norm, "communication actor")
+                }
+                _ => Ok(()),
+            },
+        );
+        actor_step?;
+        comm_step?;
+        soft_update(&mut nets.actor_target, &nets.actor, tau);
+        soft_update(&mut nets.critic_target, &nets.critic, tau);
+        if let Some((c2, c2t)) = &mut nets.twin {
+            soft_update(c2t, c2, tau);
         }
         Ok(())
     }
+}
 
-    /// Polyak averaging of the target networks.
-    fn update_targets(&mut self) {
-        let nets = &mut self.nets;
-        soft_update(&mut nets.actor_target, &nets.actor, self.tau);
-        soft_update(&mut nets.critic_target, &nets.critic, self.tau);
-        if let Some((c2, c2t)) = &mut nets.twin {
-            soft_update(c2t, c2, self.tau);
-        }
+/// One network's step from its (summed) gradients: checked for NaN and
+/// infinities, clipped to `max_norm`, then Adam.
+fn step_network<P: Params<f32>>(
+    update: u64,
+    net: &mut P,
+    grads: &mut P,
+    opt: &mut Adam<f32>,
+    max_norm: f64,
+    name: &str,
+) -> Result<()> {
+    check_grads(update, grads, name)?;
+    clip_grad_norm(grads, max_norm);
+    opt.update(net, grads);
+    Ok(())
+}
+
+/// `a` and `b` on two threads of the current pool when `parallel`, else
+/// one after the other here.
+fn join_if<A: Send, B: Send>(
+    parallel: bool,
+    a: impl FnOnce() -> A + Send,
+    b: impl FnOnce() -> B + Send,
+) -> (A, B) {
+    if parallel {
+        rayon::join(a, b)
+    } else {
+        (a(), b())
     }
 }
 
@@ -848,7 +898,12 @@ fn forward_critics(p: &mut Part, nets: &Networks, dims: Dims) {
 
 /// The critics' TD gradients on a part against r_hat = (1 - rho) r + rho
 /// MI and the target networks (eq. 11).
-fn backward_critics(p: &mut Part, nets: &Networks, set: UpdateSettings) {
+fn backward_critics(
+    p: &mut Part,
+    critic: &RecurrentNet<f32>,
+    twin: &Option<(RecurrentNet<f32>, RecurrentNet<f32>)>,
+    set: UpdateSettings,
+) {
     let (buf, g) = (&mut p.buf, &mut p.grads);
     for row in 0..buf.reward.len() {
         let r_hat = (1.0 - set.rho) * buf.reward[row] + set.rho * buf.mi[row];
@@ -857,8 +912,8 @@ fn backward_critics(p: &mut Part, nets: &Networks, set: UpdateSettings) {
     }
     p.sums.critic_sq = td_loss(&mut buf.critic, &buf.target, set.batch);
     g.critic.zero();
-    nets.critic.backward(&mut buf.critic, &mut g.critic, false);
-    if let (Some((c2, _)), Some((c2c, _)), Some(g2)) = (&nets.twin, &mut buf.twin, &mut g.critic2) {
+    critic.backward(&mut buf.critic, &mut g.critic, false);
+    if let (Some((c2, _)), Some((c2c, _)), Some(g2)) = (twin, &mut buf.twin, &mut g.critic2) {
         p.sums.critic2_sq = td_loss(c2c, &buf.target, set.batch);
         g2.zero();
         c2.backward(c2c, g2, false);
