@@ -24,10 +24,10 @@ jobs=$(mktemp)
 # 100,000 they were run with, unless they set the capacity themselves. A new
 # row that should run at the defaults must say --set replay_capacity=400000
 # (the dead-zone and seq_len 4 rows did not, and ran at 100,000).
-native() { # variant algo steps extra-args
+native() { # variant algo steps extra-args (SEEDS="3 4 5" native ... for other seeds)
   local extra="$4"
   [[ "$extra" == *replay_capacity* ]] || extra="$extra --set replay_capacity=100000"
-  for s in 0 1 2; do
+  for s in ${SEEDS:-0 1 2}; do
     printf '%s\t%s\n' "$runs/$1/$2/$s" \
       "$bin train --algo $2 --seed $s --steps $3 --out $runs/$1/$2/$s --quiet --overwrite --set threads=1 $extra" >>"$jobs"
   done
@@ -123,6 +123,15 @@ native v1-vienna-dir-msgrad-rho017 concomm 30000 "--map vienna $directional --se
 # ... and that weight with the paper's own gradient: is the receivers' part needed?
 native v1-dir-rho017 concomm 30000 "$directional --set rho=0.1667 --set replay_capacity=400000"
 native v1-vienna-dir-rho017 concomm 30000 "--map vienna $directional --set rho=0.1667 --set replay_capacity=400000"
+# ... and with the minibatch in two parts (update_shards = 2, the main job's
+# setting since): the same gradients up to rounding, so the same results
+# on the mean? (Results do not depend on threads, so one each here.)
+native v1-dir-rho017-shards2 concomm 30000 "$directional --set rho=0.1667 --set update_shards=2 --set replay_capacity=400000"
+native v1-vienna-dir-rho017-shards2 concomm 30000 "--map vienna $directional --set rho=0.1667 --set update_shards=2 --set replay_capacity=400000"
+# Both settings on three more seeds: the first three runs in two parts all
+# ended below their one-part twins.
+SEEDS="3 4 5" native v1-dir-rho017 concomm 30000 "$directional --set rho=0.1667 --set replay_capacity=400000"
+SEEDS="3 4 5" native v1-dir-rho017-shards2 concomm 30000 "$directional --set rho=0.1667 --set update_shards=2 --set replay_capacity=400000"
 for algo in concomm concomm-nomi; do
   native v1-dir "$algo" 30000 "$directional --set replay_capacity=400000"
   native v1-vienna-dir "$algo" 30000 "--map vienna $directional --set replay_capacity=400000"

@@ -1017,7 +1017,12 @@ mod tests {
         };
         let mut t = Trainer::new(cfg).unwrap();
         while t.step_once().unwrap().is_none() {}
-        let g = &t.state.agent.parts[0].grads;
+        gradients(&t.state.agent)
+    }
+
+    /// The summed gradients of `agent` after its last update, by name.
+    fn gradients(agent: &Agent) -> Vec<(String, Vec<f32>)> {
+        let g = &agent.parts[0].grads;
         let mut nets: Vec<(&str, &dyn Params<f32>)> =
             vec![("actor", &g.actor), ("critic", &g.critic)];
         nets.extend(g.comm.as_ref().map(|c| ("comm", c as &dyn Params<f32>)));
@@ -1039,6 +1044,75 @@ mod tests {
             .collect()
     }
 
+    /// Asserts that two gradient sets agree to `tol` relative to each
+    /// tensor's largest value.
+    fn assert_close(
+        whole: &[(String, Vec<f32>)],
+        parts: &[(String, Vec<f32>)],
+        tol: f32,
+        what: &str,
+    ) {
+        assert_eq!(whole.len(), parts.len());
+        assert!(whole.iter().any(|(_, g)| g.iter().any(|&v| v != 0.0)));
+        for ((name, a), (_, b)) in whole.iter().zip(parts) {
+            let scale = a.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+            let worst = a
+                .iter()
+                .zip(b)
+                .fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
+            assert!(
+                worst <= tol * scale + 1e-9,
+                "{what}: {name} differs by {worst} (largest {scale})"
+            );
+        }
+    }
+
+    #[test]
+    fn a_sharded_update_mid_run_has_the_gradients_of_one_pass() {
+        // A trained state (MI moments, Adam moments, a varied replay) with
+        // the main job's settings, updated once in one part and once in
+        // two from the same state and the same random stream.
+        let mut cfg = TrainConfig {
+            warmup_steps: 300,
+            batch_size: 64,
+            rho: 0.1667,
+            threads: 2,
+            ..TrainConfig::default()
+        };
+        cfg.world.comm.aggregation = env_core::Aggregation::Directional;
+        let mut t = Trainer::new(cfg.clone()).unwrap();
+        for _ in 0..900 {
+            t.step_once().unwrap();
+        }
+        let a = &t.state.agent;
+        let mut opt = a.opt.clone();
+        // Steps too small to move an f32 weight, so that the actors'
+        // gradients read the same stepped critic in both.
+        for (_, o) in opt.named_mut() {
+            o.lr = 1e-12;
+        }
+        let agent = |shards| {
+            let c = TrainConfig {
+                update_shards: shards,
+                ..cfg.clone()
+            };
+            Agent::from_parts(&c, a.nets.clone(), opt.clone(), a.mi.clone(), a.updates)
+        };
+        let (mut whole, mut parts) = (agent(1), agent(2));
+        let pool = Trainer::pool_for(2).unwrap();
+        let mut rng = t.state.rng.clone();
+        whole.update(&t.state.replay, &mut rng).unwrap();
+        let mut rng = t.state.rng.clone();
+        pool.install(|| parts.update(&t.state.replay, &mut rng))
+            .unwrap();
+        assert_close(
+            &gradients(&whole),
+            &gradients(&parts),
+            1e-5,
+            "mid-run, 2 parts",
+        );
+    }
+
     #[test]
     fn a_sharded_update_has_the_gradients_of_one_pass_over_the_minibatch() {
         // Uneven parts (24 rows in 5) and a recurrent window included.
@@ -1050,20 +1124,8 @@ mod tests {
         ] {
             let whole = first_gradients(algo, 1, seq_len);
             let parts = first_gradients(algo, shards, seq_len);
-            assert_eq!(whole.len(), parts.len());
-            assert!(whole.iter().any(|(_, g)| g.iter().any(|&v| v != 0.0)));
-            for ((name, a), (_, b)) in whole.iter().zip(&parts) {
-                let scale = a.iter().fold(0.0f32, |m, v| m.max(v.abs()));
-                let worst = a
-                    .iter()
-                    .zip(b)
-                    .fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
-                assert!(
-                    worst <= 1e-5 * scale + 1e-9,
-                    "{} in {shards} parts: {name} differs by {worst} (largest {scale})",
-                    algo.name()
-                );
-            }
+            let what = format!("{} in {shards} parts", algo.name());
+            assert_close(&whole, &parts, 1e-5, &what);
         }
     }
 }
