@@ -132,6 +132,14 @@ native v1-vienna-dir-rho017-shards2 concomm 30000 "--map vienna $directional --s
 # ended below their one-part twins.
 SEEDS="3 4 5" native v1-dir-rho017 concomm 30000 "$directional --set rho=0.1667 --set replay_capacity=400000"
 SEEDS="3 4 5" native v1-dir-rho017-shards2 concomm 30000 "$directional --set rho=0.1667 --set update_shards=2 --set replay_capacity=400000"
+SEEDS="3 4 5" native v1-vienna-dir-rho017 concomm 30000 "--map vienna $directional --set rho=0.1667 --set replay_capacity=400000"
+SEEDS="3 4 5" native v1-vienna-dir-rho017-shards2 concomm 30000 "--map vienna $directional --set rho=0.1667 --set update_shards=2 --set replay_capacity=400000"
+# ... and their peers in the ordering on the same extra seeds: the no-MI
+# counterpart and DDPG.
+SEEDS="3 4 5" native v1-dir concomm-nomi 30000 "$directional --set replay_capacity=400000"
+SEEDS="3 4 5" native v1-vienna-dir concomm-nomi 30000 "--map vienna $directional --set replay_capacity=400000"
+SEEDS="3 4 5" native v1-gamma090 ddpg 30000 "--set gamma=0.9 --set replay_capacity=400000"
+SEEDS="3 4 5" native v1-vienna-gamma090 ddpg 30000 "--map vienna --set gamma=0.9 --set replay_capacity=400000"
 for algo in concomm concomm-nomi; do
   native v1-dir "$algo" 30000 "$directional --set replay_capacity=400000"
   native v1-vienna-dir "$algo" 30000 "--map vienna $directional --set replay_capacity=400000"

@@ -234,7 +234,7 @@ fn scenario_then_file_then_set_in_one_order() {
 /// The README's main job trains with this file: it must stay a valid config
 /// that sets what it says it sets.
 #[test]
-fn the_main_jobs_config_file_trains_with_its_two_settings() {
+fn the_main_jobs_config_file_trains_with_its_settings() {
     let dir = common::temp_dir("cli-main-config");
     let run = dir.join("run");
     let file = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/directional.toml");
@@ -262,6 +262,7 @@ fn the_main_jobs_config_file_trains_with_its_two_settings() {
         env_core::Aggregation::Directional
     );
     assert!((cfg.rho - 0.1667).abs() < 1e-12, "{}", cfg.rho);
+    assert_eq!(cfg.update_shards, 2);
     // Everything else is the paper's (the library defaults).
     assert_eq!(cfg.message_gradient, paper.message_gradient);
     assert_eq!(cfg.gamma, paper.gamma);
