@@ -502,7 +502,10 @@ impl Agent {
             target: vec![0.0; b],
             samples: vec![(0, 0, 0); b],
         };
-        let parts = part_sizes(cfg.batch_size, cfg.update_shards)
+        // Validated configs have 1 <= update_shards <= batch_size; the clamp
+        // keeps an unvalidated one from dividing by zero.
+        let shards = cfg.update_shards.clamp(1, cfg.batch_size.max(1));
+        let parts = part_sizes(cfg.batch_size, shards)
             .into_iter()
             .map(|rows| Part {
                 buf: buffers(rows),
@@ -570,7 +573,7 @@ impl Agent {
         each_part(&mut self.parts, |p| {
             gather_minibatch(&mut p.buf, replay, set);
             p.sums = PartSums::default();
-            forward_variation(p, nets, dims, set);
+            variation_pass(p, nets, dims, set);
             forward_critics(p, nets, dims);
         });
         self.estimate_mi(dims, &mut stats)?;
@@ -842,7 +845,7 @@ fn gather_minibatch(buf: &mut TrainBuffers, replay: &Replay, set: UpdateSettings
 /// The variation network q(m_g | o, a) on a part: its predictions (the MI
 /// estimate reads them) and the gradient of its MSE to the received
 /// aggregates; nothing without messages.
-fn forward_variation(p: &mut Part, nets: &Networks, dims: Dims, set: UpdateSettings) {
+fn variation_pass(p: &mut Part, nets: &Networks, dims: Dims, set: UpdateSettings) {
     let (buf, g) = (&mut p.buf, &mut p.grads);
     let k = dims.received;
     if let (Some(q), Some(qc), Some(qg)) = (&nets.variation, &mut buf.variation, &mut g.variation) {
