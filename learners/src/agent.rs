@@ -341,9 +341,10 @@ pub struct Agent {
     /// The minibatch's parts, in row order; their gradients are added into
     /// the first.
     parts: Vec<Part>,
-    /// The whole minibatch's received aggregates, the variation network's
-    /// predictions of them and the MI reward: the MI estimator's running
-    /// moments see the minibatch as one.
+    /// With several parts, the whole minibatch's received aggregates, the
+    /// variation network's predictions of them and the MI reward (empty
+    /// with one part): the MI estimator's running moments see the
+    /// minibatch as one.
     mi_received: Vec<f32>,
     mi_predicted: Vec<f32>,
     mi_reward: Vec<f32>,
@@ -530,10 +531,10 @@ impl Agent {
                 reward_scale: cfg.reward_scale as f32,
                 message_gradient: cfg.message_gradient,
             },
+            mi_received: vec![0.0; if shards > 1 { b * r } else { 0 }],
+            mi_predicted: vec![0.0; if shards > 1 { b * r } else { 0 }],
+            mi_reward: vec![0.0; if shards > 1 { b } else { 0 }],
             parts,
-            mi_received: vec![0.0; b * r],
-            mi_predicted: vec![0.0; b * r],
-            mi_reward: vec![0.0; b],
         }
     }
 
@@ -616,31 +617,45 @@ impl Agent {
             return Ok(());
         };
         let r = dims.received;
-        let mut at = 0;
-        for p in &mut self.parts {
-            let (Some(qc), n) = (&mut p.buf.variation, p.buf.reward.len() * r) else {
+        let batch = if let [p] = self.parts.as_mut_slice() {
+            // One part is the whole minibatch: no copies.
+            let Some(qc) = &p.buf.variation else {
                 return Ok(());
             };
-            let (y, _) = qc.y_and_dy();
-            self.mi_predicted[at..at + n].copy_from_slice(y.as_slice().expect("contiguous"));
-            self.mi_received[at..at + n]
-                .copy_from_slice(p.buf.received_last.as_slice().expect("contiguous"));
-            at += n;
-        }
-        let batch = est.evaluate(
-            &self.mi_received,
-            &self.mi_predicted,
-            r,
-            &mut self.mi_reward,
-        );
+            est.evaluate(
+                p.buf.received_last.as_slice().expect("contiguous"),
+                qc.y().as_slice().expect("contiguous"),
+                r,
+                &mut p.buf.mi,
+            )
+        } else {
+            let mut at = 0;
+            for p in &self.parts {
+                let (Some(qc), n) = (&p.buf.variation, p.buf.reward.len() * r) else {
+                    return Ok(());
+                };
+                self.mi_predicted[at..at + n]
+                    .copy_from_slice(qc.y().as_slice().expect("contiguous"));
+                self.mi_received[at..at + n]
+                    .copy_from_slice(p.buf.received_last.as_slice().expect("contiguous"));
+                at += n;
+            }
+            let batch = est.evaluate(
+                &self.mi_received,
+                &self.mi_predicted,
+                r,
+                &mut self.mi_reward,
+            );
+            let mut row = 0;
+            for p in &mut self.parts {
+                let rows = p.buf.mi.len();
+                p.buf.mi.copy_from_slice(&self.mi_reward[row..row + rows]);
+                row += rows;
+            }
+            batch
+        };
         stats.cross_entropy = batch.cross_entropy;
         stats.mutual_information = batch.mean_mi;
-        let mut row = 0;
-        for p in &mut self.parts {
-            let rows = p.buf.mi.len();
-            p.buf.mi.copy_from_slice(&self.mi_reward[row..row + rows]);
-            row += rows;
-        }
         let sq: f64 = self.parts.iter().map(|p| p.sums.variation_sq).sum();
         stats.variation_loss = sq / (self.settings.batch * r) as f64;
         check_finite(
