@@ -1,7 +1,8 @@
 """Agent-steps per second of the mobile-sensing world, in one run:
 
 - the PettingZoo dict API (``parallel_env``),
-- ``VectorEnv`` with M = 1, 16 and 64 worlds,
+- ``VectorEnv`` with M = 1, 16 and 64 worlds (and 64 with ``threads=1``
+  and ``threads=2``),
 - the pure-NumPy reference (``mobile_sensing.reference``) stepping the same
   scenario with the same work per step (movement, battery, charging,
   sensing, rewards, observations), vectorised over vehicles.
@@ -30,8 +31,8 @@ def bench_dict(scenario: str, seconds: float) -> float:
     return rate(*dict_stepper(scenario), seconds)
 
 
-def bench_vector(scenario: str, m: int, seconds: float) -> float:
-    return rate(*vector_stepper(m, scenario), seconds)
+def bench_vector(scenario: str, m: int, seconds: float, threads: int | None = None) -> float:
+    return rate(*vector_stepper(m, scenario, threads), seconds)
 
 
 def bench_reference(scenario: str, seconds: float) -> float:
@@ -60,6 +61,10 @@ def main() -> None:
     rows = [("NumPy reference (1 world)", ref), ("dict API parallel_env", bench_dict(a.scenario, a.seconds))]
     for m in (1, 16, 64):
         rows.append((f"VectorEnv({m})", bench_vector(a.scenario, m, a.seconds)))
+    # The rows to hold against criterion's `VecWorld::step_unit_into` (the
+    # same work in Rust): `cargo bench -p env-core --bench step`.
+    for threads in (1, 2):
+        rows.append((f"VectorEnv(64, threads={threads})", bench_vector(a.scenario, 64, a.seconds, threads)))
     print(f"\n{'path':<28} {'agent-steps/s':>15} {'x NumPy ref':>12}")
     for name, per_s in rows:
         print(f"{name:<28} {per_s:>15,.0f} {per_s / ref:>12.1f}")

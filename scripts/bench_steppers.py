@@ -49,9 +49,10 @@ def parallel_stepper(env, *, low: float, high: float, act_dim: int) -> Stepper:
     return step, len(agents)
 
 
-def vector_stepper(m: int, scenario: str = "paper") -> Stepper:
-    """``VectorEnv(m)`` (8 action arrays cycled; it resets worlds itself)."""
-    v = ms.VectorEnv(m, scenario)
+def vector_stepper(m: int, scenario: str = "paper", threads: int | None = None) -> Stepper:
+    """``VectorEnv(m, threads=threads)`` (8 action arrays cycled; it resets
+    worlds itself)."""
+    v = ms.VectorEnv(m, scenario, threads=threads)
     v.reset(seed=0)
     rng = np.random.default_rng(0)
     acts = [rng.uniform(-1, 1, (m, v.num_vehicles, 2)).astype(np.float32) for _ in range(8)]

@@ -1,20 +1,29 @@
-//! Throughput of `World::step` (with observations) and `VecWorld::step_into`
-//! on the `paper` and `scale` scenarios, reported as agent-steps per second
-//! (criterion's "elements").
+//! Throughput of `World::step` (with observations), `VecWorld::step_into`
+//! on the `paper` and `scale` scenarios, and `VecWorld::step_unit_into` (the
+//! work behind `VectorEnv.step`) on `paper`, reported as agent-steps per
+//! second (criterion's "elements").
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use env_core::{VecStepBuffers, VecWorld, World, WorldConfig};
 
-/// Physical actions of `n` vehicles at draw `t`: unit-box actions uniform
-/// in [-1, 1]^2 mapped by the world's own mapping, the same kind of work as
-/// `scripts/bench_env.py` steps through `VectorEnv` (so the two compare).
-fn actions(n: usize, t: u64, cfg: &WorldConfig) -> Vec<f32> {
+/// Unit-box actions of `n` vehicles at draw `t`, uniform in [-1, 1]^2, the
+/// kind of actions `scripts/bench_env.py` steps through `VectorEnv`.
+fn unit_actions(n: usize, t: u64) -> Vec<f32> {
     (0..n)
         .flat_map(|v| {
             let h = env_core::rng::mix64((t << 16) ^ v as u64);
             let unit = |bits: u64| (bits & 0xffff) as f32 / 32767.5 - 1.0;
-            env_core::action::unit_to_physical([unit(h), unit(h >> 16)], cfg)
+            [unit(h), unit(h >> 16)]
         })
+        .collect()
+}
+
+/// The same actions in physical units, mapped by the world's own mapping
+/// before the clock starts.
+fn actions(n: usize, t: u64, cfg: &WorldConfig) -> Vec<f32> {
+    unit_actions(n, t)
+        .chunks_exact(2)
+        .flat_map(|u| env_core::action::unit_to_physical([u[0], u[1]], cfg))
         .collect()
 }
 
@@ -73,5 +82,32 @@ fn vec_world_step(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, world_step, vec_world_step);
+/// The work `VectorEnv(64).step` asks of Rust: unit-box actions, mapped by
+/// each world on the thread that steps it, then the step.
+fn vec_world_step_unit(c: &mut Criterion) {
+    let mut group = c.benchmark_group("VecWorld::step_unit_into");
+    for threads in [1usize, 2] {
+        let m = 64;
+        let cfg = WorldConfig::paper();
+        let n = cfg.num_vehicles;
+        let batch: Vec<Vec<f32>> = (0..8).map(|t| unit_actions(m * n, t)).collect();
+        let mut vw = VecWorld::new(cfg, m, Some(threads)).unwrap();
+        let mut out = VecStepBuffers::new(&vw);
+        vw.reset(0, &mut out.observations).unwrap();
+        group.throughput(Throughput::Elements((m * n) as u64));
+        let mut t = 0usize;
+        group.bench_function(
+            BenchmarkId::new("paper/M=64", format!("threads={threads}")),
+            |b| {
+                b.iter(|| {
+                    t += 1;
+                    vw.step_unit_into(&batch[t % 8], 2, out.out()).unwrap()
+                })
+            },
+        );
+    }
+    group.finish();
+}
+
+criterion_group!(benches, world_step, vec_world_step, vec_world_step_unit);
 criterion_main!(benches);

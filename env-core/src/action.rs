@@ -22,7 +22,7 @@ pub fn unit_to_physical(u: [f32; 2], world: &WorldConfig) -> [f32; 2] {
         ActionMapping::Polar => ((a + 1.0) * 0.5, (b + 1.0) * std::f32::consts::PI),
         ActionMapping::Cartesian => (
             (a * a + b * b).sqrt().min(1.0),
-            a.atan2(b).rem_euclid(std::f32::consts::TAU),
+            crate::math::wrap_angle(a.atan2(b)),
         ),
     };
     [

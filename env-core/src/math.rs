@@ -1,6 +1,6 @@
 //! Small numeric kernels for the hot path.
 
-use std::f32::consts::FRAC_2_PI;
+use std::f32::consts::{FRAC_2_PI, TAU};
 
 /// pi / 2 split in two parts (Cody-Waite), so that the range reduction
 /// loses no precision for angles in [0, 2 pi).
@@ -27,9 +27,39 @@ pub fn sin_cos(x: f32) -> (f32, f32) {
     }
 }
 
+/// `a.rem_euclid(2 pi)`, bit for bit, without the `fmodf` call for the
+/// angles actions usually hold: those in (-2 pi, 2 pi), where the
+/// remainder is exact and `rem_euclid` is `a` or `a + 2 pi`.
+#[inline(always)]
+pub fn wrap_angle(a: f32) -> f32 {
+    if (0.0..TAU).contains(&a) {
+        a
+    } else if a < 0.0 && a > -TAU {
+        a + TAU
+    } else {
+        a.rem_euclid(TAU)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn wrap_angle_is_rem_euclid_bit_for_bit() {
+        let mut angles = vec![0.0f32, -0.0, TAU, -TAU, 1e-30, -1e-30, f32::MIN_POSITIVE];
+        angles.extend([
+            TAU.next_up(),
+            TAU.next_down(),
+            (-TAU).next_up(),
+            (-TAU).next_down(),
+        ]);
+        angles.extend([1e9, -1e9, 3.0 * TAU, -7.5 * TAU, f32::MAX, f32::MIN]);
+        angles.extend((0..100_000).map(|k| (k as f32 - 50_000.0) * 4e-4));
+        for a in angles {
+            assert_eq!(wrap_angle(a).to_bits(), a.rem_euclid(TAU).to_bits(), "{a}");
+        }
+    }
 
     #[test]
     fn sin_cos_matches_std_over_the_wrapped_range() {

@@ -303,11 +303,40 @@ impl VecWorld {
     /// actions are checked before any world moves, so an error changes
     /// nothing.
     pub fn step_into(&mut self, actions: &[f32], out: VecStepOut<'_>) -> Result<()> {
+        self.step_all(actions, Actions::Physical, out)
+    }
+
+    /// [`VecWorld::step_into`] with unit-box actions (`[M, N, stride]`, as
+    /// in [`World::step_unit`]: the first two values of each vehicle are its
+    /// action in [-1, 1]^2, the rest is not read). Each world maps its own
+    /// vehicles' actions on the thread that steps it, so the mapping splits
+    /// across threads too.
+    pub fn step_unit_into(
+        &mut self,
+        actions: &[f32],
+        stride: usize,
+        out: VecStepOut<'_>,
+    ) -> Result<()> {
+        if stride < 2 {
+            return Err(EnvError::Shape {
+                what: "unit action values per vehicle (the stride; at least the 2 of the action)",
+                expected: 2,
+                got: stride,
+            });
+        }
+        self.step_all(actions, Actions::Unit { stride }, out)
+    }
+
+    fn step_all(&mut self, actions: &[f32], kind: Actions, out: VecStepOut<'_>) -> Result<()> {
         let m = self.worlds.len();
         let n = self.worlds[0].num_vehicles();
         let per = self.per_world_obs();
+        let per_vehicle = match kind {
+            Actions::Physical => 2,
+            Actions::Unit { stride } => stride,
+        };
         let checks: [(&'static str, usize, usize); 6] = [
-            ("actions", m * n * 2, actions.len()),
+            ("actions", m * n * per_vehicle, actions.len()),
             ("observations", m * per, out.observations.len()),
             ("final observations", m * per, out.final_observations.len()),
             ("rewards", m * n, out.rewards.len()),
@@ -330,27 +359,34 @@ impl VecWorld {
                 got: out.infos.len(),
             });
         }
-        if let Some(k) = actions.iter().position(|a| !a.is_finite()) {
+        // A unit action's values after its first two (a message, say) are
+        // not read here, so they are not checked here either.
+        let read = |k: usize| matches!(kind, Actions::Physical) || k % per_vehicle < 2;
+        if let Some(k) = (0..actions.len()).find(|&k| read(k) && !actions[k].is_finite()) {
+            let what = match (kind, k % per_vehicle) {
+                (Actions::Physical, 0) => "speed".to_string(),
+                (Actions::Physical, _) => "angle".to_string(),
+                (Actions::Unit { .. }, c) => format!("unit action component {c}"),
+            };
             return Err(EnvError::InvalidAction {
-                vehicle: (k / 2) % n,
+                vehicle: (k / per_vehicle) % n,
                 message: format!(
-                    "in world {}: {} is {}; expected a finite number",
-                    k / (2 * n),
-                    if k % 2 == 0 { "speed" } else { "angle" },
+                    "in world {}: {what} is {}; expected a finite number",
+                    k / (per_vehicle * n),
                     actions[k]
                 ),
             });
         }
         let base = self.base_seed;
         let auto_reset = self.auto_reset;
-        let body = |slot: WorldSlot<'_>| step_slot(slot, base, auto_reset);
+        let body = |slot: WorldSlot<'_>| step_slot(slot, base, auto_reset, kind);
         if !self.parallel() {
             return self
                 .worlds
                 .iter_mut()
                 .zip(self.episodes.iter_mut())
                 .enumerate()
-                .zip(actions.chunks(2 * n))
+                .zip(actions.chunks(per_vehicle * n))
                 .zip(out.observations.chunks_mut(per))
                 .zip(out.final_observations.chunks_mut(per))
                 .zip(out.rewards.chunks_mut(n))
@@ -365,7 +401,7 @@ impl VecWorld {
             .par_iter_mut()
             .zip(self.episodes.par_iter_mut())
             .enumerate()
-            .zip(actions.par_chunks(2 * n))
+            .zip(actions.par_chunks(per_vehicle * n))
             .zip(out.observations.par_chunks_mut(per))
             .zip(out.final_observations.par_chunks_mut(per))
             .zip(out.rewards.par_chunks_mut(n))
@@ -451,10 +487,21 @@ type WorldSlot<'a> = (
     &'a mut [VehicleStep],
 );
 
+/// What a step's actions are: physical (speed, angle) pairs, or unit-box
+/// actions of `stride` values per vehicle that each world maps itself.
+#[derive(Clone, Copy, Debug)]
+enum Actions {
+    Physical,
+    Unit { stride: usize },
+}
+
 /// Steps one world of a batch and auto-resets it when its episode ended.
-fn step_slot(slot: WorldSlot<'_>, base: u64, auto_reset: bool) -> Result<()> {
+fn step_slot(slot: WorldSlot<'_>, base: u64, auto_reset: bool, kind: Actions) -> Result<()> {
     let (((((((((k, (world, episode)), act), obs), fin), rew), term), trunc), info), last) = slot;
-    let i = world.step(act, rew)?;
+    let i = match kind {
+        Actions::Physical => world.step(act, rew)?,
+        Actions::Unit { stride } => world.step_unit(act, stride, rew)?,
+    };
     world.observe(fin)?;
     for (v, l) in last.iter_mut().enumerate() {
         *l = VehicleStep {

@@ -21,11 +21,12 @@
 
 use std::sync::Arc;
 
+use crate::action::unit_to_physical;
 use crate::comm::{Channel, LearnerView};
 use crate::config::{Depletion, PatchValues, StartHour, WorldConfig};
 use crate::error::{EnvError, Result};
 use crate::map::{profile::MAX_LEVEL, EventMap};
-use crate::math::sin_cos;
+use crate::math::{sin_cos, wrap_angle};
 use crate::observation::{ObservationLayout, SelfState};
 use crate::rng::{counter_uniform, stream_key, SplitMix64};
 
@@ -120,6 +121,8 @@ pub struct World {
     /// The current observations, written by every step and reset.
     obs: Vec<f32>,
     info: StepInfo,
+    /// Scratch for [`World::step_unit`]: the physical actions (`2 N`).
+    physical: Vec<f32>,
 }
 
 /// What the world knows about one event point at the current epoch.
@@ -148,6 +151,7 @@ impl World {
             + (self.covered.capacity() + self.covered_start.capacity()) * 4
             + self.covered_slot.capacity() * 2
             + self.obs.capacity() * 4
+            + self.physical.capacity() * 4
             + size_of::<Self>()
     }
 
@@ -201,6 +205,7 @@ impl World {
             covered_slot: vec![0; n * layout.patch_side * layout.patch_side],
             obs: vec![0.0; n * layout.obs_dim],
             info: StepInfo::default(),
+            physical: vec![0.0; 2 * n],
         };
         world.reset(0);
         Ok(world)
@@ -268,7 +273,7 @@ impl World {
                 continue;
             }
             let speed = actions[2 * v].clamp(0.0, c.max_speed);
-            let mut phi = actions[2 * v + 1].rem_euclid(std::f32::consts::TAU);
+            let mut phi = wrap_angle(actions[2 * v + 1]);
             if phi >= std::f32::consts::TAU {
                 phi = 0.0;
             }
@@ -329,22 +334,46 @@ impl World {
         Ok(self.info)
     }
 
-    /// Event intensity tau_e(t) of point `idx` at the current step (a pure
-    /// function of the episode seed, t and idx; the cache only saves time).
-    #[inline(always)]
-    fn intensity(&self, idx: usize) -> f32 {
-        let p = &self.points[idx];
-        if p.epoch == self.epoch {
-            return p.tau;
+    /// [`World::step`] with unit-box actions, the action space of the
+    /// Python environment: `unit` holds `stride` values per vehicle
+    /// (`stride * N` in all), of which the first two are its action in
+    /// [-1, 1]^2, mapped to (speed, angle) by the world's own
+    /// [`crate::action::unit_to_physical`]; the rest (a message, say) is
+    /// not read. Mapping here, inside the step, lets a [`crate::VecWorld`]
+    /// map each world's actions on the thread that steps it.
+    pub fn step_unit(
+        &mut self,
+        unit: &[f32],
+        stride: usize,
+        rewards: &mut [f32],
+    ) -> Result<StepInfo> {
+        let n = self.config.num_vehicles;
+        if stride < 2 {
+            return Err(EnvError::Shape {
+                what: "unit action values per vehicle (the stride; at least the 2 of the action)",
+                expected: 2,
+                got: stride,
+            });
         }
-        fresh_intensity(
-            &self.map,
-            &self.config,
-            self.noise_key,
-            self.hour(),
-            self.t,
-            idx,
-        )
+        check_len("unit actions", stride * n, unit.len())?;
+        for (v, u) in unit.chunks_exact(stride).enumerate() {
+            if let Some(k) = u[..2].iter().position(|a| !a.is_finite()) {
+                return Err(EnvError::InvalidAction {
+                    vehicle: v,
+                    message: format!(
+                        "unit action component {k} is {}; expected a finite number",
+                        u[k]
+                    ),
+                });
+            }
+        }
+        let mut physical = std::mem::take(&mut self.physical);
+        for (p, u) in physical.chunks_exact_mut(2).zip(unit.chunks_exact(stride)) {
+            p.copy_from_slice(&unit_to_physical([u[0], u[1]], &self.config));
+        }
+        let info = self.step(&physical, rewards);
+        self.physical = physical;
+        info
     }
 
     /// Starts a new epoch, senses at the current positions and clock, and
@@ -357,95 +386,115 @@ impl World {
             self.points.iter_mut().for_each(|p| p.epoch = 0);
             self.epoch = 1;
         }
-        let epoch = self.epoch;
         let hour = self.hour();
-        let c = &self.config;
+        // Borrow the fields one by one: with locals the compiler keeps the
+        // step's constants in registers instead of reloading them through
+        // `self` after every store into the point cache.
+        let Self {
+            config: c,
+            map,
+            layout,
+            epoch,
+            noise_key,
+            t,
+            pos,
+            battery,
+            last_action,
+            last_trig,
+            alive,
+            points,
+            covered,
+            covered_start,
+            covered_slot,
+            obs,
+            ..
+        } = self;
+        let epoch = *epoch;
+        let fresh = StepIntensity::new(map, c, *noise_key, hour, *t);
         let (width, height) = (c.width as i64, c.height as i64);
         let (w, h) = ((c.width - 1) as f32, (c.height - 1) as f32);
         let l2 = c.sensing_radius * c.sensing_radius;
         let scale = 1.0 / (MAX_LEVEL as f32 + c.noise_scale);
-        let d = self.layout.obs_dim;
-        let r = self.layout.patch_radius as i64;
-        let side = self.layout.patch_side;
+        let station_scale = if c.station_offset_cells > 0.0 {
+            [c.station_offset_cells; 2]
+        } else {
+            [w, h] // v0: the offset in units of the map's side
+        };
+        let d = layout.obs_dim;
+        let r = layout.patch_radius as i64;
+        let side = layout.patch_side;
+        let features = layout.features_offset();
+        let id = layout.agent_id_offset();
         let mut team = 0.0f32;
         let mut covered_points = 0u32;
         let mut next = 0usize;
-        for (v, o) in self.obs.chunks_exact_mut(d).enumerate() {
-            self.covered_start[v] = next as u32;
-            let [x, y] = self.pos[v];
-            let station_scale = if c.station_offset_cells > 0.0 {
-                [c.station_offset_cells; 2]
-            } else {
-                [w, h] // v0: the offset in units of the map's side
-            };
+        for (v, o) in obs.chunks_exact_mut(d).enumerate() {
+            covered_start[v] = next as u32;
+            let [x, y] = pos[v];
             let me = SelfState {
                 position: [2.0 * x / w - 1.0, 2.0 * y / h - 1.0],
                 last_action: [
-                    self.last_action[v][0] / c.max_speed,
-                    self.last_trig[v][0],
-                    self.last_trig[v][1],
+                    last_action[v][0] / c.max_speed,
+                    last_trig[v][0],
+                    last_trig[v][1],
                 ],
-                battery: (self.battery[v] / c.battery_capacity).clamp(-1.0, 1.0),
-                station: ObservationLayout::station_offset(&self.map.stations, x, y, station_scale),
+                battery: (battery[v] / c.battery_capacity).clamp(-1.0, 1.0),
+                station: ObservationLayout::station_offset(&map.stations, x, y, station_scale),
             };
             ObservationLayout::write_self_state(o, &me);
-            let features = self.layout.features_offset();
-            let id = self.layout.agent_id_offset();
             ObservationLayout::write_position_features(&mut o[features..id], me.position);
-            if self.layout.agent_id > 0 {
+            if layout.agent_id > 0 {
                 o[id..].fill(0.0);
                 o[id + v] = 1.0;
             }
             let patch = &mut o[ObservationLayout::PATCH..features];
             patch.fill(0.0);
-            if !self.alive[v] {
+            if !alive[v] {
                 continue;
             }
-            // Positions are >= 0, so adding 0.5 and truncating rounds.
+            // Positions are >= 0, so adding 0.5 and truncating rounds. The
+            // patch's rows and columns that lie on the map:
             let (ci, cj) = ((x + 0.5) as i64, (y + 0.5) as i64);
-            for dj in -r..=r {
-                let j = cj + dj;
-                if j < 0 || j >= height {
-                    continue;
-                }
+            let (i_lo, i_hi) = ((ci - r).max(0), (ci + r).min(width - 1));
+            for j in (cj - r).max(0)..=(cj + r).min(height - 1) {
                 let ddy = j as f32 - y;
-                for di in -r..=r {
-                    let i = ci + di;
+                let row = (j * width) as usize;
+                let slot_row = ((j - cj + r) as usize) * side;
+                for i in i_lo..=i_hi {
                     let ddx = i as f32 - x;
-                    if i < 0 || i >= width || ddx * ddx + ddy * ddy > l2 {
+                    if ddx * ddx + ddy * ddy > l2 {
                         continue;
                     }
-                    let idx = (j * width + i) as usize;
-                    let p = &mut self.points[idx];
+                    let idx = row + i as usize;
+                    let p = &mut points[idx];
                     if p.epoch != epoch {
-                        p.epoch = epoch;
-                        p.tau = fresh_intensity(&self.map, c, self.noise_key, hour, self.t, idx);
-                        p.cover = 0;
+                        *p = PointCache {
+                            tau: fresh.at(idx),
+                            cover: 0,
+                            epoch,
+                        };
                     }
                     if p.cover == 0 {
                         team += p.tau;
                         covered_points += 1;
                     }
                     p.cover += 1;
-                    let slot = ((dj + r) as usize) * side + (di + r) as usize;
+                    let slot = slot_row + (i - ci + r) as usize;
                     patch[slot] = p.tau * scale;
-                    self.covered[next] = idx as u32;
-                    self.covered_slot[next] = slot as u16;
+                    covered[next] = idx as u32;
+                    covered_slot[next] = slot as u16;
                     next += 1;
                 }
             }
         }
-        self.covered_start[self.obs.len() / d] = next as u32;
+        covered_start[obs.len() / d] = next as u32;
         if c.patch_values == PatchValues::Share {
             // Cover counts are final only now that every vehicle has sensed.
-            for (v, o) in self.obs.chunks_exact_mut(d).enumerate() {
-                let (a, b) = (
-                    self.covered_start[v] as usize,
-                    self.covered_start[v + 1] as usize,
-                );
+            for (v, o) in obs.chunks_exact_mut(d).enumerate() {
+                let (a, b) = (covered_start[v] as usize, covered_start[v + 1] as usize);
                 let patch = &mut o[ObservationLayout::PATCH..];
-                for (&idx, &slot) in self.covered[a..b].iter().zip(&self.covered_slot[a..b]) {
-                    patch[slot as usize] /= self.points[idx as usize].cover as f32;
+                for (&idx, &slot) in covered[a..b].iter().zip(&covered_slot[a..b]) {
+                    patch[slot as usize] /= points[idx as usize].cover as f32;
                 }
             }
         }
@@ -575,7 +624,7 @@ impl World {
         self.battery.copy_from_slice(&s.batteries);
         self.last_action.copy_from_slice(&s.last_actions);
         for (trig, a) in self.last_trig.iter_mut().zip(&s.last_actions) {
-            let (sn, cs) = sin_cos(a[1].rem_euclid(std::f32::consts::TAU));
+            let (sn, cs) = sin_cos(wrap_angle(a[1]));
             *trig = [sn, cs];
         }
         self.alive.copy_from_slice(&s.alive);
@@ -667,8 +716,14 @@ impl World {
     /// (`W * H` values, row-major: index j * W + i).
     pub fn intensity_grid(&self, out: &mut [f32]) -> Result<()> {
         check_len("intensity grid", self.cells, out.len())?;
-        for (idx, o) in out.iter_mut().enumerate() {
-            *o = self.intensity(idx);
+        let fresh =
+            StepIntensity::new(&self.map, &self.config, self.noise_key, self.hour(), self.t);
+        for ((idx, o), p) in out.iter_mut().enumerate().zip(&self.points) {
+            *o = if p.epoch == self.epoch {
+                p.tau
+            } else {
+                fresh.at(idx)
+            };
         }
         Ok(())
     }
@@ -778,20 +833,33 @@ impl World {
     }
 }
 
-/// tau_e(t) = level_e(hour) + noise_scale * U(0, 1), the noise drawn from
-/// the counter (t, idx) of the episode's noise stream.
-#[inline(always)]
-fn fresh_intensity(
-    map: &EventMap,
-    c: &WorldConfig,
+/// The event intensities tau_e(t) of one step: each point's level at the
+/// hour plus its noise draw, a pure function of the episode's noise key, t
+/// and the point (so the per-point cache only saves time).
+struct StepIntensity<'a> {
+    levels: &'a [u8],
     noise_key: u64,
-    hour: u32,
-    t: u32,
-    idx: usize,
-) -> f32 {
-    let cells = (c.width * c.height) as u64;
-    map.hour_levels(hour as usize)[idx] as f32
-        + c.noise_scale * counter_uniform(noise_key, t as u64 * cells + idx as u64)
+    noise_scale: f32,
+    /// Counter of point 0 at this step, t W H.
+    first_counter: u64,
+}
+
+impl<'a> StepIntensity<'a> {
+    fn new(map: &'a EventMap, c: &WorldConfig, noise_key: u64, hour: u32, t: u32) -> Self {
+        Self {
+            levels: map.hour_levels(hour as usize),
+            noise_key,
+            noise_scale: c.noise_scale,
+            first_counter: t as u64 * (c.width * c.height) as u64,
+        }
+    }
+
+    /// tau_e(t) of point `idx` (row-major, j W + i).
+    #[inline(always)]
+    fn at(&self, idx: usize) -> f32 {
+        self.levels[idx] as f32
+            + self.noise_scale * counter_uniform(self.noise_key, self.first_counter + idx as u64)
+    }
 }
 
 pub(crate) fn check_len(what: &'static str, expected: usize, got: usize) -> Result<()> {

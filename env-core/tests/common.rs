@@ -10,6 +10,11 @@ pub fn quiet_world(mut cfg: WorldConfig) -> World {
     World::new(cfg).unwrap()
 }
 
+/// The bit patterns of `xs`, for bit-for-bit comparisons.
+pub fn bits(xs: &[f32]) -> Vec<u32> {
+    xs.iter().map(|x| x.to_bits()).collect()
+}
+
 /// Deterministic pseudo-random actions for step `t` (speed, angle pairs).
 pub fn actions_for(t: u32, n: usize, max_speed: f32) -> Vec<f32> {
     (0..n)

@@ -124,6 +124,73 @@ fn vec_world_rejects_bad_actions_before_moving_any_world() {
 }
 
 #[test]
+fn unit_actions_step_a_vec_world_exactly_like_mapped_ones_on_any_thread_count() {
+    let cfg = WorldConfig {
+        episode_steps: 7,
+        ..WorldConfig::paper()
+    };
+    let (m, n, stride) = (5, cfg.num_vehicles, 4);
+    let run = |threads: usize, unit_path: bool| {
+        let mut vw = VecWorld::new(cfg.clone(), m, Some(threads)).unwrap();
+        let mut b = VecStepBuffers::new(&vw);
+        vw.reset(3, &mut b.observations).unwrap();
+        let mut trace = Vec::new();
+        for t in 0..20u32 {
+            // Unit actions with values outside [-1, 1], and a NaN message
+            // part, which the unit path must not read.
+            let unit: Vec<f32> = (0..m * n)
+                .flat_map(|k| {
+                    let h = env_core::rng::mix64(((t as u64) << 24) ^ k as u64);
+                    let u = |bits: u64| (bits & 0xffff) as f32 / 65535.0 * 2.4 - 1.2;
+                    [u(h), u(h >> 16), f32::NAN, 0.0]
+                })
+                .collect();
+            if unit_path {
+                vw.step_unit_into(&unit, stride, b.out()).unwrap();
+            } else {
+                let physical: Vec<f32> = unit
+                    .chunks_exact(stride)
+                    .flat_map(|u| env_core::action::unit_to_physical([u[0], u[1]], &cfg))
+                    .collect();
+                vw.step_into(&physical, b.out()).unwrap();
+            }
+            trace.extend(common::bits(&b.observations));
+            trace.extend(common::bits(&b.final_observations));
+            trace.extend(common::bits(&b.rewards));
+            trace.extend(b.truncated.iter().map(|&x| x as u32));
+        }
+        trace
+    };
+    let mapped = run(1, false);
+    assert_eq!(mapped, run(1, true));
+    assert_eq!(mapped, run(2, true));
+}
+
+#[test]
+fn vec_world_rejects_bad_unit_actions_before_moving_any_world() {
+    let mut vw = VecWorld::new(WorldConfig::paper(), 2, Some(2)).unwrap();
+    let before: Vec<_> = vw.worlds().iter().map(|w| w.positions().to_vec()).collect();
+    let mut unit = vec![0.5; 2 * 12 * 3];
+    unit[3 * 12 + 3 * 7] = f32::NAN; // world 1, vehicle 7, component 0
+    let mut b = VecStepBuffers::new(&vw);
+    let err = vw
+        .step_unit_into(&unit, 3, b.out())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("world 1") && err.contains("vehicle 7") && err.contains("component 0 is NaN"),
+        "{err}"
+    );
+    let err = vw
+        .step_unit_into(&unit, 1, b.out())
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("stride"), "{err}");
+    let after: Vec<_> = vw.worlds().iter().map(|w| w.positions().to_vec()).collect();
+    assert_eq!(before, after);
+}
+
+#[test]
 fn reset_with_seeds_seeds_each_world_exactly_like_world_reset() {
     let cfg = WorldConfig::paper();
     let mut vw = VecWorld::new(cfg.clone(), 2, Some(1)).unwrap();

@@ -1,4 +1,4 @@
-//! `World::step`, `observe` and `aggregate_messages` allocate nothing:
+//! `World::step` (and `step_unit`), `observe` and `aggregate_messages` allocate nothing:
 //! counted with a counting allocator, per thread, so that the test harness's
 //! own threads (which may allocate at any time on a loaded machine) do not
 //! count. The world spawns no threads, so this thread sees all of its work.
@@ -49,6 +49,7 @@ fn stepping_observing_and_messaging_do_not_allocate() {
         let mut rewards = vec![0.0; n];
         let mut obs = vec![0.0; n * world.obs_dim()];
         let actions: Vec<f32> = (0..2 * n).map(|k| (k % 7) as f32 * 0.4).collect();
+        let unit: Vec<f32> = (0..3 * n).map(|k| (k % 5) as f32 * 0.4 - 1.0).collect();
         let msgs = vec![0.5; n * 6];
         let mut agg = vec![0.0; n * 6];
         world.reset(1);
@@ -56,6 +57,7 @@ fn stepping_observing_and_messaging_do_not_allocate() {
         for _ in 0..300 {
             world.aggregate_messages(&msgs, 6, &mut agg).unwrap();
             world.step(&actions, &mut rewards).unwrap();
+            world.step_unit(&unit, 3, &mut rewards).unwrap();
             world.observe(&mut obs).unwrap();
         }
         world.reset(2);

@@ -3,8 +3,11 @@
 mod common;
 
 use common::quiet_world;
+use env_core::action::unit_to_physical;
 use env_core::comm::LearnerView;
-use env_core::{Aggregation, Depletion, EnvError, ObservationLayout, World, WorldConfig};
+use env_core::{
+    ActionMapping, Aggregation, Depletion, EnvError, ObservationLayout, World, WorldConfig,
+};
 
 fn level_at(world: &World, i: usize, j: usize) -> f32 {
     world.map().level(world.hour() as usize, i, j) as f32
@@ -105,6 +108,70 @@ fn nan_and_infinite_actions_are_errors_that_leave_the_world_unchanged() {
             w.step_count()
         )
     );
+}
+
+/// Unit-box actions for step `t`: `stride` values per vehicle, some outside
+/// [-1, 1] (clipped by the mapping), and NaN after the first two (not read).
+fn unit_actions(t: u32, n: usize, stride: usize) -> Vec<f32> {
+    (0..n)
+        .flat_map(|v| {
+            let h = env_core::rng::mix64(((t as u64) << 20) ^ v as u64);
+            let u = |bits: u64| (bits & 0xffff) as f32 / 65535.0 * 2.4 - 1.2;
+            let mut a = vec![f32::NAN; stride];
+            a[..2].copy_from_slice(&[u(h), u(h >> 16)]);
+            a
+        })
+        .collect()
+}
+
+#[test]
+fn unit_actions_step_exactly_like_their_mapped_physical_actions() {
+    for mapping in [ActionMapping::Cartesian, ActionMapping::Polar] {
+        let cfg = WorldConfig {
+            action_mapping: mapping,
+            action_deadzone: 0.1,
+            ..WorldConfig::paper()
+        };
+        let (mut by_unit, mut by_physical) = (
+            World::new(cfg.clone()).unwrap(),
+            World::new(cfg.clone()).unwrap(),
+        );
+        let (mut r1, mut r2) = (vec![0.0; 12], vec![0.0; 12]);
+        for t in 0..40 {
+            let unit = unit_actions(t, 12, 3);
+            let physical: Vec<f32> = unit
+                .chunks_exact(3)
+                .flat_map(|u| unit_to_physical([u[0], u[1]], &cfg))
+                .collect();
+            let i1 = by_unit.step_unit(&unit, 3, &mut r1).unwrap();
+            let i2 = by_physical.step(&physical, &mut r2).unwrap();
+            assert_eq!(i1, i2);
+            assert_eq!(common::bits(&r1), common::bits(&r2));
+            assert_eq!(
+                common::bits(by_unit.observations()),
+                common::bits(by_physical.observations())
+            );
+        }
+    }
+}
+
+#[test]
+fn bad_unit_actions_are_errors_that_name_the_vehicle_and_component() {
+    let mut w = World::new(WorldConfig::paper()).unwrap();
+    let mut r = vec![0.0; 12];
+    let mut unit = vec![0.5; 36];
+    unit[3 * 4 + 1] = f32::INFINITY;
+    let err = w.step_unit(&unit, 3, &mut r).unwrap_err();
+    assert!(
+        matches!(err, EnvError::InvalidAction { vehicle: 4, .. }),
+        "{err}"
+    );
+    assert!(err.to_string().contains("component 1 is inf"), "{err}");
+    let err = w.step_unit(&unit[..24], 1, &mut r).unwrap_err().to_string();
+    assert!(err.contains("stride") && err.contains("got 1"), "{err}");
+    let err = w.step_unit(&unit[..30], 3, &mut r).unwrap_err().to_string();
+    assert!(err.contains("expected 36 values, got 30"), "{err}");
+    assert_eq!(w.step_count(), 0);
 }
 
 #[test]

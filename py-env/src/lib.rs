@@ -14,7 +14,6 @@ use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use env_core::action::unit_to_physical;
 use env_core::files::encode_png;
 use env_core::render::render_rgb;
 use env_core::{EnvError, EventMap, StepInfo, VecStepOut, VecWorld, VecWorldSnapshot, WorldConfig};
@@ -69,7 +68,6 @@ struct Batch {
     /// `[M, N, comm_dim]`: message each vehicle received at the last step.
     received: Vec<f32>,
     // Scratch buffers, reused between steps.
-    physical: Vec<f32>,
     messages: Vec<f32>,
     obs: Vec<f32>,
     final_obs: Vec<f32>,
@@ -131,44 +129,43 @@ impl Batch {
             });
         }
         let k = self.comm_dim;
-        for (idx, u) in actions.chunks_exact(a).enumerate() {
-            let p = unit_to_physical([u[0], u[1]], &self.config);
-            self.physical[2 * idx..2 * idx + 2].copy_from_slice(&p);
-            for (dst, &src) in self.messages[idx * k..(idx + 1) * k]
-                .iter_mut()
-                .zip(&u[2..])
+        if k > 0 {
+            for (msg, u) in self
+                .messages
+                .chunks_exact_mut(k)
+                .zip(actions.chunks_exact(a))
             {
-                *dst = src.clamp(-1.0, 1.0);
+                for (dst, &src) in msg.iter_mut().zip(&u[2..]) {
+                    *dst = src.clamp(-1.0, 1.0);
+                }
             }
+            // Broadcast before moving: positions and clock of this step.
+            self.inner
+                .aggregate_messages(&self.messages, k, &mut self.received)?;
         }
-        if k == 0 {
-            // No message part: the worlds write straight into the caller's arrays.
-            return self.inner.step_into(
-                &self.physical,
-                VecStepOut {
-                    observations: obs_out,
-                    final_observations: fin_out,
-                    rewards: &mut self.rewards,
-                    terminated: &mut self.terminated,
-                    truncated: &mut self.truncated,
-                    infos: &mut self.infos,
-                },
-            );
-        }
-        // Broadcast before moving: positions and clock of this step.
-        self.inner
-            .aggregate_messages(&self.messages, k, &mut self.received)?;
-        self.inner.step_into(
-            &self.physical,
+        // Without a message part the worlds write straight into the
+        // caller's arrays. Each world maps its own actions on the thread
+        // that steps it.
+        let (observations, final_observations) = if k == 0 {
+            (&mut *obs_out, &mut *fin_out)
+        } else {
+            (self.obs.as_mut_slice(), self.final_obs.as_mut_slice())
+        };
+        self.inner.step_unit_into(
+            actions,
+            a,
             VecStepOut {
-                observations: &mut self.obs,
-                final_observations: &mut self.final_obs,
+                observations,
+                final_observations,
                 rewards: &mut self.rewards,
                 terminated: &mut self.terminated,
                 truncated: &mut self.truncated,
                 infos: &mut self.infos,
             },
         )?;
+        if k == 0 {
+            return Ok(());
+        }
         let auto = self.inner.auto_reset();
         let reset_mask: Vec<bool> = (0..m)
             .map(|w| auto && (self.terminated[w] || self.truncated[w]))
@@ -280,7 +277,6 @@ impl Batch {
             obs_dim,
             comm_dim,
             received: vec![0.0; num_envs * n * comm_dim],
-            physical: vec![0.0; num_envs * n * 2],
             messages: vec![0.0; num_envs * n * comm_dim],
             obs: vec![0.0; num_envs * n * obs_dim],
             final_obs: vec![0.0; num_envs * n * obs_dim],
