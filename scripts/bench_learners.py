@@ -268,10 +268,15 @@ def main() -> None:
         f"loop {rust_loop2 / rust_loop:.2f}x the one-thread Rust; loop {rust_loop2 / best_loop:.2f}x PyTorch's best"
     )
     rate, peak = rust["update_gflop_per_s"], rust["sgemm_1024_gflop_per_s"]
+    shares = [r["update_share_of_sgemm"] for r in runs[1]]
     print(
-        f"Rust update: {rust['update_mflop']:.1f} MFLOP of matrix products (from the shapes) at {rate:.1f} GFLOP/s, "
-        f"{100 * rate / peak:.0f}% of one-thread sgemm on 1024^3 ({peak:.1f} GFLOP/s; "
-        f"{rust['sgemm_256x64x192_gflop_per_s']:.1f} GFLOP/s on the update's 256 x 64 x 192)"
+        f"Rust update: {rust['update_mflop']:.1f} MFLOP of matrix products (from the shapes) at {rate:.1f} GFLOP/s; "
+        f"one-thread sgemm on 1024^3 {peak:.1f} GFLOP/s "
+        f"({rust['sgemm_256x64x192_gflop_per_s']:.1f} GFLOP/s on the update's 256 x 64 x 192)"
+    )
+    print(
+        f"Rust update's share of one-thread sgemm, interleaved in each run: {100 * rust['update_share_of_sgemm']:.0f}% "
+        f"(median; runs: {', '.join(f'{100 * x:.0f}%' for x in shares)})"
     )
     print(f"Rust acting, 12 vehicles (both actors + aggregation): {rust['act_us']:.1f} us")
 

@@ -55,14 +55,26 @@ fn world_step(c: &mut Criterion) {
 }
 
 fn vec_world_step(c: &mut Criterion) {
-    let mut group = c.benchmark_group("VecWorld::step_into");
-    for name in ["paper", "scale"] {
+    // `step_unit_into` is the work `VectorEnv(64).step` asks of Rust: each
+    // world maps its own unit-box actions on the thread that steps it.
+    let cases = [
+        ("VecWorld::step_into", "paper", false),
+        ("VecWorld::step_into", "scale", false),
+        ("VecWorld::step_unit_into", "paper", true),
+    ];
+    for (group_name, name, unit) in cases {
+        let mut group = c.benchmark_group(group_name);
         for threads in [1usize, 2] {
             let m = 64;
             let cfg = WorldConfig::scenario(name).unwrap();
             let n = cfg.num_vehicles;
             // Eight action arrays cycled, as scripts/bench_env.py does.
-            let batch: Vec<Vec<f32>> = (0..8).map(|t| actions(m * n, t, &cfg)).collect();
+            let batch: Vec<Vec<f32>> = (0..8)
+                .map(|t| match unit {
+                    true => unit_actions(m * n, t),
+                    false => actions(m * n, t, &cfg),
+                })
+                .collect();
             let mut vw = VecWorld::new(cfg, m, Some(threads)).unwrap();
             let mut out = VecStepBuffers::new(&vw);
             vw.reset(0, &mut out.observations).unwrap();
@@ -73,41 +85,19 @@ fn vec_world_step(c: &mut Criterion) {
                 |b| {
                     b.iter(|| {
                         t += 1;
-                        vw.step_into(&batch[t % 8], out.out()).unwrap()
+                        let a = &batch[t % 8];
+                        match unit {
+                            true => vw.step_unit_into(a, 2, out.out()),
+                            false => vw.step_into(a, out.out()),
+                        }
+                        .unwrap()
                     })
                 },
             );
         }
+        group.finish();
     }
-    group.finish();
 }
 
-/// The work `VectorEnv(64).step` asks of Rust: unit-box actions, mapped by
-/// each world on the thread that steps it, then the step.
-fn vec_world_step_unit(c: &mut Criterion) {
-    let mut group = c.benchmark_group("VecWorld::step_unit_into");
-    for threads in [1usize, 2] {
-        let m = 64;
-        let cfg = WorldConfig::paper();
-        let n = cfg.num_vehicles;
-        let batch: Vec<Vec<f32>> = (0..8).map(|t| unit_actions(m * n, t)).collect();
-        let mut vw = VecWorld::new(cfg, m, Some(threads)).unwrap();
-        let mut out = VecStepBuffers::new(&vw);
-        vw.reset(0, &mut out.observations).unwrap();
-        group.throughput(Throughput::Elements((m * n) as u64));
-        let mut t = 0usize;
-        group.bench_function(
-            BenchmarkId::new("paper/M=64", format!("threads={threads}")),
-            |b| {
-                b.iter(|| {
-                    t += 1;
-                    vw.step_unit_into(&batch[t % 8], 2, out.out()).unwrap()
-                })
-            },
-        );
-    }
-    group.finish();
-}
-
-criterion_group!(benches, world_step, vec_world_step, vec_world_step_unit);
+criterion_group!(benches, world_step, vec_world_step);
 criterion_main!(benches);

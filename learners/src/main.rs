@@ -164,7 +164,8 @@ struct BenchArgs {
     /// Learner.
     #[arg(long, value_enum, default_value = "concomm")]
     algo: AlgoArg,
-    /// Timed updates.
+    /// Timed updates, in 5 rounds, each followed by the one-thread sgemm
+    /// reference (the update's share of sgemm is the median of the rounds').
     #[arg(long, default_value_t = 200)]
     iters: usize,
     /// Parts of the minibatch in an update (the config's `update_shards`).
@@ -588,14 +589,29 @@ fn bench(a: BenchArgs) -> Result<(), LearnError> {
     }
     let mut rng = env_core::rng::SplitMix64::new(1);
     let pool = Trainer::pool_for(a.threads)?;
-    let start = std::time::Instant::now();
-    pool.install(|| -> Result<(), LearnError> {
-        for _ in 0..a.iters {
-            t.state.agent.update(&t.state.replay, &mut rng)?;
-        }
-        Ok(())
-    })?;
-    let update_s = start.elapsed().as_secs_f64() / a.iters as f64;
+    let flop = update_matmul_flop(&t.state.agent.nets, t.state.cfg.batch_size);
+    // Updates and the one-thread sgemm reference alternate in rounds, and
+    // the update's share of sgemm is taken per round: on a shared VM the
+    // machine's speed drifts within a minute, and a ratio of two numbers
+    // measured minutes apart would carry that drift.
+    const ROUNDS: usize = 5;
+    let per_round = a.iters.div_ceil(ROUNDS).max(1);
+    let (mut update_total_s, mut shares, mut sgemm_rates) = (0.0, Vec::new(), Vec::new());
+    for _ in 0..ROUNDS {
+        let start = std::time::Instant::now();
+        pool.install(|| -> Result<(), LearnError> {
+            for _ in 0..per_round {
+                t.state.agent.update(&t.state.replay, &mut rng)?;
+            }
+            Ok(())
+        })?;
+        let round_s = start.elapsed().as_secs_f64();
+        update_total_s += round_s;
+        let sgemm = sgemm_rate(1024, 1024, 1024, 2);
+        shares.push(flop / (round_s / per_round as f64) / 1e9 / sgemm);
+        sgemm_rates.push(sgemm);
+    }
+    let update_s = update_total_s / (ROUNDS * per_round) as f64;
     let n = t.state.world.num_vehicles();
     let obs = t.state.world.observations().to_vec();
     let mut acting = learners::acting::ActingState::new(&t.state.agent.nets, n);
@@ -613,11 +629,12 @@ fn bench(a: BenchArgs) -> Result<(), LearnError> {
         t.step_once()?;
     }
     let loop_rate = loop_steps as f64 / start.elapsed().as_secs_f64();
-    let flop = update_matmul_flop(&t.state.agent.nets, t.state.cfg.batch_size);
-    let (sgemm_large, sgemm_update_shape) = (
-        sgemm_rate(1024, 1024, 1024, 5),
-        sgemm_rate(256, 64, 192, 2000),
-    );
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let sgemm_large = median(&mut sgemm_rates);
+    let sgemm_update_shape = sgemm_rate(256, 64, 192, 2000);
     println!(
         "{}",
         serde_json::json!({
@@ -629,6 +646,8 @@ fn bench(a: BenchArgs) -> Result<(), LearnError> {
             "update_mflop": flop / 1e6,
             "update_gflop_per_s": flop / update_s / 1e9,
             "sgemm_1024_gflop_per_s": sgemm_large,
+            "update_share_of_sgemm": median(&mut shares.clone()),
+            "update_share_of_sgemm_rounds": shares,
             "sgemm_256x64x192_gflop_per_s": sgemm_update_shape,
             "act_us": act_s * 1e6,
             "loop_env_steps_per_s": loop_rate,
