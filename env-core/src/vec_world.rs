@@ -101,6 +101,10 @@ pub struct VecWorld {
     episodes: Vec<u64>,
     base_seed: u64,
     auto_reset: bool,
+    /// Threads a step runs on, the caller's included (`Some(k)`: k).
+    threads: Option<usize>,
+    /// The helpers of a private pool: k - 1 threads for `threads = Some(k)`,
+    /// since the calling thread steps its own share of the worlds.
     pool: Option<rayon::ThreadPool>,
 }
 
@@ -117,8 +121,11 @@ pub struct VecWorldSnapshot {
 }
 
 impl VecWorld {
-    /// `num_envs` worlds of `config` on one map. `threads`: `None` uses
-    /// rayon's global pool, `Some(k)` a private pool of k threads.
+    /// `num_envs` worlds of `config` on one map. `threads`: how many threads
+    /// a step runs on, the calling thread included, which steps its own
+    /// share of the worlds; `None`: as many as rayon's global pool has,
+    /// with the global pool's threads as helpers; `Some(k)`: k, with a
+    /// private pool of k - 1 helpers (none for k = 1).
     pub fn new(config: WorldConfig, num_envs: usize, threads: Option<usize>) -> Result<Self> {
         config.validate()?;
         let map = Arc::new(EventMap::build(&config)?);
@@ -139,10 +146,10 @@ impl VecWorld {
             ));
         }
         let pool = match threads {
-            None => None,
-            Some(k) if (1..=1024).contains(&k) => Some(
+            None | Some(1) => None,
+            Some(k) if (2..=1024).contains(&k) => Some(
                 rayon::ThreadPoolBuilder::new()
-                    .num_threads(k)
+                    .num_threads(k - 1)
                     .build()
                     .map_err(|e| EnvError::config("threads", e.to_string()))?,
             ),
@@ -174,6 +181,7 @@ impl VecWorld {
             episodes: vec![0; num_envs],
             base_seed: 0,
             auto_reset: true,
+            threads,
             pool,
         };
         vw.reset_worlds(0);
@@ -379,37 +387,44 @@ impl VecWorld {
         }
         let base = self.base_seed;
         let auto_reset = self.auto_reset;
-        let body = |slot: WorldSlot<'_>| step_slot(slot, base, auto_reset, kind);
-        if !self.parallel() {
-            return self
-                .worlds
-                .iter_mut()
-                .zip(self.episodes.iter_mut())
-                .enumerate()
-                .zip(actions.chunks(per_vehicle * n))
-                .zip(out.observations.chunks_mut(per))
-                .zip(out.final_observations.chunks_mut(per))
-                .zip(out.rewards.chunks_mut(n))
-                .zip(out.terminated.iter_mut())
-                .zip(out.truncated.iter_mut())
-                .zip(out.infos.iter_mut())
-                .zip(self.last_step.chunks_mut(n))
-                .try_for_each(body);
+        let runs = self.step_threads().min(m);
+        let slots = Slots {
+            first: 0,
+            worlds: &mut self.worlds,
+            episodes: &mut self.episodes,
+            actions,
+            observations: out.observations,
+            final_observations: out.final_observations,
+            rewards: out.rewards,
+            terminated: out.terminated,
+            truncated: out.truncated,
+            infos: out.infos,
+            last_step: &mut self.last_step,
+        };
+        let step = move |run: Slots<'_>| run.step(n, per_vehicle, per, base, auto_reset, kind);
+        if runs <= 1 {
+            return step(slots);
         }
-        let work = self
-            .worlds
-            .par_iter_mut()
-            .zip(self.episodes.par_iter_mut())
-            .enumerate()
-            .zip(actions.par_chunks(per_vehicle * n))
-            .zip(out.observations.par_chunks_mut(per))
-            .zip(out.final_observations.par_chunks_mut(per))
-            .zip(out.rewards.par_chunks_mut(n))
-            .zip(out.terminated.par_iter_mut())
-            .zip(out.truncated.par_iter_mut())
-            .zip(out.infos.par_iter_mut())
-            .zip(self.last_step.par_chunks_mut(n));
-        in_pool(&self.pool, || work.try_for_each(body))
+        // One contiguous run of worlds per thread. The calling thread steps
+        // the first run itself instead of handing everything to the pool
+        // and sleeping: from Python, a caller that waits while every pool
+        // thread spins on two cores slowed the step it waited for.
+        let mut rest = Vec::with_capacity(runs - 1);
+        let mut left = slots;
+        for r in 0..runs - 1 {
+            let size = (m - left.first) / (runs - r);
+            let (run, after) = left.split_at(size);
+            rest.push(run);
+            left = after;
+        }
+        let own = rest.remove(0);
+        rest.push(left);
+        let mut results: Vec<Result<()>> = (0..rest.len()).map(|_| Ok(())).collect();
+        let first = match &self.pool {
+            Some(pool) => pool.in_place_scope(|s| spawn_runs(s, rest, &mut results, own, step)),
+            None => rayon::in_place_scope(|s| spawn_runs(s, rest, &mut results, own, step)),
+        };
+        results.into_iter().fold(first, Result::and)
     }
 
     /// Every vehicle at the end of the last step (`[M * N]`, world-major),
@@ -458,6 +473,112 @@ impl VecWorld {
                 .try_for_each(|((w, msg), o)| w.aggregate_messages(msg, dim, o))
         };
         in_pool(&self.pool, run)
+    }
+}
+
+/// Hands each of `rest` to the pool behind `scope`, with its result slot,
+/// and steps `own` on the calling thread.
+fn spawn_runs<'a>(
+    scope: &rayon::Scope<'a>,
+    rest: Vec<Slots<'a>>,
+    results: &'a mut [Result<()>],
+    own: Slots<'a>,
+    step: impl Fn(Slots<'a>) -> Result<()> + Copy + Send + 'a,
+) -> Result<()> {
+    for (run, result) in rest.into_iter().zip(results.iter_mut()) {
+        scope.spawn(move |_| *result = step(run));
+    }
+    step(own)
+}
+
+/// A contiguous run of a batch's worlds (from world `first` on) with their
+/// parts of the step's inputs and outputs.
+struct Slots<'a> {
+    first: usize,
+    worlds: &'a mut [World],
+    episodes: &'a mut [u64],
+    actions: &'a [f32],
+    observations: &'a mut [f32],
+    final_observations: &'a mut [f32],
+    rewards: &'a mut [f32],
+    terminated: &'a mut [bool],
+    truncated: &'a mut [bool],
+    infos: &'a mut [StepInfo],
+    last_step: &'a mut [VehicleStep],
+}
+
+impl<'a> Slots<'a> {
+    /// The first `worlds` worlds, and the rest.
+    fn split_at(self, worlds: usize) -> (Self, Self) {
+        let n = self.rewards.len() / self.worlds.len();
+        let (per_obs, per_act) = (
+            self.observations.len() / self.worlds.len(),
+            self.actions.len() / self.worlds.len(),
+        );
+        let (w0, w1) = self.worlds.split_at_mut(worlds);
+        let (e0, e1) = self.episodes.split_at_mut(worlds);
+        let (a0, a1) = self.actions.split_at(worlds * per_act);
+        let (o0, o1) = self.observations.split_at_mut(worlds * per_obs);
+        let (f0, f1) = self.final_observations.split_at_mut(worlds * per_obs);
+        let (r0, r1) = self.rewards.split_at_mut(worlds * n);
+        let (te0, te1) = self.terminated.split_at_mut(worlds);
+        let (tr0, tr1) = self.truncated.split_at_mut(worlds);
+        let (i0, i1) = self.infos.split_at_mut(worlds);
+        let (l0, l1) = self.last_step.split_at_mut(worlds * n);
+        let head = Slots {
+            first: self.first,
+            worlds: w0,
+            episodes: e0,
+            actions: a0,
+            observations: o0,
+            final_observations: f0,
+            rewards: r0,
+            terminated: te0,
+            truncated: tr0,
+            infos: i0,
+            last_step: l0,
+        };
+        let tail = Slots {
+            first: self.first + worlds,
+            worlds: w1,
+            episodes: e1,
+            actions: a1,
+            observations: o1,
+            final_observations: f1,
+            rewards: r1,
+            terminated: te1,
+            truncated: tr1,
+            infos: i1,
+            last_step: l1,
+        };
+        (head, tail)
+    }
+
+    /// Steps the run's worlds one after the other on this thread.
+    fn step(
+        self,
+        n: usize,
+        per_vehicle: usize,
+        per: usize,
+        base: u64,
+        auto_reset: bool,
+        kind: Actions,
+    ) -> Result<()> {
+        let first = self.first;
+        self.worlds
+            .iter_mut()
+            .zip(self.episodes.iter_mut())
+            .enumerate()
+            .map(|(k, we)| (first + k, we))
+            .zip(self.actions.chunks(per_vehicle * n))
+            .zip(self.observations.chunks_mut(per))
+            .zip(self.final_observations.chunks_mut(per))
+            .zip(self.rewards.chunks_mut(n))
+            .zip(self.terminated.iter_mut())
+            .zip(self.truncated.iter_mut())
+            .zip(self.infos.iter_mut())
+            .zip(self.last_step.chunks_mut(n))
+            .try_for_each(|slot| step_slot(slot, base, auto_reset, kind))
     }
 }
 
@@ -525,17 +646,22 @@ fn step_slot(slot: WorldSlot<'_>, base: u64, auto_reset: bool, kind: Actions) ->
 }
 
 impl VecWorld {
-    /// Whether a step is split across threads. One world, or one thread,
-    /// runs on the caller's thread: handing one job to a pool costs a
-    /// thread wake-up (over 100 us measured for `threads = 1`), far more
-    /// than stepping a world. Results are the same either way: each world
-    /// steps on its own.
+    /// Whether resets and message aggregation are split over the pool's
+    /// threads. One world, or one thread, runs on the caller's thread:
+    /// handing one job to a pool costs a thread wake-up (over 100 us
+    /// measured for `threads = 1`), far more than one world's work. Results
+    /// are the same either way: each world runs on its own.
     fn parallel(&self) -> bool {
         let threads = match &self.pool {
             Some(pool) => pool.current_num_threads(),
             None => rayon::current_num_threads(),
         };
         self.worlds.len() > 1 && threads > 1
+    }
+
+    /// Threads a step runs on, the caller's included.
+    fn step_threads(&self) -> usize {
+        self.threads.unwrap_or_else(rayon::current_num_threads)
     }
 }
 

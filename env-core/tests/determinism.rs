@@ -22,15 +22,17 @@ fn vec_trace(threads: usize, cfg: &WorldConfig, m: usize, steps: u32) -> Vec<u32
 }
 
 #[test]
-fn vec_world_is_bit_identical_with_1_2_and_4_threads() {
+fn vec_world_is_bit_identical_with_1_to_8_threads() {
     let mut cfg = WorldConfig {
         episode_steps: 7,
         ..WorldConfig::paper()
     };
     cfg.comm.dropout = 0.2;
     let one = vec_trace(1, &cfg, 6, 20);
-    assert_eq!(one, vec_trace(2, &cfg, 6, 20));
-    assert_eq!(one, vec_trace(4, &cfg, 6, 20));
+    // Uneven runs of worlds (4 threads), and more threads than worlds.
+    for threads in [2, 3, 4, 8] {
+        assert_eq!(one, vec_trace(threads, &cfg, 6, 20), "{threads} threads");
+    }
 }
 
 #[test]

@@ -150,7 +150,9 @@ Version history
 - v0: first release.
 
 Within v1, without a change of dynamics: ``max_cycles`` accepted as the alias
-of ``episode_steps``; matplotlib became a dependency so ``"human"`` always works.
+of ``episode_steps``; matplotlib became a dependency so ``"human"`` always works;
+``VectorEnv`` maps each world's actions on the thread that steps it (the same
+results, bit for bit).
 """
 
 from __future__ import annotations

@@ -32,8 +32,8 @@ class VectorEnv:
 
     Actions, observations and messages follow ``mobile_sensing_v1`` exactly
     (see its docs); world m's episode e is seeded from (seed, m, e).
-    ``threads``: worker threads (default: all cores); results do not depend
-    on it.
+    ``threads``: threads a step runs on, the calling thread included
+    (default: all cores); results do not depend on it.
     """
 
     def __init__(
