@@ -7,8 +7,8 @@
 use std::sync::Arc;
 
 use numpy::{
-    PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2,
-    PyReadonlyArray3, PyUntypedArrayMethods,
+    PyArray1, PyArray2, PyArray3, PyArrayDescrMethods, PyArrayMethods, PyReadonlyArray1,
+    PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods,
 };
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
@@ -77,9 +77,60 @@ struct Batch {
     infos: Vec<StepInfo>,
     /// Final observations of `step_single`, which returns none.
     single_final_obs: Vec<f32>,
+    /// Observation arrays `step` returned before, kept for reuse (see
+    /// [`Batch::output_array`]).
+    spare_outputs: Vec<Py<PyArray3<f32>>>,
 }
 
+/// Spare output arrays a `Batch` keeps: two per step (observations and
+/// final observations), for a caller that drops a step's arrays within two
+/// steps.
+const SPARE_OUTPUTS: usize = 4;
+
 impl Batch {
+    /// A C-contiguous float32 array of shape `dims` for `step` to fill
+    /// completely. One that an earlier step returned is reused when only
+    /// this batch still refers to it: the caller has dropped it, with every
+    /// view and tensor sharing its memory, so nobody sees it being written.
+    /// That spares allocating and zeroing it (for 64 worlds, 100 KB twice a
+    /// step, 5 to 12 us measured, the upper end when the other thread
+    /// wrote it last). A spare the caller reshaped, retyped or froze in
+    /// place before dropping it is not reused.
+    fn output_array<'py>(
+        &mut self,
+        py: Python<'py>,
+        dims: [usize; 3],
+    ) -> Bound<'py, PyArray3<f32>> {
+        let fits = |a: &Bound<'py, PyArray3<f32>>| {
+            // SAFETY: `a` is a live array and this thread holds the GIL, so
+            // its reference count and flags are valid to read.
+            let (references, flags) = unsafe {
+                (
+                    pyo3::ffi::Py_REFCNT(a.as_ptr()),
+                    (*a.as_array_ptr()).fields.flags,
+                )
+            };
+            references == 2 // the list's reference and `a` itself
+                && a.shape() == dims
+                && a.is_c_contiguous()
+                && flags & numpy::npyffi::flags::NPY_ARRAY_WRITEABLE != 0
+                && a.dtype().is_equiv_to(&numpy::dtype::<f32>(py))
+        };
+        if let Some(a) = self
+            .spare_outputs
+            .iter()
+            .map(|a| a.bind(py).clone())
+            .find(|a| fits(a))
+        {
+            return a;
+        }
+        let a = PyArray3::<f32>::zeros(py, dims, false);
+        if self.spare_outputs.len() < SPARE_OUTPUTS {
+            self.spare_outputs.push(a.clone().unbind());
+        }
+        a
+    }
+
     fn full_obs_dim(&self) -> usize {
         self.obs_dim + self.comm_dim
     }
@@ -285,6 +336,7 @@ impl Batch {
             truncated: vec![false; num_envs],
             infos: vec![StepInfo::default(); num_envs],
             single_final_obs: Vec::new(),
+            spare_outputs: Vec::new(),
         })
     }
 
@@ -363,11 +415,12 @@ impl Batch {
         let acts = action_slice(&actions, &[self.num_envs, self.n, self.act_dim()])?;
         let fd = self.full_obs_dim();
         let (m, n) = (self.num_envs, self.n);
-        let obs = PyArray3::<f32>::zeros(py, [m, n, fd], false);
-        let fin = PyArray3::<f32>::zeros(py, [m, n, fd], false);
+        let obs = self.output_array(py, [m, n, fd]);
+        let fin = self.output_array(py, [m, n, fd]);
         {
-            // SAFETY: both arrays were just created here, are C-contiguous and
-            // no other reference to them exists until this function returns.
+            // SAFETY: both arrays are C-contiguous, initialised and writeable,
+            // and no other reference to them exists until this function
+            // returns (`output_array`: new, or held only by this batch).
             let (obs_out, fin_out) = unsafe {
                 (
                     obs.as_slice_mut()

@@ -34,6 +34,11 @@ class VectorEnv:
     (see its docs); world m's episode e is seeded from (seed, m, e).
     ``threads``: threads a step runs on, the calling thread included
     (default: all cores); results do not depend on it.
+
+    The observation arrays a step returns are new, or arrays of earlier steps
+    that the caller has let go of (no reference, view or tensor left), which
+    saves allocating and zeroing them: an array you still hold is never
+    written again.
     """
 
     def __init__(
