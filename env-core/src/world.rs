@@ -467,20 +467,24 @@ impl World {
                     }
                     let idx = row + i as usize;
                     let p = &mut points[idx];
-                    if p.epoch != epoch {
+                    // Within an epoch a point's cover only grows, so a stale
+                    // point is exactly one no vehicle has covered yet.
+                    let tau = if p.epoch != epoch {
+                        let tau = fresh.at(idx);
                         *p = PointCache {
-                            tau: fresh.at(idx),
-                            cover: 0,
+                            tau,
+                            cover: 1,
                             epoch,
                         };
-                    }
-                    if p.cover == 0 {
-                        team += p.tau;
+                        team += tau;
                         covered_points += 1;
-                    }
-                    p.cover += 1;
+                        tau
+                    } else {
+                        p.cover += 1;
+                        p.tau
+                    };
                     let slot = slot_row + (i - ci + r) as usize;
-                    patch[slot] = p.tau * scale;
+                    patch[slot] = tau * scale;
                     covered[next] = idx as u32;
                     covered_slot[next] = slot as u16;
                     next += 1;
