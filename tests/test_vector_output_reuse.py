@@ -9,13 +9,13 @@ import mobile_sensing as ms
 
 def _actions(env, k):
     rng = np.random.default_rng(k)
-    return rng.uniform(-1, 1, (env.num_envs, env.num_vehicles, 2)).astype(np.float32)
+    return rng.uniform(-1, 1, (env.num_envs, env.num_vehicles, env.act_dim)).astype(np.float32)
 
 
-def _run(keep: bool, steps: int = 12):
+def _run(keep: bool, steps: int = 12, comm_dim: int = 0):
     """Observations and final observations of `steps` steps, copied as they
     come; with `keep`, the returned arrays themselves are kept too."""
-    env = ms.VectorEnv(3, episode_steps=5)
+    env = ms.VectorEnv(3, comm_dim=comm_dim, episode_steps=5)
     env.reset(seed=2)
     copies, kept = [], []
     for k in range(steps):
@@ -35,11 +35,14 @@ def test_held_outputs_are_never_written_again():
 
 
 def test_dropped_outputs_are_reused_with_the_same_values():
-    dropped, _ = _run(keep=False)
-    held, _ = _run(keep=True)
-    for (a_obs, a_fin), (b_obs, b_fin) in zip(dropped, held, strict=True):
-        np.testing.assert_array_equal(a_obs, b_obs)
-        np.testing.assert_array_equal(a_fin, b_fin)
+    # With messages the arrays are filled by another path (world
+    # observations, then the received messages, zeros after a reset).
+    for comm_dim in (0, 2):
+        dropped, _ = _run(keep=False, comm_dim=comm_dim)
+        held, _ = _run(keep=True, comm_dim=comm_dim)
+        for (a_obs, a_fin), (b_obs, b_fin) in zip(dropped, held, strict=True):
+            np.testing.assert_array_equal(a_obs, b_obs)
+            np.testing.assert_array_equal(a_fin, b_fin)
     env = ms.VectorEnv(2)
     env.reset(seed=0)
     ids = set()

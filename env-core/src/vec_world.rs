@@ -406,19 +406,17 @@ impl VecWorld {
             return step(slots);
         }
         // One contiguous run of worlds per thread. The calling thread steps
-        // the first run itself instead of handing everything to the pool
+        // the last run itself instead of handing everything to the pool
         // and sleeping: from Python, a caller that waits while every pool
         // thread spins on two cores slowed the step it waited for.
         let mut rest = Vec::with_capacity(runs - 1);
-        let mut left = slots;
+        let mut own = slots;
         for r in 0..runs - 1 {
-            let size = (m - left.first) / (runs - r);
-            let (run, after) = left.split_at(size);
+            let size = (m - own.first) / (runs - r);
+            let (run, after) = own.split_at(size);
             rest.push(run);
-            left = after;
+            own = after;
         }
-        let own = rest.remove(0);
-        rest.push(left);
         let mut results: Vec<Result<()>> = (0..rest.len()).map(|_| Ok(())).collect();
         let first = match &self.pool {
             Some(pool) => pool.in_place_scope(|s| spawn_runs(s, rest, &mut results, own, step)),

@@ -15,6 +15,21 @@ pub fn bits(xs: &[f32]) -> Vec<u32> {
     xs.iter().map(|x| x.to_bits()).collect()
 }
 
+/// Unit-box actions for step `t`: `stride` values for each of `count`
+/// vehicles, the first two in [-1.2, 1.2] (some outside [-1, 1], clipped by
+/// the mapping), the rest NaN (a message part the step must not read).
+pub fn unit_actions_for(t: u32, count: usize, stride: usize) -> Vec<f32> {
+    (0..count)
+        .flat_map(|v| {
+            let h = env_core::rng::mix64(((t as u64) << 20) ^ v as u64);
+            let u = |bits: u64| (bits & 0xffff) as f32 / 65535.0 * 2.4 - 1.2;
+            let mut a = vec![f32::NAN; stride];
+            a[..2].copy_from_slice(&[u(h), u(h >> 16)]);
+            a
+        })
+        .collect()
+}
+
 /// Deterministic pseudo-random actions for step `t` (speed, angle pairs).
 pub fn actions_for(t: u32, n: usize, max_speed: f32) -> Vec<f32> {
     (0..n)

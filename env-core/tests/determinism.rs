@@ -140,13 +140,7 @@ fn unit_actions_step_a_vec_world_exactly_like_mapped_ones_on_any_thread_count() 
         for t in 0..20u32 {
             // Unit actions with values outside [-1, 1], and a NaN message
             // part, which the unit path must not read.
-            let unit: Vec<f32> = (0..m * n)
-                .flat_map(|k| {
-                    let h = env_core::rng::mix64(((t as u64) << 24) ^ k as u64);
-                    let u = |bits: u64| (bits & 0xffff) as f32 / 65535.0 * 2.4 - 1.2;
-                    [u(h), u(h >> 16), f32::NAN, 0.0]
-                })
-                .collect();
+            let unit = common::unit_actions_for(t, m * n, stride);
             if unit_path {
                 vw.step_unit_into(&unit, stride, b.out()).unwrap();
             } else {

@@ -110,20 +110,6 @@ fn nan_and_infinite_actions_are_errors_that_leave_the_world_unchanged() {
     );
 }
 
-/// Unit-box actions for step `t`: `stride` values per vehicle, some outside
-/// [-1, 1] (clipped by the mapping), and NaN after the first two (not read).
-fn unit_actions(t: u32, n: usize, stride: usize) -> Vec<f32> {
-    (0..n)
-        .flat_map(|v| {
-            let h = env_core::rng::mix64(((t as u64) << 20) ^ v as u64);
-            let u = |bits: u64| (bits & 0xffff) as f32 / 65535.0 * 2.4 - 1.2;
-            let mut a = vec![f32::NAN; stride];
-            a[..2].copy_from_slice(&[u(h), u(h >> 16)]);
-            a
-        })
-        .collect()
-}
-
 #[test]
 fn unit_actions_step_exactly_like_their_mapped_physical_actions() {
     for mapping in [ActionMapping::Cartesian, ActionMapping::Polar] {
@@ -138,7 +124,7 @@ fn unit_actions_step_exactly_like_their_mapped_physical_actions() {
         );
         let (mut r1, mut r2) = (vec![0.0; 12], vec![0.0; 12]);
         for t in 0..40 {
-            let unit = unit_actions(t, 12, 3);
+            let unit = common::unit_actions_for(t, 12, 3);
             let physical: Vec<f32> = unit
                 .chunks_exact(3)
                 .flat_map(|u| unit_to_physical([u[0], u[1]], &cfg))
