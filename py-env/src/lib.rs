@@ -6,13 +6,15 @@
 
 use std::sync::Arc;
 
+mod agent_dicts;
+
 use numpy::{
     PyArray1, PyArray2, PyArray3, PyArrayDescrMethods, PyArrayMethods, PyReadonlyArray1,
     PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods,
 };
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyDict, PyList, PyTuple};
 
 use env_core::files::encode_png;
 use env_core::render::render_rgb;
@@ -75,6 +77,8 @@ struct Batch {
     terminated: Vec<bool>,
     truncated: Vec<bool>,
     infos: Vec<StepInfo>,
+    /// Actions gathered from the dict API's dict, reused between steps.
+    single_actions: Vec<f32>,
     /// Final observations of `step_single`, which returns none.
     single_final_obs: Vec<f32>,
     /// Observation arrays `step` returned before, kept for reuse (see
@@ -335,6 +339,7 @@ impl Batch {
             terminated: vec![false; num_envs],
             truncated: vec![false; num_envs],
             infos: vec![StepInfo::default(); num_envs],
+            single_actions: Vec::new(),
             single_final_obs: Vec::new(),
             spare_outputs: Vec::new(),
         })
@@ -485,26 +490,8 @@ impl Batch {
         Vec<f32>,
         Vec<f32>,
     )> {
-        if self.num_envs != 1 {
-            return Err(PyValueError::new_err(format!(
-                "step_single needs a batch of one world, this one has {}",
-                self.num_envs
-            )));
-        }
         let acts = action_slice(&actions, &[self.n, self.act_dim()])?;
-        let obs = PyArray2::<f32>::zeros(py, [self.n, self.full_obs_dim()], false);
-        let mut fin = std::mem::take(&mut self.single_final_obs);
-        fin.resize(self.n * self.full_obs_dim(), 0.0);
-        let stepped = {
-            // SAFETY: the array was just created here, is C-contiguous and no
-            // other reference to it exists until this function returns.
-            let obs_out =
-                unsafe { obs.as_slice_mut() }.map_err(|e| PyValueError::new_err(e.to_string()))?;
-            let this = &mut *self;
-            py.detach(|| this.step_rust(acts, obs_out, &mut fin))
-        };
-        self.single_final_obs = fin;
-        stepped.map_err(value_error)?;
+        let obs = self.step_one_world(py, acts)?;
         let i = &self.infos[0];
         let common = (
             i.team_sensing_reward as f64,
@@ -525,6 +512,54 @@ impl Batch {
             last.iter().map(|v| v.sensing).collect(),
             last.iter().map(|v| v.penalty).collect(),
         ))
+    }
+
+    /// The dict API's step in its common case, with its dicts built here
+    /// (see `agent_dicts`): every one of `agents` (the env's
+    /// `possible_agents`, all alive) has a finite float32 vector action in
+    /// the dict `actions`. Returns (observations, rewards, terminations,
+    /// truncations, infos, agents alive after the step), infos keyed by
+    /// `info_keys`; or None, with no world moved, when the case does not
+    /// apply and the caller's checking path must take the step.
+    fn step_agent_dicts<'py>(
+        &mut self,
+        py: Python<'py>,
+        actions: &Bound<'py, PyAny>,
+        agents: &Bound<'py, PyList>,
+        info_keys: &Bound<'py, PyTuple>,
+    ) -> PyResult<Option<Bound<'py, PyTuple>>> {
+        if agents.len() != self.n {
+            return Err(PyValueError::new_err(format!(
+                "agents has {} names, expected one per vehicle ({})",
+                agents.len(),
+                self.n
+            )));
+        }
+        let mut acts = std::mem::take(&mut self.single_actions);
+        acts.resize(self.n * self.act_dim(), 0.0);
+        let gathered = agent_dicts::gather_actions(actions, agents, self.act_dim(), &mut acts);
+        let stepped = match gathered {
+            Ok(true) => self.step_one_world(py, &acts).map(Some),
+            Ok(false) => Ok(None),
+            Err(e) => Err(e),
+        };
+        self.single_actions = acts;
+        let Some(obs) = stepped? else {
+            return Ok(None);
+        };
+        agent_dicts::step_dicts(
+            py,
+            agents,
+            info_keys,
+            &obs,
+            agent_dicts::OneWorldStep {
+                rewards: &self.rewards,
+                vehicles: self.inner.last_step(),
+                world: &self.infos[0],
+                truncated: self.truncated[0],
+            },
+        )
+        .map(Some)
     }
 
     /// Global state of world `env` (`N * world_obs_dim` values).
@@ -669,6 +704,36 @@ impl Batch {
 }
 
 impl Batch {
+    /// Steps a batch of one world with unit-box actions `[N, 2 + comm_dim]`
+    /// and returns its observations `[N, D]` (the GIL released while it
+    /// steps); the rest of the step is left in the batch's buffers.
+    fn step_one_world<'py>(
+        &mut self,
+        py: Python<'py>,
+        acts: &[f32],
+    ) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        if self.num_envs != 1 {
+            return Err(PyValueError::new_err(format!(
+                "step_single needs a batch of one world, this one has {}",
+                self.num_envs
+            )));
+        }
+        let obs = PyArray2::<f32>::zeros(py, [self.n, self.full_obs_dim()], false);
+        let mut fin = std::mem::take(&mut self.single_final_obs);
+        fin.resize(self.n * self.full_obs_dim(), 0.0);
+        let stepped = {
+            // SAFETY: the array was just created here, is C-contiguous and no
+            // other reference to it exists until this function returns.
+            let obs_out =
+                unsafe { obs.as_slice_mut() }.map_err(|e| PyValueError::new_err(e.to_string()))?;
+            let this = &mut *self;
+            py.detach(|| this.step_rust(acts, obs_out, &mut fin))
+        };
+        self.single_final_obs = fin;
+        stepped.map_err(value_error)?;
+        Ok(obs)
+    }
+
     fn world(&self, env: usize) -> PyResult<&env_core::World> {
         self.inner.worlds().get(env).ok_or_else(|| {
             PyValueError::new_err(format!(

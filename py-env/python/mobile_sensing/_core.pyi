@@ -52,6 +52,19 @@ class Batch:
         list[float],
         list[float],
     ]: ...
+    def step_agent_dicts(
+        self, actions: object, agents: list[str], info_keys: tuple[str, ...]
+    ) -> (
+        tuple[
+            dict[str, npt.NDArray[np.float32]],
+            dict[str, float],
+            dict[str, bool],
+            dict[str, bool],
+            dict[str, dict[str, float]],
+            list[str],
+        ]
+        | None
+    ): ...
     def state(self, env: int) -> npt.NDArray[np.float32]: ...
     def world_state(self, env: int) -> dict[str, object]: ...
     def event_levels(self) -> npt.NDArray[np.uint8]: ...

@@ -151,8 +151,9 @@ Version history
 
 Within v1, without a change of dynamics: ``max_cycles`` accepted as the alias
 of ``episode_steps``; matplotlib became a dependency so ``"human"`` always works;
-``VectorEnv`` maps each world's actions on the thread that steps it (the same
-results, bit for bit).
+``VectorEnv`` maps each world's actions on the thread that steps it, and
+``step`` builds its dicts in Rust when every agent is alive and every action
+a finite float32 vector (the same results, value for value and type for type).
 """
 
 from __future__ import annotations
@@ -237,6 +238,8 @@ class MobileSensingParallelEnv(ParallelEnv):
         self.possible_agents = [f"vehicle_{i}" for i in range(n)]
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        self._num_agents = n
+        self._act_dim = self._batch.act_dim  # read once: each read of a Rust attribute costs about 1 us
         obs_space = Box(-1.0, 1.0, (self._batch.obs_dim,), np.float32)
         act_space = Box(-1.0, 1.0, (self._batch.act_dim,), np.float32)
         self.observation_spaces = {a: obs_space for a in self.possible_agents}
@@ -276,6 +279,16 @@ class MobileSensingParallelEnv(ParallelEnv):
         return {a: obs[self._index[a]] for a in self.agents}, infos
 
     def step(self, actions: Mapping[str, Any]):
+        if len(self.agents) == self._num_agents:
+            # The common case, every agent alive and every action a finite
+            # float32 vector, stepped and turned into dicts in Rust; anything
+            # else (None back, no world moved) takes the checking path below.
+            fast = self._batch.step_agent_dicts(actions, self.possible_agents, INFO_KEYS)
+            if fast is not None:
+                observations, rew, terms, truncs, infos, self.agents = fast
+                if self.render_mode == "human":
+                    self.render()
+                return observations, rew, terms, truncs, infos
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
         if not isinstance(actions, Mapping):
@@ -284,8 +297,8 @@ class MobileSensingParallelEnv(ParallelEnv):
         live = set(stepped)
         if actions.keys() != live:
             self._explain_agents(actions, live)  # raises: unknown, done or missing agent
-        act_dim = self._batch.act_dim
-        n = len(self.possible_agents)
+        act_dim = self._act_dim
+        n = self._num_agents
         values = [actions[a] for a in stepped]
         try:
             # The common case in two C calls: every action a float32 row
