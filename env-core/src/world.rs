@@ -235,7 +235,7 @@ impl World {
         self.sensing.fill(0.0);
         self.penalty.fill(0.0);
         self.t = 0;
-        self.sense();
+        self.sense(false);
         self.info = StepInfo {
             hour: self.hour(),
             alive_vehicles: self.alive.len() as u32,
@@ -304,18 +304,11 @@ impl World {
         }
 
         self.t += 1;
-        let (team, covered) = self.sense();
-        // Each vehicle's share of what it covers (eq. 7), minus penalty (eq. 8).
+        let (team, covered) = self.sense(true);
+        // Each vehicle's share of what it covers (eq. 7, summed by `sense`),
+        // minus penalty (eq. 8).
         for (v, reward) in rewards.iter_mut().enumerate() {
-            let run =
-                &self.covered[self.covered_start[v] as usize..self.covered_start[v + 1] as usize];
-            let mut share = 0.0f32;
-            for &idx in run {
-                let p = &self.points[idx as usize];
-                share += p.tau / p.cover as f32;
-            }
-            self.sensing[v] = share;
-            *reward = share - self.penalty[v];
+            *reward = self.sensing[v] - self.penalty[v];
         }
         let c = &self.config;
         let hour = self.hour() as usize;
@@ -379,7 +372,9 @@ impl World {
     /// Starts a new epoch, senses at the current positions and clock, and
     /// writes every observation. Returns the team sensing reward and the
     /// number of covered points. The one place where coverage is computed.
-    fn sense(&mut self) -> (f32, u32) {
+    /// With `write_shares` (a step, not a reset or restore) it also writes
+    /// each vehicle's sensing share into `sensing`.
+    fn sense(&mut self, write_shares: bool) -> (f32, u32) {
         self.epoch = self.epoch.wrapping_add(1);
         if self.epoch == 0 {
             // After 2^32 epochs, clear the stamps so no stale entry matches.
@@ -407,6 +402,7 @@ impl World {
             covered_start,
             covered_slot,
             obs,
+            sensing,
             ..
         } = self;
         let epoch = *epoch;
@@ -492,13 +488,25 @@ impl World {
             }
         }
         covered_start[obs.len() / d] = next as u32;
-        if c.patch_values == PatchValues::Share {
-            // Cover counts are final only now that every vehicle has sensed.
+        // Cover counts are final only now that every vehicle has sensed:
+        // each vehicle's share of the points it covers (eq. 7), and the
+        // patch's share values, in one pass over what each one covers.
+        let share_patch = c.patch_values == PatchValues::Share;
+        if share_patch || write_shares {
             for (v, o) in obs.chunks_exact_mut(d).enumerate() {
                 let (a, b) = (covered_start[v] as usize, covered_start[v + 1] as usize);
                 let patch = &mut o[ObservationLayout::PATCH..];
+                let mut share = 0.0f32;
                 for (&idx, &slot) in covered[a..b].iter().zip(&covered_slot[a..b]) {
-                    patch[slot as usize] /= points[idx as usize].cover as f32;
+                    let p = &points[idx as usize];
+                    let cover = p.cover as f32;
+                    share += p.tau / cover;
+                    if share_patch {
+                        patch[slot as usize] /= cover;
+                    }
+                }
+                if write_shares {
+                    sensing[v] = share;
                 }
             }
         }
@@ -646,7 +654,7 @@ impl World {
             terminated: i[7] != 0.0,
             truncated: i[8] != 0.0,
         };
-        self.sense();
+        self.sense(false);
         Ok(())
     }
 
@@ -746,7 +754,7 @@ impl World {
             });
         }
         self.pos[v] = [x, y];
-        self.sense();
+        self.sense(false);
         Ok(())
     }
 
@@ -763,7 +771,7 @@ impl World {
             });
         }
         self.battery[v] = battery;
-        self.sense();
+        self.sense(false);
         Ok(())
     }
 
