@@ -19,12 +19,12 @@ pub fn sin_cos(x: f32) -> (f32, f32) {
     let z = r * r;
     let s = r + r * z * (-1.666_665_5e-1 + z * (8.332_161e-3 + z * -1.951_529_6e-4));
     let c = 1.0 - 0.5 * z + z * z * (4.166_664_6e-2 + z * (-1.388_731_6e-3 + z * 2.443_315_7e-5));
-    match q & 3 {
-        0 => (s, c),
-        1 => (c, -s),
-        2 => (-s, -c),
-        _ => (-c, s),
-    }
+    // The quadrant swap without a branch: a random heading's quadrant is
+    // a coin toss for the branch predictor. By q mod 4 it is (s, c),
+    // (c, -s), (-s, -c), (-c, s); flipping the sign bit is exact negation.
+    let (a, b) = if q & 1 != 0 { (c, s) } else { (s, c) };
+    let negate = |v: f32, flip: i32| f32::from_bits(v.to_bits() ^ (((flip & 2) as u32) << 30));
+    (negate(a, q), negate(b, q + 1))
 }
 
 /// `a.rem_euclid(2 pi)`, bit for bit, without the `fmodf` call for the

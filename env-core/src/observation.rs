@@ -127,9 +127,10 @@ impl ObservationLayout {
         for st in stations {
             let (dx, dy) = (st[0] - x, st[1] - y);
             let d2 = dx * dx + dy * dy;
-            if d2 < best.0 {
-                best = (d2, dx, dy);
-            }
+            // A select, not a branch: which station is nearest changes
+            // from vehicle to vehicle.
+            let nearer = d2 < best.0;
+            best = if nearer { (d2, dx, dy) } else { best };
         }
         [
             (best.1 / scale[0]).clamp(-1.0, 1.0),

@@ -452,39 +452,45 @@ impl World {
             // patch's rows and columns that lie on the map:
             let (ci, cj) = ((x + 0.5) as i64, (y + 0.5) as i64);
             let (i_lo, i_hi) = ((ci - r).max(0), (ci + r).min(width - 1));
+            // First the points within the sensing radius, listed without a
+            // branch per point: whether a point is inside depends on the
+            // vehicle's fractional position, which no predictor guesses.
+            // Each point is written at `next`, which moves on only when it
+            // is inside (`covered` has room for the whole patch).
+            let first = next;
             for j in (cj - r).max(0)..=(cj + r).min(height - 1) {
                 let ddy = j as f32 - y;
                 let row = (j * width) as usize;
                 let slot_row = ((j - cj + r) as usize) * side;
                 for i in i_lo..=i_hi {
                     let ddx = i as f32 - x;
-                    if ddx * ddx + ddy * ddy > l2 {
-                        continue;
-                    }
-                    let idx = row + i as usize;
-                    let p = &mut points[idx];
-                    // Within an epoch a point's cover only grows, so a stale
-                    // point is exactly one no vehicle has covered yet.
-                    let tau = if p.epoch != epoch {
-                        let tau = fresh.at(idx);
-                        *p = PointCache {
-                            tau,
-                            cover: 1,
-                            epoch,
-                        };
-                        team += tau;
-                        covered_points += 1;
-                        tau
-                    } else {
-                        p.cover += 1;
-                        p.tau
-                    };
-                    let slot = slot_row + (i - ci + r) as usize;
-                    patch[slot] = tau * scale;
-                    covered[next] = idx as u32;
-                    covered_slot[next] = slot as u16;
-                    next += 1;
+                    let inside = ddx * ddx + ddy * ddy <= l2;
+                    covered[next] = (row + i as usize) as u32;
+                    covered_slot[next] = (slot_row + (i - ci + r) as usize) as u16;
+                    next += inside as usize;
                 }
+            }
+            // Then each covered point, in the same row-major order.
+            for (&idx, &slot) in covered[first..next].iter().zip(&covered_slot[first..next]) {
+                let idx = idx as usize;
+                let p = &mut points[idx];
+                // Within an epoch a point's cover only grows, so a stale
+                // point is exactly one no vehicle has covered yet.
+                let tau = if p.epoch != epoch {
+                    let tau = fresh.at(idx);
+                    *p = PointCache {
+                        tau,
+                        cover: 1,
+                        epoch,
+                    };
+                    team += tau;
+                    covered_points += 1;
+                    tau
+                } else {
+                    p.cover += 1;
+                    p.tau
+                };
+                patch[slot as usize] = tau * scale;
             }
         }
         covered_start[obs.len() / d] = next as u32;
