@@ -2,7 +2,7 @@
 instead, in one run, interleaved A/B (ours, peer, ours, peer, ...):
 
 - the PettingZoo dict API (``parallel_env``) against mpe2's
-  ``simple_spread_v3`` (N = 12, continuous actions), both one world through
+  ``simple_spread_v4`` (``_v3`` before mpe2 1.2; N = 12, continuous actions), both one world through
   the dict API;
 - ``VectorEnv(64)`` against VMAS (navigation, dispersion, sampling; 64 envs,
   12 agents, CPU, PyTorch) and JaxMARL's MPE ``simple_spread_v3`` (12 agents,
@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import importlib.metadata
 import os
 import platform
 import statistics
@@ -43,10 +44,17 @@ ENVS = 64
 AGENTS = 12
 
 
-def mpe2_spread() -> tuple[Callable[[], None], int]:
-    from mpe2 import simple_spread_v3
+PEER_VERSIONS: list[str] = []
 
-    env = simple_spread_v3.parallel_env(N=AGENTS, continuous_actions=True, max_cycles=200)
+
+def mpe2_spread() -> tuple[Callable[[], None], int]:
+    try:
+        from mpe2 import simple_spread_v4 as spread  # mpe2 >= 1.2 renamed v3 to v4
+    except ImportError:
+        from mpe2 import simple_spread_v3 as spread
+    PEER_VERSIONS.append(f"mpe2 {importlib.metadata.version('mpe2')}: {spread.__name__}")
+
+    env = spread.parallel_env(N=AGENTS, continuous_actions=True, max_cycles=200)
     return parallel_stepper(env, low=0.0, high=1.0, act_dim=5)  # MPE's continuous box
 
 
@@ -129,7 +137,7 @@ def torch_threads(threads: int | None):
 
 # (peer name, what it simulates per agent-step, builder, which of ours it faces)
 PEERS = [
-    ("mpe2 simple_spread_v3 (dict API, 1 world)", mpe2_spread, "dict"),
+    ("mpe2 simple_spread (dict API, 1 world)", mpe2_spread, "dict"),
     ("VMAS navigation (64 envs, CPU)", vmas_scenario("navigation"), "vector"),
     ("VMAS dispersion (64 envs, CPU)", vmas_scenario("dispersion"), "vector"),
     ("VMAS sampling (64 envs, CPU)", vmas_scenario("sampling"), "vector"),
@@ -195,6 +203,8 @@ def main(argv: list[str] | None = None) -> int:
     print("|---|---|---|---|---|---|")
     for name, ours, a, b, lo, med in rows:
         print(f"| {name} | {ours} | {a:,.0f} | {b:,.0f} | {lo:.1f}x | {med:.1f}x |")
+    for line in PEER_VERSIONS:
+        print(f"\n{line}")
     if JAX_COMPILE_S:
         print(f"\nJaxMARL compile (jit of the vmapped step, not counted above): {JAX_COMPILE_S[0]:.2f} s")
     return 0
