@@ -248,18 +248,31 @@ fn action_slice<'a, D: numpy::ndarray::Dimension>(
         .map_err(|_| PyTypeError::new_err("actions must be a C-contiguous float32 array"))
 }
 
+/// A new `[rows, cols]` array filled by `fill`, which is given its values
+/// row-major. Created at its final shape: a 1-D array reshaped afterwards
+/// costs a second array object, about half a microsecond.
+fn filled_array2<'py, T: numpy::Element + Copy + Default>(
+    py: Python<'py>,
+    dims: [usize; 2],
+    fill: impl FnOnce(&mut [T]),
+) -> PyResult<Bound<'py, PyArray2<T>>> {
+    let a = PyArray2::<T>::zeros(py, dims, false);
+    // SAFETY: the array was just created here, is C-contiguous and no other
+    // reference to it exists yet.
+    fill(unsafe { a.as_slice_mut() }.map_err(|e| PyValueError::new_err(e.to_string()))?);
+    Ok(a)
+}
+
+/// `step`'s info dict: one value per world for the world's own values, one
+/// per vehicle (`[M, N]`) for `battery`, `sensing`, `penalty` and `alive`.
 fn info_dict<'py>(
     py: Python<'py>,
     infos: &[StepInfo],
-    batteries: Vec<f32>,
-    sensing: Vec<f32>,
-    penalty: Vec<f32>,
+    vehicles: &[env_core::VehicleStep],
     n: usize,
 ) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
-    let col = |f: &dyn Fn(&StepInfo) -> f64| {
-        PyArray1::from_vec(py, infos.iter().map(f).collect::<Vec<f64>>())
-    };
+    let col = |f: &dyn Fn(&StepInfo) -> f64| PyArray1::from_iter(py, infos.iter().map(f));
     d.set_item("step", col(&|i| i.step as f64))?;
     d.set_item("hour", col(&|i| i.hour as f64))?;
     d.set_item(
@@ -270,15 +283,23 @@ fn info_dict<'py>(
     d.set_item("covered_events", col(&|i| i.covered_events as f64))?;
     d.set_item("coverage_fraction", col(&|i| i.coverage_fraction as f64))?;
     d.set_item("alive_vehicles", col(&|i| i.alive_vehicles as f64))?;
-    let m = infos.len();
-    let shape = |v: Vec<f32>| -> PyResult<Bound<'py, PyArray2<f32>>> {
-        PyArray1::from_vec(py, v)
-            .reshape([m, n])
-            .map_err(|e| PyValueError::new_err(e.to_string()))
+    let dims = [infos.len(), n];
+    let per_vehicle = |f: fn(&env_core::VehicleStep) -> f32| {
+        filled_array2(py, dims, |out: &mut [f32]| {
+            for (o, v) in out.iter_mut().zip(vehicles) {
+                *o = f(v);
+            }
+        })
     };
-    d.set_item("battery", shape(batteries)?)?;
-    d.set_item("sensing", shape(sensing)?)?;
-    d.set_item("penalty", shape(penalty)?)?;
+    d.set_item("battery", per_vehicle(|v| v.battery)?)?;
+    d.set_item("sensing", per_vehicle(|v| v.sensing)?)?;
+    d.set_item("penalty", per_vehicle(|v| v.penalty)?)?;
+    let alive = filled_array2(py, dims, |out: &mut [bool]| {
+        for (o, v) in out.iter_mut().zip(vehicles) {
+            *o = v.alive;
+        }
+    })?;
+    d.set_item("alive", alive)?;
     Ok(d)
 }
 
@@ -438,25 +459,9 @@ impl Batch {
             py.detach(|| this.step_rust(acts, obs_out, fin_out))
                 .map_err(value_error)?;
         }
-        let mut batteries = Vec::with_capacity(m * n);
-        let mut sensing = Vec::with_capacity(m * n);
-        let mut penalty = Vec::with_capacity(m * n);
-        let mut alive = Vec::with_capacity(m * n);
         // From the step itself, not from worlds that auto-reset after it.
-        for v in self.inner.last_step() {
-            batteries.push(v.battery);
-            sensing.push(v.sensing);
-            penalty.push(v.penalty);
-            alive.push(v.alive);
-        }
-        let info = info_dict(py, &self.infos, batteries, sensing, penalty, n)?;
-        let alive = PyArray1::from_vec(py, alive)
-            .reshape([m, n])
-            .map_err(|e| PyValueError::new_err(e.to_string()))?;
-        info.set_item("alive", alive)?;
-        let rewards = PyArray1::from_slice(py, &self.rewards)
-            .reshape([m, n])
-            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        let info = info_dict(py, &self.infos, self.inner.last_step(), n)?;
+        let rewards = filled_array2(py, [m, n], |out| out.copy_from_slice(&self.rewards))?;
         Ok((
             obs,
             rewards,
