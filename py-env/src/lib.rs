@@ -248,19 +248,23 @@ fn action_slice<'a, D: numpy::ndarray::Dimension>(
         .map_err(|_| PyTypeError::new_err("actions must be a C-contiguous float32 array"))
 }
 
-/// A new `[rows, cols]` array filled by `fill`, which is given its values
-/// row-major. Created at its final shape: a 1-D array reshaped afterwards
-/// costs a second array object, about half a microsecond.
-fn filled_array2<'py, T: numpy::Element + Copy + Default>(
-    py: Python<'py>,
-    dims: [usize; 2],
-    fill: impl FnOnce(&mut [T]),
-) -> PyResult<Bound<'py, PyArray2<T>>> {
-    let a = PyArray2::<T>::zeros(py, dims, false);
-    // SAFETY: the array was just created here, is C-contiguous and no other
-    // reference to it exists yet.
-    fill(unsafe { a.as_slice_mut() }.map_err(|e| PyValueError::new_err(e.to_string()))?);
-    Ok(a)
+/// A new zeroed `[rows, cols]` array, created at its final shape: a 1-D
+/// array reshaped afterwards costs a second array object, about half a
+/// microsecond.
+fn zeros2<'py, T: numpy::Element>(py: Python<'py>, dims: [usize; 2]) -> Bound<'py, PyArray2<T>> {
+    PyArray2::<T>::zeros(py, dims, false)
+}
+
+/// The values of an array [`zeros2`] just made, to fill.
+///
+/// # Safety
+/// No other reference to `a` may exist while the slice is used.
+#[allow(clippy::mut_from_ref)] // as numpy's own `as_slice_mut`, under the contract above
+unsafe fn fresh_values<'a, T: numpy::Element>(
+    a: &'a Bound<'_, PyArray2<T>>,
+) -> PyResult<&'a mut [T]> {
+    // SAFETY: the caller's contract; the array is C-contiguous.
+    unsafe { a.as_slice_mut() }.map_err(|e| PyValueError::new_err(e.to_string()))
 }
 
 /// `step`'s info dict: one value per world for the world's own values, one
@@ -272,33 +276,60 @@ fn info_dict<'py>(
     n: usize,
 ) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
-    let col = |f: &dyn Fn(&StepInfo) -> f64| PyArray1::from_iter(py, infos.iter().map(f));
-    d.set_item("step", col(&|i| i.step as f64))?;
-    d.set_item("hour", col(&|i| i.hour as f64))?;
+    // Generic, not `&dyn Fn`: an indirect call per value was a measurable
+    // part of the step for 64 worlds.
+    fn column<'py>(
+        py: Python<'py>,
+        infos: &[StepInfo],
+        f: impl Fn(&StepInfo) -> f64,
+    ) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_iter(py, infos.iter().map(f))
+    }
+    d.set_item("step", column(py, infos, |i| i.step as f64))?;
+    d.set_item("hour", column(py, infos, |i| i.hour as f64))?;
     d.set_item(
         "team_sensing_reward",
-        col(&|i| i.team_sensing_reward as f64),
+        column(py, infos, |i| i.team_sensing_reward as f64),
     )?;
-    d.set_item("penalty_total", col(&|i| i.penalty_total as f64))?;
-    d.set_item("covered_events", col(&|i| i.covered_events as f64))?;
-    d.set_item("coverage_fraction", col(&|i| i.coverage_fraction as f64))?;
-    d.set_item("alive_vehicles", col(&|i| i.alive_vehicles as f64))?;
+    d.set_item(
+        "penalty_total",
+        column(py, infos, |i| i.penalty_total as f64),
+    )?;
+    d.set_item(
+        "covered_events",
+        column(py, infos, |i| i.covered_events as f64),
+    )?;
+    d.set_item(
+        "coverage_fraction",
+        column(py, infos, |i| i.coverage_fraction as f64),
+    )?;
+    d.set_item(
+        "alive_vehicles",
+        column(py, infos, |i| i.alive_vehicles as f64),
+    )?;
     let dims = [infos.len(), n];
-    let per_vehicle = |f: fn(&env_core::VehicleStep) -> f32| {
-        filled_array2(py, dims, |out: &mut [f32]| {
-            for (o, v) in out.iter_mut().zip(vehicles) {
-                *o = f(v);
-            }
-        })
-    };
-    d.set_item("battery", per_vehicle(|v| v.battery)?)?;
-    d.set_item("sensing", per_vehicle(|v| v.sensing)?)?;
-    d.set_item("penalty", per_vehicle(|v| v.penalty)?)?;
-    let alive = filled_array2(py, dims, |out: &mut [bool]| {
-        for (o, v) in out.iter_mut().zip(vehicles) {
-            *o = v.alive;
+    let (battery, sensing, penalty) = (zeros2(py, dims), zeros2(py, dims), zeros2(py, dims));
+    let alive = zeros2(py, dims);
+    {
+        // SAFETY: the four arrays were just made here and nothing else
+        // refers to them yet.
+        let (b, s, p, a) = unsafe {
+            (
+                fresh_values(&battery)?,
+                fresh_values(&sensing)?,
+                fresh_values(&penalty)?,
+                fresh_values(&alive)?,
+            )
+        };
+        // One pass over the vehicles for all four.
+        let outs = b.iter_mut().zip(s.iter_mut()).zip(p.iter_mut()).zip(a);
+        for ((((b, s), p), a), v) in outs.zip(vehicles) {
+            (*b, *s, *p, *a) = (v.battery, v.sensing, v.penalty, v.alive);
         }
-    })?;
+    }
+    d.set_item("battery", battery)?;
+    d.set_item("sensing", sensing)?;
+    d.set_item("penalty", penalty)?;
     d.set_item("alive", alive)?;
     Ok(d)
 }
@@ -461,7 +492,9 @@ impl Batch {
         }
         // From the step itself, not from worlds that auto-reset after it.
         let info = info_dict(py, &self.infos, self.inner.last_step(), n)?;
-        let rewards = filled_array2(py, [m, n], |out| out.copy_from_slice(&self.rewards))?;
+        let rewards = zeros2(py, [m, n]);
+        // SAFETY: just made here, and nothing else refers to it yet.
+        unsafe { fresh_values(&rewards)? }.copy_from_slice(&self.rewards);
         Ok((
             obs,
             rewards,
