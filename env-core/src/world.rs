@@ -58,6 +58,38 @@ pub struct StepInfo {
     pub truncated: bool,
 }
 
+impl StepInfo {
+    /// The names of [`StepInfo::as_f64s`]'s values, in its order.
+    pub const FIELDS: [&'static str; 9] = [
+        "step",
+        "hour",
+        "team_sensing_reward",
+        "penalty_total",
+        "covered_events",
+        "coverage_fraction",
+        "alive_vehicles",
+        "terminated",
+        "truncated",
+    ];
+
+    /// Every field as an f64 (the flags as 0 or 1), in the order of
+    /// [`StepInfo::FIELDS`]: the layout of a snapshot's `info` and of
+    /// `VectorEnv`'s per-world info columns.
+    pub fn as_f64s(&self) -> [f64; 9] {
+        [
+            self.step as f64,
+            self.hour as f64,
+            self.team_sensing_reward as f64,
+            self.penalty_total as f64,
+            self.covered_events as f64,
+            self.coverage_fraction as f64,
+            self.alive_vehicles as f64,
+            self.terminated as u8 as f64,
+            self.truncated as u8 as f64,
+        ]
+    }
+}
+
 /// The dynamic state of a [`World`] (everything but its config and map),
 /// for pickling and checkpoints. Restoring it continues the episode exactly.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -546,17 +578,7 @@ impl World {
             alive: self.alive.clone(),
             sensing: self.sensing.clone(),
             penalty: self.penalty.clone(),
-            info: [
-                i.step as f64,
-                i.hour as f64,
-                i.team_sensing_reward as f64,
-                i.penalty_total as f64,
-                i.covered_events as f64,
-                i.coverage_fraction as f64,
-                i.alive_vehicles as f64,
-                i.terminated as u8 as f64,
-                i.truncated as u8 as f64,
-            ],
+            info: i.as_f64s(),
         }
     }
 
@@ -889,5 +911,40 @@ pub(crate) fn check_len(what: &'static str, expected: usize, got: usize) -> Resu
             expected,
             got,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn step_info_values_follow_their_field_names() {
+        let info = StepInfo {
+            step: 1,
+            hour: 2,
+            team_sensing_reward: 3.0,
+            penalty_total: 4.0,
+            covered_events: 5,
+            coverage_fraction: 6.0,
+            alive_vehicles: 7,
+            terminated: true,
+            truncated: false,
+        };
+        let by_name: Vec<(&str, f64)> = StepInfo::FIELDS.into_iter().zip(info.as_f64s()).collect();
+        assert_eq!(
+            by_name,
+            [
+                ("step", 1.0),
+                ("hour", 2.0),
+                ("team_sensing_reward", 3.0),
+                ("penalty_total", 4.0),
+                ("covered_events", 5.0),
+                ("coverage_fraction", 6.0),
+                ("alive_vehicles", 7.0),
+                ("terminated", 1.0),
+                ("truncated", 0.0),
+            ]
+        );
     }
 }

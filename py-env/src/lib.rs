@@ -255,13 +255,13 @@ fn zeros2<'py, T: numpy::Element>(py: Python<'py>, dims: [usize; 2]) -> Bound<'p
     PyArray2::<T>::zeros(py, dims, false)
 }
 
-/// The values of an array [`zeros2`] just made, to fill.
+/// The values of an array just made, to fill.
 ///
 /// # Safety
 /// No other reference to `a` may exist while the slice is used.
 #[allow(clippy::mut_from_ref)] // as numpy's own `as_slice_mut`, under the contract above
-unsafe fn fresh_values<'a, T: numpy::Element>(
-    a: &'a Bound<'_, PyArray2<T>>,
+unsafe fn fresh_values<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(
+    a: &'a Bound<'_, numpy::PyArray<T, D>>,
 ) -> PyResult<&'a mut [T]> {
     // SAFETY: the caller's contract; the array is C-contiguous.
     unsafe { a.as_slice_mut() }.map_err(|e| PyValueError::new_err(e.to_string()))
@@ -276,37 +276,33 @@ fn info_dict<'py>(
     n: usize,
 ) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
-    // Generic, not `&dyn Fn`: an indirect call per value was a measurable
-    // part of the step for 64 worlds.
-    fn column<'py>(
-        py: Python<'py>,
-        infos: &[StepInfo],
-        f: impl Fn(&StepInfo) -> f64,
-    ) -> Bound<'py, PyArray1<f64>> {
-        PyArray1::from_iter(py, infos.iter().map(f))
+    // One column per world value but the two flags, which `step` returns
+    // as arrays of their own; all filled in one pass over the worlds (an
+    // indirect call per value, through `&dyn Fn`, was a measurable part of
+    // the step).
+    const COLUMNS: usize = 7;
+    let names = &StepInfo::FIELDS[..COLUMNS];
+    let columns: Vec<_> = names
+        .iter()
+        .map(|_| PyArray1::<f64>::zeros(py, infos.len(), false))
+        .collect();
+    {
+        // SAFETY: the columns were just made here and nothing else refers
+        // to them yet.
+        let mut values: Vec<&mut [f64]> = Vec::with_capacity(names.len());
+        for c in &columns {
+            values.push(unsafe { fresh_values(c)? });
+        }
+        for (k, i) in infos.iter().enumerate() {
+            let row = i.as_f64s();
+            for (column, value) in values.iter_mut().zip(row) {
+                column[k] = value;
+            }
+        }
     }
-    d.set_item("step", column(py, infos, |i| i.step as f64))?;
-    d.set_item("hour", column(py, infos, |i| i.hour as f64))?;
-    d.set_item(
-        "team_sensing_reward",
-        column(py, infos, |i| i.team_sensing_reward as f64),
-    )?;
-    d.set_item(
-        "penalty_total",
-        column(py, infos, |i| i.penalty_total as f64),
-    )?;
-    d.set_item(
-        "covered_events",
-        column(py, infos, |i| i.covered_events as f64),
-    )?;
-    d.set_item(
-        "coverage_fraction",
-        column(py, infos, |i| i.coverage_fraction as f64),
-    )?;
-    d.set_item(
-        "alive_vehicles",
-        column(py, infos, |i| i.alive_vehicles as f64),
-    )?;
+    for (name, column) in names.iter().zip(columns) {
+        d.set_item(name, column)?;
+    }
     let dims = [infos.len(), n];
     let (battery, sensing, penalty) = (zeros2(py, dims), zeros2(py, dims), zeros2(py, dims));
     let alive = zeros2(py, dims);
