@@ -72,4 +72,43 @@ mod tests {
         assert!(worst < 2e-7, "worst error {worst}");
         assert_eq!(sin_cos(0.0), (0.0, 1.0));
     }
+
+    /// `sin_cos` with the quadrant swap as a `match`, as it was written
+    /// before the swap became a select: the reference for the fast path.
+    fn sin_cos_by_match(x: f32) -> (f32, f32) {
+        let q = (x * FRAC_2_PI + 0.5) as i32;
+        let qf = q as f32;
+        let r = (x - qf * PIO2_HI) - qf * PIO2_LO;
+        let z = r * r;
+        let s = r + r * z * (-1.666_665_5e-1 + z * (8.332_161e-3 + z * -1.951_529_6e-4));
+        let c =
+            1.0 - 0.5 * z + z * z * (4.166_664_6e-2 + z * (-1.388_731_6e-3 + z * 2.443_315_7e-5));
+        match q & 3 {
+            0 => (s, c),
+            1 => (c, -s),
+            2 => (-s, -c),
+            _ => (-c, s),
+        }
+    }
+
+    #[test]
+    fn sin_cos_quadrant_select_is_the_match_bit_for_bit() {
+        // A dense sweep, and the angles on either side of each quadrant
+        // boundary (q changes there), up to the last float below 2 pi.
+        let mut angles: Vec<f32> = (0..400_000).map(|k| TAU * k as f32 / 400_000.0).collect();
+        for k in 1..=4 {
+            let edge = std::f32::consts::FRAC_PI_4 * (2 * k - 1) as f32;
+            angles.extend([edge.next_down(), edge, edge.next_up()]);
+        }
+        angles.push(TAU.next_down());
+        for x in angles {
+            let (s, c) = sin_cos(x);
+            let (s_ref, c_ref) = sin_cos_by_match(x);
+            assert_eq!(
+                (s.to_bits(), c.to_bits()),
+                (s_ref.to_bits(), c_ref.to_bits()),
+                "{x}"
+            );
+        }
+    }
 }
