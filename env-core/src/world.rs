@@ -88,6 +88,22 @@ impl StepInfo {
             self.truncated as u8 as f64,
         ]
     }
+
+    /// The inverse of [`StepInfo::as_f64s`] (a flag is set for any value
+    /// but 0).
+    pub fn from_f64s(v: &[f64; 9]) -> Self {
+        Self {
+            step: v[0] as u32,
+            hour: v[1] as u32,
+            team_sensing_reward: v[2] as f32,
+            penalty_total: v[3] as f32,
+            covered_events: v[4] as u32,
+            coverage_fraction: v[5] as f32,
+            alive_vehicles: v[6] as u32,
+            terminated: v[7] != 0.0,
+            truncated: v[8] != 0.0,
+        }
+    }
 }
 
 /// The dynamic state of a [`World`] (everything but its config and map),
@@ -670,18 +686,7 @@ impl World {
         self.alive.copy_from_slice(&s.alive);
         self.sensing.copy_from_slice(&s.sensing);
         self.penalty.copy_from_slice(&s.penalty);
-        let i = &s.info;
-        self.info = StepInfo {
-            step: i[0] as u32,
-            hour: i[1] as u32,
-            team_sensing_reward: i[2] as f32,
-            penalty_total: i[3] as f32,
-            covered_events: i[4] as u32,
-            coverage_fraction: i[5] as f32,
-            alive_vehicles: i[6] as u32,
-            terminated: i[7] != 0.0,
-            truncated: i[8] != 0.0,
-        };
+        self.info = StepInfo::from_f64s(&s.info);
         self.sense(false);
         Ok(())
     }
@@ -946,5 +951,6 @@ mod tests {
                 ("truncated", 0.0),
             ]
         );
+        assert_eq!(StepInfo::from_f64s(&info.as_f64s()), info);
     }
 }
