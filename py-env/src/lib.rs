@@ -248,13 +248,6 @@ fn action_slice<'a, D: numpy::ndarray::Dimension>(
         .map_err(|_| PyTypeError::new_err("actions must be a C-contiguous float32 array"))
 }
 
-/// A new zeroed `[rows, cols]` array, created at its final shape: a 1-D
-/// array reshaped afterwards costs a second array object, about half a
-/// microsecond.
-fn zeros2<'py, T: numpy::Element>(py: Python<'py>, dims: [usize; 2]) -> Bound<'py, PyArray2<T>> {
-    PyArray2::<T>::zeros(py, dims, false)
-}
-
 /// The values of an array just made, to fill.
 ///
 /// # Safety
@@ -303,9 +296,12 @@ fn info_dict<'py>(
     for (name, column) in names.iter().zip(columns) {
         d.set_item(name, column)?;
     }
+    // Made at their final shape: a 1-D array reshaped afterwards costs a
+    // second array object, about half a microsecond.
     let dims = [infos.len(), n];
-    let (battery, sensing, penalty) = (zeros2(py, dims), zeros2(py, dims), zeros2(py, dims));
-    let alive = zeros2(py, dims);
+    let zeros = || PyArray2::<f32>::zeros(py, dims, false);
+    let (battery, sensing, penalty) = (zeros(), zeros(), zeros());
+    let alive = PyArray2::<bool>::zeros(py, dims, false);
     {
         // SAFETY: the four arrays were just made here and nothing else
         // refers to them yet.
@@ -488,7 +484,7 @@ impl Batch {
         }
         // From the step itself, not from worlds that auto-reset after it.
         let info = info_dict(py, &self.infos, self.inner.last_step(), n)?;
-        let rewards = zeros2(py, [m, n]);
+        let rewards = PyArray2::<f32>::zeros(py, [m, n], false);
         // SAFETY: just made here, and nothing else refers to it yet.
         unsafe { fresh_values(&rewards)? }.copy_from_slice(&self.rewards);
         Ok((
