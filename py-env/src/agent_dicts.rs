@@ -62,6 +62,20 @@ pub fn gather_actions(
     Ok(true)
 }
 
+/// The per-world part of every agent's info, in the order of the first six
+/// info keys: (team_sensing_reward, penalty_total, coverage_fraction,
+/// covered_events, hour, step). Both dict-API paths read it from here.
+pub fn world_info_values(i: &StepInfo) -> [f64; 6] {
+    [
+        i.team_sensing_reward as f64,
+        i.penalty_total as f64,
+        i.coverage_fraction as f64,
+        i.covered_events as f64,
+        i.hour as f64,
+        i.step as f64,
+    ]
+}
+
 /// What one world's step left for the dicts, read from the batch.
 pub struct OneWorldStep<'a> {
     /// Per vehicle.
@@ -100,15 +114,7 @@ pub fn step_dicts<'py>(
         )));
     }
     let common = PyDict::new(py);
-    let world_values = [
-        world.team_sensing_reward as f64,
-        world.penalty_total as f64,
-        world.coverage_fraction as f64,
-        world.covered_events as f64,
-        world.hour as f64,
-        world.step as f64,
-    ];
-    for (key, value) in keys.iter().zip(world_values) {
+    for (key, value) in keys.iter().zip(world_info_values(world)) {
         common.set_item(key, PyFloat::new(py, value))?;
     }
     let observations = PyDict::new(py);
@@ -118,10 +124,10 @@ pub fn step_dicts<'py>(
     let infos = PyDict::new(py);
     let alive_after = PyList::empty(py);
     let truncated_value = PyBool::new(py, truncated);
-    for (i, agent) in agents.iter().enumerate() {
-        let v = &vehicles[i];
+    let per_agent = agents.iter().zip(vehicles).zip(rewards).enumerate();
+    for (i, ((agent, v), &reward)) in per_agent {
         observations.set_item(&agent, obs.get_item(i)?)?;
-        rew.set_item(&agent, PyFloat::new(py, rewards[i] as f64))?;
+        rew.set_item(&agent, PyFloat::new(py, reward as f64))?;
         terms.set_item(&agent, PyBool::new(py, !v.alive))?;
         truncs.set_item(&agent, truncated_value)?;
         let info = common.copy()?;

@@ -501,10 +501,9 @@ impl Batch {
     /// comm_dim]` (float32, C-contiguous). Returns plain Python values
     /// where `step` returns arrays, since the dict API turns them into
     /// per-agent entries anyway: (obs `[N, D]`, rewards, alive, truncated,
-    /// (team_sensing_reward, penalty_total, coverage_fraction,
-    /// covered_events, hour, step), battery, sensing, penalty), the
-    /// per-vehicle values as lists. The GIL is released while the world
-    /// steps.
+    /// the six per-world info values (`agent_dicts::world_info_values`),
+    /// battery, sensing, penalty), the per-vehicle values as lists. The GIL
+    /// is released while the world steps.
     #[allow(clippy::type_complexity)]
     fn step_single<'py>(
         &mut self,
@@ -515,22 +514,14 @@ impl Batch {
         Vec<f32>,
         Vec<bool>,
         bool,
-        (f64, f64, f64, f64, f64, f64),
+        [f64; 6],
         Vec<f32>,
         Vec<f32>,
         Vec<f32>,
     )> {
         let acts = action_slice(&actions, &[self.n, self.act_dim()])?;
         let obs = self.step_one_world(py, acts)?;
-        let i = &self.infos[0];
-        let common = (
-            i.team_sensing_reward as f64,
-            i.penalty_total as f64,
-            i.coverage_fraction as f64,
-            i.covered_events as f64,
-            i.hour as f64,
-            i.step as f64,
-        );
+        let common = agent_dicts::world_info_values(&self.infos[0]);
         let last = self.inner.last_step();
         Ok((
             obs,

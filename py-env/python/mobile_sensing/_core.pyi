@@ -47,7 +47,7 @@ class Batch:
         list[float],
         list[bool],
         bool,
-        tuple[float, float, float, float, float, float],
+        list[float],
         list[float],
         list[float],
         list[float],
