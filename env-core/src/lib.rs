@@ -30,6 +30,7 @@
 pub mod action;
 pub mod comm;
 pub mod config;
+mod coverage;
 pub mod error;
 pub mod files;
 pub mod map;

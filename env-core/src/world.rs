@@ -24,6 +24,7 @@ use std::sync::Arc;
 use crate::action::unit_to_physical;
 use crate::comm::{Channel, LearnerView};
 use crate::config::{Depletion, PatchValues, StartHour, WorldConfig};
+use crate::coverage::{Coverage, PatchGrid};
 use crate::error::{EnvError, Result};
 use crate::map::{profile::MAX_LEVEL, EventMap};
 use crate::math::{sin_cos, wrap_angle};
@@ -157,31 +158,13 @@ pub struct World {
     alive: Vec<bool>,
     sensing: Vec<f32>,
     penalty: Vec<f32>,
-    /// Per-point cache stamped with `epoch`, so nothing is cleared per step.
-    epoch: u32,
-    points: Vec<PointCache>,
-    /// Indices of the points each vehicle covers, vehicle after vehicle;
-    /// vehicle v's run is `covered[covered_start[v]..covered_start[v + 1]]`.
-    covered: Vec<u32>,
-    covered_start: Vec<u32>,
-    /// The patch cell of each entry of `covered`, for `patch_values = share`.
-    covered_slot: Vec<u16>,
+    /// Who senses which point at the current step, and the point cache.
+    coverage: Coverage,
     /// The current observations, written by every step and reset.
     obs: Vec<f32>,
     info: StepInfo,
     /// Scratch for [`World::step_unit`]: the physical actions (`2 N`).
     physical: Vec<f32>,
-}
-
-/// What the world knows about one event point at the current epoch.
-#[derive(Clone, Copy, Debug)]
-struct PointCache {
-    /// Intensity tau_e(t).
-    tau: f32,
-    /// Number of running vehicles covering the point.
-    cover: u32,
-    /// Epoch the two values belong to; stale when it differs.
-    epoch: u32,
 }
 
 impl World {
@@ -195,9 +178,7 @@ impl World {
             + self.last_trig.capacity() * size_of::<[f32; 2]>()
             + self.alive.capacity()
             + (self.sensing.capacity() + self.penalty.capacity()) * 4
-            + self.points.capacity() * size_of::<PointCache>()
-            + (self.covered.capacity() + self.covered_start.capacity()) * 4
-            + self.covered_slot.capacity() * 2
+            + self.coverage.heap_bytes()
             + self.obs.capacity() * 4
             + self.physical.capacity() * 4
             + size_of::<Self>()
@@ -239,18 +220,7 @@ impl World {
             alive: vec![true; n],
             sensing: vec![0.0; n],
             penalty: vec![0.0; n],
-            epoch: 0,
-            points: vec![
-                PointCache {
-                    tau: 0.0,
-                    cover: 0,
-                    epoch: 0
-                };
-                cells
-            ],
-            covered: vec![0; n * layout.patch_side * layout.patch_side],
-            covered_start: vec![0; n + 1],
-            covered_slot: vec![0; n * layout.patch_side * layout.patch_side],
+            coverage: Coverage::new(cells, n, layout.patch_side),
             obs: vec![0.0; n * layout.obs_dim],
             info: StepInfo::default(),
             physical: vec![0.0; 2 * n],
@@ -423,67 +393,29 @@ impl World {
     /// With `write_shares` (a step, not a reset or restore) it also writes
     /// each vehicle's sensing share into `sensing`.
     fn sense(&mut self, write_shares: bool) -> (f32, u32) {
-        self.epoch = self.epoch.wrapping_add(1);
-        if self.epoch == 0 {
-            // After 2^32 epochs, clear the stamps so no stale entry matches.
-            self.points.iter_mut().for_each(|p| p.epoch = 0);
-            self.epoch = 1;
-        }
-        let hour = self.hour();
-        // Borrow the fields one by one: with locals the compiler keeps the
-        // step's constants in registers instead of reloading them through
-        // `self` after every store into the point cache.
-        let Self {
-            config: c,
-            map,
-            layout,
-            epoch,
-            noise_key,
-            t,
-            pos,
-            battery,
-            last_action,
-            last_trig,
-            alive,
-            points,
-            covered,
-            covered_start,
-            covered_slot,
-            obs,
-            sensing,
-            ..
-        } = self;
-        let epoch = *epoch;
-        let fresh = StepIntensity::new(map, c, *noise_key, hour, *t);
-        let (width, height) = (c.width as i64, c.height as i64);
+        let c = &self.config;
+        let layout = &self.layout;
         let (w, h) = ((c.width - 1) as f32, (c.height - 1) as f32);
-        let l2 = c.sensing_radius * c.sensing_radius;
-        let scale = 1.0 / (MAX_LEVEL as f32 + c.noise_scale);
         let station_scale = if c.station_offset_cells > 0.0 {
             [c.station_offset_cells; 2]
         } else {
             [w, h] // v0: the offset in units of the map's side
         };
         let d = layout.obs_dim;
-        let r = layout.patch_radius as i64;
-        let side = layout.patch_side;
         let features = layout.features_offset();
         let id = layout.agent_id_offset();
-        let mut team = 0.0f32;
-        let mut covered_points = 0u32;
-        let mut next = 0usize;
-        for (v, o) in obs.chunks_exact_mut(d).enumerate() {
-            covered_start[v] = next as u32;
-            let [x, y] = pos[v];
+        // Everything but the patch values, which coverage writes.
+        for (v, o) in self.obs.chunks_exact_mut(d).enumerate() {
+            let [x, y] = self.pos[v];
             let me = SelfState {
                 position: [2.0 * x / w - 1.0, 2.0 * y / h - 1.0],
                 last_action: [
-                    last_action[v][0] / c.max_speed,
-                    last_trig[v][0],
-                    last_trig[v][1],
+                    self.last_action[v][0] / c.max_speed,
+                    self.last_trig[v][0],
+                    self.last_trig[v][1],
                 ],
-                battery: (battery[v] / c.battery_capacity).clamp(-1.0, 1.0),
-                station: ObservationLayout::station_offset(&map.stations, x, y, station_scale),
+                battery: (self.battery[v] / c.battery_capacity).clamp(-1.0, 1.0),
+                station: ObservationLayout::station_offset(&self.map.stations, x, y, station_scale),
             };
             ObservationLayout::write_self_state(o, &me);
             ObservationLayout::write_position_features(&mut o[features..id], me.position);
@@ -491,78 +423,26 @@ impl World {
                 o[id..].fill(0.0);
                 o[id + v] = 1.0;
             }
-            let patch = &mut o[ObservationLayout::PATCH..features];
-            patch.fill(0.0);
-            if !alive[v] {
-                continue;
-            }
-            // Positions are >= 0, so adding 0.5 and truncating rounds. The
-            // patch's rows and columns that lie on the map:
-            let (ci, cj) = ((x + 0.5) as i64, (y + 0.5) as i64);
-            let (i_lo, i_hi) = ((ci - r).max(0), (ci + r).min(width - 1));
-            // First the points within the sensing radius, listed without a
-            // branch per point: whether a point is inside depends on the
-            // vehicle's fractional position, which no predictor guesses.
-            // Each point is written at `next`, which moves on only when it
-            // is inside (`covered` has room for the whole patch).
-            let first = next;
-            for j in (cj - r).max(0)..=(cj + r).min(height - 1) {
-                let ddy = j as f32 - y;
-                let row = (j * width) as usize;
-                let slot_row = ((j - cj + r) as usize) * side;
-                for i in i_lo..=i_hi {
-                    let ddx = i as f32 - x;
-                    let inside = ddx * ddx + ddy * ddy <= l2;
-                    covered[next] = (row + i as usize) as u32;
-                    covered_slot[next] = (slot_row + (i - ci + r) as usize) as u16;
-                    next += inside as usize;
-                }
-            }
-            // Then each covered point, in the same row-major order.
-            for (&idx, &slot) in covered[first..next].iter().zip(&covered_slot[first..next]) {
-                let idx = idx as usize;
-                let p = &mut points[idx];
-                // Within an epoch a point's cover only grows, so a stale
-                // point is exactly one no vehicle has covered yet.
-                let tau = if p.epoch != epoch {
-                    let tau = fresh.at(idx);
-                    *p = PointCache {
-                        tau,
-                        cover: 1,
-                        epoch,
-                    };
-                    team += tau;
-                    covered_points += 1;
-                    tau
-                } else {
-                    p.cover += 1;
-                    p.tau
-                };
-                patch[slot as usize] = tau * scale;
-            }
+            o[ObservationLayout::PATCH..features].fill(0.0);
         }
-        covered_start[obs.len() / d] = next as u32;
-        // Cover counts are final only now that every vehicle has sensed:
-        // each vehicle's share of the points it covers (eq. 7), and the
-        // patch's share values, in one pass over what each one covers.
+        let grid = PatchGrid {
+            width: c.width,
+            height: c.height,
+            radius: layout.patch_radius,
+            sensing_radius2: c.sensing_radius * c.sensing_radius,
+        };
+        self.coverage.list(&grid, &self.pos, &self.alive);
+        let fresh = StepIntensity::new(&self.map, c, self.noise_key, self.hour(), self.t);
+        let scale = 1.0 / (MAX_LEVEL as f32 + c.noise_scale);
+        let patch = ObservationLayout::PATCH;
+        let (team, covered_points) =
+            self.coverage
+                .visit(|idx| fresh.at(idx), scale, &mut self.obs, d, patch);
         let share_patch = c.patch_values == PatchValues::Share;
         if share_patch || write_shares {
-            for (v, o) in obs.chunks_exact_mut(d).enumerate() {
-                let (a, b) = (covered_start[v] as usize, covered_start[v + 1] as usize);
-                let patch = &mut o[ObservationLayout::PATCH..];
-                let mut share = 0.0f32;
-                for (&idx, &slot) in covered[a..b].iter().zip(&covered_slot[a..b]) {
-                    let p = &points[idx as usize];
-                    let cover = p.cover as f32;
-                    share += p.tau / cover;
-                    if share_patch {
-                        patch[slot as usize] /= cover;
-                    }
-                }
-                if write_shares {
-                    sensing[v] = share;
-                }
-            }
+            let shares = write_shares.then_some(&mut self.sensing[..]);
+            self.coverage
+                .share(share_patch, shares, &mut self.obs, d, patch);
         }
         (team, covered_points)
     }
@@ -763,12 +643,11 @@ impl World {
         check_len("intensity grid", self.cells, out.len())?;
         let fresh =
             StepIntensity::new(&self.map, &self.config, self.noise_key, self.hour(), self.t);
-        for ((idx, o), p) in out.iter_mut().enumerate().zip(&self.points) {
-            *o = if p.epoch == self.epoch {
-                p.tau
-            } else {
-                fresh.at(idx)
-            };
+        for (idx, o) in out.iter_mut().enumerate() {
+            *o = self
+                .coverage
+                .cached_intensity(idx)
+                .unwrap_or_else(|| fresh.at(idx));
         }
         Ok(())
     }
