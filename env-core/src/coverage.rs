@@ -44,6 +44,15 @@ impl PatchGrid {
     }
 }
 
+/// One covered point of a vehicle: the point and its cell in the
+/// vehicle's patch. One array of pairs rather than two arrays keeps one
+/// pointer and one bound fewer live in the listing loop.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct Covered {
+    point: u32,
+    slot: u32,
+}
+
 /// The per-point cache and each vehicle's list of covered points.
 #[derive(Clone, Debug)]
 pub(crate) struct Coverage {
@@ -52,10 +61,8 @@ pub(crate) struct Coverage {
     points: Vec<PointCache>,
     /// Indices of the points each vehicle covers, vehicle after vehicle;
     /// vehicle v's run is `covered[start[v]..start[v + 1]]`.
-    covered: Vec<u32>,
+    covered: Vec<Covered>,
     start: Vec<u32>,
-    /// The patch cell of each entry of `covered`.
-    slot: Vec<u16>,
 }
 
 impl Coverage {
@@ -70,17 +77,16 @@ impl Coverage {
         Self {
             epoch: 0,
             points: vec![stale; cells],
-            covered: vec![0; vehicles * side * side],
+            covered: vec![Covered::default(); vehicles * side * side],
             start: vec![0; vehicles + 1],
-            slot: vec![0; vehicles * side * side],
         }
     }
 
     /// Bytes held on the heap.
     pub fn heap_bytes(&self) -> usize {
         self.points.capacity() * size_of::<PointCache>()
-            + (self.covered.capacity() + self.start.capacity()) * 4
-            + self.slot.capacity() * 2
+            + self.covered.capacity() * size_of::<Covered>()
+            + self.start.capacity() * 4
     }
 
     /// The intensity cached for point `idx` at this epoch, if a vehicle
@@ -104,7 +110,7 @@ impl Coverage {
         // Slices, not `&mut Vec`: a store through a Vec's buffer might
         // alias its own header as far as the compiler knows, so it would
         // reload the pointers and lengths after every store.
-        let (covered, slots, start) = (&mut self.covered[..], &mut self.slot[..], &mut self.start);
+        let (covered, start) = (&mut self.covered[..], &mut self.start);
         let (width, height, r) = (grid.width as i64, grid.height as i64, grid.radius as i64);
         let (side, l2) = (grid.side(), grid.sensing_radius2);
         let mut next = 0usize;
@@ -129,8 +135,10 @@ impl Coverage {
                 for i in i_lo..i_end {
                     let ddx = i as f32 - x;
                     let inside = ddx * ddx + ddy * ddy <= l2;
-                    covered[next] = (row + i as usize) as u32;
-                    slots[next] = (slot_row + (i - ci + r) as usize) as u16;
+                    covered[next] = Covered {
+                        point: (row + i as usize) as u32,
+                        slot: (slot_row + (i - ci + r) as usize) as u32,
+                    };
                     next += inside as usize;
                 }
             }
@@ -160,8 +168,8 @@ impl Coverage {
         for (v, o) in obs.chunks_exact_mut(obs_dim).enumerate() {
             let run = self.start[v] as usize..self.start[v + 1] as usize;
             let patch = &mut o[patch_offset..];
-            for (&idx, &slot) in self.covered[run.clone()].iter().zip(&self.slot[run]) {
-                let idx = idx as usize;
+            for &Covered { point, slot } in &self.covered[run] {
+                let idx = point as usize;
                 let p = &mut points[idx];
                 // Within an epoch a point's cover only grows, so a stale
                 // point is exactly one no vehicle has covered yet.
@@ -202,8 +210,8 @@ impl Coverage {
             let run = self.start[v] as usize..self.start[v + 1] as usize;
             let patch = &mut o[patch_offset..];
             let mut share = 0.0f32;
-            for (&idx, &slot) in self.covered[run.clone()].iter().zip(&self.slot[run]) {
-                let p = &self.points[idx as usize];
+            for &Covered { point, slot } in &self.covered[run] {
+                let p = &self.points[point as usize];
                 let cover = p.cover as f32;
                 share += p.tau / cover;
                 if share_patch {
@@ -219,12 +227,11 @@ impl Coverage {
     /// The points vehicle `v` covers, as (point index, patch cell), in the
     /// order the passes visit them.
     #[cfg(test)]
-    fn covered_by(&self, v: usize) -> Vec<(u32, u16)> {
+    fn covered_by(&self, v: usize) -> Vec<(u32, u32)> {
         let run = self.start[v] as usize..self.start[v + 1] as usize;
-        self.covered[run.clone()]
+        self.covered[run]
             .iter()
-            .copied()
-            .zip(self.slot[run].iter().copied())
+            .map(|c| (c.point, c.slot))
             .collect()
     }
 }
@@ -236,7 +243,7 @@ mod tests {
 
     /// The points within the radius, by testing every cell of the patch
     /// with a branch: the reference for the branch-free listing.
-    fn covered_by_reference(grid: &PatchGrid, [x, y]: [f32; 2]) -> Vec<(u32, u16)> {
+    fn covered_by_reference(grid: &PatchGrid, [x, y]: [f32; 2]) -> Vec<(u32, u32)> {
         let r = grid.radius as i64;
         let (ci, cj) = ((x + 0.5) as i64, (y + 0.5) as i64);
         let mut out = Vec::new();
@@ -249,7 +256,7 @@ mod tests {
                 let (ddx, ddy) = (i as f32 - x, j as f32 - y);
                 if ddx * ddx + ddy * ddy <= grid.sensing_radius2 {
                     let slot = (dj + r) as usize * grid.side() + (di + r) as usize;
-                    out.push(((j * grid.width as i64 + i) as u32, slot as u16));
+                    out.push(((j * grid.width as i64 + i) as u32, slot as u32));
                 }
             }
         }
