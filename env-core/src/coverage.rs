@@ -13,6 +13,10 @@
 //! 3. [`Coverage::share`]: once every cover count is final, each vehicle's
 //!    share of what it covers, and the patch's share values.
 
+use std::array::from_fn;
+
+use crate::math::div4;
+
 /// What the world knows about one event point at the current epoch.
 #[derive(Clone, Copy, Debug)]
 struct PointCache {
@@ -210,7 +214,28 @@ impl Coverage {
             let run = self.start[v] as usize..self.start[v + 1] as usize;
             let patch = &mut o[patch_offset..];
             let mut share = 0.0f32;
-            for &Covered { point, slot } in &self.covered[run] {
+            // Four points at a time: the divisions are what this pass costs,
+            // and `div4` costs about what one scalar division does. Its
+            // quotients are the same, and the share adds them in the same
+            // order, so the result is the same bit for bit. (A point appears
+            // once in a vehicle's run, so a quad's 4 patch cells differ.)
+            let mut quads = self.covered[run].chunks_exact(4);
+            for quad in &mut quads {
+                let p: [&PointCache; 4] = from_fn(|k| &self.points[quad[k].point as usize]);
+                let cover: [f32; 4] = from_fn(|k| p[k].cover as f32);
+                let tau: [f32; 4] = from_fn(|k| p[k].tau);
+                let quotient = div4(tau, cover);
+                for q in quotient {
+                    share += q;
+                }
+                if share_patch {
+                    let value: [f32; 4] = from_fn(|k| patch[quad[k].slot as usize]);
+                    for (c, s) in quad.iter().zip(div4(value, cover)) {
+                        patch[c.slot as usize] = s;
+                    }
+                }
+            }
+            for &Covered { point, slot } in quads.remainder() {
                 let p = &self.points[point as usize];
                 let cover = p.cover as f32;
                 share += p.tau / cover;

@@ -41,9 +41,62 @@ pub fn wrap_angle(a: f32) -> f32 {
     }
 }
 
+/// `a[k] / b[k]` in four lanes at once: the same IEEE quotients, bit for
+/// bit, as four scalar divisions. On x86-64 it is one SSE `divps`, which
+/// costs about what one scalar `divss` does (the compiler does not make it
+/// from an array expression by itself); elsewhere four divisions.
+#[inline(always)]
+pub fn div4(a: [f32; 4], b: [f32; 4]) -> [f32; 4] {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_mm_div_ps, _mm_loadu_ps, _mm_storeu_ps};
+        let mut out = [0.0f32; 4];
+        // SAFETY: SSE is part of the x86-64 baseline, and each pointer is
+        // to a [f32; 4], which the unaligned load and store allow.
+        unsafe {
+            let quotient = _mm_div_ps(_mm_loadu_ps(a.as_ptr()), _mm_loadu_ps(b.as_ptr()));
+            _mm_storeu_ps(out.as_mut_ptr(), quotient);
+        }
+        out
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        std::array::from_fn(|k| a[k] / b[k])
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn div4_gives_the_scalar_quotients_bit_for_bit() {
+        let mut rng = crate::rng::SplitMix64::new(11);
+        let special = [
+            0.0f32,
+            -0.0,
+            1.0,
+            3.0,
+            f32::MIN_POSITIVE,
+            1e-40,
+            f32::MAX,
+            f32::INFINITY,
+        ];
+        let mut values: Vec<f32> = special.to_vec();
+        values.extend((0..4000).map(|_| f32::from_bits(rng.next_u64() as u32)));
+        for (a, b) in values.chunks_exact(4).zip(values.chunks_exact(4).rev()) {
+            let (a, b) = ([a[0], a[1], a[2], a[3]], [b[0], b[1], b[2], b[3]]);
+            for (k, q) in div4(a, b).into_iter().enumerate() {
+                let scalar = a[k] / b[k];
+                assert!(
+                    q.to_bits() == scalar.to_bits() || (q.is_nan() && scalar.is_nan()),
+                    "{} / {}: {q} against {scalar}",
+                    a[k],
+                    b[k]
+                );
+            }
+        }
+    }
 
     #[test]
     fn wrap_angle_is_rem_euclid_bit_for_bit() {
