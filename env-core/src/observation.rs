@@ -123,18 +123,23 @@ impl ObservationLayout {
     /// The offset from `(x, y)` to the nearest of `stations`, divided by
     /// `scale` (per axis) and clipped to [-1, 1]; zeros without stations.
     pub fn station_offset(stations: &[[f32; 2]], x: f32, y: f32, scale: [f32; 2]) -> [f32; 2] {
-        let mut best = (f32::INFINITY, 0.0, 0.0);
-        for st in stations {
+        // Track the nearest station's index, not its offset: the running
+        // minimum then is one `minss` and one `cmov` per station, a short
+        // chain (the distances themselves are independent). The first of
+        // equally near stations wins, as with a strict `<` scan.
+        let (mut best_d2, mut best) = (f32::INFINITY, 0);
+        for (k, st) in stations.iter().enumerate() {
             let (dx, dy) = (st[0] - x, st[1] - y);
             let d2 = dx * dx + dy * dy;
-            // A select, not a branch: which station is nearest changes
-            // from vehicle to vehicle.
-            let nearer = d2 < best.0;
-            best = if nearer { (d2, dx, dy) } else { best };
+            best = if d2 < best_d2 { k } else { best };
+            best_d2 = if d2 < best_d2 { d2 } else { best_d2 };
         }
+        let Some(st) = stations.get(best) else {
+            return [0.0, 0.0];
+        };
         [
-            (best.1 / scale[0]).clamp(-1.0, 1.0),
-            (best.2 / scale[1]).clamp(-1.0, 1.0),
+            ((st[0] - x) / scale[0]).clamp(-1.0, 1.0),
+            ((st[1] - y) / scale[1]).clamp(-1.0, 1.0),
         ]
     }
 }
