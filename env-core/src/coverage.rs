@@ -9,9 +9,10 @@
 //! made the world's step about 7% faster):
 //! 1. [`Coverage::list`]: the points within each vehicle's sensing radius;
 //! 2. [`Coverage::visit`]: each listed point's intensity (drawn when the
-//!    first vehicle reaches it) and cover count, and its patch value;
+//!    first vehicle reaches it) and cover count, and, for intensity
+//!    patches (`patch_values = intensity`), its patch value;
 //! 3. [`Coverage::share`]: once every cover count is final, each vehicle's
-//!    share of what it covers, and the patch's share values.
+//!    share of what it covers, and, for share patches, the patch values.
 
 use std::array::from_fn;
 
@@ -153,15 +154,16 @@ impl Coverage {
     /// Pass 2: each listed point, vehicle by vehicle and in each vehicle's
     /// row-major order. The first vehicle to reach a point this epoch draws
     /// its intensity with `intensity(idx)`; every vehicle adds one to its
-    /// cover count and writes `tau * scale` into its patch: the cells
-    /// `patch_offset..` of its `obs_dim` values in `obs`, which must be
-    /// zero where no point is covered. Returns the team sensing reward
-    /// (the sum of tau over the covered points) and their number.
+    /// cover count and, with a `patch_scale`, writes `tau * patch_scale`
+    /// into its patch: the cells `patch_offset..` of its `obs_dim` values
+    /// in `obs`, which must be zero where no point is covered. Returns the
+    /// team sensing reward (the sum of tau over the covered points) and
+    /// their number.
     #[inline(never)]
     pub fn visit(
         &mut self,
         intensity: impl Fn(usize) -> f32,
-        scale: f32,
+        patch_scale: Option<f32>,
         obs: &mut [f32],
         obs_dim: usize,
         patch_offset: usize,
@@ -191,7 +193,9 @@ impl Coverage {
                     p.cover += 1;
                     p.tau
                 };
-                patch[slot as usize] = tau * scale;
+                if let Some(scale) = patch_scale {
+                    patch[slot as usize] = tau * scale;
+                }
             }
         }
         (team, covered_points)
@@ -199,12 +203,13 @@ impl Coverage {
 
     /// Pass 3, once every cover count is final: each vehicle's sensing
     /// share, the sum of tau_e / cover_e over the points it covers (eq. 7),
-    /// into `shares` when given; with `share_patch`, each patch value
-    /// written by [`Coverage::visit`] is divided by its point's cover.
+    /// into `shares` when given; with a `patch_scale`, it writes each
+    /// covered patch cell as `tau * patch_scale / cover` (the patch's share
+    /// values: then [`Coverage::visit`] need not write the patch).
     #[inline(never)]
     pub fn share(
         &self,
-        share_patch: bool,
+        patch_scale: Option<f32>,
         mut shares: Option<&mut [f32]>,
         obs: &mut [f32],
         obs_dim: usize,
@@ -228,8 +233,8 @@ impl Coverage {
                 for q in quotient {
                     share += q;
                 }
-                if share_patch {
-                    let value: [f32; 4] = from_fn(|k| patch[quad[k].slot as usize]);
+                if let Some(scale) = patch_scale {
+                    let value: [f32; 4] = from_fn(|k| tau[k] * scale);
                     for (c, s) in quad.iter().zip(div4(value, cover)) {
                         patch[c.slot as usize] = s;
                     }
@@ -239,8 +244,8 @@ impl Coverage {
                 let p = &self.points[point as usize];
                 let cover = p.cover as f32;
                 share += p.tau / cover;
-                if share_patch {
-                    patch[slot as usize] /= cover;
+                if let Some(scale) = patch_scale {
+                    patch[slot as usize] = p.tau * scale / cover;
                 }
             }
             if let Some(shares) = shares.as_deref_mut() {
@@ -342,7 +347,13 @@ mod tests {
         let mut coverage = Coverage::new(36, 3, 3);
         coverage.list(&grid, &pos, &alive);
         let tau = |idx: usize| idx as f32;
-        let (team, covered) = coverage.visit(tau, 0.5, &mut obs, obs_dim, patch_offset);
+        let (team, covered) = coverage.visit(tau, Some(0.5), &mut obs, obs_dim, patch_offset);
+        // With `patch_values = intensity` the visit's patch is final.
+        let patch0 = &obs[patch_offset..patch_offset + 9];
+        assert_eq!(
+            [patch0[4], patch0[5], patch0[1], patch0[0]],
+            [7.0, 7.5, 4.0, 0.0]
+        );
         // Vehicle 0 covers 8, 13, 14, 15, 20; vehicle 1 adds 9, 16, 21.
         assert_eq!(covered, 8);
         assert_eq!(
@@ -350,7 +361,13 @@ mod tests {
             [8, 13, 14, 15, 20, 9, 16, 21].iter().sum::<usize>() as f32
         );
         let mut shares = vec![-1.0; 3];
-        coverage.share(true, Some(&mut shares), &mut obs, obs_dim, patch_offset);
+        coverage.share(
+            Some(0.5),
+            Some(&mut shares),
+            &mut obs,
+            obs_dim,
+            patch_offset,
+        );
         assert_eq!(
             shares,
             [
@@ -382,7 +399,7 @@ mod tests {
         let mut coverage = Coverage::new(16, 1, 3);
         let mut obs = vec![0.0; 9];
         coverage.list(&grid, &[[1.0, 1.0]], &[true]);
-        coverage.visit(|_| 1.0, 1.0, &mut obs, 9, 0);
+        coverage.visit(|_| 1.0, None, &mut obs, 9, 0);
         // Jump to the last epoch before the counter wraps: point 5, cached
         // at epoch 1, must not match the epoch the wrap starts again at.
         coverage.epoch = u32::MAX;

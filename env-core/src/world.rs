@@ -435,14 +435,18 @@ impl World {
         let fresh = StepIntensity::new(&self.map, c, self.noise_key, self.hour(), self.t);
         let scale = 1.0 / (MAX_LEVEL as f32 + c.noise_scale);
         let patch = ObservationLayout::PATCH;
+        // Share values are written by the share pass, which has the final
+        // cover counts; intensities by the visit.
+        let share_patch = c.patch_values == PatchValues::Share;
+        let visit_scale = (!share_patch).then_some(scale);
         let (team, covered_points) =
             self.coverage
-                .visit(|idx| fresh.at(idx), scale, &mut self.obs, d, patch);
-        let share_patch = c.patch_values == PatchValues::Share;
+                .visit(|idx| fresh.at(idx), visit_scale, &mut self.obs, d, patch);
         if share_patch || write_shares {
             let shares = write_shares.then_some(&mut self.sensing[..]);
+            let share_scale = share_patch.then_some(scale);
             self.coverage
-                .share(share_patch, shares, &mut self.obs, d, patch);
+                .share(share_scale, shares, &mut self.obs, d, patch);
         }
         (team, covered_points)
     }
