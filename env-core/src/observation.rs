@@ -120,21 +120,10 @@ impl ObservationLayout {
         o[Self::STATION..Self::STATION + 2].copy_from_slice(&s.station);
     }
 
-    /// The offset from `(x, y)` to the nearest of `stations`, divided by
-    /// `scale` (per axis) and clipped to [-1, 1]; zeros without stations.
-    pub fn station_offset(stations: &[[f32; 2]], x: f32, y: f32, scale: [f32; 2]) -> [f32; 2] {
-        // Track the nearest station's index, not its offset: the running
-        // minimum then is one `minss` and one `cmov` per station, a short
-        // chain (the distances themselves are independent). The first of
-        // equally near stations wins, as with a strict `<` scan.
-        let (mut best_d2, mut best) = (f32::INFINITY, 0);
-        for (k, st) in stations.iter().enumerate() {
-            let (dx, dy) = (st[0] - x, st[1] - y);
-            let d2 = dx * dx + dy * dy;
-            best = if d2 < best_d2 { k } else { best };
-            best_d2 = if d2 < best_d2 { d2 } else { best_d2 };
-        }
-        let Some(st) = stations.get(best) else {
+    /// The offset from `(x, y)` to `station` (the nearest one), divided by
+    /// `scale` (per axis) and clipped to [-1, 1]; zeros without a station.
+    pub fn station_offset(station: Option<[f32; 2]>, x: f32, y: f32, scale: [f32; 2]) -> [f32; 2] {
+        let Some(st) = station else {
             return [0.0, 0.0];
         };
         [
@@ -202,15 +191,12 @@ mod tests {
     }
 
     #[test]
-    fn station_offset_points_at_the_nearest_station_and_clips() {
-        let stations = [[10.0, 10.0], [2.0, 3.0]];
-        let o = ObservationLayout::station_offset(&stations, 1.0, 1.0, [8.0, 8.0]);
+    fn station_offset_points_at_the_station_and_clips() {
+        let o = ObservationLayout::station_offset(Some([2.0, 3.0]), 1.0, 1.0, [8.0, 8.0]);
         assert_eq!(o, [1.0 / 8.0, 2.0 / 8.0]);
-        let far = ObservationLayout::station_offset(&[[30.0, 1.0]], 1.0, 1.0, [8.0, 8.0]);
+        let far = ObservationLayout::station_offset(Some([30.0, 1.0]), 1.0, 1.0, [8.0, 8.0]);
         assert_eq!(far, [1.0, 0.0]);
-        assert_eq!(
-            ObservationLayout::station_offset(&[], 1.0, 1.0, [8.0, 8.0]),
-            [0.0, 0.0]
-        );
+        let none = ObservationLayout::station_offset(None, 1.0, 1.0, [8.0, 8.0]);
+        assert_eq!(none, [0.0, 0.0]);
     }
 }

@@ -156,6 +156,10 @@ pub struct World {
     /// sin and cos of each last angle, kept for the observation.
     last_trig: Vec<[f32; 2]>,
     alive: Vec<bool>,
+    /// The station nearest to each vehicle: found by the step that moves
+    /// it, for its charge and its observation, and by `sense` after every
+    /// other change of position (reset, restore, placing).
+    nearest_station: Vec<Option<usize>>,
     sensing: Vec<f32>,
     penalty: Vec<f32>,
     /// Who senses which point at the current step, and the point cache.
@@ -177,6 +181,7 @@ impl World {
             + self.last_action.capacity() * size_of::<[f32; 2]>()
             + self.last_trig.capacity() * size_of::<[f32; 2]>()
             + self.alive.capacity()
+            + self.nearest_station.capacity() * size_of::<Option<usize>>()
             + (self.sensing.capacity() + self.penalty.capacity()) * 4
             + self.coverage.heap_bytes()
             + self.obs.capacity() * 4
@@ -218,6 +223,7 @@ impl World {
             last_action: vec![[0.0; 2]; n],
             last_trig: vec![[0.0, 1.0]; n],
             alive: vec![true; n],
+            nearest_station: vec![None; n],
             sensing: vec![0.0; n],
             penalty: vec![0.0; n],
             coverage: Coverage::new(cells, n, layout.patch_side),
@@ -302,10 +308,11 @@ impl World {
             self.last_action[v] = [speed, phi];
             self.last_trig[v] = [s, co];
             let mut b = self.battery[v] - (c.battery_per_speed * speed + c.battery_idle);
-            let at_station = self.map.stations.iter().any(|st| {
-                let (dx, dy) = (st[0] - p[0], st[1] - p[1]);
-                dx * dx + dy * dy <= charge_r2
-            });
+            // Within the charging radius of some station exactly when
+            // within it of the nearest, which the observation reads too.
+            let nearest = self.map.nearest_station(*p);
+            self.nearest_station[v] = nearest.map(|(k, _)| k);
+            let at_station = nearest.is_some_and(|(_, d2)| d2 <= charge_r2);
             if at_station {
                 b = (b + c.charge_amount).min(c.battery_capacity);
             }
@@ -390,9 +397,11 @@ impl World {
     /// Starts a new epoch, senses at the current positions and clock, and
     /// writes every observation. Returns the team sensing reward and the
     /// number of covered points. The one place where coverage is computed.
-    /// With `write_shares` (a step, not a reset or restore) it also writes
-    /// each vehicle's sensing share into `sensing`.
-    fn sense(&mut self, write_shares: bool) -> (f32, u32) {
+    /// `after_step` says the call comes from [`World::step`], which has
+    /// found each vehicle's nearest station; then it also writes each
+    /// vehicle's sensing share into `sensing`. Otherwise (a reset, a
+    /// restore, a vehicle placed) it finds the nearest stations itself.
+    fn sense(&mut self, after_step: bool) -> (f32, u32) {
         let c = &self.config;
         let layout = &self.layout;
         let (w, h) = ((c.width - 1) as f32, (c.height - 1) as f32);
@@ -404,9 +413,15 @@ impl World {
         let d = layout.obs_dim;
         let features = layout.features_offset();
         let id = layout.agent_id_offset();
+        if !after_step {
+            for (nearest, &p) in self.nearest_station.iter_mut().zip(&self.pos) {
+                *nearest = self.map.nearest_station(p).map(|(k, _)| k);
+            }
+        }
         // Everything but the patch values, which coverage writes.
         for (v, o) in self.obs.chunks_exact_mut(d).enumerate() {
             let [x, y] = self.pos[v];
+            let station = self.nearest_station[v].map(|k| self.map.stations[k]);
             let me = SelfState {
                 position: [2.0 * x / w - 1.0, 2.0 * y / h - 1.0],
                 last_action: [
@@ -415,7 +430,7 @@ impl World {
                     self.last_trig[v][1],
                 ],
                 battery: (self.battery[v] / c.battery_capacity).clamp(-1.0, 1.0),
-                station: ObservationLayout::station_offset(&self.map.stations, x, y, station_scale),
+                station: ObservationLayout::station_offset(station, x, y, station_scale),
             };
             ObservationLayout::write_self_state(o, &me);
             ObservationLayout::write_position_features(&mut o[features..id], me.position);
@@ -442,8 +457,8 @@ impl World {
         let (team, covered_points) =
             self.coverage
                 .visit(|idx| fresh.at(idx), visit_scale, &mut self.obs, d, patch);
-        if share_patch || write_shares {
-            let shares = write_shares.then_some(&mut self.sensing[..]);
+        if share_patch || after_step {
+            let shares = after_step.then_some(&mut self.sensing[..]);
             let share_scale = share_patch.then_some(scale);
             self.coverage
                 .share(share_scale, shares, &mut self.obs, d, patch);

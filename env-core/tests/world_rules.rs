@@ -330,6 +330,36 @@ fn observation_patch_holds_exactly_the_sensed_intensities() {
     assert!(obs.iter().all(|v| (-1.0..=1.0).contains(v)));
 }
 
+/// The world keeps each vehicle's nearest station between steps, so the
+/// observation's offset must follow every way a vehicle can move.
+#[test]
+fn station_offset_follows_placing_stepping_and_restoring() {
+    let mut w = World::new(one_vehicle()).unwrap();
+    let offset = |w: &World| [w.observations()[6], w.observations()[7]];
+    w.place_vehicle(0, 9.0, 31.0).unwrap(); // near (8, 32)
+    assert_eq!(offset(&w), [-1.0 / 8.0, 1.0 / 8.0]);
+    let snapshot = w.snapshot();
+    w.place_vehicle(0, 21.0, 19.0).unwrap(); // near (20, 20)
+    assert_eq!(offset(&w), [-1.0 / 8.0, 1.0 / 8.0]);
+    // Speed 2 at angle 0 moves +2 in y: (21, 21), still nearest (20, 20).
+    let mut r = [0.0];
+    w.step(&[2.0, 0.0], &mut r).unwrap();
+    assert_eq!(offset(&w), [-1.0 / 8.0, -1.0 / 8.0]);
+    // Five more: (21, 31), now nearest (32, 32).
+    for _ in 0..5 {
+        w.step(&[2.0, 0.0], &mut r).unwrap();
+    }
+    assert_eq!(w.positions()[0], [21.0, 31.0]);
+    assert_eq!(offset(&w), [1.0, 1.0 / 8.0]);
+    w.restore(&snapshot).unwrap();
+    assert_eq!(offset(&w), [-1.0 / 8.0, 1.0 / 8.0]);
+    w.reset(3);
+    let [x, y] = w.positions()[0];
+    let mut fresh = World::new(one_vehicle()).unwrap();
+    fresh.place_vehicle(0, x, y).unwrap();
+    assert_eq!(offset(&w), offset(&fresh));
+}
+
 #[test]
 fn station_offset_scale_zero_divides_by_the_map_side_as_in_v0() {
     let mut w = World::new(WorldConfig {

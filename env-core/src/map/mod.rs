@@ -106,6 +106,23 @@ impl EventMap {
         self.levels[(hour * self.height + j) * self.width + i]
     }
 
+    /// The station nearest to `p`, as its index and squared distance; the
+    /// first of equally near ones; `None` without stations.
+    #[inline]
+    pub fn nearest_station(&self, p: [f32; 2]) -> Option<(usize, f32)> {
+        // Track the index, not the offset: the running minimum then is one
+        // `minss` and one `cmov` per station, a short chain (the distances
+        // themselves are independent of each other).
+        let (mut best, mut best_d2) = (0, f32::INFINITY);
+        for (k, st) in self.stations.iter().enumerate() {
+            let (dx, dy) = (st[0] - p[0], st[1] - p[1]);
+            let d2 = dx * dx + dy * dy;
+            best = if d2 < best_d2 { k } else { best };
+            best_d2 = if d2 < best_d2 { d2 } else { best_d2 };
+        }
+        (!self.stations.is_empty()).then_some((best, best_d2))
+    }
+
     /// The `[H][W]` level table of one hour.
     pub fn hour_levels(&self, hour: usize) -> &[u8] {
         let cells = self.width * self.height;
@@ -198,6 +215,19 @@ mod tests {
             );
         }
         assert_eq!(map.stations, WorldConfig::paper().stations);
+    }
+
+    #[test]
+    fn nearest_station_is_the_first_of_the_nearest() {
+        let mut map = EventMap::build(&WorldConfig::paper()).unwrap();
+        map.stations = vec![[10.0, 10.0], [2.0, 2.0], [0.0, 2.0], [1.0, 4.0]];
+        // (1, 2) is 1 from stations 1 and 2, and 2 from station 3.
+        assert_eq!(map.nearest_station([1.0, 2.0]), Some((1, 1.0)));
+        assert_eq!(map.nearest_station([0.0, 3.0]), Some((2, 1.0)));
+        assert_eq!(map.nearest_station([1.0, 3.5]), Some((3, 0.25)));
+        assert_eq!(map.nearest_station([9.0, 10.0]), Some((0, 1.0)));
+        map.stations.clear();
+        assert_eq!(map.nearest_station([1.0, 1.0]), None);
     }
 
     #[test]
