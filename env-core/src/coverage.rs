@@ -112,43 +112,29 @@ impl Coverage {
             self.points.iter_mut().for_each(|p| p.epoch = 0);
             self.epoch = 1;
         }
-        // Slices, not `&mut Vec`: a store through a Vec's buffer might
+        // A slice, not `&mut Vec`: a store through a Vec's buffer might
         // alias its own header as far as the compiler knows, so it would
-        // reload the pointers and lengths after every store.
-        let (covered, start) = (&mut self.covered[..], &mut self.start);
-        let (width, height, r) = (grid.width as i64, grid.height as i64, grid.radius as i64);
-        let (side, l2) = (grid.side(), grid.sensing_radius2);
+        // reload the pointer and length after every store.
+        let covered = &mut self.covered[..];
         let mut next = 0usize;
         for (v, &[x, y]) in pos.iter().enumerate() {
-            start[v] = next as u32;
+            self.start[v] = next as u32;
             if !alive[v] {
                 continue;
             }
-            // Positions are >= 0, so adding 0.5 and truncating rounds. The
-            // patch's rows and columns that lie on the map (half-open: an
-            // inclusive range's loop checks an extra flag per point):
+            // Positions are >= 0, so adding 0.5 and truncating rounds.
             let (ci, cj) = ((x + 0.5) as i64, (y + 0.5) as i64);
-            let (i_lo, i_end) = ((ci - r).max(0), (ci + r + 1).min(width));
-            // Without a branch per point: whether a point is inside depends
-            // on the vehicle's fractional position, which no predictor
-            // guesses. Each point is written at `next`, which moves on only
-            // when it is inside (`covered` has room for every whole patch).
-            for j in (cj - r).max(0)..(cj + r + 1).min(height) {
-                let ddy = j as f32 - y;
-                let row = (j * width) as usize;
-                let slot_row = ((j - cj + r) as usize) * side;
-                for i in i_lo..i_end {
-                    let ddx = i as f32 - x;
-                    let inside = ddx * ddx + ddy * ddy <= l2;
-                    covered[next] = Covered {
-                        point: (row + i as usize) as u32,
-                        slot: (slot_row + (i - ci + r) as usize) as u32,
-                    };
-                    next += inside as usize;
-                }
-            }
+            let at = Vehicle { x, y, ci, cj };
+            next = match grid.side() {
+                // With the side known at compile time, the listing unrolls
+                // into a few instructions a point.
+                3 => list_patch_of_side::<3>(covered, next, &at, grid),
+                5 => list_patch_of_side::<5>(covered, next, &at, grid),
+                7 => list_patch_of_side::<7>(covered, next, &at, grid),
+                _ => list_patch(covered, next, &at, grid),
+            };
         }
-        start[pos.len()] = next as u32;
+        self.start[pos.len()] = next as u32;
     }
 
     /// Pass 2: each listed point, vehicle by vehicle and in each vehicle's
@@ -266,6 +252,87 @@ impl Coverage {
     }
 }
 
+/// A vehicle's position and its nearest point (ci, cj), the middle of its
+/// patch.
+struct Vehicle {
+    x: f32,
+    y: f32,
+    ci: i64,
+    cj: i64,
+}
+
+/// Lists the points of `at`'s patch that lie on the map and within the
+/// sensing radius into `covered` from `next` on, row by row; returns the
+/// new end. Without a branch per point: whether a point is inside depends
+/// on the vehicle's fractional position, which no predictor guesses. Each
+/// point is written at `next`, which moves on only when it is inside
+/// (`covered` has room for every whole patch).
+fn list_patch(covered: &mut [Covered], mut next: usize, at: &Vehicle, grid: &PatchGrid) -> usize {
+    let (width, height, r) = (grid.width as i64, grid.height as i64, grid.radius as i64);
+    let (side, l2) = (grid.side(), grid.sensing_radius2);
+    let Vehicle { x, y, ci, cj } = *at;
+    // The rows and columns on the map (half-open: an inclusive range's
+    // loop checks an extra flag per point).
+    let (i_lo, i_end) = ((ci - r).max(0), (ci + r + 1).min(width));
+    for j in (cj - r).max(0)..(cj + r + 1).min(height) {
+        let ddy = j as f32 - y;
+        let row = (j * width) as usize;
+        let slot_row = ((j - cj + r) as usize) * side;
+        for i in i_lo..i_end {
+            let ddx = i as f32 - x;
+            let inside = ddx * ddx + ddy * ddy <= l2;
+            covered[next] = Covered {
+                point: (row + i as usize) as u32,
+                slot: (slot_row + (i - ci + r) as usize) as u32,
+            };
+            next += inside as usize;
+        }
+    }
+    next
+}
+
+/// [`list_patch`] for a patch of side `SIDE`: the same points in the same
+/// order, from the same roundings (each column's and each row's squared
+/// offset is computed once, as the same product). A column or row off the
+/// map gets an infinite squared offset, so none of its points is inside;
+/// their entries are written and overwritten like any outside point's.
+#[inline(always)]
+fn list_patch_of_side<const SIDE: usize>(
+    covered: &mut [Covered],
+    next: usize,
+    at: &Vehicle,
+    grid: &PatchGrid,
+) -> usize {
+    let r = SIDE as i64 / 2;
+    let Vehicle { x, y, ci, cj } = *at;
+    let square_on_map = |k: i64, size: usize, from: f32| {
+        let d = k as f32 - from;
+        if (0..size as i64).contains(&k) {
+            d * d
+        } else {
+            f32::INFINITY
+        }
+    };
+    let dx2: [f32; SIDE] = from_fn(|k| square_on_map(ci - r + k as i64, grid.width, x));
+    let dy2: [f32; SIDE] = from_fn(|k| square_on_map(cj - r + k as i64, grid.height, y));
+    // The point of the patch's first cell, as u32 arithmetic that wraps
+    // when that cell is off the map (those entries are never kept).
+    let corner = ((cj - r) * grid.width as i64 + ci - r) as u32;
+    let out = &mut covered[next..next + SIDE * SIDE];
+    let mut n = 0;
+    for (dj, &dy2) in dy2.iter().enumerate() {
+        let row = corner.wrapping_add((dj * grid.width) as u32);
+        for (di, &dx2) in dx2.iter().enumerate() {
+            out[n] = Covered {
+                point: row.wrapping_add(di as u32),
+                slot: (dj * SIDE + di) as u32,
+            };
+            n += (dx2 + dy2 <= grid.sensing_radius2) as usize;
+        }
+    }
+    next + n
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -295,40 +362,50 @@ mod tests {
 
     #[test]
     fn listing_matches_the_reference_at_edges_integers_and_random_positions() {
-        let grid = PatchGrid {
-            width: 9,
-            height: 7,
-            radius: 2,
-            sensing_radius2: 4.0,
-        };
-        let mut rng = SplitMix64::new(5);
-        // Corners, integer points (squared distance exactly 4 on the axes),
-        // half-way points, and random positions.
-        let mut pos = vec![
-            [0.0, 0.0],
-            [8.0, 6.0],
-            [4.0, 3.0],
-            [0.5, 6.0],
-            [8.0, 0.5],
-            [3.5, 2.5],
-        ];
-        pos.extend((0..200).map(|_| [rng.range(0.0, 8.0) as f32, rng.range(0.0, 6.0) as f32]));
-        let alive: Vec<bool> = (0..pos.len()).map(|v| v % 7 != 3).collect();
-        let mut coverage = Coverage::new(grid.width * grid.height, pos.len(), grid.side());
-        coverage.list(&grid, &pos, &alive);
-        for (v, &p) in pos.iter().enumerate() {
-            let expected = if alive[v] {
-                covered_by_reference(&grid, p)
-            } else {
-                vec![]
+        // Patch sides 3, 5 and 7 take the unrolled listings, 9 the general
+        // one; radius 2.5 has a patch wider than its disk needs.
+        for (radius, sensing_radius2, disk) in
+            [(1, 1.0, 5), (2, 4.0, 13), (3, 6.25, 21), (4, 16.0, 49)]
+        {
+            let grid = PatchGrid {
+                width: 11,
+                height: 9,
+                radius,
+                sensing_radius2,
             };
-            assert_eq!(coverage.covered_by(v), expected, "vehicle {v} at {p:?}");
+            let mut rng = SplitMix64::new(5);
+            // Corners, integer points (squared distance exactly r^2 on the
+            // axes), half-way points, and random positions.
+            let mut pos = vec![
+                [0.0, 0.0],
+                [10.0, 8.0],
+                [5.0, 4.0],
+                [0.5, 8.0],
+                [10.0, 0.5],
+                [3.5, 2.5],
+            ];
+            pos.extend((0..300).map(|_| [rng.range(0.0, 10.0) as f32, rng.range(0.0, 8.0) as f32]));
+            let alive: Vec<bool> = (0..pos.len()).map(|v| v % 7 != 3).collect();
+            let mut coverage = Coverage::new(grid.width * grid.height, pos.len(), grid.side());
+            coverage.list(&grid, &pos, &alive);
+            for (v, &p) in pos.iter().enumerate() {
+                let expected = if alive[v] {
+                    covered_by_reference(&grid, p)
+                } else {
+                    vec![]
+                };
+                assert_eq!(
+                    coverage.covered_by(v),
+                    expected,
+                    "radius {radius}, vehicle {v} at {p:?}"
+                );
+            }
+            assert_eq!(
+                coverage.covered_by(2).len(),
+                disk,
+                "the disk of radius^2 {sensing_radius2}"
+            );
         }
-        assert_eq!(
-            coverage.covered_by(2).len(),
-            13,
-            "a disk of radius 2 holds 13 points"
-        );
     }
 
     #[test]
