@@ -213,7 +213,10 @@ impl Coverage {
             let mut quads = self.covered[run].chunks_exact(4);
             for quad in &mut quads {
                 let p: [&PointCache; 4] = from_fn(|k| &self.points[quad[k].point as usize]);
-                let cover: [f32; 4] = from_fn(|k| p[k].cover as f32);
+                // Via i32 (the same value: a cover is at most the number of
+                // vehicles): SSE2 converts four i32s in one instruction, and
+                // u32s in six.
+                let cover: [f32; 4] = from_fn(|k| p[k].cover as i32 as f32);
                 let tau: [f32; 4] = from_fn(|k| p[k].tau);
                 let quotient = div4(tau, cover);
                 for q in quotient {
