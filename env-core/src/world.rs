@@ -159,7 +159,7 @@ pub struct World {
     /// The station nearest to each vehicle: found by the step that moves
     /// it, for its charge and its observation, and by `sense` after every
     /// other change of position (reset, restore, placing).
-    nearest_station: Vec<Option<usize>>,
+    nearest_station: Vec<Option<(usize, f32)>>,
     sensing: Vec<f32>,
     penalty: Vec<f32>,
     /// Who senses which point at the current step, and the point cache.
@@ -181,7 +181,7 @@ impl World {
             + self.last_action.capacity() * size_of::<[f32; 2]>()
             + self.last_trig.capacity() * size_of::<[f32; 2]>()
             + self.alive.capacity()
-            + self.nearest_station.capacity() * size_of::<Option<usize>>()
+            + self.nearest_station.capacity() * size_of::<Option<(usize, f32)>>()
             + (self.sensing.capacity() + self.penalty.capacity()) * 4
             + self.coverage.heap_bytes()
             + self.obs.capacity() * 4
@@ -290,6 +290,11 @@ impl World {
         let (w, h) = ((c.width - 1) as f32, (c.height - 1) as f32);
         let charge_r2 = c.charge_radius * c.charge_radius;
         let mut penalty_total = 0.0f32;
+        // Three passes over the running vehicles: move, find the nearest
+        // station, charge. The search is a chain of compares per vehicle;
+        // in a loop of its own, the searches of several vehicles overlap.
+        // (Within a step no vehicle depends on another, so the order of
+        // the work is free and the results are the same.)
         for v in 0..n {
             self.penalty[v] = 0.0;
             self.sensing[v] = 0.0;
@@ -307,12 +312,21 @@ impl World {
             p[1] = (p[1] + speed * co).clamp(0.0, h);
             self.last_action[v] = [speed, phi];
             self.last_trig[v] = [s, co];
+        }
+        for v in 0..n {
+            if self.alive[v] {
+                self.nearest_station[v] = self.map.nearest_station(self.pos[v]);
+            }
+        }
+        for v in 0..n {
+            if !self.alive[v] {
+                continue;
+            }
+            let speed = self.last_action[v][0];
             let mut b = self.battery[v] - (c.battery_per_speed * speed + c.battery_idle);
             // Within the charging radius of some station exactly when
             // within it of the nearest, which the observation reads too.
-            let nearest = self.map.nearest_station(*p);
-            self.nearest_station[v] = nearest.map(|(k, _)| k);
-            let at_station = nearest.is_some_and(|(_, d2)| d2 <= charge_r2);
+            let at_station = self.nearest_station[v].is_some_and(|(_, d2)| d2 <= charge_r2);
             if at_station {
                 b = (b + c.charge_amount).min(c.battery_capacity);
             }
@@ -415,13 +429,13 @@ impl World {
         let id = layout.agent_id_offset();
         if !after_step {
             for (nearest, &p) in self.nearest_station.iter_mut().zip(&self.pos) {
-                *nearest = self.map.nearest_station(p).map(|(k, _)| k);
+                *nearest = self.map.nearest_station(p);
             }
         }
         // Everything but the patch values, which coverage writes.
         for (v, o) in self.obs.chunks_exact_mut(d).enumerate() {
             let [x, y] = self.pos[v];
-            let station = self.nearest_station[v].map(|k| self.map.stations[k]);
+            let station = self.nearest_station[v].map(|(k, _)| self.map.stations[k]);
             let me = SelfState {
                 position: [2.0 * x / w - 1.0, 2.0 * y / h - 1.0],
                 last_action: [
