@@ -19,14 +19,17 @@ use std::array::from_fn;
 use crate::math::div4;
 
 /// What the world knows about one event point at the current epoch.
+/// Eight bytes, not twelve: a batch of worlds holds more point caches than
+/// the core's cache, and each step touches a few lines of each.
 #[derive(Clone, Copy, Debug)]
 struct PointCache {
     /// Intensity tau_e(t).
     tau: f32,
-    /// Number of running vehicles covering the point.
-    cover: u32,
+    /// Number of running vehicles covering the point (at most the fleet
+    /// size, which the config keeps at 4096 or below).
+    cover: u16,
     /// Epoch the two values belong to; stale when it differs.
-    epoch: u32,
+    epoch: u16,
 }
 
 /// The map's size and each vehicle's patch: what [`Coverage::list`] needs
@@ -62,7 +65,7 @@ struct Covered {
 #[derive(Clone, Debug)]
 pub(crate) struct Coverage {
     /// Per-point cache stamped with `epoch`, so nothing is cleared per step.
-    epoch: u32,
+    epoch: u16,
     points: Vec<PointCache>,
     /// Indices of the points each vehicle covers, vehicle after vehicle;
     /// vehicle v's run is `covered[start[v]..start[v + 1]]`.
@@ -108,7 +111,8 @@ impl Coverage {
     pub fn list(&mut self, grid: &PatchGrid, pos: &[[f32; 2]], alive: &[bool]) {
         self.epoch = self.epoch.wrapping_add(1);
         if self.epoch == 0 {
-            // After 2^32 epochs, clear the stamps so no stale entry matches.
+            // After 2^16 epochs, clear the stamps so no stale entry matches
+            // (a few microseconds every 65,536 steps).
             self.points.iter_mut().for_each(|p| p.epoch = 0);
             self.epoch = 1;
         }
@@ -213,10 +217,7 @@ impl Coverage {
             let mut quads = self.covered[run].chunks_exact(4);
             for quad in &mut quads {
                 let p: [&PointCache; 4] = from_fn(|k| &self.points[quad[k].point as usize]);
-                // Via i32 (the same value: a cover is at most the number of
-                // vehicles): SSE2 converts four i32s in one instruction, and
-                // u32s in six.
-                let cover: [f32; 4] = from_fn(|k| p[k].cover as i32 as f32);
+                let cover: [f32; 4] = from_fn(|k| p[k].cover as f32);
                 let tau: [f32; 4] = from_fn(|k| p[k].tau);
                 let quotient = div4(tau, cover);
                 for q in quotient {
@@ -482,7 +483,7 @@ mod tests {
         coverage.visit(|_| 1.0, None, &mut obs, 9, 0);
         // Jump to the last epoch before the counter wraps: point 5, cached
         // at epoch 1, must not match the epoch the wrap starts again at.
-        coverage.epoch = u32::MAX;
+        coverage.epoch = u16::MAX;
         coverage.list(&grid, &[[3.0, 3.0]], &[true]);
         assert_eq!(coverage.epoch, 1);
         assert_eq!(coverage.cached_intensity(5), None);

@@ -204,3 +204,30 @@ fn reset_with_seeds_seeds_each_world_exactly_like_world_reset() {
     }
     assert!(vw.reset_with_seeds(&[1], &mut b.observations).is_err());
 }
+
+/// Regression guard for the point cache's 16-bit epoch: its value repeats
+/// every 65,535 senses, so points sensed once and then left alone that
+/// long would look fresh again unless the stamps are cleared at the wrap.
+/// The world must sense them exactly like a world restored from its
+/// snapshot, whose cache is new.
+#[test]
+fn points_sensed_again_after_the_epoch_wraps_are_not_stale() {
+    let cfg = WorldConfig {
+        num_vehicles: 1,
+        ..WorldConfig::paper()
+    };
+    let mut w = World::new(cfg.clone()).unwrap();
+    let mut r = [0.0];
+    w.place_vehicle(0, 2.0, 2.0).unwrap(); // sensed at some epoch e
+    w.place_vehicle(0, 30.0, 30.0).unwrap(); // e + 1
+    for _ in 0..65_533 {
+        w.step(&[0.0, 0.0], &mut r).unwrap();
+    }
+    w.place_vehicle(0, 2.0, 2.0).unwrap(); // e again, 65,535 senses later
+    let mut restored = World::new(cfg).unwrap();
+    restored.restore(&w.snapshot()).unwrap();
+    assert_eq!(
+        common::bits(w.observations()),
+        common::bits(restored.observations())
+    );
+}
