@@ -572,34 +572,35 @@ impl<'a> Slots<'a> {
             .zip(self.observations.chunks_mut(per))
             .zip(self.final_observations.chunks_mut(per))
             .zip(self.rewards.chunks_mut(n))
-            .zip(self.terminated.iter_mut())
-            .zip(self.truncated.iter_mut())
             .zip(self.infos.iter_mut())
             .zip(self.last_step.chunks_mut(n))
-            .try_for_each(|slot| step_slot(slot, base, auto_reset, kind))
+            .try_for_each(|slot| step_slot(slot, base, auto_reset, kind))?;
+        // The flags after all of the run's worlds, not one per world: two
+        // threads' runs share the flags' cache line (64 worlds' flags are
+        // 64 bytes), and writing it world by world from both threads
+        // bounced the line between the cores at every world.
+        let flags = self.terminated.iter_mut().zip(self.truncated.iter_mut());
+        for ((term, trunc), info) in flags.zip(self.infos.iter()) {
+            (*term, *trunc) = (info.terminated, info.truncated);
+        }
+        Ok(())
     }
 }
 
 /// One world's part of a batched step, as the zipped iterators yield it:
 /// index, world, episode counter, actions, observations, final
-/// observations, rewards, terminated, truncated, info, last-step records.
+/// observations, rewards, info, last-step records.
 type WorldSlot<'a> = (
     (
         (
             (
                 (
-                    (
-                        (
-                            ((usize, (&'a mut World, &'a mut u64)), &'a [f32]),
-                            &'a mut [f32],
-                        ),
-                        &'a mut [f32],
-                    ),
+                    ((usize, (&'a mut World, &'a mut u64)), &'a [f32]),
                     &'a mut [f32],
                 ),
-                &'a mut bool,
+                &'a mut [f32],
             ),
-            &'a mut bool,
+            &'a mut [f32],
         ),
         &'a mut StepInfo,
     ),
@@ -616,7 +617,7 @@ enum Actions {
 
 /// Steps one world of a batch and auto-resets it when its episode ended.
 fn step_slot(slot: WorldSlot<'_>, base: u64, auto_reset: bool, kind: Actions) -> Result<()> {
-    let (((((((((k, (world, episode)), act), obs), fin), rew), term), trunc), info), last) = slot;
+    let (((((((k, (world, episode)), act), obs), fin), rew), info), last) = slot;
     let i = match kind {
         Actions::Physical => world.step(act, rew)?,
         Actions::Unit { stride } => world.step_unit(act, stride, rew)?,
@@ -631,8 +632,6 @@ fn step_slot(slot: WorldSlot<'_>, base: u64, auto_reset: bool, kind: Actions) ->
         };
     }
     *info = i;
-    *term = i.terminated;
-    *trunc = i.truncated;
     if auto_reset && (i.terminated || i.truncated) {
         *episode += 1;
         world.reset(VecWorld::episode_seed(base, k, *episode));
