@@ -2,7 +2,9 @@
 //! auto-reset. Each world is independent, so results are bit-identical
 //! whatever the thread count.
 
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 use rayon::prelude::*;
 
@@ -106,6 +108,11 @@ pub struct VecWorld {
     /// The helpers of a private pool: k - 1 threads for `threads = Some(k)`,
     /// since the calling thread steps its own share of the worlds.
     pool: Option<rayon::ThreadPool>,
+    /// How long the calling thread spins for the helpers at the end of a
+    /// step: [`JOIN_SPIN`] when the step's threads fit the cores this
+    /// process may use, else zero (a spinning caller would keep a helper
+    /// from a core).
+    join_spin: Duration,
 }
 
 /// The dynamic state of a [`VecWorld`], for pickling and checkpoints.
@@ -183,7 +190,12 @@ impl VecWorld {
             auto_reset: true,
             threads,
             pool,
+            join_spin: Duration::ZERO,
         };
+        let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+        if vw.step_threads() <= cores {
+            vw.join_spin = JOIN_SPIN;
+        }
         vw.reset_worlds(0);
         Ok(vw)
     }
@@ -418,9 +430,19 @@ impl VecWorld {
             own = after;
         }
         let mut results: Vec<Result<()>> = (0..rest.len()).map(|_| Ok(())).collect();
+        let pending = AtomicUsize::new(rest.len());
+        let (results_mut, waiting) = (
+            &mut results,
+            Join {
+                pending: &pending,
+                spin: self.join_spin,
+            },
+        );
         let first = match &self.pool {
-            Some(pool) => pool.in_place_scope(|s| spawn_runs(s, rest, &mut results, own, step)),
-            None => rayon::in_place_scope(|s| spawn_runs(s, rest, &mut results, own, step)),
+            Some(pool) => {
+                pool.in_place_scope(|s| spawn_runs(s, rest, results_mut, waiting, own, step))
+            }
+            None => rayon::in_place_scope(|s| spawn_runs(s, rest, results_mut, waiting, own, step)),
         };
         results.into_iter().fold(first, Result::and)
     }
@@ -480,14 +502,42 @@ fn spawn_runs<'a>(
     scope: &rayon::Scope<'a>,
     rest: Vec<Slots<'a>>,
     results: &'a mut [Result<()>],
+    join: Join<'a>,
     own: Slots<'a>,
     step: impl Fn(Slots<'a>) -> Result<()> + Copy + Send + 'a,
 ) -> Result<()> {
     for (run, result) in rest.into_iter().zip(results.iter_mut()) {
-        scope.spawn(move |_| *result = step(run));
+        scope.spawn(move |_| {
+            *result = step(run);
+            join.pending.fetch_sub(1, Ordering::Release);
+        });
     }
-    step(own)
+    let own = step(own);
+    // Wait for the helpers here, spinning for a while, rather than in the
+    // scope's end: a thread outside the pool waits there on a condition
+    // variable, and being woken from it cost about 6 us of each two-thread
+    // step, a tenth of it.
+    let start = Instant::now();
+    while join.pending.load(Ordering::Acquire) > 0 && start.elapsed() < join.spin {
+        for _ in 0..32 {
+            std::hint::spin_loop();
+        }
+    }
+    own
 }
+
+/// The helpers of a step still at work, and how long the calling thread
+/// spins for them before it sleeps until they are done.
+#[derive(Clone, Copy)]
+struct Join<'a> {
+    pending: &'a AtomicUsize,
+    spin: Duration,
+}
+
+/// The calling thread's spin for its helpers, when the threads fit the
+/// cores: longer than the usual difference between the threads' shares of
+/// a step, and bounded, so that it never keeps the caller busy for long.
+const JOIN_SPIN: Duration = Duration::from_micros(50);
 
 /// A contiguous run of a batch's worlds (from world `first` on) with their
 /// parts of the step's inputs and outputs.
