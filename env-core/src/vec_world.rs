@@ -6,8 +6,6 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use rayon::prelude::*;
-
 use crate::config::WorldConfig;
 use crate::error::{EnvError, Result};
 use crate::map::EventMap;
@@ -477,22 +475,14 @@ impl VecWorld {
         if per == 0 {
             return Ok(());
         }
-        let worlds = &self.worlds;
-        if !self.parallel() {
-            return worlds
-                .iter()
-                .zip(messages.chunks(per))
-                .zip(out.chunks_mut(per_out))
-                .try_for_each(|((w, msg), o)| w.aggregate_messages(msg, dim, o));
-        }
-        let run = move || {
-            worlds
-                .par_iter()
-                .zip(messages.par_chunks(per))
-                .zip(out.par_chunks_mut(per_out))
-                .try_for_each(|((w, msg), o)| w.aggregate_messages(msg, dim, o))
-        };
-        in_pool(&self.pool, run)
+        // On the calling thread: 64 worlds' aggregation is a few
+        // microseconds, less than handing it to a pool and waiting for it
+        // (which also made `threads = 1` use rayon's global pool here).
+        self.worlds
+            .iter()
+            .zip(messages.chunks(per))
+            .zip(out.chunks_mut(per_out))
+            .try_for_each(|((w, msg), o)| w.aggregate_messages(msg, dim, o))
     }
 }
 
@@ -693,29 +683,8 @@ fn step_slot(slot: WorldSlot<'_>, base: u64, auto_reset: bool, kind: Actions) ->
 }
 
 impl VecWorld {
-    /// Whether resets and message aggregation are split over the pool's
-    /// threads. One world, or one thread, runs on the caller's thread:
-    /// handing one job to a pool costs a thread wake-up (over 100 us
-    /// measured for `threads = 1`), far more than one world's work. Results
-    /// are the same either way: each world runs on its own.
-    fn parallel(&self) -> bool {
-        let threads = match &self.pool {
-            Some(pool) => pool.current_num_threads(),
-            None => rayon::current_num_threads(),
-        };
-        self.worlds.len() > 1 && threads > 1
-    }
-
     /// Threads a step runs on, the caller's included.
     fn step_threads(&self) -> usize {
         self.threads.unwrap_or_else(rayon::current_num_threads)
-    }
-}
-
-/// Runs `f` inside `pool` when there is one, else on rayon's global pool.
-fn in_pool<R: Send>(pool: &Option<rayon::ThreadPool>, f: impl FnOnce() -> R + Send) -> R {
-    match pool {
-        Some(pool) => pool.install(f),
-        None => f(),
     }
 }
