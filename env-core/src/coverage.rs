@@ -6,7 +6,7 @@
 //! A step is three passes over the fleet, each its own function so that
 //! each inner loop has few values live and keeps them in registers (one
 //! function for all three spilled its pointers to the stack; splitting it
-//! made the world's step about 7% faster):
+//! made the world's step about 10% faster):
 //! 1. [`Coverage::list`]: the points within each vehicle's sensing radius;
 //! 2. [`Coverage::visit`]: each listed point's intensity (drawn when the
 //!    first vehicle reaches it) and cover count, and, for intensity
@@ -111,8 +111,8 @@ impl Coverage {
     pub fn list(&mut self, grid: &PatchGrid, pos: &[[f32; 2]], alive: &[bool]) {
         self.epoch = self.epoch.wrapping_add(1);
         if self.epoch == 0 {
-            // After 2^16 epochs, clear the stamps so no stale entry matches
-            // (a few microseconds every 65,536 steps).
+            // The epoch wrapped (every 65,535 senses): clear the stamps so
+            // that no stale entry matches (a few microseconds).
             self.points.iter_mut().for_each(|p| p.epoch = 0);
             self.epoch = 1;
         }

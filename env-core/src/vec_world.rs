@@ -429,18 +429,15 @@ impl VecWorld {
         }
         let mut results: Vec<Result<()>> = (0..rest.len()).map(|_| Ok(())).collect();
         let pending = AtomicUsize::new(rest.len());
-        let (results_mut, waiting) = (
-            &mut results,
-            Join {
-                pending: &pending,
-                spin: self.join_spin,
-            },
-        );
+        let join = Join {
+            pending: &pending,
+            spin: self.join_spin,
+        };
         let first = match &self.pool {
             Some(pool) => {
-                pool.in_place_scope(|s| spawn_runs(s, rest, results_mut, waiting, own, step))
+                pool.in_place_scope(|s| spawn_runs(s, rest, &mut results, join, own, step))
             }
-            None => rayon::in_place_scope(|s| spawn_runs(s, rest, results_mut, waiting, own, step)),
+            None => rayon::in_place_scope(|s| spawn_runs(s, rest, &mut results, join, own, step)),
         };
         results.into_iter().fold(first, Result::and)
     }

@@ -179,16 +179,6 @@ struct Episode {
     received_log: Vec<f32>,
 }
 
-fn nearest_station_within(stations: &[[f32; 2]], p: [f32; 2], r: f32) -> Option<usize> {
-    stations
-        .iter()
-        .map(|s| (s[0] - p[0]).powi(2) + (s[1] - p[1]).powi(2))
-        .enumerate()
-        .filter(|&(_, d2)| d2 <= r * r)
-        .min_by(|a, b| a.1.total_cmp(&b.1))
-        .map(|(k, _)| k)
-}
-
 fn std_dev(values: impl Iterator<Item = f64> + Clone) -> f64 {
     let n = values.clone().count() as f64;
     if n < 2.0 {
@@ -220,13 +210,15 @@ fn run_episode(
     };
     let (mut unit, mut physical, mut rewards) = (vec![0.0; 2 * n], vec![0.0; 2 * n], vec![0.0; n]);
     let mut obs = vec![0.0; n * world.obs_dim()];
-    let stations = world.map().stations.clone();
+    // The map's own handle: the world is borrowed mutably while it steps.
+    let map = std::sync::Arc::clone(world.map());
+    let charge_r2 = cfg.charge_radius * cfg.charge_radius;
     let mut ep = Episode {
         sensing: 0.0,
         penalty: 0.0,
         coverage: 0.0,
         charging: 0.0,
-        station_use: vec![0.0; stations.len()],
+        station_use: vec![0.0; map.stations.len()],
         speed: 0.0,
         heading: [0.0; HEADING_BINS],
         vehicle_reward: vec![0.0; n],
@@ -291,7 +283,10 @@ fn run_episode(
         for (v, p) in world.positions().iter().enumerate() {
             let (i, j) = ((p[0] + 0.5) as usize, (p[1] + 0.5) as usize);
             ep.visits[j.min(cfg.height - 1) * cfg.width + i.min(cfg.width - 1)] += 1;
-            if let Some(s) = nearest_station_within(&stations, *p, cfg.charge_radius) {
+            // Charging where the world charges: within the radius of the
+            // nearest station.
+            let nearest = map.nearest_station(*p);
+            if let Some((s, _)) = nearest.filter(|&(_, d2)| d2 <= charge_r2) {
                 ep.charging += 1.0;
                 ep.station_use[s] += 1.0;
             }
