@@ -295,51 +295,67 @@ impl World {
         // in a loop of its own, the searches of several vehicles overlap.
         // (Within a step no vehicle depends on another, so the order of
         // the work is free and the results are the same.)
-        for v in 0..n {
-            self.penalty[v] = 0.0;
-            self.sensing[v] = 0.0;
-            if !self.alive[v] {
+        self.penalty.fill(0.0);
+        self.sensing.fill(0.0);
+        let moving = self
+            .pos
+            .iter_mut()
+            .zip(&mut self.last_action)
+            .zip(&mut self.last_trig);
+        for (((p, last), trig), (a, &alive)) in moving.zip(actions.chunks_exact(2).zip(&self.alive))
+        {
+            if !alive {
                 continue;
             }
-            let speed = actions[2 * v].clamp(0.0, c.max_speed);
-            let mut phi = wrap_angle(actions[2 * v + 1]);
+            let speed = a[0].clamp(0.0, c.max_speed);
+            let mut phi = wrap_angle(a[1]);
             if phi >= std::f32::consts::TAU {
                 phi = 0.0;
             }
             let (s, co) = sin_cos(phi);
-            let p = &mut self.pos[v];
             p[0] = (p[0] + speed * s).clamp(0.0, w);
             p[1] = (p[1] + speed * co).clamp(0.0, h);
-            self.last_action[v] = [speed, phi];
-            self.last_trig[v] = [s, co];
+            *last = [speed, phi];
+            *trig = [s, co];
         }
-        for v in 0..n {
-            if self.alive[v] {
-                self.nearest_station[v] = self.map.nearest_station(self.pos[v]);
+        for ((nearest, &p), &alive) in self
+            .nearest_station
+            .iter_mut()
+            .zip(&self.pos)
+            .zip(&self.alive)
+        {
+            if alive {
+                *nearest = self.map.nearest_station(p);
             }
         }
-        for v in 0..n {
-            if !self.alive[v] {
+        let charging = self
+            .battery
+            .iter_mut()
+            .zip(&mut self.penalty)
+            .zip(&mut self.alive);
+        for (((b, penalty), alive), (last, nearest)) in
+            charging.zip(self.last_action.iter().zip(&self.nearest_station))
+        {
+            if !*alive {
                 continue;
             }
-            let speed = self.last_action[v][0];
-            let mut b = self.battery[v] - (c.battery_per_speed * speed + c.battery_idle);
+            let mut battery = *b - (c.battery_per_speed * last[0] + c.battery_idle);
             // Within the charging radius of some station exactly when
             // within it of the nearest, which the observation reads too.
-            let at_station = self.nearest_station[v].is_some_and(|(_, d2)| d2 <= charge_r2);
+            let at_station = nearest.is_some_and(|(_, d2)| d2 <= charge_r2);
             if at_station {
-                b = (b + c.charge_amount).min(c.battery_capacity);
+                battery = (battery + c.charge_amount).min(c.battery_capacity);
             }
-            if b < 0.0 {
-                self.penalty[v] = c.depletion_penalty;
+            if battery < 0.0 {
+                *penalty = c.depletion_penalty;
                 penalty_total += c.depletion_penalty;
                 if c.depletion == Depletion::Hard {
-                    self.alive[v] = false;
+                    *alive = false;
                 }
             }
             // The paper's battery lives in [0, b_max]: a step that would
             // take it below 0 pays the penalty and leaves it empty.
-            self.battery[v] = b.max(0.0);
+            *b = battery.max(0.0);
         }
 
         self.t += 1;
