@@ -32,6 +32,7 @@ world. RLlib (it pins Gymnasium 1.2.2), AgileRL (it pins PettingZoo <
 from __future__ import annotations
 
 import argparse
+import fcntl
 import json
 import math
 import os
@@ -103,22 +104,35 @@ def python_for(learner: str) -> str:
     venv_dir = ROOT / f".venv-{learner}"
     python = venv_dir / "bin" / "python"
     done = venv_dir / "installed.txt"
-    if not done.exists():
-        print(f"making {venv_dir} for {LABELS[learner]}: pip install {' '.join(pins)} (once)", flush=True)
-        subprocess.run([sys.executable, "-m", "venv", str(venv_dir)], check=True)
-        site_of = [str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"]
-        own_site = Path(subprocess.run(site_of, check=True, capture_output=True, text=True).stdout.strip())
-        base_site = sysconfig.get_paths()["purelib"]
-        # After the venv's own site-packages: its own pins win over the base's.
-        (own_site / "zz_base_venv.pth").write_text(f"import site; site.addsitedir({base_site!r})\n")
-        installed = subprocess.run([str(python), "-m", "pip", "install", "-q", "--no-cache-dir", *pins])
-        if installed.returncode != 0:
-            raise SystemExit(
-                f"could not install {' '.join(pins)} into {venv_dir} (pip exit {installed.returncode}); "
-                "it needs PyPI once: check the network, then run again"
-            )
-        done.write_text("\n".join(pins) + "\n")
+    if done.exists():
+        return str(python)
+    # Two sweep trials of one library may ask at once: one makes it, the other waits.
+    with (ROOT / f".venv-{learner}.lock").open("w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not done.exists():
+            make_overlay_venv(learner, venv_dir, pins)
     return str(python)
+
+
+def make_overlay_venv(learner: str, venv_dir: Path, pins: list[str]) -> None:
+    """``venv_dir`` layered over this interpreter's packages, with ``pins``
+    installed over them; ``installed.txt`` marks it finished."""
+    python = venv_dir / "bin" / "python"
+    done = venv_dir / "installed.txt"
+    print(f"making {venv_dir} for {LABELS[learner]}: pip install {' '.join(pins)} (once)", flush=True)
+    subprocess.run([sys.executable, "-m", "venv", str(venv_dir)], check=True)
+    site_of = [str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"]
+    own_site = Path(subprocess.run(site_of, check=True, capture_output=True, text=True).stdout.strip())
+    base_site = sysconfig.get_paths()["purelib"]
+    # After the venv's own site-packages: its own pins win over the base's.
+    (own_site / "zz_base_venv.pth").write_text(f"import site; site.addsitedir({base_site!r})\n")
+    installed = subprocess.run([str(python), "-m", "pip", "install", "-q", "--no-cache-dir", *pins])
+    if installed.returncode != 0:
+        raise RuntimeError(
+            f"could not install {' '.join(pins)} into {venv_dir} (pip exit {installed.returncode}); "
+            "it needs PyPI once: check the network, then run again"
+        )
+    done.write_text("\n".join(pins) + "\n")
 
 
 def concomm_binary() -> Path:
@@ -242,7 +256,11 @@ def main(argv: list[str] | None = None) -> int:
     jobs = [(k, s) for k in learners for s in budget["seeds"]]
     results: dict[str, list[dict]] = {k: [] for k in learners}
     for i, (k, s) in enumerate(jobs, 1):
-        results[k].append(run_one(k, s, budget, out, binary, cfg, f"[{i}/{len(jobs)}]"))
+        try:
+            results[k].append(run_one(k, s, budget, out, binary, cfg, f"[{i}/{len(jobs)}]"))
+        except RuntimeError as err:  # a library's venv could not be made
+            print(f"error: {err}", file=sys.stderr)
+            return 2
     refs = {fleet: reference(binary, fleet, cfg) for fleet in ("greedy", "random")}
     lines = [
         f"`scripts/bench_external.py --budget {args.budget}`: `paper`, procedural map, {budget['steps']} env steps, "

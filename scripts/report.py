@@ -3,11 +3,16 @@
     python scripts/report.py [--results results] [--budget quick] [--experiments 1,4]
 
 ``scripts/reproduce`` calls this after its runs; calling it again re-reads
-every ``metrics.csv``, ``summary.json`` and ``eval.jsonl`` and rewrites the
-report, so a changed run changes the report. For every experiment: the
-figure (PNG and SVG), a table with the mean and standard deviation over
-seeds, the paper's claim beside ours, and one sentence, computed from the
-numbers, on whether the claim holds here.
+every ``metrics.csv``, ``summary.json``, ``eval.jsonl`` and ``timing.json``
+and rewrites the report, so a changed run changes the report. For every
+experiment: the figure (PNG and SVG), a table per method with the
+interquartile mean over seeds and its 95% stratified-bootstrap interval
+(``scripts/stats.py``, the rliable protocol), whether its curve has levelled
+off over the last 20% of its budget, the paper's claim beside ours, and one
+sentence, computed from the intervals, on whether the claim holds here: it
+"holds" only where the interval of the difference excludes 0. An
+experiment with runs missing gets no verdict, and the report says it is
+partial.
 """
 
 from __future__ import annotations
@@ -27,7 +32,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import stats as rstats  # noqa: E402
+
 LAST = 10  # metrics rows averaged for "last 10 evaluations"
+FLAT_SHARE = 0.2  # the share of the budget over which a curve must be flat
+CMAP = "viridis"  # perceptual colour map of every heat map
+BAND = "bands: 95% bootstrap interval of the mean over seeds"
 
 
 # ------------------------------------------------------------ reading runs
@@ -103,94 +114,182 @@ def save(fig, figures: Path, name: str) -> str:
 # -------------------------------------------------------------- sections
 
 
+def interval(values: list[float]) -> str:
+    """IQM over seeds with its 95% stratified-bootstrap interval, or "-"."""
+    values = [v for v in values if v == v]
+    if not values:
+        return "-"
+    return rstats.estimate_iqm(values).text()
+
+
+def curve_of(runs: list[dict], key: str = "avg_reward") -> tuple[np.ndarray, np.ndarray] | None:
+    """The evaluations every seed has: (steps, one row per seed)."""
+    n = min(len(r["rows"]) for r in runs) if runs else 0
+    if n == 0:
+        return None
+    steps = np.array([row["step"] for row in runs[0]["rows"][:n]])
+    ys = np.array([[row.get(key, np.nan) for row in r["rows"][:n]] for r in runs])
+    return steps, ys
+
+
+def flatness_of(runs: list[dict]) -> rstats.Flatness | None:
+    curve = curve_of(runs)
+    if curve is None or len(runs) < 2 or not np.isfinite(curve[1]).all():
+        return None
+    return rstats.flatness(*curve, share=FLAT_SHARE)
+
+
+def flat_text(f: rstats.Flatness | None) -> str:
+    if f is None:
+        return "-"
+    return f"{f.change:+.2f} / {f.spread:.2f} ({'flat' if f.flat else 'rising' if f.change > 0 else 'falling'})"
+
+
 def learner_table(results: Path, exp: dict, variants: list[dict]) -> tuple[str, dict]:
     lines = [
-        "| variant | seeds | avg reward (final) | avg reward (last 10 evals) | sensing | penalty | steps |",
-        "|---|---|---|---|---|---|---|",
+        "| method | seeds | avg reward, last 10 evals: IQM [95% CI] | final execution phase: IQM [95% CI] "
+        "| sensing | penalty | env steps | last 20%: change / seed sd |",
+        "|---|---|---|---|---|---|---|---|",
     ]
-    stats = {}
+    table_stats = {}
     for v in variants:
         runs = variant_runs(results, exp, v)
         if not runs:
-            lines.append(f"| {v['label']} | 0 | - | - | - | - | - |")
+            lines.append(f"| {v['label']} | 0 | - | - | - | - | - | - |")
             continue
-        stats[v["name"]] = {
+        st = table_stats[v["name"]] = {
             "final": [final(r, "avg_reward") for r in runs],
             "last": [last_mean(r) for r in runs],
             "sensing": [final(r, "sensing") for r in runs],
             "penalty": [final(r, "penalty") for r in runs],
             "kind": v["kind"],
             "label": v["label"],
+            "flat": flatness_of(runs) if v["kind"] != "reference" else None,
+            "steps": max(int(r["summary"].get("steps", 0)) for r in runs),
         }
-        st = stats[v["name"]]
-        last = fmt(st["last"]) if v["kind"] != "reference" else "-"
-        steps = max(int(r["summary"].get("steps", 0)) for r in runs)
+        last = interval(st["last"]) if v["kind"] != "reference" else "-"
         lines.append(
-            f"| {v['label']} | {len(runs)} | {fmt(st['final'])} | {last} | {fmt(st['sensing'])} | "
-            f"{fmt(st['penalty'])} | {steps} |"
+            f"| {v['label']} | {len(runs)} | {last} | {interval(st['final'])} | {fmt(st['sensing'])} | "
+            f"{fmt(st['penalty'])} | {st['steps']:,} | {flat_text(st['flat'])} |"
         )
-    return "\n".join(lines), stats
+    return "\n".join(lines), table_stats
 
 
-def ranking_verdict(stats: dict, key: str, what: str) -> str:
-    """Whether ConComm leads the learners on `key`, by more than the noise:
-    it holds only when ConComm's mean beats every other learner's by more
-    than the larger of the two standard deviations over seeds."""
-    learners = {n: mean_std(s[key]) for n, s in stats.items() if s["kind"] != "reference"}
-    learners = {n: ms for n, ms in learners.items() if ms[0] == ms[0]}
-    if "concomm" not in learners or len(learners) < 2:
-        return "No finished ConComm runs to compare: nothing to judge."
-    (cm, cs) = learners["concomm"]
-    others = {n: ms for n, ms in learners.items() if n != "concomm"}
-    rival = max(others, key=lambda n: others[n][0])
-    (rm, rs) = others[rival]
-    greedy = mean_std(stats.get("greedy", {}).get("final", []))[0]
-    ref = f"; the greedy heuristic reaches {greedy:.2f}" if greedy == greedy else ""
-    label = stats[rival]["label"]
-    if cm - rm > max(cs, rs):
-        head = f"Holds: ConComm leads {what} ({cm:.2f} ± {cs:.2f}), ahead of {label} ({rm:.2f} ± {rs:.2f}) by more than the spread over seeds"
-    elif cm >= rm:
-        head = f"Not resolved: ConComm is highest {what} ({cm:.2f} ± {cs:.2f}) but within one standard deviation of {label} ({rm:.2f} ± {rs:.2f})"
-    elif rm - cm > max(cs, rs):
-        head = f"Does not hold: {label} leads {what} ({rm:.2f} ± {rs:.2f}) against ConComm's {cm:.2f} ± {cs:.2f}"
-    else:
-        head = (
-            f"Does not hold, within noise: {label} is highest {what} ({rm:.2f} ± {rs:.2f}), ConComm {cm:.2f} ± {cs:.2f}"
+def subjects_of(variants: list[dict]) -> list[str]:
+    """The methods whose claim an experiment judges: the variants marked
+    ``subject = true``, else the one named ``concomm``."""
+    marked = [v["name"] for v in variants if v.get("subject")]
+    return marked or ["concomm"]
+
+
+def comparisons(table_stats: dict, key: str, subjects: list[str]) -> dict[str, dict[str, rstats.Comparison]]:
+    """Each subject against every other learner (not the other subjects, not
+    the reference fleets), over seeds."""
+    learners = {n: s for n, s in table_stats.items() if s["kind"] != "reference" and s[key]}
+    out = {}
+    for subject in subjects:
+        if subject not in learners:
+            continue
+        out[subject] = {
+            other: rstats.compare(learners[subject][key], s[key])
+            for other, s in learners.items()
+            if other not in subjects
+        }
+    return out
+
+
+def comparison_table(table_stats: dict, found: dict[str, dict[str, rstats.Comparison]]) -> str:
+    lines = [
+        "| method | against | IQM difference [95% CI] | P(method > other) [95% CI] | verdict |",
+        "|---|---|---|---|---|",
+    ]
+    for subject, against in found.items():
+        for other, c in against.items():
+            lines.append(
+                f"| {table_stats[subject]['label']} | {table_stats[other]['label']} | {c.difference.text()} "
+                f"| {c.improvement.text()} | {c.verdict} |"
+            )
+    return "\n".join(lines)
+
+
+def ranking_verdict(table_stats: dict, key: str, what: str, subjects: list[str] | None = None) -> tuple[str, str]:
+    """Whether each subject (ConComm) leads every other learner on `key`: it
+    holds only where the 95% interval of the IQM difference to every other
+    learner lies above 0. Returns the sentence and the comparison table."""
+    subjects = subjects or ["concomm"]
+    found = comparisons(table_stats, key, subjects)
+    if not found or not any(found.values()):
+        return "No finished runs of the method and a rival to compare: nothing to judge.", ""
+    sentences = []
+    for subject, against in found.items():
+        label = table_stats[subject]["label"]
+        mine = rstats.estimate_iqm(table_stats[subject][key])
+        reversed_ = [o for o, c in against.items() if c.verdict == "reversed"]
+        open_ = [o for o, c in against.items() if c.verdict == "not resolved"]
+        closest = min(against, key=lambda o: against[o].difference.value)
+        c = against[closest]
+        detail = (
+            f"{table_stats[closest]['label']} differs by {c.difference.text()}, "
+            f"P({label} > it) = {c.improvement.text()}"
         )
-    return head + ref + "."
+        if reversed_:
+            names = ", ".join(table_stats[o]["label"] for o in reversed_)
+            head = f"Does not hold for {label} ({mine.text()} {what}): {names} lead{'s' if len(reversed_) == 1 else ''} it beyond the interval"
+        elif open_:
+            names = ", ".join(table_stats[o]["label"] for o in open_)
+            head = (
+                f"Not resolved for {label} ({mine.text()} {what}): the interval of its difference to {names} includes 0"
+            )
+        else:
+            head = f"Holds for {label} ({mine.text()} {what}): above every other learner, each interval of the difference above 0"
+        sentences.append(f"{head}; closest: {detail}.")
+    greedy = table_stats.get("greedy", {}).get("final", [])
+    tail = f" The greedy heuristic reaches {rstats.mean(greedy):.2f}." if greedy else ""
+    return " ".join(sentences) + tail, comparison_table(table_stats, found)
 
 
-def best_learner(stats: dict, key: str = "last") -> tuple[str, float]:
-    learners = {n: mean_std(s[key])[0] for n, s in stats.items() if s["kind"] != "reference"}
-    learners = {n: m for n, m in learners.items() if m == m}
+def best_learner(table_stats: dict, key: str = "last") -> tuple[str, float]:
+    learners = {n: rstats.iqm(s[key]) for n, s in table_stats.items() if s["kind"] != "reference" and s[key]}
     if not learners:
         return "", float("nan")
     name = max(learners, key=learners.get)
     return name, learners[name]
 
 
+def mean_band(ys: np.ndarray, reps: int = 1000, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Per evaluation, the 95% bootstrap interval of the mean over seeds."""
+    rng = np.random.default_rng(seed)
+    rows = rng.integers(0, ys.shape[0], size=(reps, ys.shape[0]))
+    means = ys[rows].mean(1)
+    return np.quantile(means, 0.025, axis=0), np.quantile(means, 0.975, axis=0)
+
+
 def curve_figure(results: Path, exp: dict, variants: list[dict], figures: Path, key: str, ylabel: str, name: str):
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for v in variants:
+    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    colours = plt.get_cmap("tab10")
+    for i, v in enumerate(variants):
         runs = variant_runs(results, exp, v)
         if not runs:
             continue
         if v["kind"] == "reference":
-            m, _ = mean_std([final(r, "avg_reward") for r in runs])
-            ax.axhline(m, ls="--", lw=1, color="grey" if v["algo"] == "random" else "black", label=v["label"])
+            m = rstats.mean([final(r, "avg_reward") for r in runs])
+            ax.axhline(
+                m, ls="--", lw=1, color="grey" if v["algo"] == "random" else "black", label=f"{v['label']} ({m:.1f})"
+            )
             continue
-        n = min(len(r["rows"]) for r in runs)
-        if n == 0:
+        curve = curve_of(runs, key)
+        if curve is None:
             continue
-        steps = np.array([row["step"] for row in runs[0]["rows"][:n]])
-        ys = np.array([[row.get(key, np.nan) for row in r["rows"][:n]] for r in runs])
-        m, s = ys.mean(0), ys.std(0)
-        ax.plot(steps, m, label=f"{v['label']} ({len(runs)} seeds)")
-        ax.fill_between(steps, m - s, m + s, alpha=0.2)
+        steps, ys = curve
+        ax.plot(steps, ys.mean(0), color=colours(i % 10), label=f"{v['label']} ({len(runs)} seeds)")
+        if len(runs) > 1 and np.isfinite(ys).all():
+            low, high = mean_band(ys)
+            ax.fill_between(steps, low, high, color=colours(i % 10), alpha=0.2)
     ax.set_xlabel("environment steps")
     ax.set_ylabel(ylabel)
+    ax.set_title(f"{exp['title']}: mean over seeds; {BAND}", fontsize=9)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7)
     return save(fig, figures, name)
 
 
@@ -206,8 +305,8 @@ def section_convergence(ctx: dict, exp: dict) -> tuple[str, str]:
         "execution-phase average step reward per vehicle",
         exp["name"],
     )
-    verdict = ranking_verdict(stats, "last", f"over the last {LAST} evaluations")
-    return f"![{exp['title']}]({fig})\n\n{table}", verdict
+    verdict, against = ranking_verdict(stats, "last", f"over the last {LAST} evaluations", subjects_of(variants))
+    return f"![{exp['title']}]({fig})\n\n{table}\n\n{against}", verdict
 
 
 def section_execution(ctx: dict, exp: dict) -> tuple[str, str]:
@@ -218,8 +317,8 @@ def section_execution(ctx: dict, exp: dict) -> tuple[str, str]:
     if not names:
         return table, "No finished runs: nothing to judge."
     path = section_bars(ctx, exp, stats, names, "fleet")
-    verdict = ranking_verdict(stats, "final", "in the final execution phase")
-    return f"![{exp['title']}]({path})\n\n{table}", verdict
+    verdict, against = ranking_verdict(stats, "final", "in the final execution phase", subjects_of(variants))
+    return f"![{exp['title']}]({path})\n\n{table}\n\n{against}", verdict
 
 
 def mean_intensity(config_toml: Path) -> tuple[np.ndarray, list] | tuple[None, list]:
@@ -254,12 +353,12 @@ def section_visits(ctx: dict, exp: dict) -> tuple[str, str]:
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.2), layout="constrained")
     h, w = visits.shape
     extent = (-0.5, w - 0.5, -0.5, h - 0.5)  # rows are north first: y grows upwards
-    im = axes[0].imshow(visits, cmap="jet", extent=extent)
+    im = axes[0].imshow(visits, cmap=CMAP, extent=extent)
     axes[0].set_title(f"ConComm visits, {len(grids)} seeds (share of vehicle-steps)")
     fig.colorbar(im, ax=axes[0], fraction=0.046)
     corr = float("nan")
     if intensity is not None and intensity.shape == visits.shape:
-        im = axes[1].imshow(intensity, cmap="jet", extent=extent)
+        im = axes[1].imshow(intensity, cmap=CMAP, extent=extent)
         axes[1].set_title("mean event level over 24 h")
         fig.colorbar(im, ax=axes[1], fraction=0.046)
         corr = float(np.corrcoef(visits.ravel(), intensity.ravel())[0, 1])
@@ -292,49 +391,52 @@ def section_visits(ctx: dict, exp: dict) -> tuple[str, str]:
     return f"![{exp['title']}]({path})\n\n{table}", verdict
 
 
-def section_bars(ctx: dict, exp: dict, stats: dict, names: list[str], xlabel: str) -> str:
+def section_bars(ctx: dict, exp: dict, table_stats: dict, names: list[str], xlabel: str) -> str:
+    """Sensing, penalty and average reward per method: bars at the IQM over
+    seeds, error bars its 95% stratified-bootstrap interval."""
     fig, ax = plt.subplots(figsize=(8, 4))
     x = np.arange(len(names))
     for offset, key, color, label in (
-        (-0.27, "sensing", "tab:red", "sensing"),
-        (0.0, "penalty", "tab:blue", "battery penalty"),
-        (0.27, "final", "tab:orange", "average reward"),
+        (-0.27, "sensing", "#440154", "sensing"),
+        (0.0, "penalty", "#21918c", "battery penalty"),
+        (0.27, "final", "#fde725", "average reward"),
     ):
-        ms = [mean_std(stats[n][key]) for n in names]
-        ax.bar(x + offset, [m for m, _ in ms], 0.27, yerr=[s for _, s in ms], color=color, capsize=3, label=label)
-    ax.set_xticks(x, [stats[n]["label"] for n in names], fontsize=8, rotation=15)
+        ests = [rstats.estimate_iqm(table_stats[n][key]) for n in names]
+        err = np.array([[e.value - e.low for e in ests], [e.high - e.value for e in ests]])
+        ax.bar(x + offset, [e.value for e in ests], 0.27, yerr=err, color=color, edgecolor="black", lw=0.4,
+               capsize=3, label=label)  # fmt: skip
+    ax.set_xticks(x, [table_stats[n]["label"] for n in names], fontsize=8, rotation=15)
     ax.set_xlabel(xlabel)
-    ax.set_ylabel("per vehicle and step")
+    ax.set_ylabel("per vehicle and step (IQM over seeds)")
+    ax.set_title("error bars: 95% stratified-bootstrap interval of the IQM over seeds", fontsize=9)
     ax.axhline(0, color="black", lw=0.5)
     ax.legend(fontsize=8)
     return save(fig, ctx["figures"], exp["name"])
 
 
 def section_mi_weight(ctx: dict, exp: dict) -> tuple[str, str]:
-    table, stats = learner_table(ctx["results"], exp, exp["variants"])
-    names = [v["name"] for v in exp["variants"] if v["name"] in stats]
+    table, table_stats = learner_table(ctx["results"], exp, exp["variants"])
+    names = [v["name"] for v in exp["variants"] if v["name"] in table_stats]
     if not names:
         return table, "No finished runs: nothing to judge."
-    path = section_bars(ctx, exp, stats, names, "MI weight")
-    last = {n: mean_std(stats[n]["last"]) for n in names}
+    path = section_bars(ctx, exp, table_stats, names, "MI weight")
+    last = {n: table_stats[n]["last"] for n in names}
     if "rho-0" not in last or "rho-1" not in last or len(last) < 3:
         return f"![{exp['title']}]({path})\n\n{table}", "Not every rho finished: nothing to judge."
-    (zero, zs), (one, _) = last["rho-0"], last["rho-1"]
-    middle = {n: ms for n, ms in last.items() if n not in ("rho-0", "rho-1")}
-    best = max(middle, key=lambda n: middle[n][0])
-    (bm, bs) = middle[best]
-    collapsed = [stats[n]["label"] for n, (m, _) in last.items() if m < 0]
-    if bm - zero > max(bs, zs):
-        head = f"The gain holds: {stats[best]['label']} reaches {bm:.2f} ± {bs:.2f}, above rho = 0 ({zero:.2f} ± {zs:.2f}) by more than the spread"
+    middle = {n: v for n, v in last.items() if n not in ("rho-0", "rho-1")}
+    best = max(middle, key=lambda n: rstats.iqm(middle[n]))
+    gain = rstats.compare(middle[best], last["rho-0"])
+    label = table_stats[best]["label"]
+    if gain.verdict == "holds":
+        head = f"The gain holds: {label} is above rho = 0 by {gain.difference.text()} (IQM difference, 95% CI)"
     else:
-        head = (
-            f"The gain is not resolved: the best weight, {stats[best]['label']} ({bm:.2f} ± {bs:.2f}), is within the "
-            f"spread of rho = 0 ({zero:.2f} ± {zs:.2f})"
-        )
+        head = f"The gain is not resolved: the best weight, {label}, differs from rho = 0 by {gain.difference.text()}"
+    head += f", P({label} > rho = 0) = {gain.improvement.text()}"
+    drop = rstats.compare(last["rho-1"], middle[best])
     tail = (
-        f"; the loss at large weights holds: {', '.join(collapsed)} end below zero average reward"
-        if collapsed
-        else f"; rho = 1 reaches {one:.2f}"
+        f"; the loss at rho = 1 holds: {drop.difference.text()} against {label}"
+        if drop.verdict == "reversed"
+        else f"; the loss at rho = 1 is not resolved ({drop.difference.text()} against {label})"
     )
     verdict = head + tail + f" (last {LAST} evaluations)."
     return f"![{exp['title']}]({path})\n\n{table}", verdict
@@ -423,40 +525,142 @@ def section_scale(ctx: dict, exp: dict) -> tuple[str, str]:
 
 def section_messages(ctx: dict, exp: dict) -> tuple[str, str]:
     parts, verdicts = [], []
-    ablation = next((ev for ev in exp.get("evals", []) if "messages" in ev), None)
-    if ablation is not None:
-        v = {"name": ablation["variant"], "label": "ConComm", "kind": "native"}
+    for ablation in (ev for ev in exp.get("evals", []) if "messages" in ev):
+        source = ctx["by_name"][ablation.get("from", exp.get("from", exp["name"]))]
+        label = next((w["label"] for w in source.get("variants", []) if w["name"] == ablation["variant"]), "ConComm")
+        v = {"name": ablation["variant"], "label": label, "kind": "native"}
         modes = ablation["messages"].split(",")
-        stats = {m: eval_stats(ctx, exp, [v], m).get(v["name"]) for m in modes}
-        stats = {m: s for m, s in stats.items() if s}
-        if "normal" in stats:
-            lines = ["| messages | seeds | avg reward | drop from normal |", "|---|---|---|---|"]
-            base = stats["normal"]["final"]
-            for m, s in stats.items():
-                drops = [a - b for a, b in zip(base, s["final"], strict=False)]
-                lines.append(f"| {m} | {len(s['final'])} | {fmt(s['final'])} | {fmt(drops)} |")
-            parts.append("Execution-phase ablation of experiment 1's ConComm policies:\n\n" + "\n".join(lines))
-            if "shuffle" in stats:
-                drops = [a - b for a, b in zip(base, stats["shuffle"]["final"], strict=False)]
-                m, s = mean_std(drops)
-                verdicts.append(
-                    f"shuffling the messages costs {m:.2f} ± {s:.2f} reward per vehicle-step "
-                    f"({'the content matters' if m > 2 * s and m > 0.1 else 'their content carries little'})"
-                )
+        by_mode = {m: eval_stats(ctx, exp, [v], m).get(v["name"]) for m in modes}
+        by_mode = {m: s for m, s in by_mode.items() if s}
+        if "normal" not in by_mode:
+            continue
+        lines = [
+            "| messages | seeds | avg reward: IQM [95% CI] | drop from normal: IQM [95% CI] |",
+            "|---|---|---|---|",
+        ]
+        base = by_mode["normal"]["final"]
+        for m, s in by_mode.items():
+            drops = [a - b for a, b in zip(base, s["final"], strict=False)]
+            lines.append(f"| {m} | {len(s['final'])} | {interval(s['final'])} | {interval(drops)} |")
+        parts.append(f"Execution-phase ablation of {source['name']}'s {label} policies:\n\n" + "\n".join(lines))
+        if "shuffle" in by_mode:
+            drops = [a - b for a, b in zip(base, by_mode["shuffle"]["final"], strict=False)]
+            est = rstats.estimate_iqm(drops)
+            positive = sum(d > 0 for d in drops)
+            matters = "the content matters" if est.low > 0 else "no drop resolved"
+            verdicts.append(
+                f"shuffling {label}'s messages costs {est.text()} reward per vehicle-step "
+                f"({matters}; {positive} of {len(drops)} seeds positive)"
+            )
     trained = exp.get("variants", [])
     if trained:
-        table, stats = learner_table(ctx["results"], exp, trained)
-        names = [v["name"] for v in trained if v["name"] in stats]
+        table, table_stats = learner_table(ctx["results"], exp, trained)
+        names = [v["name"] for v in trained if v["name"] in table_stats]
         if names:
-            path = section_bars(ctx, exp, stats, names, "communication setting (training and execution)")
+            path = section_bars(ctx, exp, table_stats, names, "communication setting (training and execution)")
             parts.append(f"Training with a limited range or dropout:\n\n![{exp['title']}]({path})\n\n{table}")
-            last = {n: mean_std(stats[n]["last"])[0] for n in names}
+            last = {n: rstats.iqm(table_stats[n]["last"]) for n in names}
             verdicts.append(
                 "over the last evaluations the communication settings span "
                 f"{min(last.values()):.2f} to {max(last.values()):.2f} per vehicle-step"
             )
     verdict = ("Beyond the paper: " + "; ".join(verdicts) + ".") if verdicts else "No runs finished: nothing to judge."
     return "\n\n".join(parts), verdict
+
+
+def run_timing(run: dict) -> tuple[float, float]:
+    """(wall seconds, CPU seconds) a run took over all its sittings (timing.json)."""
+    try:
+        sittings = json.loads((run["path"] / "timing.json").read_text()).get("sittings", [])
+    except (OSError, json.JSONDecodeError, AttributeError):
+        return float("nan"), float("nan")
+    return sum(float(x.get("wall_s", 0)) for x in sittings), sum(float(x.get("cpu_s", 0)) for x in sittings)
+
+
+def section_libraries(ctx: dict, exp: dict) -> tuple[str, str]:
+    """The external libraries beside the native learners at one env-step
+    budget: the execution phase, whether they learned to recharge, their
+    speed (env steps per second of the whole run, evaluations included) and
+    wall time, and a figure with linear axes and the values on the bars."""
+    variants = exp["variants"]
+    table, table_stats = learner_table(ctx["results"], exp, variants)
+    lines = [
+        "| method | seeds | final execution phase: IQM [95% CI] | penalty | recharges (penalty < 1) "
+        "| env steps | env steps/s | wall per run | CPU per run |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    speed = {}
+    for v in variants:
+        if v["name"] not in table_stats or v["kind"] == "reference":
+            continue
+        st = table_stats[v["name"]]
+        runs = variant_runs(ctx["results"], exp, v)
+        timing = [run_timing(r) for r in runs]
+        walls = [w for w, _ in timing if w == w and w > 0]
+        cpus = [c for _, c in timing if c == c and c > 0]
+        rate = [
+            int(r["summary"].get("steps", 0)) / w for r, (w, _) in zip(runs, timing, strict=True) if w == w and w > 0
+        ]
+        speed[v["name"]] = statistics.fmean(rate) if rate else float("nan")
+        penalty = statistics.fmean(st["penalty"])
+        lines.append(
+            f"| {v['label']} | {len(runs)} | {interval(st['final'])} | {fmt(st['penalty'])} "
+            f"| {'yes' if penalty < 1 else 'no'} | {st['steps']:,} "
+            f"| {speed[v['name']]:.0f} | {statistics.fmean(walls) / 60 if walls else float('nan'):.1f} min "
+            f"| {statistics.fmean(cpus) / 60 if cpus else float('nan'):.1f} min |"
+        )
+    names = [n for n in speed]
+    if not names:
+        return table, "No finished runs: nothing to judge."
+    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 0.55 * len(names) + 1.8), layout="constrained")
+    labels = [table_stats[n]["label"] for n in names]
+    ests = [rstats.estimate_iqm(table_stats[n]["final"]) for n in names]
+    y = np.arange(len(names))
+    colours = plt.get_cmap("viridis")(np.linspace(0.15, 0.85, len(names)))
+    err = np.array([[e.value - e.low for e in ests], [e.high - e.value for e in ests]])
+    a.barh(y, [e.value for e in ests], xerr=err, color=colours, capsize=3)
+    for i, e in enumerate(ests):
+        a.text(e.value, i, f" {e.value:.2f} ", va="center", ha="right" if e.value < 0 else "left", fontsize=8)
+    for ref, style in (("greedy", "--"), ("random", ":")):
+        if ref in table_stats:
+            value = rstats.mean(table_stats[ref]["final"])
+            a.axvline(value, ls=style, color="black", lw=1, label=f"{table_stats[ref]['label']} ({value:.1f})")
+    a.axvline(0, color="grey", lw=0.5)
+    a.set_yticks(y, labels, fontsize=8)
+    a.set_xlabel("execution-phase avg reward per vehicle and step (IQM over seeds)")
+    a.set_title("reward at equal env steps; error bars: 95% bootstrap interval", fontsize=9)
+    a.legend(fontsize=7, loc="lower right")
+    rates = [speed[n] for n in names]
+    b.barh(y, rates, color=colours)
+    for i, r in enumerate(rates):
+        b.text(r, i, f" {r:.0f}", va="center", fontsize=8)
+    b.set_yticks(y, labels, fontsize=8)
+    b.set_xlabel("env steps / s through each library, evaluations included (linear)")
+    b.set_title("speed, one thread per run", fontsize=9)
+    path = save(fig, ctx["figures"], exp["name"])
+    libraries = [n for n in names if table_stats[n]["kind"] == "external"]
+    verdict = "No external library finished: nothing to judge."
+    if libraries:
+        best = max(libraries, key=lambda n: rstats.iqm(table_stats[n]["final"]))
+        dry = [table_stats[n]["label"] for n in libraries if statistics.fmean(table_stats[n]["penalty"]) >= 1]
+        verdict = (
+            f"The best external library here is {table_stats[best]['label']} at "
+            f"{rstats.estimate_iqm(table_stats[best]['final']).text()}; "
+            + (
+                f"{', '.join(dry)} did not learn to recharge (penalty >= 1)"
+                if dry
+                else "every library learned to recharge (penalty < 1)"
+            )
+        )
+        natives = [n for n in names if table_stats[n]["kind"] == "native"]
+        for n in natives:
+            c = rstats.compare(table_stats[n]["final"], table_stats[best]["final"])
+            verdict += (
+                f"; {table_stats[n]['label']} against it: {c.difference.text()} (IQM difference), "
+                f"P(native > library) = {c.improvement.text()}, {c.verdict}"
+            )
+        verdict += "."
+    return f"![{exp['title']}]({path})\n\n" + "\n".join(lines) + f"\n\n{table}", verdict
 
 
 SECTIONS = {
@@ -468,6 +672,7 @@ SECTIONS = {
     "penalty": section_penalty,
     "scale": section_scale,
     "messages": section_messages,
+    "libraries": section_libraries,
 }
 
 DIFFERENCES = """\
@@ -482,25 +687,100 @@ DIFFERENCES = """\
 """
 
 
+def planned_runs(results: Path, exp: dict, all_experiments: dict, budget: dict) -> list[dict]:
+    """The runs an experiment's section reads, as reproduce plans them
+    (its own variants' and those it takes `from` or `same_as`)."""
+    from reproduce import plan_trials, select
+
+    by_name = {e["name"]: n for n, e in all_experiments.items()}
+    chosen = select(all_experiments, [by_name[exp["name"]]])
+    return plan_trials(chosen, budget, results, Path("."))
+
+
+def campaign_lines(results: Path, trials: list[dict]) -> list[str]:
+    """Commit, machine, wall time and CPU time of the runs the report reads."""
+    from reproduce import trial_progress
+
+    commits, cpu, hosts = {}, 0.0, set()
+    for t in trials:
+        try:
+            sittings = json.loads((Path(t["out"]) / "timing.json").read_text()).get("sittings", [])
+        except (OSError, json.JSONDecodeError, AttributeError):
+            sittings = []
+        for x in sittings:
+            commits[x.get("commit", "unknown")] = commits.get(x.get("commit", "unknown"), 0) + 1
+            hosts.add(x.get("host", "?"))
+        cpu += trial_progress(t)[2]
+    try:
+        sittings = json.loads((results / "campaign.json").read_text()).get("sittings", [])
+    except (OSError, json.JSONDecodeError, AttributeError):
+        sittings = []
+    wall = sum(float(x.get("wall_s", 0)) for x in sittings)
+    machines = {json.dumps(x.get("machine", {}), sort_keys=True) for x in sittings}
+    lines = []
+    if commits:
+        shown = ", ".join(
+            f"`{c[:12]}{'-dirty' if c.endswith('-dirty') else ''}` ({n} sittings)" for c, n in commits.items()
+        )
+        warn = " **More than one commit trained these runs: they are not from one code.**" if len(commits) > 1 else ""
+        lines.append(f"- **Code:** trained at commit {shown}.{warn}")
+    for m in sorted(machines):
+        m = json.loads(m)
+        if m:
+            lines.append(
+                f"- **Machine:** {m.get('cpu')}, {m.get('cores')} logical cores, {m.get('memory')}, {m.get('os')}."
+            )
+    if sittings:
+        outcomes = ", ".join(x.get("outcome", "?") for x in sittings)
+        lines.append(
+            f"- **Time:** {wall / 3600:.2f} h of wall time over {len(sittings)} sittings of `scripts/reproduce` "
+            f"({outcomes}); {cpu / 3600:.2f} CPU-hours in the training runs (their `timing.json`)."
+        )
+    return lines
+
+
 def write_report(results: Path, experiments: dict, all_experiments: dict, budget: dict, failed: list[str]) -> Path:
+    from reproduce import is_complete, plan_trials
+
     results = Path(results)
     ctx = {
         "results": results,
         "figures": results / "figures",
         "by_name": {e["name"]: e for e in all_experiments.values()},
     }
+    trials = plan_trials(experiments, budget, results, Path("."))
+    missing = [t["id"] for t in trials if not is_complete(t)]
     steps = f"{budget['steps']:,} env steps per run with 12 vehicles, {budget['scale_steps']:,} with 128"
+    if budget.get("algo_steps"):
+        steps += "; " + ", ".join(f"{a}: {n:,}" for a, n in budget["algo_steps"].items())
+    if budget.get("library_steps", budget["steps"]) != budget["steps"]:
+        steps += f"; external libraries {budget['library_steps']:,}"
     out = [
         "# ConComm experiments: report",
         "",
+    ]
+    if missing:
+        out += [
+            f"> **Partial:** {len(trials) - len(missing)} of {len(trials)} runs are complete. Experiments with runs "
+            "missing show what has finished and give no verdict; run the same `scripts/reproduce` command again to "
+            "resume.",
+            "",
+        ]
+    out += [
         f"Written by `scripts/reproduce --budget {budget['name']}` from the run folders under this folder; "
-        "every number and figure below is read from the runs' `metrics.csv`, `summary.json` and "
-        "`eval.jsonl` files (`python scripts/report.py` rewrites it).",
+        "every number and figure below is read from the runs' `metrics.csv`, `summary.json`, `eval.jsonl` and "
+        "`timing.json` files (`python scripts/report.py` rewrites it).",
         "",
-        f"- **Budget `{budget['name']}`:** {steps}; training seeds {budget['seeds']}; "
-        "execution-phase evaluation on seeds 1000-1002 (docs/metrics.md), mean ± standard deviation over seeds.",
-        "- **Map:** the Vienna street graph (`map = vienna`), `paper` scenario (12 vehicles, 40 x 40, 5 stations) "
-        "unless an experiment says `scale` (128 vehicles, 80 x 80, 16 random stations).",
+        f"- **Budget `{budget['name']}`:** {steps}; training seeds {budget['seeds']} for the main comparisons, "
+        f"{budget['sweep_seeds']} for the sweeps; execution-phase evaluation on seeds 1000-1002 (docs/metrics.md).",
+        "- **Statistics:** per method the interquartile mean (IQM) over seeds with its 95% stratified-bootstrap "
+        "interval, and the probability of improvement P(X > Y) with its interval (the rliable protocol, computed by "
+        "`scripts/stats.py` from its definitions). A claim *holds* only where the interval of the IQM difference "
+        "excludes 0. *Last 20%: change / seed sd* is the rise of the mean curve over the last 20% of the budget "
+        "against the spread over seeds of their means there: *flat* when within it.",
+        "- **Map:** as each experiment says: `paper` scenario (12 vehicles, 40 x 40, 5 stations) or `scale` "
+        "(128 vehicles, 80 x 80, 16 random stations); `vienna` is the street graph, `procedural` the embedded city.",
+        *campaign_lines(results, trials),
         "",
         "## Differences from the paper's setup",
         "",
@@ -508,7 +788,8 @@ def write_report(results: Path, experiments: dict, all_experiments: dict, budget
         (
             f"- **Hyperparameters** are those `scripts/tune` chose, from `{budget['tuned']}`."
             if budget.get("tuned")
-            else "- **Hyperparameters** are each learner's defaults (no `--tuned` file was given)."
+            else "- **Hyperparameters** are each learner's defaults (no `--tuned` file was given); rows marked "
+            "*best settings* train with `configs/directional.toml`."
         ),
         "",
     ]
@@ -516,10 +797,17 @@ def write_report(results: Path, experiments: dict, all_experiments: dict, budget
         out += ["## Runs that failed", ""] + [f"- {line}" for line in failed] + [""]
     for number, exp in experiments.items():
         body, verdict = SECTIONS[exp["name"]](ctx, exp)
+        own = planned_runs(results, exp, all_experiments, budget)
+        absent = [t["id"] for t in own if not is_complete(t)]
+        if absent:
+            verdict = (
+                f"Partial: {len(own) - len(absent)} of {len(own)} runs finished (missing: {', '.join(absent[:4])}"
+                f"{', ...' if len(absent) > 4 else ''}); no verdict until they do."
+            )
         out += [
             f"## {number}. {exp['title']}",
             "",
-            f"*Config:* `experiments/{exp['file']}`.",
+            f"*Config:* `experiments/{exp['file']}`; map `{exp.get('map', '-')}`, scenario `{exp.get('scenario', '-')}`.",
             "",
             f"**Paper's claim:** {exp['claim']}",
             "",

@@ -1,30 +1,39 @@
 """Reproduce the paper's evaluation (and our additions) on Ray Tune.
 
-    scripts/reproduce --budget smoke|quick|paper [--experiments 1,4,...]
+    scripts/reproduce --budget smoke|quick|full|paper [--experiments 1,4,...]
                       [--address HOST:PORT|auto] [--storage PATH]
-                      [--results results] [--num-cpus N] [--report-only]
+                      [--results results] [--num-cpus N] [--report-only] [--status]
 
 Every experiment is a TOML file in ``experiments/`` (its number is the
 file's prefix); ``experiments/budgets.toml`` fixes the steps and seeds of
-each budget. Each training run (native ``concomm train``, MADDPG, MAPPO, the
-greedy and random reference fleets) is one Tune trial using 1 CPU:
+each budget. Each training run (native ``concomm train``, MADDPG, MAPPO, an
+external library's trainer, the greedy and random reference fleets) is one
+Tune trial using 1 CPU:
 
 * a native run is a trial that starts the ``concomm`` binary and reports
   every new ``metrics.csv`` row to Tune as it appears;
-* a baseline is a trial that trains in-process and reports each row;
+* a baseline is a trial that trains in-process (resuming from its
+  ``checkpoint.pt`` when it has one) and reports each row;
+* an external library's run is a trial that starts the integration's own
+  command (``python -m mobile_sensing.integrations.LIB``) in that library's
+  interpreter (``scripts/bench_external.py``'s venvs), on one thread;
 * a reference fleet is a trial that runs ``concomm reference``.
 
-By default ``ray.init()`` starts a local cluster (``--num-cpus`` caps it);
-``--address`` runs the same sweep on an existing Ray cluster, where
-``--results`` and ``--storage`` must then be paths every node shares.
-Run folders go to ``RESULTS/<experiment>/<variant>/<seed>/`` (the
-learners' own run-folder schema, docs/metrics.md). An interrupted sweep
-resumes: finished runs (``summary.json`` present) are skipped, a native run
-with a checkpoint continues from it (``--resume``); a failed trial is
-retried once and then reported, never dropped. After the runs, the extra
-evaluations (heat map, message ablation, re-priced penalty) run, and
-``scripts/report.py`` writes ``RESULTS/REPORT.md`` and its figures from the
-run folders' files alone.
+A local sweep starts its own Ray instance (``ray.init(address="local")``,
+``--num-cpus`` caps it); ``--address`` runs the same sweep on an existing
+Ray cluster, where ``--results`` must then be a path every node shares
+(see docs/reproduce.md). Run folders go to
+``RESULTS/<experiment>/<variant>/<seed>/`` (the learners' own run-folder
+schema, docs/metrics.md), each with ``timing.json`` (wall and CPU seconds
+and the commit of every sitting that trained it). An interrupted sweep
+resumes: finished runs (``summary.json`` present) are skipped, a native or
+baseline run with a checkpoint continues from it; a failed trial is retried
+once and then reported, never dropped. An interrupt (Ctrl-C) or a failure
+writes the report marked partial, without verdicts for the experiments that
+miss runs, and exits non-zero. After the runs, the extra evaluations (heat
+map, message ablation, re-priced penalty) run, and ``scripts/report.py``
+writes ``RESULTS/REPORT.md`` and its figures from the run folders' files
+alone. ``--status`` prints what is done and an estimate of the time left.
 """
 
 from __future__ import annotations
@@ -33,6 +42,9 @@ import argparse
 import csv
 import json
 import os
+import platform
+import resource
+import signal
 import subprocess
 import sys
 import time
@@ -41,7 +53,12 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 EXPERIMENTS = ROOT / "experiments"
-KINDS = ("native", "baseline", "reference")
+KINDS = ("native", "baseline", "external", "reference")
+#: The external libraries' trainers (``mobile_sensing.integrations.<name>``).
+LIBRARIES = ("sb3", "torchrl", "rllib", "agilerl", "benchmarl", "tianshou")
+#: Threads for every Python trainer of a trial: one trial, one CPU (the
+#: SB3 integration runs 24 x slower on two busy cores with torch's default).
+ONE_THREAD = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
 
 
 # ---------------------------------------------------------------- the plan
@@ -66,6 +83,18 @@ def load_experiments(folder: Path = EXPERIMENTS) -> dict[int, dict]:
             for key in ("name", "label", "algo"):
                 if not isinstance(v.get(key), str):
                     raise ValueError(f"{path}: every variant needs a string `{key}`")
+            if v["kind"] == "external" and v["algo"] not in LIBRARIES:
+                raise ValueError(
+                    f"{path}: external variant {v['name']!r} has algo {v['algo']!r}; expected one of {LIBRARIES}"
+                )
+            if "config" in v and (v["kind"] != "native" or not (ROOT / v["config"]).is_file()):
+                raise ValueError(
+                    f"{path}: variant {v['name']!r}: `config` must name a file of the repository, for a native run"
+                )
+        if exp.get("steps", "budget") not in ("budget", "library"):
+            raise ValueError(f'{path}: `steps` is {exp["steps"]!r}; expected "budget" or "library"')
+        if exp.get("seeds", "main") not in ("main", "sweep"):
+            raise ValueError(f'{path}: `seeds` is {exp["seeds"]!r}; expected "main" (the budget\'s seeds) or "sweep"')
         if exp.get("variants") and not {"scenario", "map"} <= set(exp):
             raise ValueError(f"{path}: an experiment with variants needs `scenario` and `map`")
         experiments[number] = exp
@@ -94,6 +123,10 @@ def run_folder(results: Path, exp: dict, variant: dict) -> Path:
 
 
 def load_budget(name: str, folder: Path = EXPERIMENTS) -> dict:
+    """The budget ``name`` of ``budgets.toml``, with the optional keys filled:
+    ``sweep_seeds`` (default: ``seeds``), ``algo_steps`` (per algorithm, on
+    the ``paper`` scenario; default: ``steps``), ``library_steps`` and
+    ``library_eval_every`` (the external libraries)."""
     with (folder / "budgets.toml").open("rb") as f:
         budgets = tomllib.load(f)
     if name not in budgets:
@@ -102,7 +135,31 @@ def load_budget(name: str, folder: Path = EXPERIMENTS) -> dict:
     for key in ("seeds", "steps", "scale_steps", "max_eval_steps"):
         if key not in budget:
             raise ValueError(f"budget {name!r} lacks `{key}`")
+    budget.setdefault("sweep_seeds", budget["seeds"])
+    budget.setdefault("algo_steps", {})
+    budget.setdefault("library_steps", budget["steps"])
+    budget.setdefault("library_eval_every", 2000)
+    for key in ("seeds", "sweep_seeds"):
+        if not budget[key] or not all(isinstance(x, int) and x >= 0 for x in budget[key]):
+            raise ValueError(f"budget {name!r}: `{key}` must be a non-empty list of seeds, got {budget[key]!r}")
     return budget
+
+
+def seeds_for(exp: dict, budget: dict) -> list[int]:
+    """The training seeds of an experiment: the budget's main seeds, or its
+    sweep seeds for an experiment marked ``seeds = "sweep"``."""
+    return budget["sweep_seeds"] if exp.get("seeds", "main") == "sweep" else budget["seeds"]
+
+
+def steps_for(exp: dict, variant: dict, budget: dict) -> int:
+    """Env steps of one variant's runs: the scale budget at 128 vehicles, the
+    library budget for an external library, an on-policy learner's own
+    budget where the budget gives one, else the budget's steps."""
+    if exp.get("steps") == "library" or variant["kind"] == "external":
+        return budget["library_steps"]
+    if exp["scenario"] == "scale":
+        return budget["scale_steps"]
+    return budget["algo_steps"].get(variant["algo"], budget["steps"])
 
 
 def select(experiments: dict[int, dict], wanted: list[int] | None) -> dict[int, dict]:
@@ -163,31 +220,62 @@ def plan_trials(
         for v in exp.get("variants", []):
             if "same_as" in v:
                 continue  # trained once, by the experiment it names
-            steps = budget["scale_steps"] if exp["scenario"] == "scale" else budget["steps"]
-            for seed in budget["seeds"]:
+            for seed in seeds_for(exp, budget):
                 trials.append(
-                    {
-                        "id": f"{exp['name']}/{v['name']}/{seed}",
-                        "kind": v["kind"],
-                        "algo": v["algo"],
-                        "seed": seed,
-                        "steps": steps,
-                        "scenario": exp["scenario"],
-                        "map": exp["map"],
-                        "data_dir": str(data_dir),
-                        "native_set": list(budget.get("native_set", []))
-                        + (flatten("", tuned.get(v["algo"], {})) if v["kind"] == "native" else [])
-                        + list(v.get("set", [])),
-                        "world": v.get("world", {}),
-                        "hp": {
-                            **budget.get("baseline_hp", {}).get(v["algo"], {}),
-                            **(tuned.get(v["algo"], {}) if v["kind"] == "baseline" else {}),
-                            **v.get("hp", {}),
-                        },
-                        "out": str(results / exp["name"] / v["name"] / str(seed)),
-                    }
+                    make_trial(
+                        f"{exp['name']}/{v['name']}/{seed}",
+                        v,
+                        seed=seed,
+                        steps=steps_for(exp, v, budget),
+                        exp=exp,
+                        budget=budget,
+                        data_dir=data_dir,
+                        out=results / exp["name"] / v["name"] / str(seed),
+                        settings=tuned.get(v["algo"], {}),
+                    )
                 )
     return trials
+
+
+def library_protocol(budget: dict) -> list[str]:
+    """The external libraries' evaluation cadence and episode length, as
+    ``--set`` items for a native run beside them."""
+    return [f"eval_every={budget['library_eval_every']}", f"eval_steps={budget.get('library_eval_steps', 200)}"]
+
+
+def make_trial(
+    trial_id: str, v: dict, *, seed: int, steps: int, exp: dict, budget: dict, data_dir: Path, out: Path, settings
+) -> dict:
+    """One run's trial: the variant `v` of `exp` at `seed`, with `settings`
+    (tuned or tried) under the variant's own `set`/`hp`."""
+    kind = v["kind"]
+    return {
+        "id": trial_id,
+        "kind": kind,
+        "algo": v["algo"],
+        "seed": seed,
+        "steps": steps,
+        "scenario": exp["scenario"],
+        "map": exp["map"],
+        "data_dir": str(data_dir),
+        "config": str(ROOT / v["config"]) if "config" in v else None,
+        "native_set": list(budget.get("native_set", []))
+        # At the library budget every method evaluates at the libraries' cadence.
+        + (library_protocol(budget) if kind == "native" and exp.get("steps") == "library" else [])
+        + (flatten("", settings) if kind == "native" else [])
+        + list(v.get("set", [])),
+        "world": v.get("world", {}),
+        "hp": {
+            **budget.get("baseline_hp", {}).get(v["algo"], {}),
+            **(settings if kind in ("baseline", "external") else {}),
+            **v.get("hp", {}),
+        },
+        "eval": {
+            "eval_every": budget["library_eval_every"],
+            "eval_steps": budget.get("library_eval_steps", 200),
+        },
+        "out": str(out),
+    }
 
 
 def is_complete(trial: dict) -> bool:
@@ -217,30 +305,107 @@ def concomm_binary() -> str:
     return os.environ.get("CONCOMM_BIN", str(ROOT / "target" / "release" / "concomm"))
 
 
+def git_commit(root: Path = ROOT) -> str:
+    """The commit the code runs at, with ``-dirty`` when tracked files differ
+    from it, or ``unknown`` outside a git checkout."""
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, check=True)  # fmt: skip
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return head.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
+
+
+def machine() -> dict:
+    """What ran it: CPU model, logical cores, memory and OS, from /proc where
+    there is one."""
+    model = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    try:
+        mem_kb = next(
+            int(x.split()[1]) for x in Path("/proc/meminfo").read_text().splitlines() if x.startswith("MemTotal")
+        )
+        memory = f"{mem_kb / 2**20:.0f} GiB"
+    except (OSError, StopIteration, ValueError):
+        memory = "unknown"
+    return {"cpu": model, "cores": os.cpu_count(), "memory": memory, "os": f"{platform.system()} {platform.release()}",
+            "host": platform.node()}  # fmt: skip
+
+
+def cpu_seconds() -> float:
+    """CPU seconds of this process and of its waited-for children so far."""
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+def last_step(out: Path) -> int:
+    rows = metrics_rows(out / "metrics.csv")
+    return int(rows[-1]["step"]) if rows else 0
+
+
+def record_sitting(trial: dict, started: float, cpu_before: float, steps_before: int) -> None:
+    """Appends this sitting (wall and CPU seconds, steps, commit, host) to the
+    run folder's ``timing.json``: a resumed run keeps every sitting."""
+    out = Path(trial["out"])
+    path = out / "timing.json"
+    try:
+        timing = json.loads(path.read_text()) if path.exists() else {}
+    except (OSError, json.JSONDecodeError):
+        timing = {}
+    sittings = timing.get("sittings", []) if isinstance(timing.get("sittings"), list) else []
+    sittings.append(
+        {
+            "started": time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(started)),
+            "wall_s": round(time.time() - started, 3),
+            "cpu_s": round(cpu_seconds() - cpu_before, 3),
+            "steps_before": steps_before,
+            "steps_after": last_step(out),
+            "commit": trial.get("commit", "unknown"),
+            "host": platform.node(),
+        }
+    )
+    timing = {"kind": trial["kind"], "algo": trial["algo"], "steps": trial["steps"], "sittings": sittings}
+    out.mkdir(parents=True, exist_ok=True)
+    write_atomically(path, json.dumps(timing, indent=2))
+
+
+def die_with_parent() -> None:
+    """In a trial's child: be killed when the trial's thread goes (a lost
+    node or a stopped actor leaves no trainer running under init)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass  # not Linux: the child outlives a killed actor, as before
+
+
 def native_world_args(trial: dict) -> list[str]:
     args = ["--scenario", trial["scenario"], "--map", trial["map"]]
+    if trial.get("config"):
+        args += ["--config", trial["config"]]
     for item in trial["native_set"] + flatten("world.", trial["world"]):
         args += ["--set", item]
     return args
 
 
-def run_native(trial: dict, report) -> None:
-    """``concomm train`` as a child process; each new metrics row goes to Tune."""
+def run_child(trial: dict, cmd: list[str], env: dict, report) -> None:
+    """Runs ``cmd`` with its output in ``<seed>.log`` beside the run folder,
+    sending each new ``metrics.csv`` row to Tune as it appears."""
     out = Path(trial["out"])
-    out.parent.mkdir(parents=True, exist_ok=True)
-    env = dict(os.environ, CONCOMM_DATA_DIR=trial["data_dir"])
-    if (out / "checkpoint.safetensors").exists():
-        cmd = [concomm_binary(), "train", "--resume", str(out), "--steps", str(trial["steps"]), "--quiet"]
-    else:
-        cmd = [concomm_binary(), "train", "--algo", trial["algo"], "--seed", str(trial["seed"])]
-        cmd += ["--steps", str(trial["steps"]), "--out", str(out), "--quiet", "--overwrite", "--set", "threads=1"]
-        cmd += native_world_args(trial)
     log = out.parent / f"{out.name}.log"
     sent = 0
     with log.open("a") as log_file:
         log_file.write(f"$ {' '.join(cmd)}\n")
         log_file.flush()
-        child = subprocess.Popen(cmd, stdout=log_file, stderr=subprocess.STDOUT, env=env)
+        child = subprocess.Popen(cmd, stdout=log_file, stderr=subprocess.STDOUT, env=env, preexec_fn=die_with_parent)
         while True:
             done = child.poll() is not None
             rows = metrics_rows(out / "metrics.csv")
@@ -252,24 +417,54 @@ def run_native(trial: dict, report) -> None:
             time.sleep(1.0)
     if child.returncode != 0:
         tail = log.read_text().splitlines()[-5:]
-        raise RuntimeError(f"{trial['id']}: concomm exited with {child.returncode}; log {log}:\n" + "\n".join(tail))
+        raise RuntimeError(
+            f"{trial['id']}: {Path(cmd[0]).name} exited with {child.returncode}; log {log}:\n" + "\n".join(tail)
+        )
 
 
-def run_baseline(trial: dict, report) -> None:
-    """MADDPG or MAPPO in this process; each new metrics row goes to Tune."""
-    import mobile_sensing as ms
-    from concomm_baselines import MADDPG, MAPPO
+def run_native(trial: dict, report) -> None:
+    """``concomm train`` as a child process, continuing from its checkpoint."""
+    out = Path(trial["out"])
+    out.parent.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ, CONCOMM_DATA_DIR=trial["data_dir"])
+    if (out / "checkpoint.safetensors").exists():
+        cmd = [concomm_binary(), "train", "--resume", str(out), "--steps", str(trial["steps"]), "--quiet"]
+    else:
+        cmd = [concomm_binary(), "train", "--algo", trial["algo"], "--seed", str(trial["seed"])]
+        cmd += ["--steps", str(trial["steps"]), "--out", str(out), "--quiet", "--overwrite"]
+        cmd += native_world_args(trial) + ["--set", "threads=1"]
+    run_child(trial, cmd, env, report)
 
-    cls = {"maddpg": MADDPG, "mappo": MAPPO}[trial["algo"]]
+
+def baseline_world(trial: dict) -> dict:
+    """The world config of a Python trainer: the variant's overrides and the
+    map (the Vienna street graph from the data folder, or procedural)."""
     world = json.loads(json.dumps(trial["world"]))
     if trial["map"] == "vienna":
         world.setdefault("map", {}).update(
             source="street_graph", path=str(Path(trial["data_dir"]) / "vienna_street_edges.csv")
         )
     elif trial["map"] != "procedural":
-        raise ValueError(f"{trial['id']}: baselines take map `vienna` or `procedural`, not {trial['map']!r}")
-    env = ms.VectorEnv(8, trial["scenario"], config=world)
-    model = cls(env, seed=trial["seed"], **trial["hp"])
+        raise ValueError(f"{trial['id']}: Python trainers take map `vienna` or `procedural`, not {trial['map']!r}")
+    return world
+
+
+def run_baseline(trial: dict, report) -> None:
+    """MADDPG or MAPPO in this process, resumed from its ``checkpoint.pt``
+    when it has one; each new metrics row goes to Tune."""
+    import torch
+
+    import mobile_sensing as ms
+    from concomm_baselines import MADDPG, MAPPO
+
+    torch.set_num_threads(1)
+    cls = {"maddpg": MADDPG, "mappo": MAPPO}[trial["algo"]]
+    checkpoint = Path(trial["out"]) / "checkpoint.pt"
+    if checkpoint.exists():
+        model = cls.resume(checkpoint)
+    else:
+        env = ms.VectorEnv(8, trial["scenario"], config=baseline_world(trial))
+        model = cls(env, seed=trial["seed"], **trial["hp"])
     sent = [0]
 
     def forward_rows(_locals, _globals) -> bool:
@@ -278,8 +473,45 @@ def run_baseline(trial: dict, report) -> None:
         sent[0] = len(model.rows)
         return True
 
-    model.learn(trial["steps"], callback=forward_rows, progress_bar=False, out=trial["out"])
+    # The folder is this trial's own: a run that died before its first
+    # checkpoint starts again in it.
+    model.learn(trial["steps"], callback=forward_rows, progress_bar=False, out=trial["out"], overwrite=True)
     forward_rows(None, None)
+
+
+def library_python(library: str) -> str:
+    """The interpreter of an external library (``bench_external``'s venvs)."""
+    sys.path.insert(0, str(ROOT / "scripts"))  # a Ray worker starts without it
+    import bench_external
+
+    return bench_external.python_for(library)
+
+
+def hp_args(hp: dict) -> list[str]:
+    return [arg for key, value in hp.items() for arg in ("--hp", f"{key}={toml_literal(value)}")]
+
+
+def run_external(trial: dict, report) -> None:
+    """An external library's own training command, in its interpreter, on one
+    thread; a run that was interrupted starts again (the integrations do not
+    resume), in its own folder."""
+    import shutil
+
+    out = Path(trial["out"])
+    if out.exists():
+        shutil.rmtree(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    world_file = out.parent / f"{out.name}.world.json"
+    write_atomically(world_file, json.dumps(baseline_world(trial)))
+    ev = trial["eval"]
+    cmd = [library_python(trial["algo"]), "-m", f"mobile_sensing.integrations.{trial['algo']}"]
+    cmd += ["--steps", str(trial["steps"]), "--seed", str(trial["seed"]), "--out", str(out)]
+    cmd += ["--scenario", trial["scenario"], "--config", str(world_file)]
+    cmd += ["--eval-every", str(ev["eval_every"]), "--eval-steps", str(ev["eval_steps"])]
+    if ev.get("eval_seeds"):
+        cmd += ["--eval-seeds", *map(str, ev["eval_seeds"])]
+    cmd += hp_args(trial["hp"])
+    run_child(trial, cmd, dict(os.environ, **ONE_THREAD), report)
 
 
 def run_reference(trial: dict, report) -> None:
@@ -304,11 +536,12 @@ def write_atomically(path: Path, text: str) -> None:
     write_bytes(Path(path), text.encode())
 
 
-RUNNERS = {"native": run_native, "baseline": run_baseline, "reference": run_reference}
+RUNNERS = {"native": run_native, "baseline": run_baseline, "external": run_external, "reference": run_reference}
 
 
 def trial_main(config: dict) -> None:
-    """The Tune trainable: one run, its rows reported as they appear."""
+    """The Tune trainable: one run, its rows reported as they appear, its
+    sitting's wall and CPU time recorded in the run folder."""
     from ray import tune
 
     trial = config["trial"]
@@ -316,7 +549,13 @@ def trial_main(config: dict) -> None:
         for row in metrics_rows(Path(trial["out"]) / "metrics.csv") or [{"step": 0.0}]:
             tune.report(row)
         return
-    RUNNERS[trial["kind"]](trial, tune.report)
+    started, cpu_before = time.time(), cpu_seconds()
+    steps_before = last_step(Path(trial["out"]))
+    try:
+        RUNNERS[trial["kind"]](trial, tune.report)
+    finally:
+        if Path(trial["out"]).exists():
+            record_sitting(trial, started, cpu_before, steps_before)
 
 
 # ------------------------------------------------------- extra evaluations
@@ -332,7 +571,7 @@ def plan_evals(experiments: dict[int, dict], all_experiments: dict[int, dict], b
             natives = [v for v in source.get("variants", []) if v["kind"] == "native"]
             variants = natives if ev["variant"] == "*" else [v for v in natives if v["name"] == ev["variant"]]
             for variant in variants:
-                for seed in budget["seeds"]:
+                for seed in seeds_for(source, budget):
                     run = run_folder(results, source, variant) / str(seed)
                     out = results / exp["name"] / variant["name"] / str(seed)
                     args = ["--json"]
@@ -370,6 +609,115 @@ def run_evals(calls: list[dict], data_dir: Path) -> list[str]:
     return failures
 
 
+# ------------------------------------------------------------------ status
+
+
+def trial_progress(trial: dict) -> tuple[int, float, float]:
+    """(steps done, wall seconds, CPU seconds) of a run so far, from its files."""
+    out = Path(trial["out"])
+    done = trial["steps"] if is_complete(trial) else last_step(out)
+    try:
+        sittings = json.loads((out / "timing.json").read_text()).get("sittings", [])
+    except (OSError, json.JSONDecodeError, AttributeError):
+        sittings = []
+    wall = sum(float(s.get("wall_s", 0.0)) for s in sittings)
+    cpu = sum(float(s.get("cpu_s", 0.0)) for s in sittings)
+    return done, wall, cpu
+
+
+def rate_key(trial: dict) -> str:
+    """Trials whose CPU time per env step is alike: same runner, algorithm and scenario."""
+    return f"{trial['kind']}:{trial['algo']}:{trial['scenario']}"
+
+
+def status(trials: list[dict], parallel: int) -> tuple[str, dict]:
+    """What is done, the measured CPU seconds per 1,000 env steps of each trial
+    kind, and the time left at ``parallel`` trials at once (a kind with no
+    measured sitting yet is counted as unknown)."""
+    per_key: dict[str, list[float]] = {}
+    totals = {"runs": len(trials), "complete": 0, "started": 0, "cpu_s": 0.0, "wall_s": 0.0}
+    progress = {}
+    for t in trials:
+        done, wall, cpu = trial_progress(t)
+        progress[t["id"]] = done
+        totals["cpu_s"] += cpu
+        totals["wall_s"] += wall
+        if is_complete(t):
+            totals["complete"] += 1
+        elif done > 0:
+            totals["started"] += 1
+        if done > 0 and cpu > 0 and t["kind"] != "reference":
+            per_key.setdefault(rate_key(t), []).append(cpu / done)
+    rates = {k: sorted(v)[len(v) // 2] for k, v in per_key.items()}
+    left_cpu, unknown = 0.0, set()
+    for t in trials:
+        if is_complete(t) or t["kind"] == "reference":
+            continue
+        rate = rates.get(rate_key(t))
+        if rate is None:
+            unknown.add(rate_key(t))
+            continue
+        left_cpu += rate * (t["steps"] - progress[t["id"]])
+    lines = [
+        f"{totals['complete']} of {totals['runs']} runs complete, {totals['started']} part-trained; "
+        f"{totals['cpu_s'] / 3600:.2f} CPU-hours spent so far",
+        "",
+        "| trials | runs | complete | env steps done / planned | CPU s per 1,000 env steps |",
+        "|---|---|---|---|---|",
+    ]
+    for key in sorted({rate_key(t) for t in trials}):
+        group = [t for t in trials if rate_key(t) == key]
+        done = sum(progress[t["id"]] for t in group)
+        planned = sum(t["steps"] for t in group)
+        rate = f"{1000 * rates[key]:.1f}" if key in rates else "not measured yet"
+        complete = sum(is_complete(t) for t in group)
+        lines.append(f"| {key} | {len(group)} | {complete} | {done:,} / {planned:,} | {rate} |")
+    hours = left_cpu / 3600
+    lines += [
+        "",
+        f"time left: about {hours:.1f} CPU-hours, {hours / max(parallel, 1):.1f} h of wall time at {parallel} trials at once"
+        + (
+            f" (plus the trials of {len(unknown)} kinds not measured yet: {', '.join(sorted(unknown))})"
+            if unknown
+            else ""
+        ),
+    ]
+    totals.update(left_cpu_s=left_cpu, unknown=sorted(unknown), rates=rates)
+    return "\n".join(lines), totals
+
+
+# ---------------------------------------------------------------- campaign
+
+
+def campaign_file(results: Path) -> Path:
+    return results / "campaign.json"
+
+
+def record_campaign(results: Path, budget: str, started: float, cpu_before: float, outcome: str) -> None:
+    """Appends this sitting of ``scripts/reproduce`` (its wall time, the CPU
+    time of its trials, commit, machine, outcome) to ``RESULTS/campaign.json``,
+    which the report sums up."""
+    path = campaign_file(results)
+    try:
+        campaign = json.loads(path.read_text()) if path.exists() else {}
+    except (OSError, json.JSONDecodeError):
+        campaign = {}
+    sittings = campaign.get("sittings", []) if isinstance(campaign.get("sittings"), list) else []
+    sittings.append(
+        {
+            "budget": budget,
+            "started": time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(started)),
+            "wall_s": round(time.time() - started, 1),
+            "driver_cpu_s": round(cpu_seconds() - cpu_before, 1),
+            "commit": git_commit(),
+            "machine": machine(),
+            "outcome": outcome,
+        }
+    )
+    results.mkdir(parents=True, exist_ok=True)
+    write_atomically(path, json.dumps({"sittings": sittings}, indent=2))
+
+
 # ------------------------------------------------------------------ driver
 
 
@@ -377,14 +725,23 @@ def parse_args(argv: list[str] | None):
     p = argparse.ArgumentParser(
         prog="scripts/reproduce", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    p.add_argument("--budget", default="quick", help="smoke, quick or paper (experiments/budgets.toml); default quick")
+    p.add_argument(
+        "--budget", default="quick", help="smoke, quick, full or paper (experiments/budgets.toml); default quick"
+    )
     p.add_argument("--experiments", default=None, help="comma-separated numbers, e.g. 1,4 (default: all)")
     p.add_argument("--results", default="results", help="folder of the run folders and REPORT.md (default results)")
-    p.add_argument("--address", default=None, help="an existing Ray cluster: HOST:PORT or auto (default: start one)")
+    p.add_argument(
+        "--address", default=None, help="an existing Ray cluster: HOST:PORT or auto (default: start a local one)"
+    )
     p.add_argument("--storage", default=None, help="Tune's own state (default RESULTS/_tune)")
     p.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray cluster (default: all)")
     p.add_argument("--data-dir", default=None, help="folder of vienna_street_edges.csv (default ../shared/data)")
     p.add_argument("--report-only", action="store_true", help="only rewrite REPORT.md and the figures")
+    p.add_argument(
+        "--status",
+        action="store_true",
+        help="print what is done, the CPU time per trial kind and the time left, then exit (runs nothing)",
+    )
     p.add_argument(
         "--tuned",
         default=None,
@@ -404,13 +761,23 @@ def parse_args(argv: list[str] | None):
 
 def run_sweep(trials: list[dict], name: str, address: str | None, num_cpus: int | None, storage: str) -> list[str]:
     """All trials on Ray Tune (one CPU each); returns the ids of the trials
-    that failed twice (each is retried once)."""
+    that failed twice (each is retried once). Without ``address`` it starts a
+    Ray instance of its own, never one already running on the machine."""
     # No usage reports from a research sweep (and none possible offline).
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     import ray
     from ray import tune
 
-    ray.init(address=address, num_cpus=None if address else num_cpus, include_dashboard=False)
+    # What a trial needs from the driver's environment, on every node.
+    keep = ("CONCOMM_BIN", "CONCOMM_DATA_DIR", "CONCOMM_VENV", "RAY_USAGE_STATS_ENABLED")
+    env_vars = {k: os.environ[k] for k in keep if k in os.environ}
+    env_vars.update(ONE_THREAD)
+    ray.init(
+        address=address or "local",
+        num_cpus=None if address else num_cpus,
+        include_dashboard=False,
+        runtime_env={"env_vars": env_vars},
+    )
     if "://" not in storage:
         storage = str(Path(storage).resolve())
     tuner = tune.Tuner(
@@ -427,12 +794,14 @@ def run_sweep(trials: list[dict], name: str, address: str | None, num_cpus: int 
             verbose=1,
         ),
     )
-    grid = tuner.fit()
-    failed = []
-    for result in grid:
-        if result.error is not None:
-            failed.append(f"{result.config['trial']['id']}: {str(result.error).strip().splitlines()[-1]}")
-    ray.shutdown()
+    try:
+        grid = tuner.fit()
+        failed = []
+        for result in grid:
+            if result.error is not None:
+                failed.append(f"{result.config['trial']['id']}: {str(result.error).strip().splitlines()[-1]}")
+    finally:
+        ray.shutdown()
     return failed
 
 
@@ -453,26 +822,58 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: --tuned {a.tuned}: {err}", file=sys.stderr)
         return 2
     trials = plan_trials(experiments, budget, results, data_dir, tuned)
+    parallel = a.num_cpus or os.cpu_count() or 1
+    if a.status:
+        print(f"budget {a.budget}, results {results}")
+        print(status(trials, parallel)[0])
+        return 0
     if any(t["map"] == "vienna" for t in trials) and not (data_dir / "vienna_street_edges.csv").exists():
         print(f"error: {data_dir / 'vienna_street_edges.csv'} not found (give --data-dir)", file=sys.stderr)
         return 2
+    commit = git_commit()
+    for t in trials:
+        t["commit"] = commit
     failed: list[str] = []
+    interrupted = False
     if not a.report_only:
+        started, cpu_before = time.time(), cpu_seconds()
         todo = [t for t in trials if not is_complete(t)]
         names = ", ".join(f"{n} {e['name']}" for n, e in experiments.items())
         print(f"budget {a.budget}: experiments {names}")
         print(f"{len(trials)} runs, {len(trials) - len(todo)} already complete (skipped), {len(todo)} to run")
-        if todo:
-            storage = a.storage or str(results / "_tune")
-            failed = run_sweep(todo, f"reproduce-{a.budget}", a.address, a.num_cpus, storage)
-        failed += run_evals(plan_evals(experiments, all_experiments, budget, results), data_dir)
+        outcome = "finished"
+        try:
+            if todo:
+                storage = a.storage or str(results / "_tune")
+                failed = run_sweep(todo, f"reproduce-{a.budget}", a.address, a.num_cpus, storage)
+            missing = [t["id"] for t in trials if not is_complete(t)]
+            if missing and not failed:
+                # Ray Tune stops gracefully on Ctrl-C and returns: the files say what finished.
+                interrupted = True
+            failed += run_evals(plan_evals(experiments, all_experiments, budget, results), data_dir)
+        except KeyboardInterrupt:
+            interrupted = True
+        if interrupted:
+            outcome = "interrupted"
+        elif failed:
+            outcome = "failed"
+        record_campaign(results, a.budget, started, cpu_before, outcome)
     from report import write_report
 
     report_path = write_report(results, experiments, all_experiments, dict(budget, tuned=a.tuned), failed)
     print(f"report: {report_path}")
     for line in failed:
         print(f"FAILED {line}", file=sys.stderr)
-    return 1 if failed else 0
+    missing = [t["id"] for t in trials if not is_complete(t)]
+    if missing:
+        print(
+            f"{len(missing)} of {len(trials)} runs are not complete (the report is marked partial); "
+            "run the same command again to resume",
+            file=sys.stderr,
+        )
+    if interrupted:
+        return 130
+    return 1 if failed or missing else 0
 
 
 if __name__ == "__main__":

@@ -34,7 +34,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import reproduce  # noqa: E402
 
 ROOT = reproduce.ROOT
-KIND = {"concomm": "native", "concomm-nomi": "native", "ddpg": "native", "maddpg": "baseline", "mappo": "baseline"}
+KIND = {
+    "concomm": "native",
+    "concomm-nomi": "native",
+    "ddpg": "native",
+    "maddpg": "baseline",
+    "mappo": "baseline",
+    **{library: "external" for library in reproduce.LIBRARIES},
+}
 
 
 def load_space(path: Path = reproduce.EXPERIMENTS / "tune.toml") -> dict:
@@ -73,30 +80,30 @@ def draw(points: list[dict], k: int, seed: int = 0) -> list[dict]:
 
 def plan(space: dict, budget: dict, algos: list[str], results: Path, data_dir: Path) -> list[dict]:
     trials = []
-    evals = {"eval_seeds": list(space["eval_seeds"])}
+    exp = {"scenario": "paper", "map": "vienna"}
     for algo in algos:
+        variant = {"kind": KIND[algo], "algo": algo}
         for t, point in enumerate(draw(grid(space["space"][algo]), budget["tune_trials"])):
             for seed in space["tuning_seeds"]:
-                settings = {**point, **evals}
-                native = KIND[algo] == "native"
-                trials.append(
-                    {
-                        "id": f"tune/{algo}/trial-{t}/{seed}",
-                        "kind": KIND[algo],
-                        "algo": algo,
-                        "seed": seed,
-                        "steps": budget["tune_steps"],
-                        "scenario": "paper",
-                        "map": "vienna",
-                        "data_dir": str(data_dir),
-                        "native_set": list(budget.get("native_set", []))
-                        + (reproduce.flatten("", settings) if native else []),
-                        "world": {},
-                        "hp": {**budget.get("baseline_hp", {}).get(algo, {}), **({} if native else settings)},
-                        "out": str(results / algo / f"trial-{t}" / str(seed)),
-                        "point": point,
-                    }
+                # The scoring seeds: a config key of the native learners and the
+                # baselines, a command-line flag of the external libraries.
+                evals = {} if KIND[algo] == "external" else {"eval_seeds": list(space["eval_seeds"])}
+                trial = reproduce.make_trial(
+                    f"tune/{algo}/trial-{t}/{seed}",
+                    variant,
+                    seed=seed,
+                    steps=budget["tune_steps"]
+                    if KIND[algo] != "external"
+                    else budget.get("tune_library_steps", budget["tune_steps"]),
+                    exp=exp,
+                    budget=budget,
+                    data_dir=data_dir,
+                    out=results / algo / f"trial-{t}" / str(seed),
+                    settings={**point, **evals},
                 )
+                trial["eval"]["eval_seeds"] = list(space["eval_seeds"])
+                trial["point"] = point
+                trials.append(trial)
     return trials
 
 

@@ -1,14 +1,18 @@
-"""scripts/reproduce: the experiment configs, the Ray Tune sweep at the smoke
-budget, resuming an interrupted sweep, and a report that comes from the run
-folders' files."""
+"""scripts/reproduce: the experiment configs and budgets, the Ray Tune sweep of
+every experiment (external libraries included) at the smoke budget, resuming
+an interrupted sweep (native and baseline runs), an interrupt that leaves a
+partial report and a non-zero exit, `--status`, and a report that comes from
+the run folders' files."""
 
 from __future__ import annotations
 
 import csv
 import json
 import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -18,28 +22,45 @@ sys.path.insert(0, str(ROOT / "scripts"))
 
 import reproduce  # noqa: E402
 
-SMOKE_RUNS = 7  # experiment 1: five learners and two reference fleets, one seed
+ALL = ",".join(str(n) for n in range(1, 10))
+# Experiment 1 at the smoke budget: eight learners (three at the best
+# settings) and two reference fleets, one seed.
+SMOKE_RUNS = 10
 
 
-def sweep(results: Path, *extra: str) -> subprocess.CompletedProcess:
+def command(results: Path, experiments: str, *extra: str) -> list[str]:
+    cmd = [str(ROOT / "scripts" / "reproduce"), "--budget", "smoke", "--experiments", experiments]
+    return cmd + ["--results", str(results), "--num-cpus", "2", *extra]
+
+
+def sweep(results: Path, *extra: str, experiments: str = "1") -> subprocess.CompletedProcess:
     env = dict(os.environ, CONCOMM_VENV=sys.prefix)
-    cmd = [str(ROOT / "scripts" / "reproduce"), "--budget", "smoke", "--experiments", "1"]
-    cmd += ["--results", str(results), "--num-cpus", "2", *extra]
-    return subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=900)
+    return subprocess.run(command(results, experiments, *extra), capture_output=True, text=True, env=env, timeout=1500)
 
 
 @pytest.fixture(scope="module")
 def smoke(tmp_path_factory) -> Path:
+    """Every experiment, the external libraries included, at the smoke budget."""
     results = tmp_path_factory.mktemp("reproduce") / "results"
-    done = sweep(results)
+    done = sweep(results, experiments=ALL)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
-    assert f"{SMOKE_RUNS} runs, 0 already complete" in done.stdout
+    planned = reproduce.plan_trials(reproduce.load_experiments(), reproduce.load_budget("smoke"), results, Path("/d"))
+    assert f"{len(planned)} runs, 0 already complete" in done.stdout
     return results
+
+
+def copy_of(results: Path, tmp_path: Path, experiments: tuple[str, ...] = ("convergence",)) -> Path:
+    """A copy of some experiments' run folders, so each test keeps the sweep's own files."""
+    copy = tmp_path / "results"
+    copy.mkdir()
+    for name in experiments:
+        subprocess.run(["cp", "-r", str(results / name), str(copy / name)], check=True)
+    return copy
 
 
 def test_every_experiment_config_loads_and_plans():
     experiments = reproduce.load_experiments()
-    assert sorted(experiments) == list(range(1, 9))
+    assert sorted(experiments) == list(range(1, 10))
     budget = reproduce.load_budget("quick")
     trials = reproduce.plan_trials(experiments, budget, Path("/r"), Path("/d"))
     ids = [t["id"] for t in trials]
@@ -75,7 +96,7 @@ def test_bad_arguments_give_a_clear_error(tmp_path):
         text=True,
     )
     assert done.returncode == 2
-    assert "--budget 'huge': expected one of ['paper', 'quick', 'smoke']" in done.stderr
+    assert "--budget 'huge': expected one of ['full', 'paper', 'quick', 'smoke']" in done.stderr
     done = subprocess.run(
         [sys.executable, str(ROOT / "scripts" / "reproduce.py"), "--experiments", "one"],
         capture_output=True,
@@ -85,24 +106,71 @@ def test_bad_arguments_give_a_clear_error(tmp_path):
 
 
 def test_smoke_sweep_writes_every_run_and_the_report(smoke):
-    for variant in ("concomm", "concomm-nomi", "ddpg", "maddpg", "mappo", "greedy", "random"):
+    for variant in ("concomm", "concomm-nomi", "ddpg", "concomm-best", "maddpg", "mappo", "greedy", "random"):
         summary = json.loads((smoke / "convergence" / variant / "0" / "summary.json").read_text())
         assert summary["avg_reward_per_vehicle_step"] == pytest.approx(
             summary["sensing_per_vehicle_step"] - summary["penalty_per_vehicle_step"], abs=1e-6
         )
     report = (smoke / "REPORT.md").read_text()
-    assert "## 1. Convergence of training (Fig. 5)" in report
+    assert "Partial" not in report
+    for number in range(1, 10):
+        assert f"## {number}. " in report
     assert "**Paper's claim:**" in report and "**Here:**" in report
     for ext in ("png", "svg"):
         assert (smoke / "figures" / f"convergence.{ext}").stat().st_size > 1000
     native = json.loads((smoke / "convergence" / "ddpg" / "0" / "summary.json").read_text())
-    assert f"| DDPG | 1 | {native['avg_reward_per_vehicle_step']:.2f} ± 0.00 |" in report
+    value = native["avg_reward_per_vehicle_step"]
+    assert f"| {value:.2f} [{value:.2f}, {value:.2f}] |" in report.split("| DDPG | 1 |")[1].splitlines()[0] + "|"
+    assert "| method | against | IQM difference [95% CI] | P(method > other) [95% CI] | verdict |" in report
+    config = (smoke / "convergence" / "concomm-best" / "0" / "config.toml").read_text()
+    assert 'aggregation = "directional"' in config, "the best-settings rows train with configs/directional.toml"
+
+
+def test_every_run_records_its_time_and_commit_and_the_report_sums_them(smoke):
+    timing = json.loads((smoke / "convergence" / "concomm" / "0" / "timing.json").read_text())
+    (sitting,) = timing["sittings"]
+    assert sitting["cpu_s"] > 0 and sitting["wall_s"] > 0 and sitting["steps_after"] == 600
+    assert sitting["commit"] == reproduce.git_commit()
+    campaign = json.loads((smoke / "campaign.json").read_text())
+    assert campaign["sittings"][-1]["outcome"] == "finished"
+    report = (smoke / "REPORT.md").read_text()
+    assert f"trained at commit `{sitting['commit'][:12]}" in report
+    assert "CPU-hours in the training runs" in report and "- **Machine:** " in report
+
+
+def test_external_libraries_are_an_experiment_of_the_report(smoke):
+    report = (smoke / "REPORT.md").read_text()
+    section = report.split("## 9. ")[1]
+    for label in ("SB3 PPO", "TorchRL MAPPO", "RLlib PPO", "AgileRL IPPO", "BenchMARL MAPPO", "Tianshou PPO"):
+        assert f"| {label}" in section, label
+    assert "| env steps/s |" in section and "recharges (penalty < 1)" in section
+    assert (smoke / "figures" / "libraries.png").stat().st_size > 1000
+    for library in ("sb3", "torchrl", "rllib", "agilerl", "benchmarl", "tianshou"):
+        run = smoke / "libraries" / library / "0"
+        assert json.loads((run / "summary.json").read_text())["steps"] >= 400
+        log = (smoke / "libraries" / library / "0.log").read_text()
+        assert f"mobile_sensing.integrations.{library}" in log
+
+
+def test_status_prints_what_is_done_and_the_time_left(smoke, tmp_path):
+    env = dict(os.environ, CONCOMM_VENV=sys.prefix)
+    done = subprocess.run(command(smoke, "1", "--status"), capture_output=True, text=True, env=env, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert f"{SMOKE_RUNS} of {SMOKE_RUNS} runs complete" in done.stdout
+    # ConComm at the paper's and at the best settings: two runs of one kind.
+    assert "| native:concomm:paper | 2 | 2 | 1,200 / 1,200 |" in done.stdout
+    assert "time left: about 0.0 CPU-hours" in done.stdout
+    copy = copy_of(smoke, tmp_path)
+    for variant in ("concomm", "ddpg"):
+        subprocess.run(["rm", "-r", str(copy / "convergence" / variant / "0")], check=True)
+    done = subprocess.run(command(copy, "1", "--status"), capture_output=True, text=True, env=env, timeout=120)
+    assert f"{SMOKE_RUNS - 2} of {SMOKE_RUNS} runs complete" in done.stdout
+    assert "| native:concomm:paper | 2 | 1 | 600 / 1,200 |" in done.stdout
+    assert "time left: about 0.0 CPU-hours" in done.stdout and "kinds not measured yet" not in done.stdout
 
 
 def test_report_changes_when_a_run_changes(smoke, tmp_path):
-    # Work on a copy, so the other tests keep the sweep's own files.
-    copy = tmp_path / "results"
-    subprocess.run(["cp", "-r", str(smoke), str(copy)], check=True)
+    copy = copy_of(smoke, tmp_path)
     run = copy / "convergence" / "concomm" / "0"
     summary = json.loads((run / "summary.json").read_text())
     summary["avg_reward_per_vehicle_step"] = 123.456
@@ -118,26 +186,59 @@ def test_report_changes_when_a_run_changes(smoke, tmp_path):
     done = sweep(copy, "--report-only")
     assert done.returncode == 0, done.stderr
     report = (copy / "REPORT.md").read_text()
-    assert "| ConComm | 1 | 123.46 ± 0.00 | 77.00 ± 0.00 |" in report
-    assert "Holds: ConComm leads over the last 10 evaluations (77.00 ± 0.00)" in report
+    assert "| ConComm | 1 | 77.00 [77.00, 77.00] | 123.46 [123.46, 123.46] |" in report
+    assert "Holds for ConComm (77.00 [77.00, 77.00] over the last 10 evaluations)" in report
+
+
+def test_a_missing_run_makes_the_report_partial_without_verdicts(smoke, tmp_path):
+    copy = copy_of(smoke, tmp_path)
+    subprocess.run(["rm", "-r", str(copy / "convergence" / "mappo" / "0")], check=True)
+    done = sweep(copy, "--report-only")
+    assert done.returncode == 1, "an incomplete sweep is not a success"
+    report = (copy / "REPORT.md").read_text()
+    assert f"> **Partial:** {SMOKE_RUNS - 1} of {SMOKE_RUNS} runs are complete." in report
+    assert "**Here:** Partial: 9 of 10 runs finished (missing: convergence/mappo/0); no verdict" in report
+    assert "Holds for" not in report and "Does not hold" not in report
 
 
 def test_interrupted_sweep_resumes_without_rerunning_finished_trials(smoke, tmp_path):
-    copy = tmp_path / "results"
-    subprocess.run(["cp", "-r", str(smoke), str(copy)], check=True)
-    # One run never started; one stopped after its checkpoint (no summary yet).
+    copy = copy_of(smoke, tmp_path)
+    # One run never started; one native and one baseline run stopped after
+    # their checkpoint (no summary yet).
     subprocess.run(["rm", "-r", str(copy / "convergence" / "ddpg" / "0")], check=True)
     (copy / "convergence" / "concomm-nomi" / "0" / "summary.json").unlink()
+    (copy / "convergence" / "maddpg" / "0" / "summary.json").unlink()
     untouched = copy / "convergence" / "concomm" / "0"
     before = {p.name: p.stat().st_mtime_ns for p in untouched.iterdir()}
     done = sweep(copy)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
-    assert f"{SMOKE_RUNS} runs, {SMOKE_RUNS - 2} already complete (skipped), 2 to run" in done.stdout
+    assert f"{SMOKE_RUNS} runs, {SMOKE_RUNS - 3} already complete (skipped), 3 to run" in done.stdout
     assert {p.name: p.stat().st_mtime_ns for p in untouched.iterdir()} == before
-    for variant in ("ddpg", "concomm-nomi"):
+    for variant in ("ddpg", "concomm-nomi", "maddpg"):
         assert (copy / "convergence" / variant / "0" / "summary.json").exists()
     log = (copy / "convergence" / "concomm-nomi" / "0.log").read_text()
     assert "--resume" in log, "a run with a checkpoint continues from it"
+    # Regression: a baseline trial with a checkpoint failed with "already holds a run".
+    timing = json.loads((copy / "convergence" / "maddpg" / "0" / "timing.json").read_text())
+    assert len(timing["sittings"]) == 2 and timing["sittings"][1]["steps_before"] == 600
+
+
+def test_ctrl_c_stops_the_sweep_non_zero_with_a_partial_report(tmp_path):
+    results = tmp_path / "results"
+    env = dict(os.environ, CONCOMM_VENV=sys.prefix)
+    child = subprocess.Popen(
+        command(results, "1"), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env
+    )
+    deadline = time.monotonic() + 300
+    while not list(results.glob("convergence/*/0/summary.json")) and time.monotonic() < deadline:
+        time.sleep(0.5)
+    # The Python driver (not the bash launcher, which exec's it: one process).
+    child.send_signal(signal.SIGINT)
+    out, _ = child.communicate(timeout=300)
+    assert child.returncode == 130, out[-3000:]
+    report = (results / "REPORT.md").read_text()
+    assert "> **Partial:**" in report
+    assert json.loads((results / "campaign.json").read_text())["sittings"][-1]["outcome"] == "interrupted"
 
 
 def test_tuned_settings_reach_the_runs_under_the_variants_own(tmp_path):

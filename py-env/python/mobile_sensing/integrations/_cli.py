@@ -5,7 +5,9 @@ call with clear errors and a last line with the final result."""
 from __future__ import annotations
 
 import argparse
+import inspect
 import sys
+import tomllib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -19,6 +21,28 @@ def positive(name: str, value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
         raise ValueError(f"{name} must be a positive integer, got {value!r}")
     return value
+
+
+def hyperparameter(text: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` with VALUE a TOML literal (``lr=3e-4``, ``epochs=4``,
+    ``net="small"``): the argparse type of ``--hp``."""
+    key, sep, value = text.partition("=")
+    key = key.strip()
+    if not sep or not key.isidentifier():
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE such as lr=0.0003, got {text!r}")
+    try:
+        return key, tomllib.loads(f"v = {value}")["v"]
+    except tomllib.TOMLDecodeError:
+        raise argparse.ArgumentTypeError(
+            f"{key}: {value!r} is not a TOML value (a number, true/false, or a quoted string)"
+        ) from None
+
+
+def trainer_keys(train: Callable[..., Any]) -> list[str]:
+    """The hyperparameters ``train`` takes by name (what ``--hp`` may set)."""
+    fixed = {"total_steps", "seed", "out", "eval_every", "eval_seeds", "eval_steps", "scenario", "config"}
+    params = inspect.signature(train).parameters.values()
+    return sorted(p.name for p in params if p.kind == p.KEYWORD_ONLY and p.name not in fixed)
 
 
 def parser(prog: str, description: str) -> argparse.ArgumentParser:
@@ -38,13 +62,40 @@ def parser(prog: str, description: str) -> argparse.ArgumentParser:
     ap.add_argument("--eval-steps", type=int, default=EVAL_STEPS, help="steps per evaluation episode (default 200)")
     ap.add_argument("--scenario", choices=("paper", "scale"), default=None, help="world scenario (default paper)")
     ap.add_argument("--config", default=None, help="world config file (TOML/JSON), applied after the scenario")
+    ap.add_argument(
+        "--hp",
+        type=hyperparameter,
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a hyperparameter of the trainer (repeatable; VALUE is a TOML literal), e.g. --hp lr=0.0003",
+    )
     return ap
 
 
-def run(train: Callable[..., tuple[object, list[dict]]], args: argparse.Namespace, **extra: object) -> int:
+def run(
+    train: Callable[..., tuple[object, list[dict]]],
+    args: argparse.Namespace,
+    hp_into: str | None = None,
+    **extra: object,
+) -> int:
     """Calls ``train(steps, seed=..., out=..., eval_every=..., eval_seeds=...,
-    eval_steps=..., scenario=..., config=..., **extra)``; a bad value or an
-    unwritable folder is one ``error:`` line and exit status 2."""
+    eval_steps=..., scenario=..., config=..., **extra)`` with the ``--hp``
+    values as keywords (or, with ``hp_into``, gathered into that one keyword
+    as a dict: SB3's ``ppo_kwargs``); a bad value, an unknown
+    hyperparameter or an unwritable folder is one ``error:`` line and exit
+    status 2."""
+    hp = dict(getattr(args, "hp", []) or [])
+    if hp_into is not None:
+        extra[hp_into] = {**(extra.get(hp_into) or {}), **hp}  # type: ignore[dict-item]
+    elif hp:
+        keys = trainer_keys(train)
+        unknown = sorted(set(hp) - set(keys))
+        if unknown:
+            print(f"error: --hp {unknown[0]}: not a hyperparameter of this trainer; expected one of {', '.join(keys)}",
+                  file=sys.stderr)  # fmt: skip
+            return 2
+        extra.update(hp)
     try:
         _, rows = train(
             args.steps,

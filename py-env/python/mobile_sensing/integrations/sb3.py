@@ -247,7 +247,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--copies", type=int, default=2, help="worlds stepped side by side (default 2)")
     args = ap.parse_args(argv)
-    return _cli.run(train_ppo, args, copies=args.copies)
+    return _cli.run(train_ppo, args, hp_into="ppo_kwargs", copies=args.copies)
 
 
 if __name__ == "__main__":
