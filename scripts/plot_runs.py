@@ -1,4 +1,4 @@
-"""Learning curves and visit maps of finished run folders, for docs/results.md.
+"""Learning curves and visit maps of finished run folders, for docs/ablations.md.
 
     python scripts/plot_runs.py ROOT --curves VARIANT/ALGO ... [--reference NAME=VALUE ...] --out FILE.png
     python scripts/plot_runs.py --heatmap VISITS.csv --out FILE.png

@@ -192,7 +192,7 @@ pub struct CommConfig {
     pub dropout: f32,
     /// How the messages heard are combined. Default `mean`, the paper's;
     /// `directional` made the native policies read their messages but
-    /// lowered their reward (docs/results.md, "Whose Q trains a message").
+    /// lowered their reward (docs/ablations.md, "Whose Q trains a message").
     pub aggregation: Aggregation,
 }
 
@@ -274,7 +274,7 @@ pub struct WorldConfig {
     /// stand still at one point of its output space, and exploration noise
     /// around that point always moves it; a zone makes standing still a
     /// region that noise and gradients can find. 0 (none) keeps the v1
-    /// dynamics; measured in docs/results.md.
+    /// dynamics; measured in docs/ablations.md.
     pub action_deadzone: f32,
     /// Scale of the observed offset to the nearest station: (dx, dy) /
     /// `station_offset_cells`, clipped to [-1, 1]. 0 divides by the map's
@@ -294,14 +294,14 @@ pub struct WorldConfig {
     /// numbers makes a map-shaped value hard to learn (networks fit smooth
     /// functions first); with these, which spots are bright is an easy
     /// function of the input. Not in the paper. 0 (none) keeps the v1
-    /// observation; measured in docs/results.md.
+    /// observation; measured in docs/ablations.md.
     pub position_features: usize,
     /// Append a one-hot of the vehicle's index (N values) to the
     /// observation. With one policy shared by every vehicle (as the paper
     /// does), vehicles that see the same thing act alike; an index lets
     /// the policy give them different roles (e.g. different spots), as
     /// MAPPO's agent-id input does. Not in the paper; default off (v1),
-    /// measured in docs/results.md.
+    /// measured in docs/ablations.md.
     pub agent_id: bool,
     /// How the event map is built.
     pub map: MapConfig,

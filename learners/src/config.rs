@@ -64,7 +64,7 @@ pub struct TrainConfig {
     pub seed: u64,
     /// Environment steps to train for. Default 30,000: about three minutes
     /// here; with env v1 our runs learn to recharge by about 8,000 steps and
-    /// level off from about 15,000 (docs/results.md); the paper trains 100,000+.
+    /// level off from about 15,000 (docs/ablations.md); the paper trains 100,000+.
     pub total_steps: u64,
     /// Hidden width of every network. Paper: 64.
     pub hidden: usize,
@@ -76,7 +76,7 @@ pub struct TrainConfig {
     /// Discount factor. Not given by the paper; 0.9 (a horizon of about 10
     /// steps; a battery cycle of the default world lasts 13 to 40): against
     /// 0.99, 0.97 and 0.95 it raised every native learner on both maps (3
-    /// seeds, docs/results.md "Discount"), ConComm over the last 10
+    /// seeds, docs/ablations.md "Discount"), ConComm over the last 10
     /// evaluations from 16.41 to 19.35 (procedural) and from 15.79 to 18.51
     /// (Vienna).
     pub gamma: f64,
@@ -102,7 +102,7 @@ pub struct TrainConfig {
     /// then weighs only max(0, |logit| - margin)^2: the outputs are kept off
     /// their saturated ends without being pulled to the middle (with the
     /// cartesian mapping the middle is standing still). Default 0: the plain
-    /// penalty. Not in the paper; measured in docs/results.md.
+    /// penalty. Not in the paper; measured in docs/ablations.md.
     pub preact_margin: f64,
     /// Clipped double Q (TD3): train a second critic and bootstrap from the
     /// smaller of the two target values, against the over-estimation the
@@ -112,7 +112,7 @@ pub struct TrainConfig {
     /// Whose Q trains a message: `own` (the paper's eq. 10) or
     /// `receivers` (see [`MessageGradient`]). Default `own`: with the
     /// paper's mean `receivers` changed neither the reward nor the messages'
-    /// use (3 seeds, both maps, docs/results.md "Whose Q trains a
+    /// use (3 seeds, both maps, docs/ablations.md "Whose Q trains a
     /// message"). Unused by `ddpg`.
     pub message_gradient: MessageGradient,
     /// Minibatch size K. Paper: 256.
@@ -129,13 +129,13 @@ pub struct TrainConfig {
     /// each on a fresh minibatch: the update-to-data ratio. The paper's
     /// Algorithm 1 updates once per step, the default; more replays each
     /// transition more often for the same samples, at that many times the
-    /// update cost (measured in docs/results.md).
+    /// update cost (measured in docs/ablations.md).
     pub updates_per_step: usize,
     /// Replay capacity in vehicle transitions, one buffer shared by the
     /// fleet (one environment step stores N). The paper's "10^5" belongs to
     /// its per-vehicle Algorithm 1; 400,000 (a 30,000-step run's whole
     /// history with 12 vehicles) raised the last-10 reward of all three
-    /// learners on both maps over 100,000 (docs/results.md, "Replay
+    /// learners on both maps over 100,000 (docs/ablations.md, "Replay
     /// capacity"). Memory: about 1.6 KB per transition on `paper`.
     pub replay_capacity: usize,
     /// Environment steps of uniform random moves before learning starts.
@@ -147,7 +147,7 @@ pub struct TrainConfig {
     /// goes linearly from `exploration_std` at the end of warm-up to this
     /// over `exploration_decay_steps` steps, then stays. Used only when
     /// `exploration_decay_steps > 0`. Not in the paper (constant noise);
-    /// measured in docs/results.md.
+    /// measured in docs/ablations.md.
     pub exploration_final_std: f64,
     /// Steps after warm-up over which the noise decays to
     /// `exploration_final_std`. Default 0: constant noise, as in the paper.
@@ -162,7 +162,7 @@ pub struct TrainConfig {
     /// gamma^(n-1) r_t+n-1 + gamma^n Q'(o_t+n, mu'(o_t+n))`. The window
     /// stops early at a termination, an episode boundary or the newest
     /// stored step; the MI reward enters for step t only. Not in the paper
-    /// (n = 1, the default); measured in docs/results.md (n = 3 and 5 did
+    /// (n = 1, the default); measured in docs/ablations.md (n = 3 and 5 did
     /// worse).
     pub n_step: usize,
     /// Rewards are multiplied by this before the critic sees them, so that
