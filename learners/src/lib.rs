@@ -12,7 +12,7 @@
 //! (`World::step`) -> replay ([`replay`]) -> update
 //! ([`agent::Agent::update`]), driven by [`train::Trainer::run`] over a
 //! [`state::TrainState`] (what a checkpoint saves, [`checkpoint`]); the
-//! execution phase is [`eval`].
+//! execution phase is [`eval`]; [`probe`] measures what the messages carry.
 
 pub mod acting;
 pub mod action;
@@ -25,6 +25,7 @@ pub mod metrics;
 pub mod mi;
 pub mod nn;
 pub mod plot;
+pub mod probe;
 pub mod replay;
 pub mod state;
 pub mod train;

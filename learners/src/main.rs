@@ -143,6 +143,13 @@ struct EvalArgs {
     /// Print one JSON object per message mode on stdout instead of text.
     #[arg(long)]
     json: bool,
+    /// Linear probes of what the messages carry: ridge regressions from the
+    /// observation, the message sent and the aggregate received to the
+    /// vehicle's position, battery, local and map-wide event level and the
+    /// hour, fitted on the first half of the --episodes and scored (R²) on
+    /// the rest. Give --episodes 10 or more.
+    #[arg(long)]
+    probe: bool,
 }
 
 #[derive(clap::Args)]
@@ -451,6 +458,16 @@ fn eval(a: EvalArgs) -> Result<(), LearnError> {
         .map(|i| cfg.eval_seeds.get(i).copied().unwrap_or(10_000 + i as u64))
         .collect();
     setup.steps = a.steps.unwrap_or(cfg.eval_steps);
+    if a.probe {
+        let data = learners::probe::collect(&nets, &setup)?;
+        let report = learners::probe::probe(&data, setup.seeds.len() / 2)?;
+        if a.json {
+            println!("{}", learners::probe::report_json(&report));
+        } else {
+            println!("{}", learners::probe::report_text(&report));
+        }
+        return Ok(());
+    }
     let pool = Trainer::pool_for(cfg.threads)?;
     let mut first = None;
     for mode in modes {

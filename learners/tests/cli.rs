@@ -114,6 +114,22 @@ fn train_eval_and_resume_write_the_promised_files() {
     assert_eq!(code, 2);
     assert!(stderr.contains("normal, zero or shuffle"), "{stderr}");
 
+    // --probe: one JSON object of held-out R² per feature set and target; the
+    // observation holds the position and the battery exactly.
+    let (code, stdout, stderr) = eval_with(&["--probe", "--json", "--episodes", "4"]);
+    assert_eq!(code, 0, "{stderr}");
+    let probe: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(probe["train_samples"], 2 * 50 * 12);
+    assert_eq!(probe["test_samples"], 2 * 50 * 12);
+    for target in ["x", "y", "battery"] {
+        let r2 = probe["probe_r2"]["observation"][target].as_f64().unwrap();
+        assert!(r2 > 0.99, "{target}: {r2}");
+    }
+    assert!(probe["probe_r2"]["received"]["global_level"].is_number());
+    let (code, _, stderr) = eval_with(&["--probe", "--episodes", "1"]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("at least 2 episodes"), "{stderr}");
+
     // --penalty re-prices the same moves: sensing stays, the penalty scales with c.
     let at = |c: &str| -> serde_json::Value {
         let (code, stdout, stderr) = eval_with(&["--json", "--penalty", c]);
