@@ -145,6 +145,19 @@ def load_budget(name: str, folder: Path = EXPERIMENTS) -> dict:
     return budget
 
 
+def only_seeds(budget: dict, seeds: list[int]) -> dict:
+    """The budget with only ``seeds`` of its main and sweep seeds."""
+    unknown = sorted(set(seeds) - set(budget["seeds"]) - set(budget["sweep_seeds"]))
+    if unknown:
+        raise ValueError(f"--seeds: {unknown[0]} is not a seed of budget {budget['name']!r} ({budget['seeds']})")
+    keep = dict(budget)
+    for key in ("seeds", "sweep_seeds"):
+        keep[key] = [s for s in budget[key] if s in seeds] or budget[key][:0]
+    if not keep["seeds"]:
+        raise ValueError(f"--seeds {seeds}: none of the budget's main seeds {budget['seeds']}")
+    return keep
+
+
 def seeds_for(exp: dict, budget: dict) -> list[int]:
     """The training seeds of an experiment: the budget's main seeds, or its
     sweep seeds for an experiment marked ``seeds = "sweep"``."""
@@ -622,6 +635,13 @@ def trial_progress(trial: dict) -> tuple[int, float, float]:
         sittings = []
     wall = sum(float(s.get("wall_s", 0.0)) for s in sittings)
     cpu = sum(float(s.get("cpu_s", 0.0)) for s in sittings)
+    if not is_complete(trial) and done > 0:
+        # A sitting in progress has no timing.json entry yet: its metrics'
+        # own clock (one thread, so about its CPU time) stands in.
+        rows = metrics_rows(out / "metrics.csv")
+        running = rows[-1].get("wall_time_s", 0.0) - (wall if sittings else 0.0)
+        if running > 0:
+            wall, cpu = wall + running, cpu + running
     return done, wall, cpu
 
 
@@ -667,10 +687,13 @@ def status(trials: list[dict], parallel: int) -> tuple[str, dict]:
     ]
     for key in sorted({rate_key(t) for t in trials}):
         group = [t for t in trials if rate_key(t) == key]
+        complete = sum(is_complete(t) for t in group)
+        if group[0]["kind"] == "reference":
+            lines.append(f"| {key} | {len(group)} | {complete} | - | - |")
+            continue
         done = sum(progress[t["id"]] for t in group)
         planned = sum(t["steps"] for t in group)
         rate = f"{1000 * rates[key]:.1f}" if key in rates else "not measured yet"
-        complete = sum(is_complete(t) for t in group)
         lines.append(f"| {key} | {len(group)} | {complete} | {done:,} / {planned:,} | {rate} |")
     hours = left_cpu / 3600
     lines += [
@@ -736,6 +759,12 @@ def parse_args(argv: list[str] | None):
     p.add_argument("--storage", default=None, help="Tune's own state (default RESULTS/_tune)")
     p.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray cluster (default: all)")
     p.add_argument("--data-dir", default=None, help="folder of vienna_street_edges.csv (default ../shared/data)")
+    p.add_argument(
+        "--seeds",
+        default=None,
+        help="comma-separated: train only these of the budget's seeds (a first look at a budget; "
+        "the report then has fewer seeds)",
+    )
     p.add_argument("--report-only", action="store_true", help="only rewrite REPORT.md and the figures")
     p.add_argument(
         "--status",
@@ -754,6 +783,11 @@ def parse_args(argv: list[str] | None):
             a.experiments = [int(x) for x in a.experiments.split(",") if x.strip()]
         except ValueError:
             p.error(f"--experiments {a.experiments!r}: expected comma-separated numbers such as 1,4")
+    if a.seeds is not None:
+        try:
+            a.seeds = [int(x) for x in a.seeds.split(",") if x.strip()]
+        except ValueError:
+            p.error(f"--seeds {a.seeds!r}: expected comma-separated seeds such as 0,1")
     if a.num_cpus is not None and a.num_cpus < 1:
         p.error(f"--num-cpus {a.num_cpus}: expected at least 1")
     return a
@@ -810,6 +844,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         all_experiments = load_experiments()
         budget = load_budget(a.budget)
+        if a.seeds is not None:
+            budget = only_seeds(budget, a.seeds)
         experiments = select(all_experiments, a.experiments)
     except (ValueError, OSError, tomllib.TOMLDecodeError) as err:
         print(f"error: {err}", file=sys.stderr)
