@@ -21,6 +21,8 @@ CASES = {
     ),
     "comm_range": dict(scenario="paper", comm={"receivers": "range", "range": 6.0}),
     "position_features": dict(scenario="paper", position_features=3, agent_id=True),
+    # Episodes of 300 steps cross 30 hours (10 steps an hour).
+    "hour_features": dict(scenario="paper", agent_id=True, hour_features=True),
     # Uniform actions in [-1.3, 1.3]^2 fall inside a 0.4 zone about 1 time in 10.
     "action_deadzone": dict(scenario="paper", action_deadzone=0.4),
     "action_deadzone_polar": dict(scenario="paper", action_deadzone=0.4, action_mapping="polar"),
@@ -70,7 +72,12 @@ def test_rust_world_matches_numpy_reference(case):
             assert term[a] == (not after["alive"][env.possible_agents.index(a)])
         # Observations: world part and the message part (sent before moving).
         want = ref.observe(
-            after["positions"], after["batteries"], after["alive"], after["last_actions"], after["intensities"]
+            after["positions"],
+            after["batteries"],
+            after["alive"],
+            after["last_actions"],
+            after["intensities"],
+            after["hour"],
         )
         msgs = ref.aggregate(before["positions"], alive0, np.clip(unit[:, 2:], -1, 1))
         for i, a in enumerate(env.possible_agents):

@@ -303,6 +303,12 @@ pub struct WorldConfig {
     /// MAPPO's agent-id input does. Not in the paper; default off (v1),
     /// measured in docs/ablations.md.
     pub agent_id: bool,
+    /// Append the hour of the day to the observation, as sin and cos of
+    /// 2 pi h / 24 (2 values). Events follow an hourly profile and an
+    /// episode starts at a random hour, but the observation has no clock:
+    /// a vehicle can only infer the hour from the levels in its patch. Not
+    /// in the paper; default off (v1).
+    pub hour_features: bool,
     /// How the event map is built.
     pub map: MapConfig,
     /// The message channel.
@@ -352,6 +358,7 @@ impl WorldConfig {
             patch_values: PatchValues::Share,
             position_features: 0,
             agent_id: false,
+            hour_features: false,
             map: MapConfig::default(),
             comm: CommConfig::default(),
         }

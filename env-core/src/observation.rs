@@ -1,6 +1,6 @@
 //! The fixed layout of a vehicle's observation and of the global state.
 //!
-//! Observation of vehicle i (float32, `obs_dim = 8 + P + 4 K (+ N)` values):
+//! Observation of vehicle i (float32, `obs_dim = 8 + P + 4 K (+ N) (+ 2)` values):
 //!
 //! | offset | size | content | range |
 //! |---|---|---|---|
@@ -11,6 +11,7 @@
 //! | 8 | P | event patch: P = (2 ceil(l) + 1)^2 intensities tau / (MAX_LEVEL + noise_scale), row-major over dy then dx, centred on the vehicle's nearest grid point; 0 outside the sensing disk, outside the map, or for a stopped vehicle. With `patch_values = "share"` each value is divided by the number of vehicles covering that point | [0, 1] |
 //! | 8 + P | 4 K | position features (`position_features` = K, default 0): sin 2^k pi x, cos 2^k pi x, sin 2^k pi y, cos 2^k pi y of the position above, for k = 0 .. K-1 | [-1, 1] |
 //! | 8 + P + 4 K | N | (`agent_id = true`, default false) one-hot of the vehicle's index i | [0, 1] |
+//! | 8 + P + 4 K (+ N) | 2 | (`hour_features = true`, default false) sin, cos of 2 pi h / 24, h the hour of the day | [-1, 1] |
 //!
 //! The patch holds exactly the events the vehicle covers at this step, with
 //! the intensities its reward was computed from.
@@ -29,6 +30,8 @@ pub struct ObservationLayout {
     pub position_features: usize,
     /// Length of the one-hot vehicle index after the features (N or 0).
     pub agent_id: usize,
+    /// Length of the hour of the day after the index (2 or 0).
+    pub hour_features: usize,
     /// Total length of one observation.
     pub obs_dim: usize,
 }
@@ -54,6 +57,7 @@ impl ObservationLayout {
             patch_side,
             position_features: 0,
             agent_id: 0,
+            hour_features: 0,
             obs_dim: Self::PATCH + patch_side * patch_side,
         }
     }
@@ -66,12 +70,25 @@ impl ObservationLayout {
         } else {
             0
         };
+        let hour_features = if config.hour_features { 2 } else { 0 };
         Self {
             position_features: config.position_features,
             agent_id,
-            obs_dim: base.obs_dim + 4 * config.position_features + agent_id,
+            hour_features,
+            obs_dim: base.obs_dim + 4 * config.position_features + agent_id + hour_features,
             ..base
         }
+    }
+
+    /// Offset of the hour of the day (after the vehicle index).
+    pub fn hour_offset(&self) -> usize {
+        self.agent_id_offset() + self.agent_id
+    }
+
+    /// The hour-of-day features of `hour` (0..=23): sin and cos of 2 pi h / 24.
+    pub fn hour_values(hour: u32) -> [f32; 2] {
+        let (s, c) = (std::f32::consts::TAU * hour as f32 / 24.0).sin_cos();
+        [s, c]
     }
 
     /// Offset of the one-hot vehicle index (after the position features).

@@ -443,6 +443,8 @@ impl World {
         let d = layout.obs_dim;
         let features = layout.features_offset();
         let id = layout.agent_id_offset();
+        let hour_at = layout.hour_offset();
+        let hour = ObservationLayout::hour_values(self.hour());
         if !after_step {
             for (nearest, &p) in self.nearest_station.iter_mut().zip(&self.pos) {
                 *nearest = self.map.nearest_station(p);
@@ -465,8 +467,11 @@ impl World {
             ObservationLayout::write_self_state(o, &me);
             ObservationLayout::write_position_features(&mut o[features..id], me.position);
             if layout.agent_id > 0 {
-                o[id..].fill(0.0);
+                o[id..hour_at].fill(0.0);
                 o[id + v] = 1.0;
+            }
+            if layout.hour_features > 0 {
+                o[hour_at..hour_at + 2].copy_from_slice(&hour);
             }
             o[ObservationLayout::PATCH..features].fill(0.0);
         }
@@ -850,6 +855,40 @@ pub(crate) fn check_len(what: &'static str, expected: usize, got: usize) -> Resu
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn hour_features_follow_the_index_and_the_clock() {
+        let cfg = WorldConfig {
+            agent_id: true,
+            hour_features: true,
+            steps_per_hour: 2,
+            start_hour: crate::config::StartHour::Fixed(23),
+            ..WorldConfig::paper()
+        };
+        let mut w = World::new(cfg).unwrap();
+        w.reset(0);
+        let (d, n) = (w.obs_dim(), w.num_vehicles());
+        let layout = w.layout();
+        assert_eq!(layout.hour_offset(), layout.agent_id_offset() + n);
+        assert_eq!(layout.hour_offset() + 2, d);
+        let still = vec![0.0; 2 * n];
+        let mut rewards = vec![0.0; n];
+        for (t, hour) in [(0, 23), (1, 23), (2, 0), (3, 0), (4, 1)] {
+            assert_eq!(w.step_count(), t);
+            for v in 0..n {
+                let o = &w.observations()[v * d..(v + 1) * d];
+                assert_eq!(o[d - 2..], ObservationLayout::hour_values(hour), "step {t}");
+                // The index before it is still one-hot.
+                assert_eq!(o[layout.agent_id_offset() + v], 1.0);
+                assert_eq!(o[layout.agent_id_offset()..d - 2].iter().sum::<f32>(), 1.0);
+            }
+            w.step(&still, &mut rewards).unwrap();
+        }
+        assert_eq!(
+            ObservationLayout::hour_values(6),
+            [1.0, (std::f32::consts::FRAC_PI_2).cos()]
+        );
+    }
 
     #[test]
     fn step_info_values_follow_their_field_names() {

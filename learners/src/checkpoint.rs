@@ -496,7 +496,7 @@ impl From<RecentFile> for Recent {
 /// Config fields added after checkpoint format 2, with their defaults (as
 /// TOML lines). At its default such a field is left out of the checksum, so
 /// a checkpoint written before the field existed still resumes.
-const FIELDS_ADDED_SINCE_V2: [&str; 11] = [
+const FIELDS_ADDED_SINCE_V2: [&str; 12] = [
     "n_step = 1",
     "position_features = 0",
     "agent_id = false",
@@ -508,6 +508,7 @@ const FIELDS_ADDED_SINCE_V2: [&str; 11] = [
     "message_gradient = \"own\"",
     "aggregation = \"mean\"",
     "update_shards = 1",
+    "hour_features = false",
 ];
 
 /// CRC-32 of a config's TOML text (all but `total_steps`, which `--resume

@@ -62,8 +62,9 @@ pub struct TrainConfig {
     pub algo: Algo,
     /// Seed of weights, exploration, replay sampling and episodes.
     pub seed: u64,
-    /// Environment steps to train for. Default 30,000: about three minutes
-    /// here; with env v1 our runs learn to recharge by about 8,000 steps and
+    /// Environment steps to train for. Default 30,000: about a minute and a
+    /// half on two cores for the main job (configs/directional.toml, the
+    /// update in two parts); with env v1 our runs learn to recharge by about 8,000 steps and
     /// level off from about 15,000 (docs/ablations.md); the paper trains 100,000+.
     pub total_steps: u64,
     /// Hidden width of every network. Paper: 64.

@@ -37,8 +37,8 @@ enum Command {
     BenchUpdate(BenchArgs),
 }
 
-/// Where a run's config comes from: defaults, then a file, then the
-/// scenario, map and `--set` flags (shared by `train` and `reference`).
+/// Where a run's config comes from: defaults, then the scenario, then a
+/// file, then the map and `--set` flags (shared by `train` and `reference`).
 #[derive(clap::Args)]
 struct ConfigArgs {
     /// TOML config file (training fields, and the world under `[world]`).
@@ -95,7 +95,8 @@ struct TrainArgs {
     algo: Option<AlgoArg>,
     #[command(flatten)]
     source: ConfigArgs,
-    /// Environment steps to train for (default 30000, about two and a half minutes here).
+    /// Environment steps to train for (default 30000: the main job, configs/directional.toml
+    /// with the update on both cores, takes about a minute and a half on two cores).
     #[arg(long)]
     steps: Option<u64>,
     /// Seed of everything random in the run.

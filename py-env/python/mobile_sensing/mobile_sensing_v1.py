@@ -70,6 +70,8 @@ offset  size   content
                position: ``sin, cos`` of ``2^k pi x`` and of ``2^k pi y`` for
                ``k = 0 .. K-1`` (x, y the position above)
 8+P+4K  N      (``agent_id=True``, default False) one-hot of the vehicle's index
+...     2      (``hour_features=True``, default False) ``sin, cos`` of
+               ``2 pi h / 24``, ``h`` the hour of the day
 ...     k      (``comm_dim > 0``) the aggregated message this vehicle received at
                the *previous* step; zeros after reset
 ======  =====  ===============================================================

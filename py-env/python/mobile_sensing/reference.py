@@ -92,15 +92,16 @@ class ReferenceWorld:
         covered = count > 0
         return share - penalty, float(t[covered].sum()), int(covered.sum())
 
-    def observe(self, pos, battery, alive, physical_last, tau):
-        """Observations [N, 8 + P + 4 K (+ N)] in the documented layout."""
+    def observe(self, pos, battery, alive, physical_last, tau, hour=0):
+        """Observations [N, 8 + P + 4 K (+ N) (+ 2)] in the documented layout."""
         c = self.c
         n = pos.shape[0]
         w1, h1 = F(self.w - 1), F(self.h - 1)
         p = self.offsets.shape[0]
         freqs = int(c.get("position_features", 0))
         ids = n if c.get("agent_id", False) else 0
-        obs = np.zeros((n, 8 + p + 4 * freqs + ids), F)
+        clock = 2 if c.get("hour_features", False) else 0
+        obs = np.zeros((n, 8 + p + 4 * freqs + ids + clock), F)
         obs[:, 0] = F(2) * pos[:, 0] / w1 - F(1)
         obs[:, 1] = F(2) * pos[:, 1] / h1 - F(1)
         obs[:, 2] = physical_last[:, 0] / F(c["max_speed"])
@@ -128,7 +129,10 @@ class ReferenceWorld:
                 obs[:, 8 + p + 4 * k + 2 * axis] = np.sin(w * obs[:, axis])
                 obs[:, 8 + p + 4 * k + 2 * axis + 1] = np.cos(w * obs[:, axis])
         if ids:
-            obs[:, 8 + p + 4 * freqs :] = np.eye(n, dtype=F)
+            obs[:, 8 + p + 4 * freqs : 8 + p + 4 * freqs + ids] = np.eye(n, dtype=F)
+        if clock:
+            angle = F(2 * np.pi) * F(hour) / F(24)
+            obs[:, -2:] = [np.sin(angle), np.cos(angle)]
         return obs
 
     # --- messages ------------------------------------------------------------
@@ -161,4 +165,4 @@ class ReferenceWorld:
         hour = (self.hour0 + self.t // self.c["steps_per_hour"]) % 24
         tau = self.levels[hour].astype(F) + F(self.c["noise_scale"]) * self.rng.random((self.h, self.w), F)
         rewards, _, _ = self.rewards(self.pos, self.alive, tau, penalty)
-        return self.observe(self.pos, self.bat, self.alive, self.last, tau), rewards
+        return self.observe(self.pos, self.bat, self.alive, self.last, tau, hour), rewards
