@@ -570,9 +570,10 @@ def section_messages(ctx: dict, exp: dict) -> tuple[str, str]:
 
 def run_timing(run: dict) -> tuple[float, float]:
     """(wall seconds, CPU seconds) a run took over all its sittings (timing.json)."""
-    try:
-        sittings = json.loads((run["path"] / "timing.json").read_text()).get("sittings", [])
-    except (OSError, json.JSONDecodeError, AttributeError):
+    from reproduce import read_sittings
+
+    sittings = read_sittings(run["path"] / "timing.json")
+    if not sittings:
         return float("nan"), float("nan")
     return sum(float(x.get("wall_s", 0)) for x in sittings), sum(float(x.get("cpu_s", 0)) for x in sittings)
 
@@ -699,22 +700,15 @@ def planned_runs(results: Path, exp: dict, all_experiments: dict, budget: dict) 
 
 def campaign_lines(results: Path, trials: list[dict]) -> list[str]:
     """Commit, machine, wall time and CPU time of the runs the report reads."""
-    from reproduce import trial_progress
+    from reproduce import read_sittings, trial_progress
 
-    commits, cpu, hosts = {}, 0.0, set()
+    commits, cpu, hosts = {}, 0.0, {}
     for t in trials:
-        try:
-            sittings = json.loads((Path(t["out"]) / "timing.json").read_text()).get("sittings", [])
-        except (OSError, json.JSONDecodeError, AttributeError):
-            sittings = []
-        for x in sittings:
+        for x in read_sittings(Path(t["out"]) / "timing.json"):
             commits[x.get("commit", "unknown")] = commits.get(x.get("commit", "unknown"), 0) + 1
-            hosts.add(x.get("host", "?"))
+            hosts[x.get("host", "?")] = hosts.get(x.get("host", "?"), 0) + 1
         cpu += trial_progress(t)[2]
-    try:
-        sittings = json.loads((results / "campaign.json").read_text()).get("sittings", [])
-    except (OSError, json.JSONDecodeError, AttributeError):
-        sittings = []
+    sittings = read_sittings(results / "campaign.json")
     wall = sum(float(x.get("wall_s", 0)) for x in sittings)
     machines = {json.dumps(x.get("machine", {}), sort_keys=True) for x in sittings}
     lines = []
@@ -724,6 +718,8 @@ def campaign_lines(results: Path, trials: list[dict]) -> list[str]:
         )
         warn = " **More than one commit trained these runs: they are not from one code.**" if len(commits) > 1 else ""
         lines.append(f"- **Code:** trained at commit {shown}.{warn}")
+    if len(hosts) > 1:
+        lines.append("- **Hosts:** " + ", ".join(f"{h} ({n} sittings)" for h, n in sorted(hosts.items())) + ".")
     for m in sorted(machines):
         m = json.loads(m)
         if m:

@@ -363,16 +363,23 @@ def last_step(out: Path) -> int:
     return int(rows[-1]["step"]) if rows else 0
 
 
+def read_sittings(path: Path) -> list[dict]:
+    """The ``sittings`` list of a ``timing.json`` or ``campaign.json``; empty
+    when the file is missing or unreadable (a sitting is then not counted,
+    never a crash)."""
+    try:
+        sittings = json.loads(Path(path).read_text()).get("sittings", [])
+    except (OSError, json.JSONDecodeError, AttributeError):
+        return []
+    return [x for x in sittings if isinstance(x, dict)] if isinstance(sittings, list) else []
+
+
 def record_sitting(trial: dict, started: float, cpu_before: float, steps_before: int) -> None:
     """Appends this sitting (wall and CPU seconds, steps, commit, host) to the
     run folder's ``timing.json``: a resumed run keeps every sitting."""
     out = Path(trial["out"])
     path = out / "timing.json"
-    try:
-        timing = json.loads(path.read_text()) if path.exists() else {}
-    except (OSError, json.JSONDecodeError):
-        timing = {}
-    sittings = timing.get("sittings", []) if isinstance(timing.get("sittings"), list) else []
+    sittings = read_sittings(path)
     sittings.append(
         {
             "started": time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(started)),
@@ -629,10 +636,7 @@ def trial_progress(trial: dict) -> tuple[int, float, float]:
     """(steps done, wall seconds, CPU seconds) of a run so far, from its files."""
     out = Path(trial["out"])
     done = trial["steps"] if is_complete(trial) else last_step(out)
-    try:
-        sittings = json.loads((out / "timing.json").read_text()).get("sittings", [])
-    except (OSError, json.JSONDecodeError, AttributeError):
-        sittings = []
+    sittings = read_sittings(out / "timing.json")
     wall = sum(float(s.get("wall_s", 0.0)) for s in sittings)
     cpu = sum(float(s.get("cpu_s", 0.0)) for s in sittings)
     if not is_complete(trial) and done > 0:
@@ -721,11 +725,7 @@ def record_campaign(results: Path, budget: str, started: float, cpu_before: floa
     time of its trials, commit, machine, outcome) to ``RESULTS/campaign.json``,
     which the report sums up."""
     path = campaign_file(results)
-    try:
-        campaign = json.loads(path.read_text()) if path.exists() else {}
-    except (OSError, json.JSONDecodeError):
-        campaign = {}
-    sittings = campaign.get("sittings", []) if isinstance(campaign.get("sittings"), list) else []
+    sittings = read_sittings(path)
     sittings.append(
         {
             "budget": budget,
