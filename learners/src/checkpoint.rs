@@ -706,6 +706,14 @@ pub fn load_networks(path: &Path) -> Result<(TrainConfig, Networks, SafeTensors)
     check_version(&st)?;
     let cfg = TrainConfig::from_toml_str(st.meta("config")?)
         .map_err(|e| ck(path, format!("stored config is invalid: {e}")))?;
+    // Checked here, for eval as for resume (regression: an edited stored
+    // config changed what `concomm eval` reported, without an error).
+    if st.meta("config_crc32")? != config_crc32(&cfg) {
+        return Err(ck(
+            path,
+            "its config does not match its config checksum: the metadata was edited or corrupted",
+        ));
+    }
     let obs = env_core::ObservationLayout::for_config(&cfg.world).obs_dim;
     let mut nets = Networks::new(
         obs,
@@ -788,13 +796,7 @@ pub fn load(dir: &Path) -> Result<TrainState> {
         hidden: h,
     };
     let run_id = st.meta("run_id")?.to_string();
-    let config_crc = config_crc32(&cfg);
-    if st.meta("config_crc32")? != config_crc {
-        return Err(ck(
-            &path,
-            "its config does not match its config checksum: the metadata was edited or corrupted",
-        ));
-    }
+    let config_crc = config_crc32(&cfg); // checked by load_networks
     let replay = load_replay(
         &dir.join(replay_name(&st)?),
         cfg.replay_capacity,

@@ -432,12 +432,33 @@ fn print_summary(s: &serde_json::Value) {
     println!("  (our world and maps: not the paper's numbers)");
 }
 
+/// The most episodes one `concomm eval` runs (each is a full episode of
+/// the world; the paper's figures use 3).
+const MAX_EVAL_EPISODES: usize = 10_000;
+/// The most steps per episode of `concomm eval --steps` (the paper's
+/// heat map uses 1,000; the message log grows with the steps).
+const MAX_EVAL_STEPS: u32 = 100_000;
+
 fn eval(a: EvalArgs) -> Result<(), LearnError> {
     if a.episodes == 0 {
         return Err(LearnError::Usage("--episodes must be at least 1".into()));
     }
     if a.steps == Some(0) {
         return Err(LearnError::Usage("--steps must be at least 1".into()));
+    }
+    // Bounded before any work or allocation (regression: --episodes
+    // 18446744073709551615 panicked on capacity overflow, and --steps 1e8
+    // aborted allocating the message log).
+    if a.episodes > MAX_EVAL_EPISODES {
+        return Err(LearnError::Usage(format!(
+            "--episodes: expected 1 to {MAX_EVAL_EPISODES}, got {}",
+            a.episodes
+        )));
+    }
+    if let Some(steps) = a.steps.filter(|&s| s > MAX_EVAL_STEPS) {
+        return Err(LearnError::Usage(format!(
+            "--steps: expected 1 to {MAX_EVAL_STEPS} steps per episode, got {steps}"
+        )));
     }
     let modes = a
         .messages

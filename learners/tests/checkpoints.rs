@@ -145,15 +145,23 @@ fn missing_corrupted_and_future_checkpoints_give_clear_errors() {
         "{err}"
     );
 
-    // A tensor of the wrong size is named.
+    // An edited stored config is refused by its checksum, by eval
+    // (load_networks) as by resume. Regression: eval reported the edited
+    // run (another penalty, another width) without an error.
     std::fs::write(&path, &bytes).unwrap();
     checkpoint::load(&run).unwrap();
-    std::fs::write(&path, replace_bytes(&bytes, b"hidden = 64", b"hidden = 32")).unwrap();
-    let err = checkpoint::load(&run).err().unwrap().to_string();
-    assert!(
-        err.contains("tensor `actor.fc.weight`") && err.contains("expected F32"),
-        "{err}"
-    );
+    for (from, to) in [
+        (&b"hidden = 64"[..], &b"hidden = 32"[..]),
+        (b"depletion_penalty = 40.0", b"depletion_penalty = 10.0"),
+    ] {
+        std::fs::write(&path, replace_bytes(&bytes, from, to)).unwrap();
+        for err in [
+            checkpoint::load(&run).err().unwrap().to_string(),
+            checkpoint::load_networks(&path).err().unwrap().to_string(),
+        ] {
+            assert!(err.contains("does not match its config checksum"), "{err}");
+        }
+    }
 }
 
 /// Regression: a flipped byte in tensor data, or a NaN written into a

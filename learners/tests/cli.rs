@@ -110,6 +110,16 @@ fn train_eval_and_resume_write_the_promised_files() {
     let (code, _, stderr) = eval_with(&["--steps", "0"]);
     assert_eq!(code, 2);
     assert!(stderr.contains("--steps must be at least 1"), "{stderr}");
+    // Regression: huge counts panicked or aborted; now a clear error before any work.
+    let (code, _, stderr) = eval_with(&["--episodes", "18446744073709551615"]);
+    assert_eq!(code, 2, "{stderr}");
+    assert!(
+        stderr.contains("--episodes: expected 1 to 10000"),
+        "{stderr}"
+    );
+    let (code, _, stderr) = eval_with(&["--steps", "100000000"]);
+    assert_eq!(code, 2, "{stderr}");
+    assert!(stderr.contains("--steps: expected 1 to 100000"), "{stderr}");
     let (code, _, stderr) = eval_with(&["--messages", "loud"]);
     assert_eq!(code, 2);
     assert!(stderr.contains("normal, zero or shuffle"), "{stderr}");
