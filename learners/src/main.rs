@@ -333,7 +333,9 @@ fn train(a: TrainArgs) -> Result<(), LearnError> {
                         t.state.step
                     )));
                 }
-                t.state.cfg.total_steps = s;
+                // Through the config's own check: a value past its bound was
+                // written into checkpoints that could not be read back.
+                t.state.cfg.set("total_steps", &s.to_string())?;
             }
             eprintln!(
                 "resuming {} at step {} of {}",

@@ -170,6 +170,19 @@ fn train_eval_and_resume_write_the_promised_files() {
     assert!(stderr.contains("cannot be given with it"), "{stderr}");
     assert!(!other.exists());
 
+    // Regression: --resume --steps past the config's bound was taken, and
+    // every checkpoint written after it could not be read back.
+    let (code, _, stderr) = concomm(&[
+        "train",
+        "--resume",
+        run_s,
+        "--steps",
+        "1099511627777",
+        "--quiet",
+    ]);
+    assert_eq!(code, 2, "{stderr}");
+    assert!(stderr.contains("total_steps"), "{stderr}");
+
     let (code, _, stderr) = concomm(&["train", "--resume", run_s, "--steps", "90", "--quiet"]);
     assert_eq!(code, 0, "{stderr}");
     assert!(
