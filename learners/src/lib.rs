@@ -21,6 +21,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod error;
 pub mod eval;
+pub mod lock;
 pub mod metrics;
 pub mod mi;
 pub mod nn;

@@ -308,7 +308,8 @@ fn check_folder_config(dir: &Path, ckpt: &TrainConfig) -> Result<(), LearnError>
 }
 
 fn train(a: TrainArgs) -> Result<(), LearnError> {
-    let (mut trainer, out) = match &a.resume {
+    // Held until training ends: one writer per run folder.
+    let (mut trainer, out, _lock) = match &a.resume {
         Some(dir) => {
             if a.algo.is_some() || a.source.given() || a.seed.is_some() {
                 return Err(LearnError::Usage(
@@ -323,6 +324,13 @@ fn train(a: TrainArgs) -> Result<(), LearnError> {
                     out.display()
                 )));
             }
+            // Locked before anything is read (a folder that does not exist
+            // is left to resume's own error, not created).
+            let lock = if dir.is_dir() {
+                Some(learners::lock::lock_run_folder(dir)?)
+            } else {
+                None
+            };
             let mut t = Trainer::resume(dir)?;
             check_folder_config(dir, &t.state.cfg)?;
             checkpoint::remove_stale_files(dir, &checkpoint::replay_file(t.state.step))?;
@@ -343,7 +351,7 @@ fn train(a: TrainArgs) -> Result<(), LearnError> {
                 t.state.step,
                 t.state.cfg.total_steps
             );
-            (t, dir.clone())
+            (t, dir.clone(), lock)
         }
         None => {
             let cfg = build_config(&a.source, a.algo.map(Algo::from), a.steps, a.seed)?;
@@ -354,6 +362,9 @@ fn train(a: TrainArgs) -> Result<(), LearnError> {
             // The trainer first: a config that cannot run leaves no folder
             // behind, and an old run is not removed for it.
             let trainer = Trainer::new(cfg)?;
+            // Locked before the folder is looked at or cleared (regression:
+            // two runs started into one --out both exited 0 and one was lost).
+            let lock = learners::lock::lock_run_folder(&out)?;
             if out.join(checkpoint::CHECKPOINT_FILE).exists() {
                 if !a.overwrite {
                     return Err(LearnError::Usage(format!(
@@ -380,7 +391,7 @@ fn train(a: TrainArgs) -> Result<(), LearnError> {
                 path: out.clone(),
                 source,
             })?;
-            (trainer, out)
+            (trainer, out, Some(lock))
         }
     };
     env_core::files::write_atomically(

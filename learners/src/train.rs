@@ -255,7 +255,8 @@ impl Trainer {
         let mut bar = Progress::new(progress, self.state.step, total, self.state.cfg.algo.name());
         while self.state.step < total {
             self.step_once()?;
-            if self.state.step % self.state.cfg.eval_every == 0 || self.state.step == total {
+            if self.state.step.is_multiple_of(self.state.cfg.eval_every) || self.state.step == total
+            {
                 let eval = self.evaluate()?;
                 let wall = self.state.wall_time_before + started.elapsed().as_secs_f64();
                 let row = self.metrics_row(&eval, wall);
@@ -267,7 +268,8 @@ impl Trainer {
             }
             let every = self.state.cfg.checkpoint_every;
             if let Some(dir) = out {
-                if (every > 0 && self.state.step % every == 0) || self.state.step == total {
+                if (every > 0 && self.state.step.is_multiple_of(every)) || self.state.step == total
+                {
                     let wall = self.state.wall_time_before + started.elapsed().as_secs_f64();
                     crate::checkpoint::save(&self.state, dir, wall)?;
                     write_learning_curve(dir, &self.state.rows)?;

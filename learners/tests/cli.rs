@@ -466,3 +466,59 @@ fn help_explains_the_commands() {
         "{stdout}"
     );
 }
+
+/// Regression: two `concomm train` into one --out, started 0.2 s apart,
+/// both exited 0 and one run was silently lost.
+#[test]
+fn a_second_writer_of_a_run_folder_is_refused_with_the_holders_pid() {
+    let dir = common::temp_dir("lock");
+    let run = dir.join("run");
+    let run_s = run.to_str().unwrap();
+    let mut args = vec!["train", "--steps", "1000000", "--out", run_s, "--quiet"];
+    args.extend(TINY);
+    let mut first = Command::new(env!("CARGO_BIN_EXE_concomm"))
+        .args(&args)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let lock = run.join(learners::lock::LOCK_FILE);
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    while std::fs::read_to_string(&lock).map_or(true, |s| s.trim().is_empty()) {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the first run never took the lock"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let mut second = vec![
+        "train",
+        "--steps",
+        "40",
+        "--out",
+        run_s,
+        "--overwrite",
+        "--quiet",
+    ];
+    second.extend(TINY);
+    let (code, _, stderr) = concomm(&second);
+    assert_eq!(code, 2, "{stderr}");
+    assert!(
+        stderr.contains(&format!(
+            "being written by another process (pid {})",
+            first.id()
+        )),
+        "{stderr}"
+    );
+    let (code, _, stderr) = concomm(&["train", "--resume", run_s, "--quiet"]);
+    assert_eq!(code, 2, "resume is a writer too: {stderr}");
+    assert!(
+        stderr.contains("being written by another process"),
+        "{stderr}"
+    );
+    // Killed, the holder leaves no stale lock: the folder can be trained again.
+    first.kill().unwrap();
+    first.wait().unwrap();
+    let (code, _, stderr) = concomm(&second);
+    assert_eq!(code, 0, "{stderr}");
+}

@@ -150,7 +150,7 @@ impl<T: Real> Params<T> for Mlp<T> {
     }
     fn tensor(&self, k: usize) -> &[T] {
         let l = &self.layers[k / 2];
-        if k % 2 == 0 {
+        if k.is_multiple_of(2) {
             flat(&l.weight)
         } else {
             flat(&l.bias)
@@ -158,7 +158,7 @@ impl<T: Real> Params<T> for Mlp<T> {
     }
     fn tensor_mut(&mut self, k: usize) -> &mut [T] {
         let l = &mut self.layers[k / 2];
-        if k % 2 == 0 {
+        if k.is_multiple_of(2) {
             flat_mut(&mut l.weight)
         } else {
             flat_mut(&mut l.bias)
