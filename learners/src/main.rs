@@ -445,6 +445,38 @@ fn print_summary(s: &serde_json::Value) {
     println!("  (our world and maps: not the paper's numbers)");
 }
 
+/// Refuses an output `path` that is one of the run's own files beside
+/// `checkpoint` (regression: `--heatmap` given the checkpoint's own path
+/// wrote CSV over it).
+fn refuse_run_file(path: &Path, checkpoint: &Path) -> Result<(), LearnError> {
+    let folder = |p: &Path| {
+        let parent = p.parent().filter(|d| !d.as_os_str().is_empty());
+        std::fs::canonicalize(parent.unwrap_or(Path::new("."))).ok()
+    };
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned());
+    let ours = |n: &str| {
+        checkpoint.file_name().is_some_and(|c| c == n)
+            || checkpoint::is_replay_file(n)
+            || [
+                checkpoint::CHECKPOINT_FILE,
+                "config.toml",
+                "metrics.csv",
+                "summary.json",
+                "learning_curve.png",
+                "visits.png",
+                learners::lock::LOCK_FILE,
+            ]
+            .contains(&n)
+    };
+    match (name, folder(path), folder(checkpoint)) {
+        (Some(n), Some(a), Some(b)) if a == b && ours(&n) => Err(LearnError::Usage(format!(
+            "{}: that is one of the run's own files; write the output elsewhere (e.g. visits.csv outside the run folder, or another name)",
+            path.display()
+        ))),
+        _ => Ok(()),
+    }
+}
+
 /// The most episodes one `concomm eval` runs (each is a full episode of
 /// the world; the paper's figures use 3).
 const MAX_EVAL_EPISODES: usize = 10_000;
@@ -478,6 +510,10 @@ fn eval(a: EvalArgs) -> Result<(), LearnError> {
         .iter()
         .map(|m| MessageMode::parse(m.trim()))
         .collect::<Result<Vec<_>, _>>()?;
+    if let Some(path) = &a.heatmap {
+        refuse_run_file(path, &a.checkpoint)?;
+        refuse_run_file(&path.with_extension("png"), &a.checkpoint)?;
+    }
     let (mut cfg, nets, _) = checkpoint::load_networks(&a.checkpoint)?;
     if let Some(c) = a.penalty {
         if !c.is_finite() || c < 0.0 {

@@ -110,6 +110,19 @@ fn train_eval_and_resume_write_the_promised_files() {
     let (code, _, stderr) = eval_with(&["--steps", "0"]);
     assert_eq!(code, 2);
     assert!(stderr.contains("--steps must be at least 1"), "{stderr}");
+    // Regression: --heatmap over the checkpoint itself wrote CSV over it.
+    let before = std::fs::read(&ckpt).unwrap();
+    for target in [
+        ckpt.clone(),
+        run.join("metrics.csv"),
+        run.join("visits.csv"),
+    ] {
+        let (code, _, stderr) = eval_with(&["--heatmap", target.to_str().unwrap()]);
+        assert_eq!(code, 2, "{stderr}");
+        assert!(stderr.contains("one of the run's own files"), "{stderr}");
+    }
+    assert_eq!(std::fs::read(&ckpt).unwrap(), before);
+
     // Regression: huge counts panicked or aborted; now a clear error before any work.
     let (code, _, stderr) = eval_with(&["--episodes", "18446744073709551615"]);
     assert_eq!(code, 2, "{stderr}");
