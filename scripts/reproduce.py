@@ -283,6 +283,7 @@ def make_trial(
             **(settings if kind in ("baseline", "external") else {}),
             **v.get("hp", {}),
         },
+        "keep_replay": bool(budget.get("keep_replays", True)),
         "eval": {
             "eval_every": budget["library_eval_every"],
             "eval_steps": budget.get("library_eval_steps", 200),
@@ -454,6 +455,21 @@ def run_native(trial: dict, report) -> None:
         cmd += ["--steps", str(trial["steps"]), "--out", str(out), "--quiet", "--overwrite"]
         cmd += native_world_args(trial) + ["--set", "threads=1"]
     run_child(trial, cmd, env, report)
+    if not trial.get("keep_replay", True) and is_complete(trial):
+        prune_replays(out)
+
+
+def prune_replays(out: Path) -> list[str]:
+    """Deletes a finished native run's replay files (``replay-*.safetensors``,
+    0.6 GB each at the default capacity), which only a resume needs; returns
+    their names. Budgets with ``keep_replays = false`` do it: a pruned run
+    can no longer be continued to more steps (delete its folder to train it
+    again)."""
+    gone = []
+    for path in sorted(Path(out).glob("replay*.safetensors")):
+        path.unlink()
+        gone.append(path.name)
+    return gone
 
 
 def baseline_world(trial: dict) -> dict:

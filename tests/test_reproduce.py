@@ -82,6 +82,22 @@ def test_selecting_an_experiment_brings_the_runs_it_reads():
         reproduce.select(experiments, [42])
 
 
+def test_a_budget_without_replays_prunes_only_replay_files(tmp_path):
+    trial = reproduce.plan_trials(
+        reproduce.select(reproduce.load_experiments(), [1]), reproduce.load_budget("full"), tmp_path, Path("/d")
+    )[0]
+    assert trial["kind"] == "native" and trial["keep_replay"] is False
+    assert reproduce.plan_trials(
+        reproduce.select(reproduce.load_experiments(), [1]), reproduce.load_budget("smoke"), tmp_path, Path("/d")
+    )[0]["keep_replay"]
+    run = tmp_path / "run"
+    run.mkdir()
+    for name in ("replay-600.safetensors", "checkpoint.safetensors", "metrics.csv", "notes-replay.txt"):
+        (run / name).write_text("x")
+    assert reproduce.prune_replays(run) == ["replay-600.safetensors"]
+    assert sorted(p.name for p in run.iterdir()) == ["checkpoint.safetensors", "metrics.csv", "notes-replay.txt"]
+
+
 def test_world_overrides_become_set_arguments():
     assert reproduce.flatten("world.", {"comm": {"receivers": "range", "range": 4.0}}) == [
         'world.comm.receivers="range"',
