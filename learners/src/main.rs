@@ -399,8 +399,9 @@ fn train(a: TrainArgs) -> Result<(), LearnError> {
         trainer.state.cfg.to_toml_string().as_bytes(),
     )?;
     eprintln!(
-        "training {} for {} steps on {} ({} vehicles); results in {}",
+        "training {} (seed {}) for {} steps on {} ({} vehicles); results in {}",
         trainer.state.cfg.algo.name(),
+        trainer.state.cfg.seed,
         trainer.state.cfg.total_steps,
         trainer.state.map.provenance,
         trainer.state.cfg.world.num_vehicles,

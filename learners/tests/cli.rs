@@ -41,6 +41,11 @@ fn train_eval_and_resume_write_the_promised_files() {
     let (code, stdout, stderr) = concomm(&args);
     assert_eq!(code, 0, "{stderr}");
     assert!(stdout.contains("execution phase"), "{stdout}");
+    // The training seed and the map's own seed are told apart.
+    assert!(
+        stderr.contains("training concomm (seed 3) for 60 steps on procedural city (map seed 0,"),
+        "{stderr}"
+    );
     for f in [
         "config.toml",
         "metrics.csv",

@@ -60,7 +60,10 @@ impl EventMap {
             }
             MapSource::Procedural => (
                 procedural::city_segments(m.seed, m.centres, w, h),
-                format!("procedural city, seed {}, {} centres", m.seed, m.centres),
+                format!(
+                    "procedural city (map seed {}, {} centres)",
+                    m.seed, m.centres
+                ),
             ),
             MapSource::StreetGraph => {
                 let grid = street_graph::GridBox {
