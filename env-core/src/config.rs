@@ -466,6 +466,15 @@ impl WorldConfig {
         Ok(())
     }
 
+    /// Whether `key` is one of [`WorldConfig::keys`] or a table above some
+    /// of them (`comm`).
+    pub fn is_key(key: &str) -> bool {
+        let table = format!("{key}.");
+        Self::keys()
+            .iter()
+            .any(|k| k == key || k.starts_with(&table))
+    }
+
     /// Sets one dotted key (types checked, ranges not: see [`WorldConfig::set_all`]).
     pub fn set_value_unvalidated(&mut self, key: &str, value: Value) -> Result<()> {
         let mut tree = self.to_value();
@@ -477,9 +486,11 @@ impl WorldConfig {
                 .map(|o| o.contains_key(*part))
                 .unwrap_or(false);
             if !known {
+                let keys = Self::keys();
                 return Err(EnvError::ConfigParse(format!(
-                    "unknown config key `{key}`; known keys: {}",
-                    Self::keys().join(", ")
+                    "unknown config key `{key}`{}; known keys: {}",
+                    did_you_mean(key, &keys),
+                    keys.join(", ")
                 )));
             }
             node = &mut node[*part];
@@ -796,6 +807,20 @@ fn collect_keys(v: &Value, prefix: &str, out: &mut Vec<String>) {
     }
 }
 
+/// `"; did you mean `X`?"` for the candidate nearest to a mistyped `key`
+/// (Damerau-Levenshtein distance at most 2, or a third of the key's length
+/// for long keys), or nothing when none is near.
+pub fn did_you_mean<S: AsRef<str>>(key: &str, candidates: &[S]) -> String {
+    let limit = (key.chars().count() / 3).max(2);
+    candidates
+        .iter()
+        .map(|c| (strsim::damerau_levenshtein(key, c.as_ref()), c.as_ref()))
+        .filter(|&(d, _)| d <= limit)
+        .min_by_key(|&(d, c)| (d, c.len()))
+        .map(|(_, c)| format!("; did you mean `{c}`?"))
+        .unwrap_or_default()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -899,6 +924,25 @@ mod tests {
         .unwrap();
         assert_eq!((c.width, c.num_vehicles, c.comm.dropout), (80, 64, 0.25));
         assert_eq!(c.comm.receivers, Receivers::All);
+    }
+
+    #[test]
+    fn a_mistyped_key_gets_the_nearest_one_as_a_suggestion() {
+        let mut c = WorldConfig::paper();
+        let err = c
+            .set_value_unvalidated("comm.rnage", serde_json::json!(3.0))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("did you mean `comm.range`?"), "{err}");
+        let err = c
+            .set_value_unvalidated("wholly_unlike_anything", serde_json::json!(1))
+            .unwrap_err()
+            .to_string();
+        assert!(!err.contains("did you mean"), "{err}");
+        assert_eq!(
+            did_you_mean("rhoo", &["rho", "tau", "gamma"]),
+            "; did you mean `rho`?"
+        );
     }
 
     #[test]

@@ -290,6 +290,18 @@ impl TrainConfig {
 
     fn set_unvalidated(&mut self, key: &str, value: &str) -> Result<()> {
         if let Some(rest) = key.strip_prefix("world.") {
+            if !WorldConfig::is_key(rest) {
+                // Named as the user types it, with the prefix.
+                let keys: Vec<String> = WorldConfig::keys()
+                    .iter()
+                    .map(|k| format!("world.{k}"))
+                    .collect();
+                return Err(LearnError::Config(format!(
+                    "unknown config key `{key}`{}; world keys are typed with `world.`: {}",
+                    env_core::config::did_you_mean(key, &keys),
+                    keys.join(", ")
+                )));
+            }
             let parsed = env_core::config::parse_override_value(rest, value)?;
             self.world.set_value_unvalidated(rest, parsed)?;
             return Ok(());
@@ -306,8 +318,16 @@ impl TrainConfig {
                 .map(|o| o.keys().cloned().collect())
                 .unwrap_or_default();
             keys.retain(|k| k != "world");
+            // A world key typed without its prefix is the likeliest slip.
+            let hint = if WorldConfig::is_key(key) {
+                format!("; did you mean `world.{key}`?")
+            } else {
+                let mut near = keys.clone();
+                near.extend(WorldConfig::keys().iter().map(|k| format!("world.{k}")));
+                env_core::config::did_you_mean(key, &near)
+            };
             return Err(LearnError::Config(format!(
-                "unknown config key `{key}`; known keys: {}, and world.* (see `concomm keys`)",
+                "unknown config key `{key}`{hint}; known keys: {}, and world.* (see `concomm keys`)",
                 keys.join(", ")
             )));
         }
@@ -520,6 +540,14 @@ mod tests {
             ("eval_seeds", "[]", "eval_seeds"),
             ("world.num_vehicles", "0", "num_vehicles"),
             ("learning_rate", "0.1", "unknown config key `learning_rate`"),
+            // The nearest key, as the user must type it.
+            ("rhoo", "0.2", "unknown config key `rhoo`; did you mean `rho`?"),
+            ("comm.range", "3", "did you mean `world.comm.range`?"),
+            (
+                "world.comm.rnage",
+                "3",
+                "unknown config key `world.comm.rnage`; did you mean `world.comm.range`?; world keys are typed with `world.`: ",
+            ),
             ("algo", "\"ppo\"", "unknown variant `ppo`"),
         ] {
             let err = c.set(key, value).unwrap_err().to_string();
