@@ -790,6 +790,25 @@ fn merge(base: &mut Value, over: Value) {
     }
 }
 
+/// Every leaf of a config tree with its dotted key (tables are walked,
+/// arrays are leaves).
+pub fn collect_leaves(v: &Value, prefix: &str, out: &mut Vec<(String, Value)>) {
+    if let Value::Object(o) = v {
+        for (k, child) in o {
+            let key = if prefix.is_empty() {
+                k.clone()
+            } else {
+                format!("{prefix}.{k}")
+            };
+            if child.is_object() {
+                collect_leaves(child, &key, out);
+            } else {
+                out.push((key, child.clone()));
+            }
+        }
+    }
+}
+
 fn collect_keys(v: &Value, prefix: &str, out: &mut Vec<String>) {
     if let Value::Object(o) = v {
         for (k, child) in o {

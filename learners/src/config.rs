@@ -241,6 +241,39 @@ impl TrainConfig {
     }
 
     /// Builds a config from a JSON-like tree over the defaults.
+    /// The dotted key of the first value in a config tree `v` (as read from
+    /// a file) that does not deserialize on its own into its field, e.g.
+    /// `rho` for `rho = "high"`, `world.comm.range` for a string range: what
+    /// a type error names, since serde's own message has no key.
+    pub fn first_bad_value(v: &Value) -> Option<String> {
+        let base = Self::default().to_value();
+        for (k, val) in v.as_object()? {
+            if k == "world" {
+                continue;
+            }
+            let mut tree = base.clone();
+            tree[k.as_str()] = val.clone();
+            if serde_json::from_value::<Self>(tree).is_err() {
+                return Some(k.clone());
+            }
+        }
+        let world = v.get("world")?;
+        let mut leaves = Vec::new();
+        env_core::config::collect_leaves(world, "", &mut leaves);
+        let paper = WorldConfig::paper().to_value();
+        leaves.into_iter().find_map(|(path, leaf)| {
+            let mut tree = paper.clone();
+            let mut node = &mut tree;
+            for part in path.split('.') {
+                node = node.as_object_mut()?.get_mut(part)?;
+            }
+            *node = leaf;
+            serde_json::from_value::<WorldConfig>(tree)
+                .is_err()
+                .then(|| format!("world.{path}"))
+        })
+    }
+
     pub fn from_value(mut v: Value) -> Result<Self> {
         let world = match v.as_object_mut().and_then(|o| o.remove("world")) {
             None => WorldConfig::paper(),

@@ -228,6 +228,7 @@ fn build_config(
     steps: Option<u64>,
     seed: Option<u64>,
 ) -> Result<TrainConfig, LearnError> {
+    let mut file_text = None;
     let mut file = match &a.config {
         Some(p) => {
             let text = std::fs::read_to_string(p).map_err(|source| LearnError::Io {
@@ -235,10 +236,35 @@ fn build_config(
                 path: p.clone(),
                 source,
             })?;
-            env_core::config::toml_to_value(&text)?
+            let value = env_core::config::toml_to_value(&text)?;
+            file_text = Some((p.clone(), text));
+            value
         }
         None => serde_json::json!({}),
     };
+    // A value of the wrong type is named with its key and where the file
+    // has it (serde's own message names neither).
+    if let Some((path, text)) = &file_text {
+        if let Some(key) = TrainConfig::first_bad_value(&file) {
+            let leaf = key.rsplit('.').next().unwrap_or(&key);
+            let line = text
+                .lines()
+                .position(|l| {
+                    l.trim_start()
+                        .strip_prefix(leaf)
+                        .is_some_and(|rest| rest.trim_start().starts_with('='))
+                })
+                .map_or(String::new(), |i| format!(":{}", i + 1));
+            if let Err(err) = TrainConfig::from_value(file.clone()) {
+                return Err(LearnError::Usage(format!(
+                    "{}{line}: `{key}`: {}",
+                    path.display(),
+                    err.to_string()
+                        .trim_start_matches("could not parse config: ")
+                )));
+            }
+        }
+    }
     let world_file = file.as_object_mut().and_then(|o| o.remove("world"));
     let mut world_sets = Vec::new();
     let mut train_sets = Vec::new();

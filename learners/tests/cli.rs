@@ -354,6 +354,23 @@ fn reference_fleets_run_the_execution_protocol() {
 #[test]
 fn bad_input_gives_a_clear_error_and_exit_code_2() {
     let dir = common::temp_dir("cli-bad");
+    // Regression: a value of the wrong type in a file named neither its key
+    // nor its line.
+    let file = dir.join("bad.toml");
+    std::fs::write(&file, "gamma = 0.9\n\n[world.comm]\nrange = \"far\"\n").unwrap();
+    let (code, _, stderr) = concomm(&["train", "--config", file.to_str().unwrap()]);
+    assert_eq!(code, 2, "{stderr}");
+    assert!(
+        stderr
+            .contains("bad.toml:4: `world.comm.range`: invalid type: string \"far\", expected f32"),
+        "{stderr}"
+    );
+    std::fs::write(&file, "rho = \"high\"\n").unwrap();
+    let (_, _, stderr) = concomm(&["train", "--config", file.to_str().unwrap()]);
+    assert!(
+        stderr.contains("bad.toml:1: `rho`: invalid type"),
+        "{stderr}"
+    );
     let out = dir.join("x");
     let out_s = out.to_str().unwrap();
     for (args, want) in [
