@@ -137,6 +137,7 @@ fn every_config_field_has_an_effect() {
         (&base, "patch_values", "\"intensity\"".into()),
         (&base, "position_features", "2".into()),
         (&base, "agent_id", "true".into()),
+        (&base, "hour_features", "true".into()),
     ];
     let mut tested: Vec<String> = cases.iter().map(|c| c.1.to_string()).collect();
     tested.sort();
