@@ -621,7 +621,8 @@ def section_libraries(ctx: dict, exp: dict) -> tuple[str, str]:
     err = np.array([[e.value - e.low for e in ests], [e.high - e.value for e in ests]])
     a.barh(y, [e.value for e in ests], xerr=err, color=colours, capsize=3)
     for i, e in enumerate(ests):
-        a.text(e.value, i, f" {e.value:.2f} ", va="center", ha="right" if e.value < 0 else "left", fontsize=8)
+        # Beyond a positive bar's end; a negative bar's value right of 0, clear of the axis labels.
+        a.text(max(e.value, 0.0), i, f" {e.value:.2f}", va="center", ha="left", fontsize=8)
     for ref, style in (("greedy", "--"), ("random", ":")):
         if ref in table_stats:
             value = rstats.mean(table_stats[ref]["final"])
