@@ -810,20 +810,9 @@ pub fn collect_leaves(v: &Value, prefix: &str, out: &mut Vec<(String, Value)>) {
 }
 
 fn collect_keys(v: &Value, prefix: &str, out: &mut Vec<String>) {
-    if let Value::Object(o) = v {
-        for (k, child) in o {
-            let key = if prefix.is_empty() {
-                k.clone()
-            } else {
-                format!("{prefix}.{k}")
-            };
-            if child.is_object() {
-                collect_keys(child, &key, out);
-            } else {
-                out.push(key);
-            }
-        }
-    }
+    let mut leaves = Vec::new();
+    collect_leaves(v, prefix, &mut leaves);
+    out.extend(leaves.into_iter().map(|(key, _)| key));
 }
 
 /// `"; did you mean `X`?"` for the candidate nearest to a mistyped `key`
