@@ -248,14 +248,6 @@ def ranking_verdict(table_stats: dict, key: str, what: str, subjects: list[str] 
     return " ".join(sentences) + tail, comparison_table(table_stats, found)
 
 
-def best_learner(table_stats: dict, key: str = "last") -> tuple[str, float]:
-    learners = {n: rstats.iqm(s[key]) for n, s in table_stats.items() if s["kind"] != "reference" and s[key]}
-    if not learners:
-        return "", float("nan")
-    name = max(learners, key=learners.get)
-    return name, learners[name]
-
-
 def mean_band(ys: np.ndarray, reps: int = 1000, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Per evaluation, the 95% bootstrap interval of the mean over seeds."""
     rng = np.random.default_rng(seed)

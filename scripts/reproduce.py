@@ -517,7 +517,8 @@ def run_baseline(trial: dict, report) -> None:
 
 def library_python(library: str) -> str:
     """The interpreter of an external library (``bench_external``'s venvs)."""
-    sys.path.insert(0, str(ROOT / "scripts"))  # a Ray worker starts without it
+    if str(ROOT / "scripts") not in sys.path:
+        sys.path.insert(0, str(ROOT / "scripts"))  # a Ray worker starts without it
     import bench_external
 
     return bench_external.python_for(library)
