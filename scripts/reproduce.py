@@ -273,6 +273,7 @@ def make_trial(
         "data_dir": str(data_dir),
         "config": str(ROOT / v["config"]) if "config" in v else None,
         "native_set": list(budget.get("native_set", []))
+        + (list(budget.get("scale_set", [])) if kind == "native" and exp["scenario"] == "scale" else [])
         # At the library budget every method evaluates at the libraries' cadence.
         + (library_protocol(budget) if kind == "native" and exp.get("steps") == "library" else [])
         + (flatten("", settings) if kind == "native" else [])

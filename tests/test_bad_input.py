@@ -141,6 +141,12 @@ def test_done_agent_must_not_act():
             ValueError,
             r'comm.aggregation = "directional" is for the native learners only.*expected the "mean"',
         ),
+        (
+            dict(comm={"aggregation": "attention"}, comm_dim=6),
+            ValueError,
+            r'comm.aggregation = "attention" is for the native learners only.*expected the "mean"',
+        ),
+        (dict(comm={"attention_dim": 0}), ValueError, r"comm.attention_dim.*\[1, 64\], got 0"),
         (dict(comm_dim=2.5), TypeError, "comm_dim must be an integer, got float"),
         (dict(render_mode="video"), ValueError, "render_mode must be one of"),
         (dict(scenario="huge"), ValueError, "unknown scenario `huge`"),

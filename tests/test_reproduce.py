@@ -276,6 +276,15 @@ def test_tuned_settings_reach_the_runs_under_the_variants_own(tmp_path):
     assert "actor_lr=0.003" not in trials["convergence/ddpg/0"]["native_set"]
 
 
+def test_the_full_budget_evaluates_128_vehicle_runs_less_often_and_tunes_libraries_at_their_length():
+    budget = reproduce.load_budget("full")
+    experiments = reproduce.select(reproduce.load_experiments(), [1, 7])
+    trials = {t["id"]: t for t in reproduce.plan_trials(experiments, budget, Path("/r"), Path("/d"))}
+    assert "eval_every=500" in trials["scale/concomm/0"]["native_set"]
+    assert "eval_every=500" not in trials["convergence/concomm/0"]["native_set"]
+    assert budget["tune_library_steps"] == budget["library_steps"]
+
+
 def test_tuning_gives_every_algorithm_the_same_budget_and_writes_the_choice(tmp_path):
     import tune
 

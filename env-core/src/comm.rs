@@ -5,10 +5,13 @@
 //! draw from the episode's dropout stream, the step and the pair, so the
 //! same episode loses the same messages whatever the thread count).
 //! With `comm.aggregation = "directional"` m_g also holds the means of the
-//! messages weighted by the direction to their senders.
-//! For learners it also draws, per receiver, one sender uniformly among the
-//! messages it heard (its own included), from a second counter stream, so
-//! that a message can be trained by what it does for a receiver.
+//! messages weighted by the direction to their senders; with `"attention"`
+//! m_g is the attention-weighted sum of the messages' values (see
+//! [`Aggregation::Attention`]).
+//! For learners it also draws, per receiver, one sender among the messages
+//! it heard (its own included), from a second counter stream, so that a
+//! message can be trained by what it does for a receiver: uniformly for the
+//! means, with probability its attention weight for attention.
 
 use crate::config::{Aggregation, CommConfig, Receivers};
 use crate::error::{EnvError, Result};
@@ -18,11 +21,12 @@ use crate::world::check_len;
 /// What a learner needs of the channel besides the aggregates, per
 /// receiver (`[N]` each).
 pub struct LearnerView<'a> {
-    /// The receiver's weight on its own message (1 / messages it heard).
+    /// The receiver's weight on its own message (1 / messages it heard; its
+    /// attention weight with `aggregation = "attention"`).
     pub self_weight: &'a mut [f32],
-    /// One sender drawn uniformly among the messages the receiver heard,
-    /// its own included; with the mean, that sender's weight is
-    /// `self_weight` too.
+    /// One sender drawn among the messages the receiver heard, its own
+    /// included: uniformly (with the mean, that sender's weight is
+    /// `self_weight` too), or with probability its attention weight.
     pub sampled_sender: &'a mut [u32],
     /// The direction weights (x, y) of the sampled sender (`[N, 2]`; zero
     /// for the receiver itself and with `aggregation = "mean"`): its message
@@ -86,6 +90,11 @@ impl Channel<'_> {
             return Ok(());
         }
         let sender_key = mix64(self.dropout_key ^ SENDER_SALT);
+        if comm.aggregation == Aggregation::Attention {
+            comm.check_message_dim(dim)?;
+            self.attend(messages, dim, out, learner, sender_key);
+            return Ok(());
+        }
         let all_alive = self.alive.iter().all(|&a| a);
         let directional = comm.aggregation == Aggregation::Directional;
         if comm.receivers == Receivers::All && comm.dropout == 0.0 && all_alive && !directional {
@@ -113,7 +122,6 @@ impl Channel<'_> {
             }
             return Ok(());
         }
-        let range2 = comm.range * comm.range;
         let base = self.step as u64 * n as u64;
         for (i, o) in out.chunks_exact_mut(rd).enumerate() {
             o.fill(0.0);
@@ -123,23 +131,9 @@ impl Channel<'_> {
             // candidate with probability 1 / c, so each is drawn with 1 / count.
             let (mut sender, mut sender_dir) = (i as u32, [0.0f32; 2]);
             for j in 0..n {
-                if j == i || !self.alive[j] {
+                let Some((dx, dy, d2)) = self.hears(i, j) else {
                     continue;
-                }
-                let (dx, dy) = (
-                    self.positions[j][0] - self.positions[i][0],
-                    self.positions[j][1] - self.positions[i][1],
-                );
-                let d2 = dx * dx + dy * dy;
-                if comm.receivers == Receivers::Range && d2 > range2 {
-                    continue;
-                }
-                if comm.dropout > 0.0
-                    && counter_uniform(self.dropout_key, (base + i as u64) * n as u64 + j as u64)
-                        < comm.dropout
-                {
-                    continue;
-                }
+                };
                 let m = &messages[j * dim..(j + 1) * dim];
                 for (acc, &x) in o[..dim].iter_mut().zip(m) {
                     *acc += x;
@@ -174,5 +168,87 @@ impl Channel<'_> {
             }
         }
         Ok(())
+    }
+
+    /// Whether receiver i hears another vehicle j at this step: j runs, is
+    /// in range (`receivers = "range"`) and its message is not lost; then
+    /// the offset (dx, dy) from i to j and its squared length.
+    fn hears(&self, i: usize, j: usize) -> Option<(f32, f32, f32)> {
+        let comm = self.config;
+        let n = self.alive.len();
+        if j == i || !self.alive[j] {
+            return None;
+        }
+        let (dx, dy) = (
+            self.positions[j][0] - self.positions[i][0],
+            self.positions[j][1] - self.positions[i][1],
+        );
+        let d2 = dx * dx + dy * dy;
+        if comm.receivers == Receivers::Range && d2 > comm.range * comm.range {
+            return None;
+        }
+        let pair = (self.step as u64 * n as u64 + i as u64) * n as u64 + j as u64;
+        if comm.dropout > 0.0 && counter_uniform(self.dropout_key, pair) < comm.dropout {
+            return None;
+        }
+        Some((dx, dy, d2))
+    }
+
+    /// The attention aggregate ([`Aggregation::Attention`]): per receiver,
+    /// the softmax over the messages it heard (its own first) of
+    /// q_i . s_j / sqrt(d), and the weighted sum of their values; for
+    /// learners, the receiver's own weight and one sender drawn with
+    /// probability its weight (inverse CDF of one counter-based uniform).
+    fn attend(
+        &self,
+        messages: &[f32],
+        dim: usize,
+        out: &mut [f32],
+        mut learner: Option<LearnerView>,
+        sender_key: u64,
+    ) {
+        let n = self.alive.len();
+        let d = self.config.attention_dim;
+        let rd = dim - 2 * d;
+        let inv_sqrt_d = 1.0 / (d as f32).sqrt();
+        let (mut heard, mut weight) = (Vec::with_capacity(n), Vec::with_capacity(n));
+        for (i, o) in out.chunks_exact_mut(rd).enumerate() {
+            heard.clear();
+            heard.push(i);
+            heard.extend((0..n).filter(|&j| self.hears(i, j).is_some()));
+            let query = &messages[i * dim..i * dim + d];
+            weight.clear();
+            weight.extend(heard.iter().map(|&j| {
+                let signature = &messages[j * dim + d..j * dim + 2 * d];
+                inv_sqrt_d * query.iter().zip(signature).map(|(q, s)| q * s).sum::<f32>()
+            }));
+            // Softmax from the largest score, so no exp overflows.
+            let top = weight.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            weight.iter_mut().for_each(|w| *w = (*w - top).exp());
+            let inv_total = 1.0 / weight.iter().sum::<f32>();
+            weight.iter_mut().for_each(|w| *w *= inv_total);
+            o.fill(0.0);
+            for (&j, &w) in heard.iter().zip(&weight) {
+                let value = &messages[j * dim + 2 * d..(j + 1) * dim];
+                for (acc, &x) in o.iter_mut().zip(value) {
+                    *acc += w * x;
+                }
+            }
+            if let Some(view) = learner.as_mut() {
+                view.self_weight[i] = weight[0];
+                let u = counter_uniform(sender_key, self.step as u64 * n as u64 + i as u64);
+                let mut cumulative = 0.0;
+                let mut sender = heard[heard.len() - 1];
+                for (&j, &w) in heard.iter().zip(&weight) {
+                    cumulative += w;
+                    if u < cumulative {
+                        sender = j;
+                        break;
+                    }
+                }
+                view.sampled_sender[i] = sender as u32;
+                view.sampled_direction[2 * i..2 * i + 2].fill(0.0);
+            }
+        }
     }
 }

@@ -75,6 +75,13 @@ pub enum Aggregation {
     /// max(distance, 1): m_g has 3k values, so that a receiver can tell from
     /// which side what it hears comes. Not in the paper.
     Directional,
+    /// A learned attention over the senders (TarMAC-style signatures and
+    /// queries, Das et al. 2019): each message of length k is read as a
+    /// query q (`comm.attention_dim` values), a signature s (as many) and a
+    /// value v (the rest); receiver i hears the softmax-weighted sum of the
+    /// values, weight of sender j proportional to exp(q_i . s_j / sqrt(d)).
+    /// m_g has k - 2 d values. Not in the paper.
+    Attention,
 }
 
 /// Where the map's hourly event levels come from.
@@ -194,6 +201,11 @@ pub struct CommConfig {
     /// `directional` made the native policies read their messages but
     /// lowered their reward (docs/ablations.md, "Whose Q trains a message").
     pub aggregation: Aggregation,
+    /// Length d of the query and of the signature in each message with
+    /// `aggregation = "attention"` (ignored otherwise). Default 2: two
+    /// numbers let a receiver pick senders along two independent traits
+    /// (TarMAC used 16 for messages of 32; ours are 6 to 10 long).
+    pub attention_dim: usize,
 }
 
 impl Default for CommConfig {
@@ -203,17 +215,38 @@ impl Default for CommConfig {
             range: 10.0,
             dropout: 0.0,
             aggregation: Aggregation::Mean,
+            attention_dim: 2,
         }
     }
 }
 
 impl CommConfig {
-    /// Length of one receiver's m_g for messages of length `k`.
+    /// Length of one receiver's m_g for messages of length `k` (0 for
+    /// attention messages too short to hold a query and a signature, which
+    /// [`CommConfig::check_message_dim`] refuses).
     pub fn received_dim(&self, k: usize) -> usize {
         match self.aggregation {
             Aggregation::Mean => k,
             Aggregation::Directional => 3 * k,
+            Aggregation::Attention => k.saturating_sub(2 * self.attention_dim),
         }
+    }
+
+    /// Whether messages of length `k` fit this aggregation: attention needs
+    /// a query, a signature and at least one value (`k > 2 d`).
+    pub fn check_message_dim(&self, k: usize) -> Result<()> {
+        if self.aggregation == Aggregation::Attention && k > 0 && k <= 2 * self.attention_dim {
+            return Err(EnvError::config(
+                "comm.attention_dim",
+                format!(
+                    "attention messages hold a query and a signature of {d} values each and at least one value: \
+                     messages of length {k} need attention_dim < {half}, got {d}",
+                    d = self.attention_dim,
+                    half = k.div_ceil(2),
+                ),
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -629,6 +662,15 @@ impl WorldConfig {
             ));
         }
         positive("comm.range", self.comm.range as f64, 1e9)?;
+        if !(1..=64).contains(&self.comm.attention_dim) {
+            return Err(EnvError::config(
+                "comm.attention_dim",
+                format!(
+                    "expected an integer in [1, 64], got {}",
+                    self.comm.attention_dim
+                ),
+            ));
+        }
         let p = self.comm.dropout;
         if !(p.is_finite() && (0.0..1.0).contains(&p)) {
             return Err(EnvError::config(

@@ -30,13 +30,21 @@ fn trace(cfg: &WorldConfig) -> Vec<u32> {
     w.set_battery(0, 5.0).unwrap();
     let mut rewards = vec![0.0; n];
     let mut obs = vec![0.0; n * w.obs_dim()];
-    let mut agg = vec![0.0; n * w.received_dim(2)];
+    // Six values per message: with the attention aggregate's default
+    // attention_dim 2, a query and a signature from the position, its
+    // coordinates as the value.
+    const K: usize = 6;
+    let mut agg = vec![0.0; n * w.received_dim(K)];
     let mut out = Vec::new();
     for t in 0..60 {
         let mut actions = common::actions_for(t, n, 2.0);
         actions[0] = 0.0;
-        let msgs: Vec<f32> = w.positions().iter().flat_map(|p| [p[0], p[1]]).collect();
-        w.aggregate_messages(&msgs, 2, &mut agg).unwrap();
+        let msgs: Vec<f32> = w
+            .positions()
+            .iter()
+            .flat_map(|p| [0.1 * p[0], 0.1 * p[1], 0.1 * p[1], 0.1 * p[0], p[0], p[1]])
+            .collect();
+        w.aggregate_messages(&msgs, K, &mut agg).unwrap();
         let info = w.step(&actions, &mut rewards).unwrap();
         w.observe(&mut obs).unwrap();
         out.extend(
@@ -81,6 +89,8 @@ fn every_config_field_has_an_effect() {
     street.map.source = MapSource::StreetGraph;
     let mut ranged = base.clone();
     ranged.comm.receivers = env_core::Receivers::Range;
+    let mut attentive = base.clone();
+    attentive.comm.aggregation = env_core::Aggregation::Attention;
 
     let subset = std::env::temp_dir().join(format!("vienna-subset-{}.csv", std::process::id()));
     let text = std::fs::read_to_string(&csv).unwrap();
@@ -131,6 +141,8 @@ fn every_config_field_has_an_effect() {
         (&ranged, "comm.range", "3.0".into()),
         (&base, "comm.dropout", "0.5".into()),
         (&base, "comm.aggregation", "\"directional\"".into()),
+        (&base, "comm.aggregation", "\"attention\"".into()),
+        (&attentive, "comm.attention_dim", "1".into()),
         (&base, "action_mapping", "\"polar\"".into()),
         (&base, "action_deadzone", "0.5".into()),
         (&base, "station_offset_cells", "3.0".into()),
@@ -141,6 +153,7 @@ fn every_config_field_has_an_effect() {
     ];
     let mut tested: Vec<String> = cases.iter().map(|c| c.1.to_string()).collect();
     tested.sort();
+    tested.dedup();
     assert_eq!(
         tested,
         WorldConfig::keys(),

@@ -685,6 +685,112 @@ fn a_sampled_senders_direction_is_its_weight_in_the_directional_blocks() {
     }
 }
 
+/// A `paper` world of `n` vehicles with the attention aggregate of
+/// attention_dim 1 (messages: query, signature, then values), reset.
+fn attention_world(n: usize, seed: u64) -> World {
+    let mut cfg = WorldConfig {
+        num_vehicles: n,
+        ..WorldConfig::paper()
+    };
+    cfg.comm.aggregation = Aggregation::Attention;
+    cfg.comm.attention_dim = 1;
+    let mut w = World::new(cfg).unwrap();
+    w.reset(seed);
+    w
+}
+
+#[test]
+fn attention_aggregates_are_the_softmax_of_query_times_signature_over_the_values() {
+    let w = attention_world(3, 1);
+    assert_eq!(w.received_dim(4), 2);
+    // (query, signature, value, value) per vehicle.
+    let msgs = [
+        1.0, 0.0, 10.0, 1.0, 0.5, 2.0, 20.0, 2.0, -1.0, 1.0, 30.0, 3.0,
+    ];
+    let mut out = [0.0; 6];
+    w.aggregate_messages(&msgs, 4, &mut out).unwrap();
+    for i in 0..3 {
+        // Scores q_i * s_j (d = 1), in a softmax over all three senders.
+        let scores: Vec<f32> = (0..3).map(|j| msgs[4 * i] * msgs[4 * j + 1]).collect();
+        let total: f32 = scores.iter().map(|s| s.exp()).sum();
+        for c in 0..2 {
+            let want: f32 = (0..3)
+                .map(|j| scores[j].exp() / total * msgs[4 * j + 2 + c])
+                .sum();
+            assert!((out[2 * i + c] - want).abs() < 1e-4, "vehicle {i}: {out:?}");
+        }
+    }
+    // A query of 0 listens to everyone alike: the plain mean of the values.
+    let mut flat = msgs;
+    flat[0] = 0.0;
+    w.aggregate_messages(&flat, 4, &mut out).unwrap();
+    assert!(
+        (out[0] - 20.0).abs() < 1e-4 && (out[1] - 2.0).abs() < 1e-5,
+        "{out:?}"
+    );
+    // Huge scores do not overflow the softmax.
+    flat[0] = 1e30;
+    w.aggregate_messages(&flat, 4, &mut out).unwrap();
+    assert!(out.iter().all(|v| v.is_finite()), "{out:?}");
+    // Messages too short for a query, a signature and a value are refused.
+    let err = w
+        .aggregate_messages(&[0.0; 6], 2, &mut [0.0; 0])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("comm.attention_dim") && err.contains("length 2"),
+        "{err}"
+    );
+}
+
+#[test]
+fn attention_draws_senders_in_proportion_to_their_weights() {
+    let n = 4;
+    let mut w = attention_world(n, 2);
+    // Receiver i's query is i; sender j's signature j / 2: higher receivers
+    // listen more to higher senders.
+    let msgs: Vec<f32> = (0..n)
+        .flat_map(|j| [j as f32, 0.5 * j as f32, 1.0])
+        .collect();
+    let weights = |i: usize| -> Vec<f64> {
+        let s: Vec<f64> = (0..n).map(|j| (i as f64 * 0.5 * j as f64).exp()).collect();
+        let t: f64 = s.iter().sum();
+        s.iter().map(|x| x / t).collect()
+    };
+    let steps = 4000;
+    let mut counts = vec![vec![0u32; n]; n];
+    let (mut weight, mut sender, mut direction) = (vec![0.0; n], vec![0u32; n], vec![0.0; 2 * n]);
+    let mut out = vec![0.0; n];
+    for _ in 0..steps {
+        let view = LearnerView {
+            self_weight: &mut weight,
+            sampled_sender: &mut sender,
+            sampled_direction: &mut direction,
+        };
+        w.aggregate_messages_weighted(&msgs, 3, &mut out, view)
+            .unwrap();
+        for (i, &j) in sender.iter().enumerate() {
+            counts[i][j as usize] += 1;
+            assert!(
+                (weight[i] as f64 - weights(i)[i]).abs() < 1e-5,
+                "self weight of {i}"
+            );
+        }
+        assert!(direction.iter().all(|&d| d == 0.0));
+        w.step(&vec![0.5; 2 * n], &mut vec![0.0; n]).unwrap();
+    }
+    for (i, row) in counts.iter().enumerate() {
+        for (j, &c) in row.iter().enumerate() {
+            let share = c as f64 / steps as f64;
+            assert!(
+                (share - weights(i)[j]).abs() < 0.03,
+                "receiver {i}: {row:?} against {:?}",
+                weights(i)
+            );
+        }
+    }
+}
+
 #[test]
 fn restoring_a_snapshot_checks_every_vehicle_field_and_names_the_bad_one() {
     let mut w = World::new(WorldConfig::paper()).unwrap();

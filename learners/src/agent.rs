@@ -7,6 +7,7 @@ use ndarray::Array2;
 
 use env_core::rng::SplitMix64;
 
+use crate::attention;
 use crate::config::{MessageGradient, TrainConfig};
 use crate::error::{LearnError, Result};
 use crate::mi::MiEstimator;
@@ -271,6 +272,9 @@ struct TrainBuffers {
     h_next: [Array2<f32>; 2],
     received_last: Array2<f32>,
     message_last: Array2<f32>,
+    /// The message of the sender drawn for each row's receiver (the
+    /// attention aggregate's query gradient reads it; empty otherwise).
+    sampled_message_last: Array2<f32>,
     self_weight: Vec<f32>,
     /// Direction weights of the re-computed message in m_g's blocks.
     sender_direction: Vec<[f32; 2]>,
@@ -290,6 +294,28 @@ struct TrainBuffers {
 fn block_weights(direction: [f32; 2]) -> [f32; 3] {
     [1.0, direction[0], direction[1]]
 }
+
+/// What the attention aggregate's re-computation reads of one row
+/// ([`crate::attention`]; the receiver's own message, eq. 10).
+fn attention_stored<'a>(
+    rows: AttentionRows<'a>,
+    row: usize,
+    attention_dim: usize,
+) -> attention::Stored<'a> {
+    let (own, sampled, heard, self_weight) = rows;
+    attention::Stored {
+        attention_dim,
+        own: own.row(row).to_slice().expect("contiguous"),
+        sampled: sampled.row(row).to_slice().expect("contiguous"),
+        heard: heard.row(row).to_slice().expect("contiguous"),
+        self_weight: self_weight[row],
+    }
+}
+
+/// The minibatch's own messages, sampled senders' messages, heard
+/// aggregates and self weights (fields of [`TrainBuffers`], borrowed apart
+/// from the caches that the passes write).
+type AttentionRows<'a> = (&'a Array2<f32>, &'a Array2<f32>, &'a Array2<f32>, &'a [f32]);
 
 /// Gradient accumulators, one per trained network.
 struct Grads {
@@ -323,6 +349,9 @@ struct UpdateSettings {
     rho: f32,
     reward_scale: f32,
     message_gradient: MessageGradient,
+    /// The query and signature length d with the attention aggregate, else
+    /// `None` (the means, whose m_g is linear in each message).
+    attention_dim: Option<usize>,
 }
 
 /// Networks, optimisers, MI moments and all buffers of the learner.
@@ -465,6 +494,8 @@ impl Agent {
             c.preact_margin = cfg.preact_margin as f32;
             c
         };
+        let attention = (cfg.world.comm.aggregation == env_core::Aggregation::Attention && k > 0)
+            .then_some(cfg.world.comm.attention_dim);
         let buffers = |b: usize| TrainBuffers {
             critic: RecurrentCache::new(&nets.critic, b, l),
             critic_pi: RecurrentCache::new(&nets.critic, b, l),
@@ -495,6 +526,7 @@ impl Agent {
             h_next: [Array2::zeros((b, h)), Array2::zeros((b, h))],
             received_last: Array2::zeros((b, r)),
             message_last: Array2::zeros((b, k)),
+            sampled_message_last: Array2::zeros((if attention.is_some() { b } else { 0 }, k)),
             self_weight: vec![0.0; b],
             sender_direction: vec![[0.0; 2]; b],
             reward: vec![0.0; b],
@@ -530,6 +562,7 @@ impl Agent {
                 rho: cfg.effective_rho() as f32,
                 reward_scale: cfg.reward_scale as f32,
                 message_gradient: cfg.message_gradient,
+                attention_dim: attention,
             },
             mi_received: vec![0.0; if shards > 1 { b * r } else { 0 }],
             mi_predicted: vec![0.0; if shards > 1 { b * r } else { 0 }],
@@ -823,6 +856,15 @@ fn gather_minibatch(buf: &mut TrainBuffers, replay: &Replay, set: UpdateSettings
             row,
             &[&replay.messages[from * k..(from + 1) * k]],
         );
+        if set.attention_dim.is_some() {
+            let j = replay.sampled_sender[i] as usize;
+            let from = last * n + j;
+            fill_row(
+                &mut buf.sampled_message_last,
+                row,
+                &[&replay.messages[from * k..(from + 1) * k]],
+            );
+        }
         buf.self_weight[row] = replay.self_weight[i];
         buf.sender_direction[row] = match set.message_gradient {
             MessageGradient::Own => [0.0; 2],
@@ -954,16 +996,34 @@ fn backward_actors(p: &mut Part, nets: &Networks, dims: Dims, set: UpdateSetting
     let last = set.seq_len - 1;
     if let (Some(comm), Some(cc)) = (&nets.comm, &mut buf.comm) {
         comm.forward(cc, buf.h0[COMM].view());
-        for row in 0..b {
-            let w = buf.self_weight[row];
-            let c = block_weights(buf.sender_direction[row]);
-            for (block, &cb) in c.iter().enumerate().take(r / k.max(1)) {
-                for j in 0..k {
-                    let at = block * k + j;
-                    let mg_new = buf.received_last[[row, at]]
-                        + w * cb * (cc.y[[row, j]] - buf.message_last[[row, j]]);
-                    buf.actor.x[last][[row, d + at]] = mg_new;
-                    buf.critic_pi.x[last][[row, d + 2 + at]] = mg_new;
+        if let Some(attention_dim) = set.attention_dim {
+            let mut mg_new = vec![0.0; r];
+            for row in 0..b {
+                let rows = (
+                    &buf.message_last,
+                    &buf.sampled_message_last,
+                    &buf.received_last,
+                    &buf.self_weight[..],
+                );
+                attention_stored(rows, row, attention_dim)
+                    .forward(cc.y.row(row).as_slice().expect("contiguous"), &mut mg_new);
+                for (at, &m) in mg_new.iter().enumerate() {
+                    buf.actor.x[last][[row, d + at]] = m;
+                    buf.critic_pi.x[last][[row, d + 2 + at]] = m;
+                }
+            }
+        } else {
+            for row in 0..b {
+                let w = buf.self_weight[row];
+                let c = block_weights(buf.sender_direction[row]);
+                for (block, &cb) in c.iter().enumerate().take(r / k.max(1)) {
+                    for j in 0..k {
+                        let at = block * k + j;
+                        let mg_new = buf.received_last[[row, at]]
+                            + w * cb * (cc.y[[row, j]] - buf.message_last[[row, j]]);
+                        buf.actor.x[last][[row, d + at]] = mg_new;
+                        buf.critic_pi.x[last][[row, d + 2 + at]] = mg_new;
+                    }
                 }
             }
         }
@@ -985,23 +1045,42 @@ fn backward_actors(p: &mut Part, nets: &Networks, dims: Dims, set: UpdateSetting
     g.actor.zero();
     nets.actor.backward(&mut buf.actor, &mut g.actor, k > 0);
     if let (Some(comm), Some(cc), Some(cg)) = (&nets.comm, &mut buf.comm, &mut g.comm) {
-        for row in 0..b {
-            // The re-computed message's weight in m_g is w; a sampled
-            // sender stands for all 1 / w that were heard.
-            let w = match set.message_gradient {
-                MessageGradient::Own => buf.self_weight[row],
-                MessageGradient::Receivers => 1.0,
-            };
-            let c = block_weights(buf.sender_direction[row]);
-            for j in 0..k {
-                // d m = w sum_b c_b (dQ/dm_g + d(actor)/dm_g) in block b.
-                let mut grad = 0.0;
-                for (block, &cb) in c.iter().enumerate().take(r / k.max(1)) {
-                    let at = block * k + j;
-                    grad +=
-                        cb * (buf.critic_pi.dx[[row, d + 2 + at]] + buf.actor.dx[[row, d + at]]);
+        if let Some(attention_dim) = set.attention_dim {
+            let (mut d_mg, mut d_msg) = (vec![0.0; r], vec![0.0; k]);
+            for row in 0..b {
+                for (at, dm) in d_mg.iter_mut().enumerate() {
+                    *dm = buf.critic_pi.dx[[row, d + 2 + at]] + buf.actor.dx[[row, d + at]];
                 }
-                cc.dy[[row, j]] = w * grad;
+                let rows = (
+                    &buf.message_last,
+                    &buf.sampled_message_last,
+                    &buf.received_last,
+                    &buf.self_weight[..],
+                );
+                attention_stored(rows, row, attention_dim).backward(&d_mg, &mut d_msg);
+                for (j, &dm) in d_msg.iter().enumerate() {
+                    cc.dy[[row, j]] = dm;
+                }
+            }
+        } else {
+            for row in 0..b {
+                // The re-computed message's weight in m_g is w; a sampled
+                // sender stands for all 1 / w that were heard.
+                let w = match set.message_gradient {
+                    MessageGradient::Own => buf.self_weight[row],
+                    MessageGradient::Receivers => 1.0,
+                };
+                let c = block_weights(buf.sender_direction[row]);
+                for j in 0..k {
+                    // d m = w sum_b c_b (dQ/dm_g + d(actor)/dm_g) in block b.
+                    let mut grad = 0.0;
+                    for (block, &cb) in c.iter().enumerate().take(r / k.max(1)) {
+                        let at = block * k + j;
+                        grad += cb
+                            * (buf.critic_pi.dx[[row, d + 2 + at]] + buf.actor.dx[[row, d + at]]);
+                    }
+                    cc.dy[[row, j]] = w * grad;
+                }
             }
         }
         cg.zero();
@@ -1019,7 +1098,17 @@ mod tests {
     /// fresh run. Learning rates of 1e-12 leave the f32 weights as they
     /// were, so the actors' gradients read the same critic in both runs.
     fn first_gradients(algo: Algo, shards: usize, seq_len: usize) -> Vec<(String, Vec<f32>)> {
-        let cfg = TrainConfig {
+        first_gradients_in(algo, shards, seq_len, |_| {})
+    }
+
+    /// [`first_gradients`] with `change` applied to the config.
+    fn first_gradients_in(
+        algo: Algo,
+        shards: usize,
+        seq_len: usize,
+        change: impl Fn(&mut TrainConfig),
+    ) -> Vec<(String, Vec<f32>)> {
+        let mut cfg = TrainConfig {
             algo,
             warmup_steps: 40,
             batch_size: 24,
@@ -1033,6 +1122,7 @@ mod tests {
             twin_critics: true,
             ..TrainConfig::default()
         };
+        change(&mut cfg);
         let mut t = Trainer::new(cfg).unwrap();
         while t.step_once().unwrap().is_none() {}
         gradients(&t.state.agent)
@@ -1145,5 +1235,23 @@ mod tests {
             let what = format!("{} in {shards} parts", algo.name());
             assert_close(&whole, &parts, 1e-5, &what);
         }
+    }
+
+    #[test]
+    fn a_sharded_attention_update_has_the_gradients_of_one_pass() {
+        let attention = |cfg: &mut TrainConfig| {
+            cfg.message_dim = 10;
+            cfg.world.comm.aggregation = env_core::Aggregation::Attention;
+        };
+        let whole = first_gradients_in(Algo::Concomm, 1, 1, attention);
+        let parts = first_gradients_in(Algo::Concomm, 3, 1, attention);
+        assert_close(&whole, &parts, 1e-5, "attention in 3 parts");
+        // The message path is live: the comm actor's gradient is not zero.
+        let comm: f32 = whole
+            .iter()
+            .filter(|(name, _)| name.starts_with("comm"))
+            .flat_map(|(_, g)| g.iter().map(|x| x.abs()))
+            .sum();
+        assert!(comm > 0.0, "no gradient reached the comm actor");
     }
 }

@@ -475,6 +475,20 @@ impl TrainConfig {
         int_in("eval_steps", self.eval_steps as u64, 1, 1 << 24)?;
         int_in("threads", self.threads as u64, 1, 256)?;
         self.world.validate()?;
+        self.world
+            .comm
+            .check_message_dim(self.effective_message_dim())?;
+        if self.world.comm.aggregation == env_core::Aggregation::Attention
+            && self.message_gradient == MessageGradient::Receivers
+            && self.algo.communicates()
+        {
+            return bad(
+                "message_gradient",
+                "the attention aggregate re-computes the receiver's own message only (eq. 10); \
+                 expected \"own\" with world.comm.aggregation = \"attention\", got \"receivers\""
+                    .into(),
+            );
+        }
         Ok(())
     }
 
@@ -500,7 +514,8 @@ impl TrainConfig {
     }
 
     /// Length of one received aggregate m_g actually used: the message size,
-    /// times 3 with `world.comm.aggregation = "directional"` (0 for DDPG).
+    /// times 3 with `world.comm.aggregation = "directional"`, less the query
+    /// and signature with `"attention"` (0 for DDPG).
     pub fn effective_received_dim(&self) -> usize {
         self.world.comm.received_dim(self.effective_message_dim())
     }
@@ -525,6 +540,32 @@ mod tests {
         c.validate().unwrap();
         let back = TrainConfig::from_toml_str(&c.to_toml_string()).unwrap();
         assert_eq!(back, c);
+    }
+
+    #[test]
+    fn attention_settings_that_cannot_work_are_refused_by_name() {
+        let attention = |extra: &str| {
+            TrainConfig::from_toml_str(&format!(
+                "{extra}\n[world.comm]\naggregation = \"attention\"\n"
+            ))
+        };
+        // configs/attention.toml's shape: 10 = query 2 + signature 2 + value 6.
+        let ok = attention("message_dim = 10").unwrap();
+        assert_eq!(ok.effective_received_dim(), 6);
+        let err = attention("message_dim = 4").unwrap_err().to_string();
+        assert!(
+            err.contains("comm.attention_dim") && err.contains("length 4"),
+            "{err}"
+        );
+        let err = attention("message_dim = 10\nmessage_gradient = \"receivers\"")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("message_gradient") && err.contains("\"own\""),
+            "{err}"
+        );
+        // DDPG sends no messages: no message length to check.
+        attention("algo = \"ddpg\"\nmessage_dim = 4").unwrap();
     }
 
     #[test]

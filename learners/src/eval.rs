@@ -306,13 +306,15 @@ fn run_episode(
     if k > 0 && taken > 1 {
         let log = &ep.received_log;
         let mut sum = 0.0;
-        // Over the mean block of m_g (its first k values).
+        // Over the mean block of m_g (its first k values; all of an
+        // attention m_g, which is shorter than the message).
+        let block = k.min(r);
         for v in 0..n {
-            for j in 0..k {
+            for j in 0..block {
                 sum += std_dev((0..taken).map(|t| log[(t * n + v) * r + j] as f64));
             }
         }
-        ep.msg_std_time = sum / (n * k) as f64;
+        ep.msg_std_time = sum / (n * block) as f64;
     }
     if !q_log.is_empty() && taken > 0 {
         // Discounted returns to the episode's end, plus a stationary tail.

@@ -17,6 +17,7 @@
 pub mod acting;
 pub mod action;
 pub mod agent;
+pub mod attention;
 pub mod checkpoint;
 pub mod config;
 pub mod error;

@@ -44,8 +44,9 @@ The vehicle moves by ``(v sin phi, v cos phi)`` (x east, y north).
 The ``k = comm_dim`` message values (only when ``comm_dim > 0``) are broadcast
 before the vehicles move and aggregated by the world (mean over the vehicles
 each one hears: everybody by default, see ``comm``). The native learners'
-``comm.aggregation = "directional"`` (3k received values) is refused here
-with ``comm_dim > 0``: this env delivers k received values per vehicle.
+``comm.aggregation = "directional"`` (3k received values) and ``"attention"``
+(k - 2 ``comm.attention_dim``) are refused here with ``comm_dim > 0``: this env
+delivers k received values per vehicle.
 
 Observation space
 -----------------
