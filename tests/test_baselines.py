@@ -258,6 +258,28 @@ def test_cli_train_and_eval(tmp_path):
     assert main(["train", "--algo", "maddpg", "--steps", "10", "--config", str(tmp_path / "none.toml")]) == 2
 
 
+def test_cli_trains_on_one_torch_thread_unless_told(tmp_path, capsys):
+    import torch
+    from concomm_baselines.__main__ import main
+
+    before = torch.get_num_threads()
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(
+        "n_steps = 16\neval_every = 40\neval_steps = 5\n[world]\nnum_vehicles = 2\nwidth = 12\nheight = 12\nstations = [[6.0, 6.0]]\n"
+    )
+    try:
+        torch.set_num_threads(2)
+        args = ["train", "--algo", "mappo", "--steps", "32", "--num-envs", "2", "--config", str(cfg), "--quiet"]
+        assert main([*args, "--out", str(tmp_path / "a")]) == 0
+        assert torch.get_num_threads() == 1
+        assert main([*args, "--out", str(tmp_path / "b"), "--threads", "2"]) == 0
+        assert torch.get_num_threads() == 2
+        assert main([*args, "--out", str(tmp_path / "c"), "--threads", "0"]) == 2
+        assert "--threads must be a positive integer, got 0" in capsys.readouterr().err
+    finally:
+        torch.set_num_threads(before)
+
+
 class _CreatesAFile:
     """Unpickling this calls ``Path.touch`` on the target: a stand-in for any code in a crafted file."""
 

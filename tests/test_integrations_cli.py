@@ -1,6 +1,7 @@
 """The command line every integration shares: ``--hp KEY=VALUE`` reaches the
 trainer as a keyword (or SB3's ``ppo_kwargs``), and a key the trainer does
-not take, or a value that is not TOML, is one clear error."""
+not take, or a value that is not TOML, is one clear error; PyTorch runs on
+``--threads`` threads (default 1)."""
 
 from __future__ import annotations
 
@@ -49,3 +50,24 @@ def test_a_value_that_is_not_toml_is_refused_by_the_parser(capsys):
     with pytest.raises(SystemExit):
         parse("--hp", "no-equals")
     assert "expected KEY=VALUE such as lr=0.0003" in capsys.readouterr().err
+
+
+def test_every_integration_trains_on_one_torch_thread_unless_told(capsys):
+    torch = pytest.importorskip("torch")
+    before = torch.get_num_threads()
+    seen = []
+
+    def trainer(total_steps, **kw):
+        seen.append(torch.get_num_threads())
+        return None, [{"avg_reward": 0.0, "sensing": 0.0, "penalty": 0.0}]
+
+    try:
+        torch.set_num_threads(2)
+        assert _cli.run(trainer, parse()) == 0
+        assert _cli.run(trainer, parse("--threads", "2")) == 0
+        assert seen == [1, 2]
+        assert _cli.run(trainer, parse("--threads", "0")) == 2
+        assert "--threads must be a positive integer, got 0" in capsys.readouterr().err
+        assert len(seen) == 2, "a bad --threads must stop before training"
+    finally:
+        torch.set_num_threads(before)

@@ -36,13 +36,28 @@ def main(argv: list[str] | None = None) -> int:
         help="continue the run in DIR from its checkpoint.pt, exactly (--steps may raise its length)",
     )
     t.add_argument("--overwrite", action="store_true", help="replace a run already in --out")
+    t.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="PyTorch threads (default 1, so that trials side by side get one core each; PyTorch's own default, "
+        "one per core, is far slower when other work shares the cores)",
+    )
     e = sub.add_parser("eval", help="execution phase of a saved model")
     e.add_argument("--checkpoint", required=True)
     a = p.parse_args(argv)
     try:
+        if a.command == "train":
+            if a.threads < 1:
+                raise ValueError(f"--threads must be a positive integer, got {a.threads}")
+            import torch
+
+            torch.set_num_threads(a.threads)
         if a.command == "train" and a.resume:
             if a.algo or a.config or a.out or a.num_envs != 8:
-                raise ValueError("--resume continues a run with its own config; only --steps and --quiet may be given")
+                raise ValueError(
+                    "--resume continues a run with its own config; only --steps, --threads and --quiet may be given"
+                )
             path = os.path.join(a.resume, "checkpoint.pt")
             algo = read_checkpoint(path).get("algo")
             model = ALGOS[algo].resume(path)
