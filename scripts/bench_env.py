@@ -2,7 +2,8 @@
 
 - the PettingZoo dict API (``parallel_env``),
 - ``VectorEnv`` with M = 1, 16 and 64 worlds (and 64 with ``threads=1``
-  and ``threads=2``),
+  and ``threads=2``), and ``GymVectorEnv(64)``, Gymnasium's vector API over
+  the same worlds (its cost over ``VectorEnv(64)`` is the wrapper's),
 - the pure-NumPy reference (``mobile_sensing.reference``) stepping the same
   scenario with the same work per step (movement, battery, charging,
   sensing, rewards, observations), vectorised over vehicles.
@@ -24,7 +25,7 @@ from mobile_sensing.reference import ReferenceWorld
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_steppers import dict_stepper, rate, vector_stepper  # noqa: E402
+from bench_steppers import dict_stepper, gym_vector_stepper, rate, vector_stepper  # noqa: E402
 
 
 def bench_dict(scenario: str, seconds: float) -> float:
@@ -61,6 +62,7 @@ def main() -> None:
     rows = [("NumPy reference (1 world)", ref), ("dict API parallel_env", bench_dict(a.scenario, a.seconds))]
     for m in (1, 16, 64):
         rows.append((f"VectorEnv({m})", bench_vector(a.scenario, m, a.seconds)))
+    rows.append(("GymVectorEnv(64)", rate(*gym_vector_stepper(64, a.scenario), a.seconds)))
     # The rows to hold against criterion's `VecWorld::step_unit_into` (the
     # same work in Rust): `cargo bench -p env-core --bench step`.
     for threads in (1, 2):

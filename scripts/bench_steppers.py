@@ -63,3 +63,21 @@ def vector_stepper(m: int, scenario: str = "paper", threads: int | None = None) 
         k[0] += 1
 
     return step, m * v.num_vehicles
+
+
+def gym_vector_stepper(m: int, scenario: str = "paper") -> Stepper:
+    """``GymVectorEnv(m)``, Gymnasium's vector API over the same worlds (8
+    action arrays cycled, one row per vehicle)."""
+    from mobile_sensing.gym_vector import GymVectorEnv
+
+    v = GymVectorEnv(m, scenario)
+    v.reset(seed=0)
+    rng = np.random.default_rng(0)
+    acts = [rng.uniform(-1, 1, (v.num_envs, 2)).astype(np.float32) for _ in range(8)]
+    k = [0]
+
+    def step():
+        v.step(acts[k[0] % 8])
+        k[0] += 1
+
+    return step, v.num_envs

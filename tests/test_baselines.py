@@ -260,6 +260,7 @@ def test_cli_train_and_eval(tmp_path):
 
 def test_cli_trains_on_one_torch_thread_unless_told(tmp_path, capsys):
     import torch
+
     from concomm_baselines.__main__ import main
 
     before = torch.get_num_threads()
