@@ -126,8 +126,16 @@ def write_choice(path: Path, trials: list[dict], space: dict, budget: dict) -> d
         "# `scripts/reproduce --tuned THIS_FILE` trains with [algo.X.settings].",
         "",
     ]
+    if "tune_library_steps" in budget:
+        lines.insert(2, f"# External libraries: {budget['tune_library_steps']} env steps each.")
     chosen = {}
     for algo in dict.fromkeys(t["algo"] for t in trials):
+        runs = [t for t in trials if t["algo"] == algo]
+        done = sum(reproduce.is_complete(t) for t in runs)
+        if done < len(runs):
+            # Regression: an interrupted tuning chose from the settings that had finished.
+            lines += [f"# {algo}: not chosen, {done} of {len(runs)} tuning runs complete", ""]
+            continue
         settings = {k: v for k, v in by_setting.items() if k[0] == algo}
         means = {k: statistics.fmean(v) for k, v in settings.items() if all(x == x for x in v)}
         if not means:

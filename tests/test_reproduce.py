@@ -285,6 +285,25 @@ def test_the_full_budget_evaluates_128_vehicle_runs_less_often_and_tunes_librari
     assert budget["tune_library_steps"] == budget["library_steps"]
 
 
+def test_an_interrupted_tuning_chooses_nothing_for_an_algorithm_with_unfinished_runs(tmp_path):
+    import tune
+
+    space = tune.load_space()
+    budget = dict(reproduce.load_budget("smoke"), name="smoke")
+    trials = tune.plan(space, budget, ["ddpg", "sb3"], tmp_path, Path("/d"))
+    for i, t in enumerate(trials):
+        out = Path(t["out"])
+        out.mkdir(parents=True)
+        (out / "metrics.csv").write_text(f"step,avg_reward\n{t['steps']},{float(i)}\n")
+        # Every ddpg run finished; one sb3 run stopped half-way.
+        steps = t["steps"] // 2 if t["algo"] == "sb3" and i == len(trials) - 1 else t["steps"]
+        (out / "summary.json").write_text(json.dumps({"steps": steps}))
+    chosen = tune.write_choice(tmp_path / "tuned.toml", trials, space, budget)
+    assert set(chosen) == {"ddpg"}
+    text = (tmp_path / "tuned.toml").read_text()
+    assert "# sb3: not chosen, 3 of 4 tuning runs complete" in text and "[algo.sb3]" not in text
+
+
 def test_tuning_gives_every_algorithm_the_same_budget_and_writes_the_choice(tmp_path):
     import tune
 
