@@ -23,9 +23,10 @@ sys.path.insert(0, str(ROOT / "scripts"))
 import reproduce  # noqa: E402
 
 ALL = ",".join(str(n) for n in range(1, 10))
-# Experiment 1 at the smoke budget: eight learners (three at the best
-# settings) and two reference fleets, one seed.
-SMOKE_RUNS = 10
+# Experiment 1 at the smoke budget: ten learners (three at the best
+# settings, two with the attention aggregate) and two reference fleets, one
+# seed.
+SMOKE_RUNS = 12
 
 
 def command(results: Path, experiments: str, *extra: str) -> list[str]:
@@ -173,15 +174,15 @@ def test_status_prints_what_is_done_and_the_time_left(smoke, tmp_path):
     done = subprocess.run(command(smoke, "1", "--status"), capture_output=True, text=True, env=env, timeout=120)
     assert done.returncode == 0, done.stderr
     assert f"{SMOKE_RUNS} of {SMOKE_RUNS} runs complete" in done.stdout
-    # ConComm at the paper's and at the best settings: two runs of one kind.
-    assert "| native:concomm:paper | 2 | 2 | 1,200 / 1,200 |" in done.stdout
+    # ConComm at the paper's settings, the best and with attention: three runs of one kind.
+    assert "| native:concomm:paper | 3 | 3 | 1,800 / 1,800 |" in done.stdout
     assert "time left: about 0.0 CPU-hours" in done.stdout
     copy = copy_of(smoke, tmp_path)
     for variant in ("concomm", "ddpg"):
         subprocess.run(["rm", "-r", str(copy / "convergence" / variant / "0")], check=True)
     done = subprocess.run(command(copy, "1", "--status"), capture_output=True, text=True, env=env, timeout=120)
     assert f"{SMOKE_RUNS - 2} of {SMOKE_RUNS} runs complete" in done.stdout
-    assert "| native:concomm:paper | 2 | 1 | 600 / 1,200 |" in done.stdout
+    assert "| native:concomm:paper | 3 | 2 | 1,200 / 1,800 |" in done.stdout
     assert "time left: about 0.0 CPU-hours" in done.stdout and "kinds not measured yet" not in done.stdout
 
 
@@ -213,7 +214,10 @@ def test_a_missing_run_makes_the_report_partial_without_verdicts(smoke, tmp_path
     assert done.returncode == 1, "an incomplete sweep is not a success"
     report = (copy / "REPORT.md").read_text()
     assert f"> **Partial:** {SMOKE_RUNS - 1} of {SMOKE_RUNS} runs are complete." in report
-    assert "**Here:** Partial: 9 of 10 runs finished (missing: convergence/mappo/0); no verdict" in report
+    assert (
+        f"**Here:** Partial: {SMOKE_RUNS - 1} of {SMOKE_RUNS} runs finished (missing: convergence/mappo/0); no verdict"
+        in report
+    )
     assert "Holds for" not in report and "Does not hold" not in report
 
 
