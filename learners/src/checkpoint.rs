@@ -496,7 +496,7 @@ impl From<RecentFile> for Recent {
 /// Config fields added after checkpoint format 2, with their defaults (as
 /// TOML lines). At its default such a field is left out of the checksum, so
 /// a checkpoint written before the field existed still resumes.
-const FIELDS_ADDED_SINCE_V2: [&str; 12] = [
+const FIELDS_ADDED_SINCE_V2: [&str; 13] = [
     "n_step = 1",
     "position_features = 0",
     "agent_id = false",
@@ -509,6 +509,7 @@ const FIELDS_ADDED_SINCE_V2: [&str; 12] = [
     "aggregation = \"mean\"",
     "update_shards = 1",
     "hour_features = false",
+    "attention_dim = 2",
 ];
 
 /// CRC-32 of a config's TOML text (all but `total_steps`, which `--resume
@@ -1009,7 +1010,16 @@ mod tests {
             .collect();
         let older_crc = format!("{:08x}", crc32fast::hash(older.as_bytes()));
         assert_eq!(config_crc32(&cfg), older_crc);
-        let changed = TrainConfig { n_step: 3, ..cfg };
+        let changed = TrainConfig {
+            n_step: 3,
+            ..cfg.clone()
+        };
         assert_ne!(config_crc32(&changed), older_crc);
+        // The checksum that checkpoints of the default config have stored
+        // since format 2 (regression: `comm.attention_dim` joined the config
+        // without joining the list above, and every existing checkpoint was
+        // refused as "edited or corrupted"). A new config field must join
+        // FIELDS_ADDED_SINCE_V2 at its default, or this value changes.
+        assert_eq!(config_crc32(&cfg), "186a9ec5");
     }
 }

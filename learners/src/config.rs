@@ -240,7 +240,6 @@ impl TrainConfig {
         Self::from_value(v)
     }
 
-    /// Builds a config from a JSON-like tree over the defaults.
     /// The dotted key of the first value in a config tree `v` (as read from
     /// a file) that does not deserialize on its own into its field, e.g.
     /// `rho` for `rho = "high"`, `world.comm.range` for a string range: what
@@ -274,6 +273,7 @@ impl TrainConfig {
         })
     }
 
+    /// Builds a config from a JSON-like tree over the defaults.
     pub fn from_value(mut v: Value) -> Result<Self> {
         let world = match v.as_object_mut().and_then(|o| o.remove("world")) {
             None => WorldConfig::paper(),
