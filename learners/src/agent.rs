@@ -998,13 +998,13 @@ fn backward_actors(p: &mut Part, nets: &Networks, dims: Dims, set: UpdateSetting
         comm.forward(cc, buf.h0[COMM].view());
         if let Some(attention_dim) = set.attention_dim {
             let mut mg_new = vec![0.0; r];
+            let rows = (
+                &buf.message_last,
+                &buf.sampled_message_last,
+                &buf.received_last,
+                &buf.self_weight[..],
+            );
             for row in 0..b {
-                let rows = (
-                    &buf.message_last,
-                    &buf.sampled_message_last,
-                    &buf.received_last,
-                    &buf.self_weight[..],
-                );
                 attention_stored(rows, row, attention_dim)
                     .forward(cc.y.row(row).as_slice().expect("contiguous"), &mut mg_new);
                 for (at, &m) in mg_new.iter().enumerate() {
@@ -1047,16 +1047,16 @@ fn backward_actors(p: &mut Part, nets: &Networks, dims: Dims, set: UpdateSetting
     if let (Some(comm), Some(cc), Some(cg)) = (&nets.comm, &mut buf.comm, &mut g.comm) {
         if let Some(attention_dim) = set.attention_dim {
             let (mut d_mg, mut d_msg) = (vec![0.0; r], vec![0.0; k]);
+            let rows = (
+                &buf.message_last,
+                &buf.sampled_message_last,
+                &buf.received_last,
+                &buf.self_weight[..],
+            );
             for row in 0..b {
                 for (at, dm) in d_mg.iter_mut().enumerate() {
                     *dm = buf.critic_pi.dx[[row, d + 2 + at]] + buf.actor.dx[[row, d + at]];
                 }
-                let rows = (
-                    &buf.message_last,
-                    &buf.sampled_message_last,
-                    &buf.received_last,
-                    &buf.self_weight[..],
-                );
                 attention_stored(rows, row, attention_dim).backward(&d_mg, &mut d_msg);
                 for (j, &dm) in d_msg.iter().enumerate() {
                     cc.dy[[row, j]] = dm;

@@ -159,18 +159,31 @@ mod tests {
             .collect()
     }
 
-    /// The Jacobian column along component `t` that [`Stored::forward`]
-    /// gives with sender `j` drawn (it is linear in the new message).
-    fn linear(w: &World, msgs: &[f32], i: usize, j: usize, t: usize) -> Vec<f32> {
+    /// What the update stores for receiver i with sender j drawn, from the
+    /// world's aggregate `heard` and self weights `weight` of `msgs`.
+    fn stored<'a>(
+        msgs: &'a [f32],
+        heard: &'a [f32],
+        weight: &[f32],
+        i: usize,
+        j: usize,
+    ) -> Stored<'a> {
         let r = K - 2 * D;
-        let (heard, weight, _) = aggregate(w, msgs);
-        let stored = Stored {
+        Stored {
             attention_dim: D,
             own: &msgs[i * K..(i + 1) * K],
             sampled: &msgs[j * K..(j + 1) * K],
             heard: &heard[i * r..(i + 1) * r],
             self_weight: weight[i],
-        };
+        }
+    }
+
+    /// The Jacobian column along component `t` that [`Stored::forward`]
+    /// gives with sender `j` drawn (it is linear in the new message).
+    fn linear(w: &World, msgs: &[f32], i: usize, j: usize, t: usize) -> Vec<f32> {
+        let r = K - 2 * D;
+        let (heard, weight, _) = aggregate(w, msgs);
+        let stored = stored(msgs, &heard, &weight, i, j);
         let mut new = stored.own.to_vec();
         new[t] += 1.0;
         let (mut base, mut moved) = (vec![0.0; r], vec![0.0; r]);
@@ -244,18 +257,11 @@ mod tests {
         let (w, msgs) = setting(5);
         let r = K - 2 * D;
         let (heard, weight, sender) = aggregate(&w, &msgs);
-        for i in 0..5 {
-            let j = sender[i] as usize;
+        for (i, &j) in sender.iter().enumerate() {
+            let j = j as usize;
             let d_out: Vec<f32> = (0..r).map(|c| 0.3 * c as f32 - 0.4).collect();
             let mut d_new = vec![0.0; K];
-            let stored = Stored {
-                attention_dim: D,
-                own: &msgs[i * K..(i + 1) * K],
-                sampled: &msgs[j * K..(j + 1) * K],
-                heard: &heard[i * r..(i + 1) * r],
-                self_weight: weight[i],
-            };
-            stored.backward(&d_out, &mut d_new);
+            stored(&msgs, &heard, &weight, i, j).backward(&d_out, &mut d_new);
             for (t, &dt) in d_new.iter().enumerate() {
                 let column = linear(&w, &msgs, i, j, t);
                 let want: f32 = column.iter().zip(&d_out).map(|(c, g)| c * g).sum();
@@ -272,13 +278,7 @@ mod tests {
         let (w, msgs) = setting(4);
         let r = K - 2 * D;
         let (heard, weight, sender) = aggregate(&w, &msgs);
-        let stored = Stored {
-            attention_dim: D,
-            own: &msgs[..K],
-            sampled: &msgs[sender[0] as usize * K..(sender[0] as usize + 1) * K],
-            heard: &heard[..r],
-            self_weight: weight[0],
-        };
+        let stored = stored(&msgs, &heard, &weight, 0, sender[0] as usize);
         let mut out = vec![0.0; r];
         stored.forward(stored.own, &mut out);
         assert_eq!(out, heard[..r]);
