@@ -123,11 +123,14 @@ def write_choice(path: Path, trials: list[dict], space: dict, budget: dict) -> d
         f"# Written by `scripts/tune --budget {budget['name']}`: {budget['tune_trials']} trials per algorithm,",
         f"# {budget['tune_steps']} env steps each on tuning seeds {space['tuning_seeds']}, scored on eval seeds",
         f"# {space['eval_seeds']} (mean average reward over the last {space['last_evals']} evaluations).",
+        *(
+            [f"# External libraries: {budget['tune_library_steps']} env steps each."]
+            if "tune_library_steps" in budget
+            else []
+        ),
         "# `scripts/reproduce --tuned THIS_FILE` trains with [algo.X.settings].",
         "",
     ]
-    if "tune_library_steps" in budget:
-        lines.insert(2, f"# External libraries: {budget['tune_library_steps']} env steps each.")
     chosen = {}
     for algo in dict.fromkeys(t["algo"] for t in trials):
         runs = [t for t in trials if t["algo"] == algo]
