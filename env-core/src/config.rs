@@ -135,6 +135,11 @@ impl From<StartHour> for Value {
     }
 }
 
+/// The longest `map.path` accepted: 4096 bytes, Linux's `PATH_MAX`. The
+/// config is stored in every checkpoint, so an unbounded string would make
+/// a run whose checkpoint cannot be read back.
+const MAX_PATH_BYTES: usize = 4096;
+
 /// How the map is built.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -447,7 +452,8 @@ impl WorldConfig {
 
     /// Reads a `.toml` or `.json` file.
     pub fn from_file(path: &std::path::Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| EnvError::Io {
+        let limit = crate::files::CONFIG_FILE_LIMIT;
+        let text = crate::files::read_text_limited(path, limit).map_err(|source| EnvError::Io {
             action: "could not read config file",
             path: path.to_path_buf(),
             source,
@@ -601,7 +607,18 @@ impl WorldConfig {
             1,
             u32::MAX as u64 / 2,
         )?;
-        int_in("random_stations", self.random_stations as u64, 0, 4096)?;
+        int_in(
+            "random_stations",
+            self.random_stations as u64,
+            0,
+            crate::map::MAX_STATIONS as u64,
+        )?;
+        int_in(
+            "stations",
+            self.stations.len() as u64,
+            0,
+            crate::map::MAX_STATIONS as u64,
+        )?;
         int_in("position_features", self.position_features as u64, 0, 12)?;
         if self.random_stations == 0 {
             if self.stations.is_empty() {
@@ -652,6 +669,26 @@ impl WorldConfig {
                 "expected at least one positive hour, got all 0",
             ));
         }
+        if m.path.len() > MAX_PATH_BYTES {
+            return Err(EnvError::config(
+                "map.path",
+                format!(
+                    "expected a file path of at most {MAX_PATH_BYTES} bytes, got {} bytes",
+                    m.path.len()
+                ),
+            ));
+        }
+        if m.source == MapSource::Procedural && !m.path.is_empty() {
+            // Regression: the path was ignored without a word, so a user who
+            // forgot `map.source` trained on the procedural city.
+            return Err(EnvError::config(
+                "map.path",
+                format!(
+                    "is `{}` but map.source is procedural, which reads no file; set map.source to street_graph (a .csv) or file (a saved .json), or leave map.path empty",
+                    m.path
+                ),
+            ));
+        }
         if matches!(m.source, MapSource::StreetGraph | MapSource::File) && m.path.is_empty() {
             return Err(EnvError::config(
                 "map.path",
@@ -686,6 +723,16 @@ impl WorldConfig {
 /// `"hard"`, `[[1, 2]]`); text that is no TOML value (a bare word) is
 /// taken as a string. Shared by every config that takes overrides.
 pub fn parse_override_value(key: &str, value: &str) -> Result<Value> {
+    // Regression: `--set 'rho=0.3<newline>hidden=7'` parsed as two TOML
+    // lines, and everything after the first was dropped without a word.
+    if value.contains(['\n', '\r']) {
+        return Err(EnvError::config(
+            key,
+            format!(
+                "the value {value:?} holds a line break; expected one value on one line (give each key its own --set)"
+            ),
+        ));
+    }
     match toml::from_str::<toml::Table>(&format!("v = {value}")) {
         Ok(mut t) => {
             let v = t.remove("v").unwrap_or(toml::Value::String(value.into()));
@@ -922,6 +969,41 @@ mod tests {
         };
         let err = both.resolve().unwrap_err().to_string();
         assert!(err.contains("give one of them"), "{err}");
+    }
+
+    #[test]
+    fn an_override_with_a_line_break_is_refused_not_cut() {
+        for value in ["0.3\nhidden=7", "0.3\r\n", "\"a\nb\""] {
+            let err = parse_override_value("rho", value).unwrap_err().to_string();
+            assert!(
+                err.contains("rho") && err.contains("line break"),
+                "{value:?}: {err}"
+            );
+        }
+        assert_eq!(
+            parse_override_value("rho", "0.3").unwrap(),
+            serde_json::json!(0.3)
+        );
+    }
+
+    /// Regression: `map.path` with the procedural source was ignored without
+    /// a word, and a 100 MB path trained but its checkpoint could not be read.
+    #[test]
+    fn a_map_path_the_source_ignores_or_too_long_to_store_is_refused() {
+        let mut cfg = WorldConfig::paper();
+        cfg.map.path = "vienna.csv".into();
+        let err = cfg.validate().unwrap_err().to_string();
+        assert!(
+            err.contains("map.path") && err.contains("procedural"),
+            "{err}"
+        );
+        cfg.map.source = MapSource::StreetGraph;
+        cfg.map.path = "x".repeat(MAX_PATH_BYTES + 1);
+        let err = cfg.validate().unwrap_err().to_string();
+        assert!(
+            err.contains("map.path") && err.contains("4097 bytes"),
+            "{err}"
+        );
     }
 
     /// Regression: each --set was validated alone, so the README's own

@@ -1,11 +1,78 @@
-//! Writing files so that a crash or a full disk never leaves a half-written
-//! one: every run-folder file (maps, metrics, checkpoints, pictures) goes
-//! through [`write_atomically`]; pictures are encoded by [`encode_png`].
+//! Reading and writing files safely. Every file the project reads (configs,
+//! maps, street graphs, checkpoints) goes through [`read_limited`], which
+//! refuses what is not a regular file (a pipe would block forever, a device
+//! such as `/dev/zero` never ends) and anything over the limit for its kind,
+//! before reading a byte. Every run-folder file (maps, metrics,
+//! checkpoints, pictures) is written through [`write_atomically`], so a
+//! crash or a full disk never leaves a half-written one; pictures are
+//! encoded by [`encode_png`].
 
-use std::io::Write;
+use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 
 use crate::error::{EnvError, Result};
+
+/// The most a config file (TOML or JSON) may hold: 1 MiB. Configs are a few
+/// KB; the limit is checked when a config is written into a checkpoint as
+/// well, so whatever trains can be read back.
+pub const CONFIG_FILE_LIMIT: u64 = 1 << 20;
+
+/// The most a street-graph CSV or a saved map JSON may hold: 256 MiB. The
+/// Vienna graph is 0.7 MB; the largest map the config allows (2048 x 2048
+/// points, 24 hours, about two bytes per level in JSON) is about 200 MB.
+pub const MAP_FILE_LIMIT: u64 = 256 << 20;
+
+/// Reads the whole of `path`, refusing before any read what is not a regular
+/// file (a folder, a pipe, a socket or a device) and a file over `limit`
+/// bytes. The errors are `io::Error`s, so each caller wraps them with what
+/// it was reading.
+pub fn read_limited(path: &Path, limit: u64) -> std::io::Result<Vec<u8>> {
+    use std::io::{Error, ErrorKind};
+    let meta = std::fs::metadata(path)?;
+    if meta.is_dir() {
+        return Err(Error::new(
+            ErrorKind::InvalidInput,
+            "it is a folder; expected a regular file",
+        ));
+    }
+    if !meta.is_file() {
+        return Err(Error::new(
+            ErrorKind::InvalidInput,
+            "it is not a regular file (a pipe, a socket or a device); expected a regular file",
+        ));
+    }
+    let too_big = |len: u64| {
+        Error::new(
+            ErrorKind::InvalidData,
+            format!("it holds {len} bytes, above the {limit} allowed for this kind of file"),
+        )
+    };
+    if meta.len() > limit {
+        return Err(too_big(meta.len()));
+    }
+    let mut bytes = Vec::with_capacity(meta.len() as usize);
+    // `take` bounds a file that grows while it is read.
+    std::fs::File::open(path)?
+        .take(limit.saturating_add(1))
+        .read_to_end(&mut bytes)?;
+    if bytes.len() as u64 > limit {
+        return Err(too_big(bytes.len() as u64));
+    }
+    Ok(bytes)
+}
+
+/// [`read_limited`] for a text file: the bytes must be UTF-8.
+pub fn read_text_limited(path: &Path, limit: u64) -> std::io::Result<String> {
+    String::from_utf8(read_limited(path, limit)?).map_err(|e| {
+        std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!(
+                "it is not UTF-8 text (byte {} is not); expected a text file",
+                e.utf8_error().valid_up_to()
+            ),
+        )
+    })
+}
 
 /// The temporary file [`write_atomically`] writes before renaming it onto
 /// `path`: a hidden name in the same folder (a rename is atomic only within
@@ -162,6 +229,41 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         dir
+    }
+
+    /// Regression: `concomm eval --checkpoint FIFO` blocked forever and
+    /// `--checkpoint /dev/zero` read until memory ran out.
+    #[test]
+    fn pipes_devices_and_folders_are_refused_before_reading() {
+        let dir = scratch("special");
+        let fifo = dir.join("pipe");
+        let made = std::process::Command::new("mkfifo").arg(&fifo).status();
+        if made.is_ok_and(|s| s.success()) {
+            let err = read_limited(&fifo, 1 << 20).unwrap_err().to_string();
+            assert!(err.contains("not a regular file"), "{err}");
+        }
+        let err = read_limited(Path::new("/dev/zero"), 1 << 20)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("not a regular file"), "{err}");
+        let err = read_limited(&dir, 1 << 20).unwrap_err().to_string();
+        assert!(err.contains("is a folder"), "{err}");
+    }
+
+    #[test]
+    fn a_file_over_its_limit_is_refused_with_both_sizes() {
+        let dir = scratch("limit");
+        let path = dir.join("big.toml");
+        std::fs::write(&path, vec![b'a'; 101]).unwrap();
+        assert_eq!(read_limited(&path, 101).unwrap().len(), 101);
+        let err = read_limited(&path, 100).unwrap_err().to_string();
+        assert!(
+            err.contains("101 bytes") && err.contains("100 allowed"),
+            "{err}"
+        );
+        std::fs::write(&path, [0xff, 0xfe]).unwrap();
+        let err = read_text_limited(&path, 100).unwrap_err().to_string();
+        assert!(err.contains("not UTF-8"), "{err}");
     }
 
     #[test]

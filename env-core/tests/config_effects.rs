@@ -84,9 +84,9 @@ fn every_config_field_has_an_effect() {
     let csv = vienna_csv();
     let mut base = WorldConfig::paper();
     base.start_hour = StartHour::Fixed(8);
-    base.map.path = csv.display().to_string();
     let mut street = base.clone();
     street.map.source = MapSource::StreetGraph;
+    street.map.path = csv.display().to_string();
     let mut ranged = base.clone();
     ranged.comm.receivers = env_core::Receivers::Range;
     let mut attentive = base.clone();
@@ -161,9 +161,15 @@ fn every_config_field_has_an_effect() {
     );
     for (cfg, key, value) in &cases {
         let mut changed = (*cfg).clone();
-        changed
-            .set(key, value)
-            .unwrap_or_else(|e| panic!("{key}: {e}"));
+        if *key == "map.source" {
+            // A source that reads a file comes with its path (a path with the
+            // procedural source is refused).
+            let path = format!("\"{}\"", csv.display());
+            changed.set_all(&[("map.source", value.as_str()), ("map.path", path.as_str())])
+        } else {
+            changed.set(key, value)
+        }
+        .unwrap_or_else(|e| panic!("{key}: {e}"));
         assert_ne!(
             trace(cfg),
             trace(&changed),

@@ -72,8 +72,8 @@ fn run() -> Result<(), String> {
     let args = <Args as clap::Parser>::parse();
     let file = match &args.config {
         Some(path) => {
-            let text =
-                std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+            let text = env_core::files::read_text_limited(path, env_core::files::CONFIG_FILE_LIMIT)
+                .map_err(|e| format!("{}: {e}", path.display()))?;
             let v: serde_json::Value = if path.extension().is_some_and(|e| e == "json") {
                 serde_json::from_str(&text).map_err(|e| e.to_string())?
             } else {

@@ -18,6 +18,11 @@ use raster::ClassWeights;
 /// Version of the map file format written by [`EventMap::save`].
 pub const MAP_FORMAT_VERSION: u32 = 1;
 
+/// The most charging stations a map may have: 4096. Every step looks up
+/// each vehicle's nearest station, so the cost grows with the count; the
+/// paper has 5, the `scale` scenario 16.
+pub const MAX_STATIONS: usize = 4096;
+
 /// The static part of a world: event levels per hour and cell, and stations.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -166,6 +171,12 @@ impl EventMap {
                 "map has no charging station; expected at least one".into(),
             ));
         }
+        if self.stations.len() > MAX_STATIONS {
+            return Err(EnvError::Map(format!(
+                "map has {} charging stations; expected at most {MAX_STATIONS}",
+                self.stations.len()
+            )));
+        }
         let (w, h) = ((self.width - 1) as f32, (self.height - 1) as f32);
         for (k, s) in self.stations.iter().enumerate() {
             if !(s[0].is_finite()
@@ -189,11 +200,13 @@ impl EventMap {
 
     /// Reads and validates a map written by [`EventMap::save`].
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| EnvError::Io {
-            action: "could not read map file",
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let text = crate::files::read_text_limited(path, crate::files::MAP_FILE_LIMIT).map_err(
+            |source| EnvError::Io {
+                action: "could not read map file",
+                path: path.to_path_buf(),
+                source,
+            },
+        )?;
         let map: Self = serde_json::from_str(&text).map_err(|e| {
             EnvError::Map(format!("`{}` is not a valid map file: {e}", path.display()))
         })?;
@@ -231,6 +244,23 @@ mod tests {
         assert_eq!(map.nearest_station([9.0, 10.0]), Some((0, 1.0)));
         map.stations.clear();
         assert_eq!(map.nearest_station([1.0, 1.0]), None);
+    }
+
+    /// Regression: a map file with millions of stations was accepted, and
+    /// every step then searched all of them for each vehicle.
+    #[test]
+    fn a_map_with_more_stations_than_the_cap_is_refused() {
+        let mut map = EventMap::build(&WorldConfig::paper()).unwrap();
+        map.stations = vec![[1.0, 1.0]; MAX_STATIONS + 1];
+        let err = map.validate().unwrap_err().to_string();
+        assert!(
+            err.contains("4097 charging stations") && err.contains("at most 4096"),
+            "{err}"
+        );
+        let mut cfg = WorldConfig::paper();
+        cfg.stations = vec![[1.0, 1.0]; MAX_STATIONS + 1];
+        let err = cfg.validate().unwrap_err().to_string();
+        assert!(err.contains("stations") && err.contains("4097"), "{err}");
     }
 
     #[test]

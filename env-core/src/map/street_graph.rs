@@ -52,11 +52,16 @@ impl GridBox {
     }
 }
 
+/// The longest street segment a graph may hold: 100 km (the longest in the
+/// Vienna graph is 924 m); a longer one is a unit or data error.
+const MAX_SEGMENT_M: f64 = 100_000.0;
+
 const REQUIRED: [&str; 6] = ["edgecategory", "length_m", "lon1", "lat1", "lon2", "lat2"];
 
 /// Reads the CSV at `path` and returns the segments that touch the box.
 pub fn read_segments(path: &Path, grid: GridBox) -> Result<Vec<Segment>> {
-    let text = std::fs::read_to_string(path).map_err(|source| EnvError::Io {
+    let limit = crate::files::MAP_FILE_LIMIT;
+    let text = crate::files::read_text_limited(path, limit).map_err(|source| EnvError::Io {
         action: "could not read street graph",
         path: path.to_path_buf(),
         source,
@@ -74,7 +79,18 @@ pub fn parse_segments(text: &str, grid: GridBox) -> std::result::Result<Vec<Segm
     let mut col = [0usize; 6];
     for (k, name) in REQUIRED.iter().enumerate() {
         col[k] = header.iter().position(|h| h == name).ok_or_else(|| {
-            format!("missing column `{name}`; expected columns {REQUIRED:?}, found {header:?}")
+            // Column names are echoed only when they look like names: the
+            // first line of an arbitrary file is not repeated in an error.
+            let names = header.len() <= 32
+                && header.iter().all(|h| {
+                    h.len() <= 32 && h.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_')
+                });
+            let found = if names {
+                format!("found {header:?}")
+            } else {
+                "the first line is not a CSV header of column names".to_string()
+            };
+            format!("missing column `{name}`; expected columns {REQUIRED:?}, {found}")
         })?;
     }
     let mut segs = Vec::new();
@@ -127,8 +143,27 @@ pub fn parse_segments(text: &str, grid: GridBox) -> std::result::Result<Vec<Segm
                 n + 1
             ));
         }
-        let p = grid.to_grid(num(2)?, num(3)?);
-        let q = grid.to_grid(num(4)?, num(5)?);
+        if length_m > MAX_SEGMENT_M {
+            return Err(format!(
+                "line {}: column `length_m` is {}, expected at most {MAX_SEGMENT_M} metres (one street segment between two junctions)",
+                n + 1,
+                get(1)?
+            ));
+        }
+        let coord = |k: usize, bound: f64| -> std::result::Result<f64, String> {
+            let v = num(k)?;
+            if v.abs() > bound {
+                return Err(format!(
+                    "line {}: column `{}` is {}, expected degrees in [-{bound}, {bound}]",
+                    n + 1,
+                    REQUIRED[k],
+                    get(k)?
+                ));
+            }
+            Ok(v)
+        };
+        let p = grid.to_grid(coord(2, 180.0)?, coord(3, 90.0)?);
+        let q = grid.to_grid(coord(4, 180.0)?, coord(5, 90.0)?);
         if grid.touches(p, q) {
             segs.push(Segment {
                 from: p,
@@ -189,6 +224,42 @@ mod tests {
             assert!(
                 err.contains("line 2") && err.contains("length_m") && err.contains(want),
                 "{len}: {err}"
+            );
+        }
+    }
+
+    /// Regression: the error for a file that is not a street graph quoted
+    /// its first line, whatever file it was.
+    #[test]
+    fn a_file_that_is_no_street_graph_is_not_quoted_back() {
+        let err = parse_segments("root:x:0:0:secret words here\nmore\n", grid()).unwrap_err();
+        assert!(
+            err.contains("not a CSV header") && !err.contains("secret"),
+            "{err}"
+        );
+        let err = parse_segments("edgecategory,length_m\n", grid()).unwrap_err();
+        assert!(
+            err.contains("missing column `lon1`") && err.contains("length_m"),
+            "{err}"
+        );
+    }
+
+    /// Regression: coordinates of 1e300 made `concomm train --map` spin
+    /// forever; longitudes of 1e5 and lengths of 1e308 were accepted.
+    #[test]
+    fn coordinates_off_the_planet_and_absurd_lengths_are_rejected_with_the_line() {
+        let head = "edgecategory,length_m,lon1,lat1,lon2,lat2\n";
+        for (row, column) in [
+            ("G,10,1e300,48.16,-1e300,48.161", "lon1"),
+            ("G,10,16.33,48.16,1e5,48.161", "lon2"),
+            ("G,10,16.33,-91,16.331,48.161", "lat1"),
+            ("G,10,16.33,48.16,16.331,95", "lat2"),
+            ("G,1e308,16.33,48.16,16.331,48.161", "length_m"),
+        ] {
+            let err = parse_segments(&format!("{head}{row}\n"), grid()).unwrap_err();
+            assert!(
+                err.contains("line 2") && err.contains(column) && err.contains("expected"),
+                "{row}: {err}"
             );
         }
     }
