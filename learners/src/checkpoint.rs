@@ -52,7 +52,13 @@ pub fn replay_file(step: u64) -> String {
 /// Whether `name` is a replay file of a run folder (this layout's or
 /// version 1's `replay.safetensors`).
 pub fn is_replay_file(name: &str) -> bool {
-    name == "replay.safetensors" || (name.starts_with("replay-") && name.ends_with(".safetensors"))
+    // Only replay-STEP (digits): a user's replay-notes.safetensors is not
+    // ours to remove (regression: remove_stale_files deleted it).
+    name == "replay.safetensors"
+        || name
+            .strip_prefix("replay-")
+            .and_then(|n| n.strip_suffix(".safetensors"))
+            .is_some_and(|step| !step.is_empty() && step.bytes().all(|b| b.is_ascii_digit()))
 }
 
 /// Fault injection for the crash tests (learners/tests/crash_safety.rs):
@@ -180,11 +186,13 @@ pub struct SafeTensors {
 impl SafeTensors {
     /// Reads and validates `path`.
     pub fn read(path: &Path) -> Result<Self> {
-        let bytes = std::fs::read(path).map_err(|source| LearnError::Io {
-            action: "could not read checkpoint",
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let limit = env_core::memory::allocation_limit();
+        let bytes =
+            env_core::files::read_limited(path, limit).map_err(|source| LearnError::Io {
+                action: "could not read checkpoint",
+                path: path.to_path_buf(),
+                source,
+            })?;
         let (n, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| {
             let said = bytes
                 .get(..8)

@@ -29,6 +29,7 @@ pub mod nn;
 pub mod plot;
 pub mod probe;
 pub mod replay;
+pub mod run_folder;
 pub mod state;
 pub mod train;
 

@@ -210,11 +210,11 @@ fn map_flags(map: &str) -> Result<Vec<(String, serde_json::Value)>, LearnError> 
             )))
         }
     };
-    let mut flags = vec![("map.source".to_string(), source.into())];
-    if !path.is_empty() {
-        flags.push(("map.path".to_string(), path.into()));
-    }
-    Ok(flags)
+    // `--map procedural` clears a path a config file may set for its map.
+    Ok(vec![
+        ("map.source".to_string(), source.into()),
+        ("map.path".to_string(), path.into()),
+    ])
 }
 
 /// The run's config, built as every front end builds one
@@ -231,11 +231,13 @@ fn build_config(
     let mut file_text = None;
     let mut file = match &a.config {
         Some(p) => {
-            let text = std::fs::read_to_string(p).map_err(|source| LearnError::Io {
-                action: "could not read config",
-                path: p.clone(),
-                source,
-            })?;
+            let limit = env_core::files::CONFIG_FILE_LIMIT;
+            let text =
+                env_core::files::read_text_limited(p, limit).map_err(|source| LearnError::Io {
+                    action: "could not read config",
+                    path: p.clone(),
+                    source,
+                })?;
             let value = env_core::config::toml_to_value(&text)?;
             file_text = Some((p.clone(), text));
             value
@@ -310,7 +312,8 @@ fn build_config(
 /// rewritten to the other run's config.
 fn check_folder_config(dir: &Path, ckpt: &TrainConfig) -> Result<(), LearnError> {
     let path = dir.join("config.toml");
-    let Ok(text) = std::fs::read_to_string(&path) else {
+    let Ok(text) = env_core::files::read_text_limited(&path, env_core::files::CONFIG_FILE_LIMIT)
+    else {
         return Ok(()); // no config.toml yet (a kill before it was written): the checkpoint's is used
     };
     let folder = TrainConfig::from_toml_str(&text).map_err(|e| {
@@ -359,6 +362,7 @@ fn train(a: TrainArgs) -> Result<(), LearnError> {
             };
             let mut t = Trainer::resume(dir)?;
             check_folder_config(dir, &t.state.cfg)?;
+            learners::run_folder::mark(dir)?; // a run made before the marker existed
             checkpoint::remove_stale_files(dir, &checkpoint::replay_file(t.state.step))?;
             if let Some(s) = a.steps {
                 if s < t.state.step {
@@ -388,9 +392,14 @@ fn train(a: TrainArgs) -> Result<(), LearnError> {
             // The trainer first: a config that cannot run leaves no folder
             // behind, and an old run is not removed for it.
             let trainer = Trainer::new(cfg)?;
+            learners::run_folder::check_new_run_folder(&out)?;
             // Locked before the folder is looked at or cleared (regression:
             // two runs started into one --out both exited 0 and one was lost).
             let lock = learners::lock::lock_run_folder(&out)?;
+            // Checked again under the lock (a file may have come meanwhile),
+            // and marked before anything is removed for --overwrite.
+            learners::run_folder::check_new_run_folder(&out)?;
+            learners::run_folder::mark(&out)?;
             if out.join(checkpoint::CHECKPOINT_FILE).exists() {
                 if !a.overwrite {
                     return Err(LearnError::Usage(format!(
@@ -482,18 +491,7 @@ fn refuse_run_file(path: &Path, checkpoint: &Path) -> Result<(), LearnError> {
     };
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned());
     let ours = |n: &str| {
-        checkpoint.file_name().is_some_and(|c| c == n)
-            || checkpoint::is_replay_file(n)
-            || [
-                checkpoint::CHECKPOINT_FILE,
-                "config.toml",
-                "metrics.csv",
-                "summary.json",
-                "learning_curve.png",
-                "visits.png",
-                learners::lock::LOCK_FILE,
-            ]
-            .contains(&n)
+        checkpoint.file_name().is_some_and(|c| c == n) || learners::run_folder::is_run_file(n)
     };
     match (name, folder(path), folder(checkpoint)) {
         (Some(n), Some(a), Some(b)) if a == b && ours(&n) => Err(LearnError::Usage(format!(
