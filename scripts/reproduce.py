@@ -500,6 +500,11 @@ def run_baseline(trial: dict, report) -> None:
     if checkpoint.exists():
         model = cls.resume(checkpoint)
     else:
+        import shutil
+
+        # The folder is this trial's own: a run that died before its first
+        # checkpoint starts again from nothing.
+        shutil.rmtree(trial["out"], ignore_errors=True)
         env = ms.VectorEnv(8, trial["scenario"], config=baseline_world(trial))
         model = cls(env, seed=trial["seed"], **trial["hp"])
     sent = [0]
@@ -510,8 +515,6 @@ def run_baseline(trial: dict, report) -> None:
         sent[0] = len(model.rows)
         return True
 
-    # The folder is this trial's own: a run that died before its first
-    # checkpoint starts again in it.
     model.learn(trial["steps"], callback=forward_rows, progress_bar=False, out=trial["out"], overwrite=True)
     forward_rows(None, None)
 

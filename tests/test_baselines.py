@@ -208,6 +208,7 @@ def test_a_maddpg_checkpoint_from_before_the_own_input_critic_still_loads(tmp_pa
     model.save(tmp_path / "new.pt")
     blob = read_checkpoint(tmp_path / "new.pt")
     del blob["hyperparameters"]["critic_own_input"]
+    blob["format_version"] = 2  # those checkpoints carried no checksum
     torch.save(blob, tmp_path / "old.pt")
     loaded = MADDPG.load(tmp_path / "old.pt")
     assert loaded.hp["critic_own_input"] is False

@@ -153,6 +153,8 @@ def test_maddpg_checkpoints_hold_only_the_filled_replay_and_read_full_ones(tmp_p
         full = torch.zeros((len(part.buf[k]), *v.shape[1:]), dtype=v.dtype)
         full[: len(v)] = v
         state["buffer"][k] = full
+    blob["format_version"] = 2  # the format of those checkpoints, which carried no checksum
+    del blob["content_sha256"]
     torch.save(blob, path)
     resumed = MADDPG.resume(path)
     resumed.learn(FULL, progress_bar=False, out=tmp_path / "part")

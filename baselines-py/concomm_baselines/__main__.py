@@ -10,6 +10,7 @@ import sys
 import tomllib
 
 import mobile_sensing as ms
+from mobile_sensing.files import CONFIG_FILE_LIMIT, read_limited
 
 from . import MADDPG, MAPPO
 from .common import read_checkpoint
@@ -71,8 +72,8 @@ def main(argv: list[str] | None = None) -> int:
                 raise ValueError("--algo is required (maddpg or mappo) unless --resume")
             hp, world = {}, {}
             if a.config:
-                with open(a.config, "rb") as f:
-                    tree = tomllib.load(f)
+                text = read_limited(a.config, CONFIG_FILE_LIMIT, "config").decode("utf-8", errors="strict")
+                tree = tomllib.loads(text)
                 world = tree.pop("world", {})
                 tree.pop("algo", None)
                 hp = tree
@@ -92,6 +93,10 @@ def main(argv: list[str] | None = None) -> int:
             if cls is None:
                 raise ValueError(f"{a.checkpoint!r} is not a baselines checkpoint (algo {algo!r})")
             print(json.dumps(cls.load(a.checkpoint).evaluate(), indent=2))
+    except RecursionError:
+        print("error: the config is nested too deeply to read (a TOML table inside itself hundreds of times)",
+              file=sys.stderr)  # fmt: skip
+        return 2
     except (ValueError, TypeError, OSError, FloatingPointError, tomllib.TOMLDecodeError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

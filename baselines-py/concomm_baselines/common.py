@@ -6,6 +6,7 @@ atomic checkpoints and a progress bar."""
 from __future__ import annotations
 
 import abc
+import hashlib
 import io
 import json
 import math
@@ -28,9 +29,13 @@ from mobile_sensing.evaluation import (
     write_metrics,
     write_summary,
 )
+from mobile_sensing.files import memory_limit, read_limited
+from mobile_sensing.run_folder import claim
 
-# Version 2 added the training state (replay, worlds, RNG) for exact resume.
-FORMAT_VERSION = 2
+# Version 2 added the training state (replay, worlds, RNG) for exact resume;
+# version 3 a checksum of everything saved (`content_sha256`).
+FORMAT_VERSION = 3
+READABLE_VERSIONS = (2, 3)
 CHECKPOINT_KEYS = (
     "format_version",
     "algo",
@@ -68,13 +73,52 @@ def toml_value(v: Any) -> str:
     return repr(v)
 
 
+def content_sha256(obj: Any) -> str:
+    """SHA-256 of a checkpoint's contents: every tensor's dtype, shape and
+    bytes, and every plain value, walked in a fixed order. Stored in the
+    checkpoint, it catches a flipped bit in the weights, which unpickling
+    alone accepts (regression)."""
+    h = hashlib.sha256()
+
+    def walk(x: Any) -> None:
+        if isinstance(x, torch.Tensor):
+            t = x.detach().cpu().contiguous().reshape(-1)
+            h.update(f"T{t.dtype}{tuple(x.shape)}".encode())
+            h.update(t.view(torch.uint8).numpy().data)
+        elif isinstance(x, np.ndarray):
+            h.update(f"A{x.dtype}{x.shape}".encode())
+            h.update(np.ascontiguousarray(x).data)
+        elif isinstance(x, dict):
+            h.update(f"D{len(x)}".encode())
+            for k in sorted(x, key=repr):
+                h.update(repr(k).encode())
+                walk(x[k])
+        elif isinstance(x, (list, tuple)):
+            h.update(f"L{len(x)}".encode())
+            for v in x:
+                walk(v)
+        elif isinstance(x, (bytes, bytearray)):
+            h.update(b"B%d" % len(x))
+            h.update(x)
+        else:
+            h.update(f"V{x!r}".encode())
+
+    walk(obj)
+    return h.hexdigest()
+
+
 def read_checkpoint(path: str | os.PathLike) -> dict:
     """The dict saved by ``BaseAlgorithm.save``, read with ``weights_only=True``:
     tensors and plain data only, so a crafted file cannot run code on load."""
     try:
-        blob = torch.load(Path(path), map_location="cpu", weights_only=True)
+        # Bounded and regular before torch reads it (a pipe blocked forever).
+        data = read_limited(path, memory_limit(), "checkpoint")
     except FileNotFoundError:
         raise ValueError(f"checkpoint {os.fspath(path)!r} does not exist") from None
+    except OSError as e:
+        raise ValueError(str(e)) from None
+    try:
+        blob = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
     except Exception as e:  # noqa: BLE001 - any unpickling failure means a corrupted or unsafe file
         first_line = (str(e).strip().splitlines() or [type(e).__name__])[0]
         raise ValueError(
@@ -89,6 +133,18 @@ def read_checkpoint(path: str | os.PathLike) -> dict:
             f"checkpoint {os.fspath(path)!r} is not a baselines checkpoint: it lacks {', '.join(missing)} "
             f"(expected the dict that MADDPG/MAPPO.save writes)"
         )
+    if blob["format_version"] not in READABLE_VERSIONS:
+        raise ValueError(
+            f"checkpoint {os.fspath(path)!r} has format version {blob['format_version']!r}; "
+            f"this build reads {' and '.join(map(str, READABLE_VERSIONS))}"
+        )
+    if blob["format_version"] >= 3:
+        stored = blob.pop("content_sha256", None)
+        if stored != content_sha256(blob):
+            raise ValueError(
+                f"checkpoint {os.fspath(path)!r} is corrupted: its contents do not match the checksum it carries "
+                f"(a flipped byte or a partial copy)"
+            )
     return blob
 
 
@@ -212,6 +268,19 @@ class BaseAlgorithm(abc.ABC):
         globals)`` returning False stops early (SB3's old-style callback)."""
         total = check("total_timesteps", total_timesteps, int, 1, 2**40)
         out_dir = Path(out) if out is not None else None
+        lock = None
+        if out_dir is not None:
+            # Only into a new, empty or run folder, and one writer at a time
+            # (regression: two trainings into one folder both finished, and
+            # one run was silently lost).
+            lock = claim(out_dir, "checkpoint.pt")
+        try:
+            return self._learn(total, callback, progress_bar, out_dir, overwrite)
+        finally:
+            if lock is not None:
+                lock.release()
+
+    def _learn(self, total: int, callback, progress_bar: bool, out_dir: Path | None, overwrite: bool):
         if out_dir is not None:
             existing = out_dir / "checkpoint.pt"
             if existing.exists() and self.num_timesteps == 0 and not overwrite:
@@ -315,6 +384,7 @@ class BaseAlgorithm(abc.ABC):
                 "algo": self._training_state(),
             },
         }
+        blob["content_sha256"] = content_sha256(blob)
         buf = io.BytesIO()
         torch.save(blob, buf)
         write_atomically(Path(path), buf.getvalue())
@@ -324,10 +394,6 @@ class BaseAlgorithm(abc.ABC):
         blob = read_checkpoint(path)
         if "format_version" not in blob:
             raise ValueError(f"checkpoint {os.fspath(path)!r} is not a {cls.__name__} checkpoint")
-        if blob["format_version"] != FORMAT_VERSION:
-            raise ValueError(
-                f"checkpoint {os.fspath(path)!r} has format version {blob['format_version']}; this build reads {FORMAT_VERSION}"
-            )
         if blob["algo"] != cls.algo:
             raise ValueError(f"checkpoint {os.fspath(path)!r} holds a {blob['algo']} model, not {cls.algo}")
         if env is None:

@@ -18,6 +18,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from mobile_sensing.files import check_allocation
+
 from .common import BaseAlgorithm, check
 from .networks import Trunk
 
@@ -68,6 +70,8 @@ class MADDPG(BaseAlgorithm):
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=self.hp["critic_lr"])
         m = self.env.num_envs
         cap = max(self.hp["buffer_size"] // n, 2)  # slots of one world-step (N transitions)
+        per_slot = 4 * (2 * s + n * (2 * d + 2 + 1 + 1 + 4 * h))  # float32 bytes of the arrays below
+        check_allocation("buffer_size", "the replay buffer", cap * per_slot)
         self.buf = {
             "state": np.zeros((cap, s), np.float32), "next_state": np.zeros((cap, s), np.float32),
             "obs": np.zeros((cap, n, d), np.float32), "next_obs": np.zeros((cap, n, d), np.float32),

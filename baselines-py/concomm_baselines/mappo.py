@@ -14,6 +14,8 @@ import torch
 from stable_baselines3.common.running_mean_std import RunningMeanStd
 from torch import nn
 
+from mobile_sensing.files import check_allocation
+
 from .common import BaseAlgorithm, check
 from .networks import Trunk
 
@@ -66,6 +68,8 @@ class MAPPO(BaseAlgorithm):
         self.norm = RunningMeanStd(shape=())  # ValueNorm: statistics of all returns
         self.eye = np.eye(n, dtype=np.float32)
         m = self.env.num_envs
+        per_step = 4 * m * n * (d + s + n + 2 * h + 2 + 1 + 1 + 1 + 1 + 1)  # float32 bytes of one rollout step
+        check_allocation("n_steps", "the rollout buffers", self.hp["n_steps"] * per_step)
         self._obs = self.env.reset(seed=self.hp["seed"])
         self._ha = np.zeros((m, n, h), np.float32)
         self._hv = np.zeros((m, n, h), np.float32)

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from . import _core
+from .files import CONFIG_FILE_LIMIT, read_limited
 
 _REAL_KINDS = "fiu"  # float, signed and unsigned integers
 
@@ -35,14 +36,15 @@ def config_tree(scenario: str | None, config: str | os.PathLike | Mapping | None
         elif isinstance(config, (str, os.PathLike)):
             path = os.fspath(config)
             try:
-                with open(path, "rb") as f:
-                    raw = f.read()
+                raw = read_limited(path, CONFIG_FILE_LIMIT, "config file")
             except OSError as e:
                 raise ValueError(f"could not read config file {path!r}: {e}") from None
             try:
                 tree = json.loads(raw) if path.endswith(".json") else tomllib.loads(raw.decode())
             except (ValueError, tomllib.TOMLDecodeError) as e:
                 raise ValueError(f"config file {path!r} is not valid: {e}") from None
+            except RecursionError:
+                raise ValueError(f"config file {path!r} is nested too deeply to read") from None
         else:
             raise TypeError(f"config must be a path or a dict, got {type(config).__name__}")
     for key, value in overrides.items():

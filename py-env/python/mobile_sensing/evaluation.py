@@ -13,8 +13,8 @@ number from any of them means the same thing.
 - :func:`write_metrics` and :func:`write_summary` write ``metrics.csv`` and
   ``summary.json`` in the schema of docs/metrics.md.
 - :func:`world_toml` gives the ``[world]`` part of ``config.toml``.
-- :func:`write_atomically` writes a file so that a crash leaves the old one
-  or the new one, never half of either.
+- ``write_atomically`` (from :mod:`mobile_sensing.files`, re-exported
+  here) writes a file so that a crash leaves the old one or the new one.
 
 A *policy* here is a callable ``policy(obs, state) -> (actions, state)``:
 ``obs`` is ``[M, N, obs_dim]`` float32 (M worlds, N vehicles), ``actions``
@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from .files import write_atomically  # noqa: F401 (re-exported: the trainers import it from here)
 from .vector import VectorEnv
 
 #: The protocol's default seeds and episode length (docs/metrics.md).
@@ -131,21 +132,6 @@ def speed_share(actions: np.ndarray, config: dict) -> np.ndarray:
     if zone > 0:
         share = np.maximum((share - zone) / (1.0 - zone), 0.0)
     return share
-
-
-def write_atomically(path: str | os.PathLike, data: bytes) -> None:
-    """temp file, fsync, rename: a crash leaves the old file or the new one."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
 
 
 def world_toml(config: dict) -> str:

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from ..evaluation import world_toml, write_atomically, write_metrics, write_summary
 from ..mobile_sensing_v1 import parallel_env
+from ..run_folder import claim
 
 
 def env_config(**env_kwargs) -> dict:
@@ -48,8 +49,11 @@ class RunLog:
         self.algo, self.total_steps = algo, total_steps
         self.rows: list[dict] = []
         self.started = time.perf_counter()
+        self.lock = None
         if self.out is not None:
-            self.out.mkdir(parents=True, exist_ok=True)
+            # Only into a new, empty or run folder, one writer at a time; the
+            # operating system releases the lock when the process ends.
+            self.lock = claim(self.out)
             lines = [f'algo = "{algo}"', f"seed = {seed}", f"total_steps = {total_steps}", *head]
             # The library's own settings, as comments: they are not concomm keys.
             prefix = algo.split("-")[-1]
@@ -88,3 +92,5 @@ class RunLog:
         """Writes ``summary.json`` from the final evaluation."""
         if self.out is not None:
             write_summary(self.out, algo=self.algo, steps=steps, updates=updates, eval_seeds=eval_seeds, result=result)
+        if self.lock is not None:
+            self.lock.release()
