@@ -393,6 +393,7 @@ pub fn save(t: &TrainState, dir: &Path, wall_time: f64) -> Result<()> {
     meta.insert("run_id".into(), t.run_id.clone());
     let config_crc = config_crc32(&t.cfg);
     meta.insert("config_crc32".into(), config_crc.clone());
+    meta.insert("map_crc32".into(), map_crc32(&t.map));
     std::fs::create_dir_all(dir).map_err(|source| LearnError::Io {
         action: "could not create run folder",
         path: dir.to_path_buf(),
@@ -746,6 +747,46 @@ pub fn load_networks(path: &Path) -> Result<(TrainConfig, Networks, SafeTensors)
     Ok((cfg, nets, st))
 }
 
+/// CRC-32 of what a map is to the world: its size, every level and every
+/// station (not its provenance, which names the file's path).
+pub fn map_crc32(map: &EventMap) -> String {
+    let mut h = crc32fast::Hasher::new();
+    h.update(&(map.width as u64).to_le_bytes());
+    h.update(&(map.height as u64).to_le_bytes());
+    h.update(&map.levels);
+    for s in &map.stations {
+        h.update(&s[0].to_le_bytes());
+        h.update(&s[1].to_le_bytes());
+    }
+    format!("{:08x}", h.finalize())
+}
+
+/// The map of a checkpoint's config, built again and checked against the
+/// map the run trained on (regression: the checkpoint recorded the map's
+/// path only, so an edited map file, or the same relative path from another
+/// working directory, silently continued or evaluated on another map).
+/// Checkpoints written before the check existed carry no map checksum and
+/// are taken as they are.
+pub fn checked_map(cfg: &TrainConfig, st: &SafeTensors) -> Result<Arc<EventMap>> {
+    let map = EventMap::build(&cfg.world)?;
+    if let Some(want) = st.metadata.get("map_crc32") {
+        let got = map_crc32(&map);
+        if &got != want {
+            let from = match cfg.world.map.source {
+                env_core::MapSource::Procedural => "the procedural city".to_string(),
+                _ => format!("`{}`", cfg.world.map.path),
+            };
+            return Err(ck(
+                &st.path,
+                format!(
+                    "the map built from {from} (checksum {got}) is not the one this run trained on ({want}): the map file was edited, or its relative path points elsewhere from this working folder; restore the file or run from the folder the run was started in"
+                ),
+            ));
+        }
+    }
+    Ok(Arc::new(map))
+}
+
 /// Restores a run's whole state from its folder, to continue exactly
 /// (`Trainer::resume` wraps it).
 pub fn load(dir: &Path) -> Result<TrainState> {
@@ -780,7 +821,7 @@ pub fn load(dir: &Path) -> Result<TrainState> {
     };
     let updates: u64 = st.meta_parse("updates")?;
     let agent = Agent::from_parts(&cfg, nets, opt, mi, updates);
-    let map = Arc::new(EventMap::build(&cfg.world)?);
+    let map = checked_map(&cfg, &st)?;
     let mut world = World::with_map(cfg.world.clone(), map.clone())?;
     let snap: WorldSnapshot = serde_json::from_str(st.meta("world")?)
         .map_err(|e| ck(&path, format!("world state: {e}")))?;

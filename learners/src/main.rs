@@ -539,7 +539,8 @@ fn eval(a: EvalArgs) -> Result<(), LearnError> {
         refuse_run_file(path, &a.checkpoint)?;
         refuse_run_file(&path.with_extension("png"), &a.checkpoint)?;
     }
-    let (mut cfg, nets, _) = checkpoint::load_networks(&a.checkpoint)?;
+    let (mut cfg, nets, st) = checkpoint::load_networks(&a.checkpoint)?;
+    let map = checkpoint::checked_map(&cfg, &st)?;
     if let Some(c) = a.penalty {
         if !c.is_finite() || c < 0.0 {
             return Err(LearnError::Usage(format!(
@@ -548,7 +549,6 @@ fn eval(a: EvalArgs) -> Result<(), LearnError> {
         }
         cfg.set("world.depletion_penalty", &c.to_string())?;
     }
-    let map = std::sync::Arc::new(env_core::EventMap::build(&cfg.world)?);
     let mut setup = EvalSetup::from_config(&cfg, map);
     setup.seeds = (0..a.episodes)
         .map(|i| cfg.eval_seeds.get(i).copied().unwrap_or(10_000 + i as u64))

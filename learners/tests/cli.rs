@@ -557,3 +557,98 @@ fn a_second_writer_of_a_run_folder_is_refused_with_the_holders_pid() {
     let (code, _, stderr) = concomm(&second);
     assert_eq!(code, 0, "{stderr}");
 }
+
+/// Regression: the checkpoint recorded the map's path, not its content, so an
+/// edited map file (or the same relative path from another working folder)
+/// silently continued or evaluated on another map.
+#[test]
+fn eval_and_resume_refuse_a_map_file_changed_since_training() {
+    let dir = common::temp_dir("map-changed");
+    let map = dir.join("city.json");
+    let world = env_core::WorldConfig::paper();
+    env_core::EventMap::build(&world)
+        .unwrap()
+        .save(&map)
+        .unwrap();
+    let run = dir.join("run");
+    let (run_s, map_s) = (run.to_str().unwrap(), map.to_str().unwrap());
+    let mut args = vec![
+        "train", "--steps", "60", "--out", run_s, "--map", map_s, "--quiet",
+    ];
+    args.extend(TINY);
+    let (code, _, stderr) = concomm(&args);
+    assert_eq!(code, 0, "{stderr}");
+    let ckpt = run.join("checkpoint.safetensors");
+    let eval = [
+        "eval",
+        "--checkpoint",
+        ckpt.to_str().unwrap(),
+        "--episodes",
+        "1",
+        "--steps",
+        "5",
+    ];
+    let (code, _, stderr) = concomm(&eval);
+    assert_eq!(code, 0, "the unchanged map evaluates: {stderr}");
+    let mut other = world.clone();
+    other.map.seed = 9; // another procedural city, the same size and stations
+    env_core::EventMap::build(&other)
+        .unwrap()
+        .save(&map)
+        .unwrap();
+    for args in [
+        eval.to_vec(),
+        vec!["train", "--resume", run_s, "--steps", "90"],
+    ] {
+        let (code, _, stderr) = concomm(&args);
+        assert_ne!(code, 0, "{args:?}");
+        assert!(
+            stderr.contains("is not the one this run trained on") && stderr.contains("city.json"),
+            "{args:?}: {stderr}"
+        );
+    }
+}
+
+/// Regression: `train --out DIR` on a folder of the user's own files
+/// overwrote config.toml and metrics.csv and deleted
+/// replay-notes.safetensors; `--overwrite` does not make it a run.
+#[test]
+fn train_refuses_a_folder_of_the_users_own_files_and_touches_none() {
+    let dir = common::temp_dir("users-folder");
+    let own = dir.join("mine");
+    std::fs::create_dir_all(&own).unwrap();
+    let names = ["config.toml", "metrics.csv", "replay-notes.safetensors"];
+    for n in names {
+        std::fs::write(own.join(n), format!("my {n}")).unwrap();
+    }
+    for extra in [None, Some("--overwrite")] {
+        let mut args = vec![
+            "train",
+            "--steps",
+            "60",
+            "--out",
+            own.to_str().unwrap(),
+            "--quiet",
+        ];
+        args.extend(TINY);
+        args.extend(extra);
+        let (code, _, stderr) = concomm(&args);
+        assert_eq!(code, 2, "{stderr}");
+        assert!(
+            stderr.contains("not a concomm run") && stderr.contains("metrics.csv"),
+            "{stderr}"
+        );
+        let mut held: Vec<String> = std::fs::read_dir(&own)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        held.sort();
+        assert_eq!(held, names, "nothing added or removed");
+        for n in names {
+            assert_eq!(
+                std::fs::read_to_string(own.join(n)).unwrap(),
+                format!("my {n}")
+            );
+        }
+    }
+}
