@@ -188,15 +188,31 @@ fn std_dev(values: impl Iterator<Item = f64> + Clone) -> f64 {
     (values.map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt()
 }
 
+/// Called with the world after its reset and after each step of a watched
+/// episode ([`watch_episode`]).
+pub type Watcher<'a> = &'a mut dyn FnMut(&World) -> Result<()>;
+
+/// Runs one execution-phase episode of `nets` (seed `seed`, normal
+/// messages) and shows `watch` the world after its reset and after every
+/// step: what `concomm eval --gif` draws. The episode is the one
+/// [`evaluate`] scores for that seed.
+pub fn watch_episode(nets: &Networks, setup: &EvalSetup, seed: u64, watch: Watcher) -> Result<()> {
+    run_episode(Mover::Policy(nets), setup, seed, None, Some(watch)).map(|_| ())
+}
+
 fn run_episode(
     mover: Mover,
     setup: &EvalSetup,
     seed: u64,
     shuffled: Option<&[f32]>,
+    mut watch: Option<Watcher>,
 ) -> Result<Episode> {
     let cfg = &setup.world;
     let mut world = World::with_map(cfg.clone(), setup.map.clone())?;
     world.reset(seed);
+    if let Some(w) = watch.as_mut() {
+        w(&world)?;
+    }
     let n = world.num_vehicles();
     let steps = setup.steps as usize;
     // A policy acts through the shared acting step; a reference fleet needs none.
@@ -273,6 +289,9 @@ fn run_episode(
         }
         let info = world.step(&physical, &mut rewards)?;
         taken += 1;
+        if let Some(w) = watch.as_mut() {
+            w(&world)?;
+        }
         ep.sensing += world.last_sensing().iter().map(|&s| s as f64).sum::<f64>();
         ep.penalty += info.penalty_total as f64;
         ep.coverage += info.coverage_fraction as f64;
@@ -379,10 +398,10 @@ fn evaluate_mover(mover: Mover, setup: &EvalSetup, pool: &rayon::ThreadPool) -> 
                         messages: MessageMode::Normal,
                         ..setup.clone()
                     };
-                    let log = run_episode(mover, &normal, s, None)?.received_log;
-                    run_episode(mover, setup, s, Some(&log))
+                    let log = run_episode(mover, &normal, s, None, None)?.received_log;
+                    run_episode(mover, setup, s, Some(&log), None)
                 } else {
-                    run_episode(mover, setup, s, None)
+                    run_episode(mover, setup, s, None, None)
                 }
             })
             .collect()

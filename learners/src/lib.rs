@@ -17,6 +17,7 @@
 pub mod acting;
 pub mod action;
 pub mod agent;
+pub mod animate;
 pub mod attention;
 pub mod checkpoint;
 pub mod config;
@@ -31,6 +32,7 @@ pub mod probe;
 pub mod replay;
 pub mod run_folder;
 pub mod state;
+pub mod tensorboard;
 pub mod train;
 
 pub use config::{Algo, TrainConfig};

@@ -14,7 +14,8 @@ use learners::{Algo, LearnError, TrainConfig};
 /// evaluate saved policies. Every run folder holds config.toml (the full
 /// resolved config), metrics.csv (one row per evaluation; schema in
 /// docs/metrics.md), checkpoint.safetensors + replay-STEP.safetensors (resume
-/// exactly with --resume), summary.json, learning_curve.png and visits.png.
+/// exactly with --resume), summary.json, learning_curve.png, visits.png and
+/// TensorBoard event files (`tensorboard --logdir results/` to watch runs).
 #[derive(Parser)]
 #[command(name = "concomm", version)]
 struct Cli {
@@ -131,6 +132,12 @@ struct EvalArgs {
     /// Write the vehicle visit counts per grid point as CSV (rows north to south).
     #[arg(long)]
     heatmap: Option<PathBuf>,
+    /// Write the first episode (the run's first eval seed, normal messages)
+    /// as an animated GIF: event intensity, stations, sensing circles,
+    /// vehicles coloured by battery, the step and hour; one frame per step
+    /// of --steps, 10 a second. With --gif alone no evaluation is printed.
+    #[arg(long)]
+    gif: Option<PathBuf>,
     /// What the moving actors receive as m_g: `normal`, `zero` (channel
     /// cut) or `shuffle` (the aggregate of a step T/2 away in a normal run
     /// of the same episode). Several, comma-separated, compares them.
@@ -307,6 +314,26 @@ fn build_config(
     Ok(cfg)
 }
 
+/// Removes the TensorBoard event files of the run `--overwrite` replaces
+/// (only ours: `events.out.tfevents.*.concomm`).
+fn remove_event_files(dir: &Path) -> Result<(), LearnError> {
+    let entries = std::fs::read_dir(dir).map_err(|source| LearnError::Io {
+        action: "could not list run folder",
+        path: dir.to_path_buf(),
+        source,
+    })?;
+    for entry in entries.flatten() {
+        if learners::run_folder::is_event_file(&entry.file_name().to_string_lossy()) {
+            std::fs::remove_file(entry.path()).map_err(|source| LearnError::Io {
+                action: "could not remove",
+                path: entry.path(),
+                source,
+            })?;
+        }
+    }
+    Ok(())
+}
+
 /// Regression: a checkpoint of another run (another algorithm, seed or map)
 /// dropped into a run folder was resumed, and `config.toml` silently
 /// rewritten to the other run's config.
@@ -420,6 +447,7 @@ fn train(a: TrainArgs) -> Result<(), LearnError> {
                     }
                 }
                 checkpoint::remove_stale_files(&out, "")?;
+                remove_event_files(&out)?;
             }
             std::fs::create_dir_all(&out).map_err(|source| LearnError::Io {
                 action: "could not create",
@@ -535,6 +563,9 @@ fn eval(a: EvalArgs) -> Result<(), LearnError> {
         .iter()
         .map(|m| MessageMode::parse(m.trim()))
         .collect::<Result<Vec<_>, _>>()?;
+    if let Some(path) = &a.gif {
+        refuse_run_file(path, &a.checkpoint)?;
+    }
     if let Some(path) = &a.heatmap {
         refuse_run_file(path, &a.checkpoint)?;
         refuse_run_file(&path.with_extension("png"), &a.checkpoint)?;
@@ -563,6 +594,17 @@ fn eval(a: EvalArgs) -> Result<(), LearnError> {
             println!("{}", learners::probe::report_text(&report));
         }
         return Ok(());
+    }
+    if let Some(path) = &a.gif {
+        let frames = learners::animate::episode_gif(&nets, &setup, setup.seeds[0], path)?;
+        eprintln!(
+            "  {frames} frames of episode seed {} written to {}",
+            setup.seeds[0],
+            path.display()
+        );
+        if a.heatmap.is_none() && a.messages == ["normal"] && !a.json {
+            return Ok(()); // only the animation was asked for
+        }
     }
     let pool = Trainer::pool_for(cfg.threads)?;
     let mut first = None;

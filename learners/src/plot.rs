@@ -6,7 +6,7 @@ use env_core::files::encode_png;
 use env_core::render::heat;
 
 /// 3 x 5 pixel glyphs for labels, legends and axis titles: digits, '-',
-/// '.', 'k', the capitals the charts use, and space. Each row's bits are
+/// '.', ':', '/', 'k', the capitals the charts and animations use, and space. Each row's bits are
 /// its pixels, left (4) to right (1).
 fn glyph(c: char) -> [u8; 5] {
     match c {
@@ -40,6 +40,12 @@ fn glyph(c: char) -> [u8; 5] {
         'V' => [5, 5, 5, 5, 2],
         'W' => [5, 5, 7, 7, 5],
         'Y' => [5, 5, 2, 2, 2],
+        'B' => [6, 5, 6, 5, 6],
+        'F' => [7, 4, 6, 4, 4],
+        'M' => [5, 7, 7, 5, 5],
+        'U' => [5, 5, 5, 5, 7],
+        ':' => [0, 2, 0, 2, 0],
+        '/' => [1, 1, 2, 4, 4],
         _ => [0; 5],
     }
 }
@@ -78,25 +84,43 @@ impl Canvas {
     }
 
     fn text(&mut self, x: i64, y: i64, s: &str, scale: i64, colour: [u8; 3]) {
-        for (k, ch) in s.chars().enumerate() {
-            let g = glyph(ch);
-            for (row, bits) in g.iter().enumerate() {
-                for col in 0..3 {
-                    if bits & (4 >> col) != 0 {
-                        for dy in 0..scale {
-                            for dx in 0..scale {
-                                self.set(
-                                    x + (k as i64 * 4 + col) * scale + dx,
-                                    y + row as i64 * scale + dy,
-                                    colour,
-                                );
-                            }
+        draw_text(&mut self.px, self.w, x, y, s, scale, colour);
+    }
+}
+
+/// Draws `s` into an RGB picture `px` of width `w` (3 bytes a pixel,
+/// row-major) with its top left at (x, y); pixels off the picture are
+/// skipped.
+fn draw_text(px: &mut [u8], w: usize, x: i64, y: i64, s: &str, scale: i64, colour: [u8; 3]) {
+    let h = px.len() / (3 * w.max(1));
+    for (k, ch) in s.chars().enumerate() {
+        for (row, bits) in glyph(ch).iter().enumerate() {
+            for col in 0..3 {
+                if bits & (4 >> col) == 0 {
+                    continue;
+                }
+                for dy in 0..scale {
+                    for dx in 0..scale {
+                        let (px_x, px_y) = (
+                            x + (k as i64 * 4 + col) * scale + dx,
+                            y + row as i64 * scale + dy,
+                        );
+                        if px_x >= 0 && px_y >= 0 && (px_x as usize) < w && (px_y as usize) < h {
+                            px[(px_y as usize * w + px_x as usize) * 3..][..3]
+                                .copy_from_slice(&colour);
                         }
                     }
                 }
             }
         }
     }
+}
+
+/// Writes `s` into an RGB picture of width `w` (3 bytes a pixel, row-major)
+/// at pixel (x, y), each glyph pixel `scale` x `scale`: the stamps of
+/// `concomm eval --gif`.
+pub fn stamp(img: &mut [u8], w: usize, x: i64, y: i64, s: &str, scale: i64, colour: [u8; 3]) {
+    draw_text(img, w, x, y, s, scale, colour);
 }
 
 fn label(v: f64) -> String {

@@ -33,7 +33,16 @@ pub fn is_run_file(name: &str) -> bool {
         Some(target) => target, // a write_atomically temp file of a run file
         None => name,
     };
-    RUN_FILES.contains(&name) || is_replay_file(name) || name == LOCK_FILE || name == MARKER_FILE
+    RUN_FILES.contains(&name)
+        || is_replay_file(name)
+        || name == LOCK_FILE
+        || name == MARKER_FILE
+        || is_event_file(name)
+}
+
+/// Whether `name` is one of a run's TensorBoard event files.
+pub fn is_event_file(name: &str) -> bool {
+    name.starts_with(crate::tensorboard::FILE_PREFIX) && name.ends_with(".concomm")
 }
 
 /// Whether `dir` is a run folder: it has the marker, or (runs made before

@@ -250,6 +250,15 @@ impl Trainer {
                 source,
             })?;
         }
+        // A sitting that resumes says so, so TensorBoard drops what an
+        // earlier one logged past the checkpoint's step.
+        let mut events = match out {
+            Some(dir) => Some(crate::tensorboard::EventWriter::create(
+                dir,
+                (self.state.step > 0).then_some(self.state.step),
+            )?),
+            None => None,
+        };
         let started = Instant::now();
         let total = self.state.cfg.total_steps;
         let mut bar = Progress::new(progress, self.state.step, total, self.state.cfg.algo.name());
@@ -264,6 +273,9 @@ impl Trainer {
                 self.state.rows.push(row);
                 if let Some(dir) = out {
                     write_metrics(dir, &self.state.rows)?;
+                }
+                if let (Some(w), Some(row)) = (events.as_mut(), self.state.rows.last()) {
+                    w.write_row(row)?;
                 }
             }
             let every = self.state.cfg.checkpoint_every;

@@ -652,3 +652,91 @@ fn train_refuses_a_folder_of_the_users_own_files_and_touches_none() {
         }
     }
 }
+
+/// `concomm eval --gif`: one frame for the reset and one per step, each the
+/// size of the world's picture plus the band, the first one the world's
+/// own picture after the reset (up to the GIF's 256-colour palette).
+#[test]
+fn eval_gif_animates_the_first_episode_frame_by_frame() {
+    let dir = common::temp_dir("gif");
+    let run = dir.join("run");
+    let mut args = vec![
+        "train",
+        "--steps",
+        "60",
+        "--out",
+        run.to_str().unwrap(),
+        "--quiet",
+    ];
+    args.extend(TINY);
+    let (code, _, stderr) = concomm(&args);
+    assert_eq!(code, 0, "{stderr}");
+    let ckpt = run.join("checkpoint.safetensors");
+    let gif_path = dir.join("fleet.gif");
+    let (code, stdout, stderr) = concomm(&[
+        "eval",
+        "--checkpoint",
+        ckpt.to_str().unwrap(),
+        "--steps",
+        "12",
+        "--gif",
+        gif_path.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(
+        stderr.contains("13 frames of episode seed 1000"),
+        "{stderr}"
+    );
+    assert!(
+        stdout.is_empty(),
+        "--gif alone prints no evaluation: {stdout}"
+    );
+
+    let mut options = gif::DecodeOptions::new();
+    options.set_color_output(gif::ColorOutput::RGBA);
+    let mut decoder = options
+        .read_info(std::fs::File::open(&gif_path).unwrap())
+        .unwrap();
+    let (cfg, _, _) = learners::checkpoint::load_networks(&ckpt).unwrap();
+    let px = learners::animate::cell_px(cfg.world.width, cfg.world.height);
+    let mut world = env_core::World::new(cfg.world.clone()).unwrap();
+    world.reset(cfg.eval_seeds[0]);
+    let (h, w, want) = learners::animate::frame(&world, px).unwrap();
+    assert_eq!(
+        (decoder.width() as usize, decoder.height() as usize),
+        (w, h)
+    );
+    let mut frames = 0;
+    while let Some(frame) = decoder.read_next_frame().unwrap() {
+        if frames == 0 {
+            let got: Vec<u8> = frame
+                .buffer
+                .chunks(4)
+                .flat_map(|p| [p[0], p[1], p[2]])
+                .collect();
+            let diff = got
+                .iter()
+                .zip(&want)
+                .map(|(&a, &b)| (a as f64 - b as f64).abs())
+                .sum::<f64>()
+                / want.len() as f64;
+            assert!(
+                diff < 6.0,
+                "first frame differs from the world's picture by {diff} a channel"
+            );
+        }
+        frames += 1;
+    }
+    assert_eq!(frames, 13);
+    let (code, _, stderr) = concomm(&[
+        "eval",
+        "--checkpoint",
+        ckpt.to_str().unwrap(),
+        "--gif",
+        ckpt.to_str().unwrap(),
+    ]);
+    assert_eq!(
+        code, 2,
+        "the checkpoint itself is no place for a GIF: {stderr}"
+    );
+}

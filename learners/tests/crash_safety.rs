@@ -73,10 +73,13 @@ fn metrics(run: &Path) -> Vec<String> {
         .collect()
 }
 
+/// The run folder's file names, sorted, without the TensorBoard event files
+/// (named by time and pid, one per sitting: a killed run has one more).
 fn files(run: &Path) -> Vec<String> {
     let mut names: Vec<String> = std::fs::read_dir(run)
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| !learners::run_folder::is_event_file(n))
         .collect();
     names.sort();
     names

@@ -1,0 +1,66 @@
+"""A `concomm train` run opens in TensorBoard with every metrics column, read
+by TensorBoard's own reader (through tbparse), and a run killed after an
+evaluation its checkpoint does not hold, then resumed, shows each step once."""
+
+from __future__ import annotations
+
+import csv
+import os
+import subprocess
+from pathlib import Path
+
+import pytest
+
+tbparse = pytest.importorskip("tbparse")
+
+ROOT = Path(__file__).resolve().parent.parent
+TINY = [
+    "warmup_steps=20",
+    "batch_size=16",
+    "eval_every=30",
+    "checkpoint_every=60",
+    "replay_capacity=2000",
+    "eval_steps=20",
+]
+
+
+@pytest.fixture(scope="module")
+def concomm() -> str:
+    subprocess.run(["cargo", "build", "--release", "-q", "--locked", "--bin", "concomm"], cwd=ROOT, check=True)
+    target = os.environ.get("CARGO_TARGET_DIR", str(ROOT / "target"))
+    return str(Path(target) / "release" / "concomm")
+
+
+def test_a_killed_and_resumed_run_opens_in_tensorboard_with_every_column_once(concomm, tmp_path):
+    run = tmp_path / "run"
+    sets = [arg for kv in TINY for arg in ("--set", kv)]
+    killed = subprocess.run(
+        [concomm, "train", "--steps", "90", "--out", str(run), "--quiet", *sets],
+        env=dict(os.environ, CONCOMM_FAILPOINT="before_replay@90"),
+        capture_output=True,
+        text=True,
+    )
+    assert killed.returncode != 0, "the failpoint aborts the save of step 90, after its evaluation was logged"
+    done = subprocess.run([concomm, "train", "--resume", str(run), "--quiet"], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert len(list(run.glob("events.out.tfevents.*.concomm"))) == 2, "one file per sitting"
+
+    with open(run / "metrics.csv") as f:
+        rows = list(csv.DictReader(f))
+    columns = list(rows[0])
+    # tbparse reads every file (each on its own: it does not apply TensorBoard's restart purge).
+    scalars = tbparse.SummaryReader(str(run)).scalars
+    tags = {c: next(t for t in scalars["tag"].unique() if t.split("/", 1)[1] == c) for c in columns}
+    assert len(set(tags.values())) == len(columns) == 20
+    # TensorBoard's own reader over the folder, as `tensorboard --logdir` shows it: the
+    # resumed sitting's START drops the killed sitting's step 90, so each step is there once.
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    shown = EventAccumulator(str(run), size_guidance={"scalars": 0})
+    shown.Reload()
+    for column, tag in tags.items():
+        seen = shown.Scalars(tag)
+        assert [e.step for e in seen] == [30, 60, 90], f"{tag}: each step once"
+        if column != "wall_time_s":  # the resumed sitting's clock differs from the killed one's
+            want = [float(r[column]) for r in rows]
+            assert [e.value for e in seen] == pytest.approx(want, rel=1e-6, abs=1e-6), tag
