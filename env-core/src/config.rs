@@ -41,6 +41,18 @@ pub enum ActionMapping {
     Cartesian,
 }
 
+/// A safety layer over the moves (docs/choices.md; not in the paper).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Shield {
+    /// Every move as the policy chose it (the paper).
+    None,
+    /// A move after which a vehicle could no longer reach a station before
+    /// running dry becomes the move to its nearest station
+    /// ([`crate::shield`] states the guarantee).
+    Reserve,
+}
+
 /// What the event patch of an observation shows.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -314,6 +326,12 @@ pub struct WorldConfig {
     /// region that noise and gradients can find. 0 (none) keeps the v1
     /// dynamics; measured in docs/ablations.md.
     pub action_deadzone: f32,
+    /// `reserve`: replace every move after which a vehicle could not reach
+    /// a station before its battery runs dry by the move to its nearest
+    /// station, so that no vehicle ever depletes ([`crate::shield`] states
+    /// the guarantee and what it assumes). Default `none` (the paper: a flat
+    /// battery is only priced by `depletion_penalty`).
+    pub shield: Shield,
     /// Scale of the observed offset to the nearest station: (dx, dy) /
     /// `station_offset_cells`, clipped to [-1, 1]. 0 divides by the map's
     /// sides (W - 1, H - 1) instead (v0 observations), which makes a station
@@ -392,6 +410,7 @@ impl WorldConfig {
             random_stations: 0,
             action_mapping: ActionMapping::Cartesian,
             action_deadzone: 0.0,
+            shield: Shield::None,
             station_offset_cells: 8.0,
             patch_values: PatchValues::Share,
             position_features: 0,
@@ -594,6 +613,15 @@ impl WorldConfig {
         finite_in("depletion_penalty", self.depletion_penalty as f64, 0.0, 1e9)?;
         finite_in("noise_scale", self.noise_scale as f64, 0.0, 1e6)?;
         finite_in("action_deadzone", self.action_deadzone as f64, 0.0, 0.95)?;
+        if self.shield == Shield::Reserve && self.charge_amount < self.battery_idle {
+            return Err(EnvError::config(
+                "shield",
+                format!(
+                    "\"reserve\" needs charge_amount >= battery_idle (a vehicle standing at a station must not drain), got {} < {}",
+                    self.charge_amount, self.battery_idle
+                ),
+            ));
+        }
         finite_in(
             "station_offset_cells",
             self.station_offset_cells as f64,

@@ -40,12 +40,13 @@ pub mod observation;
 pub mod policy;
 pub mod render;
 pub mod rng;
+pub mod shield;
 pub mod vec_world;
 pub mod world;
 
 pub use config::{
     ActionMapping, Aggregation, CommConfig, ConfigLayers, Depletion, MapConfig, MapSource,
-    PatchValues, Receivers, StartHour, WorldConfig,
+    PatchValues, Receivers, Shield, StartHour, WorldConfig,
 };
 pub use error::{EnvError, Result};
 pub use map::EventMap;

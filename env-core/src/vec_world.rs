@@ -87,6 +87,8 @@ pub struct VehicleStep {
     pub sensing: f32,
     /// Battery penalty of the step.
     pub penalty: f32,
+    /// Cost of the step: 1 on a depletion event, else 0 (`World::last_cost`).
+    pub cost: f32,
     /// Battery after the step.
     pub battery: f32,
     /// Whether the vehicle still runs after the step.
@@ -664,6 +666,7 @@ fn step_slot(slot: WorldSlot<'_>, base: u64, auto_reset: bool, kind: Actions) ->
         *l = VehicleStep {
             sensing: world.last_sensing()[v],
             penalty: world.last_penalty()[v],
+            cost: world.last_cost()[v],
             battery: world.batteries()[v],
             alive: world.alive()[v],
         };

@@ -162,6 +162,13 @@ pub struct World {
     nearest_station: Vec<Option<(usize, f32)>>,
     sensing: Vec<f32>,
     penalty: Vec<f32>,
+    /// Each vehicle's cost at the last step: 1 on a depletion event, else 0
+    /// (the constrained-RL convention of Safety-Gymnasium).
+    cost: Vec<f32>,
+    /// Whether the shield replaced each vehicle's move at the last step.
+    shielded: Vec<bool>,
+    /// Scratch for the shield: the moves as executed (`2 N`).
+    safe_actions: Vec<f32>,
     /// Who senses which point at the current step, and the point cache.
     coverage: Coverage,
     /// The current observations, written by every step and reset.
@@ -182,7 +189,9 @@ impl World {
             + self.last_trig.capacity() * size_of::<[f32; 2]>()
             + self.alive.capacity()
             + self.nearest_station.capacity() * size_of::<Option<(usize, f32)>>()
-            + (self.sensing.capacity() + self.penalty.capacity()) * 4
+            + (self.sensing.capacity() + self.penalty.capacity() + self.cost.capacity()) * 4
+            + self.shielded.capacity()
+            + self.safe_actions.capacity() * 4
             + self.coverage.heap_bytes()
             + self.obs.capacity() * 4
             + self.physical.capacity() * 4
@@ -206,6 +215,9 @@ impl World {
                 map.width, map.height, config.width, config.height
             )));
         }
+        if config.shield == crate::config::Shield::Reserve {
+            crate::shield::check_map(&map, &config)?;
+        }
         let n = config.num_vehicles;
         let cells = config.width * config.height;
         let layout = ObservationLayout::for_config(&config);
@@ -226,6 +238,9 @@ impl World {
             nearest_station: vec![None; n],
             sensing: vec![0.0; n],
             penalty: vec![0.0; n],
+            cost: vec![0.0; n],
+            shielded: vec![false; n],
+            safe_actions: vec![0.0; 2 * n],
             coverage: Coverage::new(cells, n, layout.patch_side),
             obs: vec![0.0; n * layout.obs_dim],
             info: StepInfo::default(),
@@ -258,6 +273,8 @@ impl World {
         self.alive.fill(true);
         self.sensing.fill(0.0);
         self.penalty.fill(0.0);
+        self.cost.fill(0.0);
+        self.shielded.fill(false);
         self.t = 0;
         self.sense(false);
         self.info = StepInfo {
@@ -286,6 +303,29 @@ impl World {
                 ),
             });
         }
+        // The shield replaces unsafe moves before anything moves.
+        let mut safe = std::mem::take(&mut self.safe_actions);
+        let actions = if self.config.shield == crate::config::Shield::Reserve {
+            for v in 0..n {
+                let proposed = [actions[2 * v], actions[2 * v + 1]];
+                let (a, replaced) = if self.alive[v] {
+                    crate::shield::shield(
+                        self.pos[v],
+                        self.battery[v],
+                        proposed,
+                        &self.map,
+                        &self.config,
+                    )
+                } else {
+                    (proposed, false)
+                };
+                safe[2 * v..2 * v + 2].copy_from_slice(&a);
+                self.shielded[v] = replaced;
+            }
+            &safe[..]
+        } else {
+            actions
+        };
         let c = &self.config;
         let (w, h) = ((c.width - 1) as f32, (c.height - 1) as f32);
         let charge_r2 = c.charge_radius * c.charge_radius;
@@ -318,6 +358,7 @@ impl World {
             *last = [speed, phi];
             *trig = [s, co];
         }
+        self.safe_actions = safe;
         for ((nearest, &p), &alive) in self
             .nearest_station
             .iter_mut()
@@ -331,11 +372,12 @@ impl World {
         let charging = self
             .battery
             .iter_mut()
-            .zip(&mut self.penalty)
+            .zip(self.penalty.iter_mut().zip(&mut self.cost))
             .zip(&mut self.alive);
-        for (((b, penalty), alive), (last, nearest)) in
+        for (((b, (penalty, cost)), alive), (last, nearest)) in
             charging.zip(self.last_action.iter().zip(&self.nearest_station))
         {
+            *cost = 0.0;
             if !*alive {
                 continue;
             }
@@ -347,6 +389,7 @@ impl World {
                 battery = (battery + c.charge_amount).min(c.battery_capacity);
             }
             if battery < 0.0 {
+                *cost = 1.0;
                 *penalty = c.depletion_penalty;
                 penalty_total += c.depletion_penalty;
                 if c.depletion == Depletion::Hard {
@@ -800,6 +843,18 @@ impl World {
     /// Each vehicle's sensing share at the last step (eq. 7).
     pub fn last_sensing(&self) -> &[f32] {
         &self.sensing
+    }
+    /// Each vehicle's cost at the last step: 1 on a depletion event (its
+    /// battery would have fallen below 0), else 0, whatever
+    /// `depletion_penalty` is: the cost signal of constrained RL
+    /// (Safety-Gymnasium's convention).
+    pub fn last_cost(&self) -> &[f32] {
+        &self.cost
+    }
+    /// Whether the shield (`shield = "reserve"`) replaced each vehicle's
+    /// move at the last step.
+    pub fn last_shielded(&self) -> &[bool] {
+        &self.shielded
     }
     /// Each vehicle's battery penalty at the last step.
     pub fn last_penalty(&self) -> &[f32] {

@@ -124,9 +124,6 @@ mod tests {
             &map[..],
             "the map part is render_rgb's picture"
         );
-        assert!(
-            img[map.len()..].contains(&235),
-            "the band has text"
-        );
+        assert!(img[map.len()..].contains(&235), "the band has text");
     }
 }

@@ -505,7 +505,7 @@ impl From<RecentFile> for Recent {
 /// Config fields added after checkpoint format 2, with their defaults (as
 /// TOML lines). At its default such a field is left out of the checksum, so
 /// a checkpoint written before the field existed still resumes.
-const FIELDS_ADDED_SINCE_V2: [&str; 13] = [
+const FIELDS_ADDED_SINCE_V2: [&str; 14] = [
     "n_step = 1",
     "position_features = 0",
     "agent_id = false",
@@ -518,6 +518,7 @@ const FIELDS_ADDED_SINCE_V2: [&str; 13] = [
     "aggregation = \"mean\"",
     "update_shards = 1",
     "hour_features = false",
+    "shield = \"none\"",
     "attention_dim = 2",
 ];
 

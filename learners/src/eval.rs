@@ -117,6 +117,9 @@ pub struct EvalResult {
     pub sensing: f64,
     /// Battery penalty per vehicle and step.
     pub penalty: f64,
+    /// Depletion events (a step whose battery use would take a vehicle
+    /// below zero: the cost signal) per million vehicle-steps.
+    pub depletions_per_million: f64,
     /// Average step reward per vehicle: sensing - penalty (the paper's y-axis).
     pub avg_reward: f64,
     /// Mean share of event points covered.
@@ -163,6 +166,7 @@ enum Mover<'a> {
 struct Episode {
     sensing: f64,
     penalty: f64,
+    depletions: f64,
     coverage: f64,
     charging: f64,
     station_use: Vec<f64>,
@@ -232,6 +236,7 @@ fn run_episode(
     let mut ep = Episode {
         sensing: 0.0,
         penalty: 0.0,
+        depletions: 0.0,
         coverage: 0.0,
         charging: 0.0,
         station_use: vec![0.0; map.stations.len()],
@@ -294,6 +299,7 @@ fn run_episode(
         }
         ep.sensing += world.last_sensing().iter().map(|&s| s as f64).sum::<f64>();
         ep.penalty += info.penalty_total as f64;
+        ep.depletions += world.last_cost().iter().map(|&c| c as f64).sum::<f64>();
         ep.coverage += info.coverage_fraction as f64;
         for (v, &r) in rewards.iter().enumerate() {
             ep.vehicle_reward[v] += r as f64;
@@ -412,6 +418,7 @@ fn evaluate_mover(mover: Mover, setup: &EvalSetup, pool: &rayon::ThreadPool) -> 
     let mut out = EvalResult {
         sensing: 0.0,
         penalty: 0.0,
+        depletions_per_million: 0.0,
         avg_reward: 0.0,
         coverage: 0.0,
         charging_share: 0.0,
@@ -431,6 +438,7 @@ fn evaluate_mover(mover: Mover, setup: &EvalSetup, pool: &rayon::ThreadPool) -> 
         let ep = ep?;
         out.sensing += ep.sensing;
         out.penalty += ep.penalty;
+        out.depletions_per_million += ep.depletions;
         out.coverage += ep.coverage;
         out.charging_share += ep.charging;
         if out.station_use.is_empty() {
@@ -456,6 +464,7 @@ fn evaluate_mover(mover: Mover, setup: &EvalSetup, pool: &rayon::ThreadPool) -> 
     let episodes = setup.seeds.len() as f64;
     out.sensing /= n * total_steps;
     out.penalty /= n * total_steps;
+    out.depletions_per_million *= 1e6 / (n * total_steps);
     out.coverage /= total_steps;
     out.avg_reward = out.sensing - out.penalty;
     let charging = out.charging_share;

@@ -148,6 +148,12 @@ struct EvalArgs {
     /// policy with c = 40). Only the reward changes, not what vehicles see.
     #[arg(long)]
     penalty: Option<f32>,
+    /// Evaluate behind the battery shield (`reserve`: a move after which a
+    /// vehicle could not reach a station in time becomes the move to its
+    /// nearest station) or without it (`none`), instead of the run's own
+    /// `world.shield`. Only the executed moves change, not what vehicles see.
+    #[arg(long)]
+    shield: Option<String>,
     /// Print one JSON object per message mode on stdout instead of text.
     #[arg(long)]
     json: bool,
@@ -580,6 +586,9 @@ fn eval(a: EvalArgs) -> Result<(), LearnError> {
         }
         cfg.set("world.depletion_penalty", &c.to_string())?;
     }
+    if let Some(shield) = &a.shield {
+        cfg.set("world.shield", &format!("\"{shield}\""))?;
+    }
     let mut setup = EvalSetup::from_config(&cfg, map);
     setup.seeds = (0..a.episodes)
         .map(|i| cfg.eval_seeds.get(i).copied().unwrap_or(10_000 + i as u64))
@@ -651,6 +660,10 @@ fn print_eval(r: &EvalResult) {
         r.avg_reward,
         100.0 * r.coverage
     );
+    println!(
+        "  depletion events {:.0} per million vehicle-steps",
+        r.depletions_per_million
+    );
     println!("{}", learners::eval::diagnostics_text(r));
 }
 
@@ -662,6 +675,7 @@ fn eval_json(algo: &str, messages: &str, setup: &EvalSetup, r: &EvalResult) -> s
         "steps": setup.steps,
         "sensing_per_vehicle_step": r.sensing,
         "penalty_per_vehicle_step": r.penalty,
+        "depletions_per_million_vehicle_steps": r.depletions_per_million,
         "avg_reward_per_vehicle_step": r.avg_reward,
         "coverage": r.coverage,
         "diagnostics": learners::eval::diagnostics_json(r),

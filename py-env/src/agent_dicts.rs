@@ -15,8 +15,8 @@ use env_core::{StepInfo, VehicleStep};
 
 /// Number of keys in an agent's info dict: the six per-world values
 /// (team_sensing_reward, penalty_total, coverage_fraction, covered_events,
-/// hour, step), then battery, sensing and penalty.
-pub const INFO_KEYS: usize = 9;
+/// hour, step), then battery, sensing, penalty and cost.
+pub const INFO_KEYS: usize = 10;
 
 /// Copies the action of each of `agents` from the dict `actions` into
 /// `out` (`agents.len() x act_dim`). Returns `false`, with `out` partly
@@ -134,6 +134,7 @@ pub fn step_dicts<'py>(
         info.set_item(&keys[6], PyFloat::new(py, v.battery as f64))?;
         info.set_item(&keys[7], PyFloat::new(py, v.sensing as f64))?;
         info.set_item(&keys[8], PyFloat::new(py, v.penalty as f64))?;
+        info.set_item(&keys[9], PyFloat::new(py, v.cost as f64))?;
         infos.set_item(&agent, info)?;
         if v.alive && !truncated {
             alive_after.append(&agent)?;

@@ -261,7 +261,8 @@ unsafe fn fresh_values<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(
 }
 
 /// `step`'s info dict: one value per world for the world's own values, one
-/// per vehicle (`[M, N]`) for `battery`, `sensing`, `penalty` and `alive`.
+/// per vehicle (`[M, N]`) for `battery`, `sensing`, `penalty`, `cost` (1 on
+/// a depletion event) and `alive`.
 fn info_dict<'py>(
     py: Python<'py>,
     infos: &[StepInfo],
@@ -300,28 +301,35 @@ fn info_dict<'py>(
     // second array object, about half a microsecond.
     let dims = [infos.len(), n];
     let zeros = || PyArray2::<f32>::zeros(py, dims, false);
-    let (battery, sensing, penalty) = (zeros(), zeros(), zeros());
+    let (battery, sensing, penalty, cost) = (zeros(), zeros(), zeros(), zeros());
     let alive = PyArray2::<bool>::zeros(py, dims, false);
     {
         // SAFETY: the four arrays were just made here and nothing else
         // refers to them yet.
-        let (b, s, p, a) = unsafe {
+        let (b, s, p, c, a) = unsafe {
             (
                 fresh_values(&battery)?,
                 fresh_values(&sensing)?,
                 fresh_values(&penalty)?,
+                fresh_values(&cost)?,
                 fresh_values(&alive)?,
             )
         };
-        // One pass over the vehicles for all four.
-        let outs = b.iter_mut().zip(s.iter_mut()).zip(p.iter_mut()).zip(a);
-        for ((((b, s), p), a), v) in outs.zip(vehicles) {
-            (*b, *s, *p, *a) = (v.battery, v.sensing, v.penalty, v.alive);
+        // One pass over the vehicles for all five.
+        let outs = b
+            .iter_mut()
+            .zip(s.iter_mut())
+            .zip(p.iter_mut())
+            .zip(c.iter_mut())
+            .zip(a);
+        for (((((b, s), p), c), a), v) in outs.zip(vehicles) {
+            (*b, *s, *p, *c, *a) = (v.battery, v.sensing, v.penalty, v.cost, v.alive);
         }
     }
     d.set_item("battery", battery)?;
     d.set_item("sensing", sensing)?;
     d.set_item("penalty", penalty)?;
+    d.set_item("cost", cost)?;
     d.set_item("alive", alive)?;
     Ok(d)
 }
@@ -502,7 +510,7 @@ impl Batch {
     /// where `step` returns arrays, since the dict API turns them into
     /// per-agent entries anyway: (obs `[N, D]`, rewards, alive, truncated,
     /// the six per-world info values (`agent_dicts::world_info_values`),
-    /// battery, sensing, penalty), the per-vehicle values as lists. The GIL
+    /// battery, sensing, penalty, cost), the per-vehicle values as lists. The GIL
     /// is released while the world steps.
     #[allow(clippy::type_complexity)]
     fn step_single<'py>(
@@ -515,6 +523,7 @@ impl Batch {
         Vec<bool>,
         bool,
         [f64; 6],
+        Vec<f32>,
         Vec<f32>,
         Vec<f32>,
         Vec<f32>,
@@ -532,6 +541,7 @@ impl Batch {
             last.iter().map(|v| v.battery).collect(),
             last.iter().map(|v| v.sensing).collect(),
             last.iter().map(|v| v.penalty).collect(),
+            last.iter().map(|v| v.cost).collect(),
         ))
     }
 
@@ -628,6 +638,7 @@ impl Batch {
         d.set_item("hour", w.hour())?;
         d.set_item("sensing", PyArray1::from_slice(py, w.last_sensing()))?;
         d.set_item("penalty", PyArray1::from_slice(py, w.last_penalty()))?;
+        d.set_item("cost", PyArray1::from_slice(py, w.last_cost()))?;
         Ok(d)
     }
 

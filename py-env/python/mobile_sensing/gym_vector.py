@@ -51,7 +51,7 @@ from gymnasium.vector.utils import batch_space
 from .vector import VectorEnv
 
 #: ``infos`` keys of :class:`VectorEnv` that hold one value per vehicle.
-PER_VEHICLE = ("battery", "sensing", "penalty")
+PER_VEHICLE = ("battery", "sensing", "penalty", "cost")
 #: ``infos`` keys that hold one value per world.
 PER_WORLD = ("team_sensing_reward", "coverage_fraction", "hour", "step", "alive_vehicles")
 

@@ -106,7 +106,13 @@ Infos
 -----
 Every agent's info holds the same keys, all numbers: ``team_sensing_reward``,
 ``penalty_total``, ``coverage_fraction``, ``covered_events``, ``hour``,
-``step``, ``battery`` (own), ``sensing`` (own share) and ``penalty`` (own).
+``step``, ``battery`` (own), ``sensing`` (own share), ``penalty`` (own) and
+``cost`` (own: 1 on a step whose battery use would take it below zero, a
+depletion event, else 0, whatever the penalty; Safety-Gymnasium's cost
+convention, for constrained-RL libraries). With ``shield="reserve"`` no
+vehicle ever has a depletion event: a move after which it could not reach a
+station in time is replaced by the move to its nearest station (the world's
+``shield`` field; env_core/src/shield.rs states the guarantee).
 
 Arguments
 ---------
@@ -184,6 +190,7 @@ INFO_KEYS = (
     "battery",
     "sensing",
     "penalty",
+    "cost",
 )
 #: The per-world part of every agent's info (the same values for all agents).
 _WORLD_INFO_KEYS = INFO_KEYS[:6]
@@ -326,7 +333,7 @@ class MobileSensingParallelEnv(ParallelEnv):
             batch = np.zeros((n, act_dim), np.float32)
             batch[[self._index[a] for a in stepped]] = rows
         try:
-            obs, r, alive, trunc, common_values, battery, sensing, penalty = self._batch.step_single(batch)
+            obs, r, alive, trunc, common_values, battery, sensing, penalty, cost = self._batch.step_single(batch)
         except ValueError:
             # Rust refused a non-finite value: say which agent, in the wrapper's words.
             bad = np.argwhere(~np.isfinite(batch))
@@ -334,21 +341,21 @@ class MobileSensingParallelEnv(ParallelEnv):
                 as_action(self.possible_agents[int(bad[0, 0])], batch[int(bad[0, 0])], act_dim)
             raise
         common = dict(zip(_WORLD_INFO_KEYS, common_values, strict=True))
-        columns = (obs, r, alive, battery, sensing, penalty)
+        columns = (obs, r, alive, battery, sensing, penalty, cost)
         if len(stepped) < n:  # only the live agents' rows
             rows_of_live = [self._index[a] for a in stepped]
             columns = tuple([col[i] for i in rows_of_live] for col in columns)
-        o, r, alive, battery, sensing, penalty = columns
+        o, r, alive, battery, sensing, penalty, cost = columns
         observations = dict(zip(stepped, o, strict=True))
         rew = dict(zip(stepped, r, strict=True))
         # Every vehicle alive is the common case (always, in relaxed mode).
         terms = dict.fromkeys(stepped, False) if all(alive) else {a: not x for a, x in zip(stepped, alive, strict=True)}
         truncs = dict.fromkeys(stepped, trunc)
         infos = {}
-        for a, b, s, p in zip(stepped, battery, sensing, penalty, strict=True):
-            # A copy and three stores: 1.3 us of the step cheaper than {**common, ...} for 12 vehicles.
+        for a, b, s, p, c in zip(stepped, battery, sensing, penalty, cost, strict=True):
+            # A copy and four stores: cheaper than {**common, ...} for 12 vehicles.
             info = common.copy()
-            info["battery"], info["sensing"], info["penalty"] = b, s, p
+            info["battery"], info["sensing"], info["penalty"], info["cost"] = b, s, p, c
             infos[a] = info
         self.agents = [] if trunc else [a for a in stepped if not terms[a]]
         if self.render_mode == "human":

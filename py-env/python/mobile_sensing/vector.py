@@ -26,7 +26,8 @@ class VectorEnv:
       whole episode ends at once). ``infos`` holds numpy arrays: per world
       ``team_sensing_reward``, ``penalty_total``, ``coverage_fraction``,
       ``covered_events``, ``hour``, ``step``, ``alive_vehicles``; per vehicle
-      ``battery``, ``sensing``, ``penalty`` ([M, N]); and
+      ``battery``, ``sensing``, ``penalty``, ``cost`` ([M, N]; ``cost`` is 1
+      on a depletion event, the constrained-RL signal); and
       ``final_observation`` ([M, N, obs_dim]), the observation before any
       auto-reset.
 
