@@ -134,3 +134,19 @@ def test_a_replay_larger_than_memory_is_refused_before_allocating(monkeypatch):
     with pytest.raises(ValueError, match="n_steps: needs .* for the rollout buffers"):
         MAPPO(env, n_steps=100_000)
     MADDPG(env, buffer_size=1_000)
+
+
+def test_a_run_log_holding_its_lock_can_be_pickled_and_copied(tmp_path):
+    # Regression: BenchMARL pickles its callbacks (which hold the RunLog) and
+    # failed with "cannot pickle '_io.BufferedRandom' object".
+    import copy
+    import pickle
+
+    log = RunLog(tmp_path / "run", algo="x-ppo", seed=0, total_steps=1, hyper={}, world_config=ms.VectorEnv(1).config)
+    again = pickle.loads(pickle.dumps(log))
+    assert again.out == log.out
+    copy.deepcopy(log).lock.release()  # a copy holds nothing to release
+    with pytest.raises(RunFolderBusy):
+        claim(tmp_path / "run")  # the original still holds the folder
+    log.lock.release()
+    claim(tmp_path / "run").release()

@@ -82,8 +82,17 @@ class RunLock:
 
     def release(self) -> None:
         """Releases the lock (closing the file releases it)."""
-        if not self._file.closed:
+        if self._file is not None and not self._file.closed:
             self._file.close()
+
+    # A pickled or copied lock is a record of the folder, not a second hold
+    # on it (regression: BenchMARL pickles its callbacks, which hold the
+    # run's log and so its lock, and failed on the open file).
+    def __getstate__(self) -> dict:
+        return {"out": self.out}
+
+    def __setstate__(self, state: dict) -> None:
+        self.out, self._file = state["out"], None
 
     def __enter__(self) -> RunLock:
         return self
