@@ -432,17 +432,23 @@ pub fn save(t: &TrainState, dir: &Path, wall_time: f64) -> Result<()> {
 /// the checkpoint does not name, and temporary files of the checkpoint
 /// files. Called after every save and before a resumed run continues.
 pub fn remove_stale_files(dir: &Path, current_replay: &str) -> Result<()> {
+    remove_where(dir, |name| {
+        let temp_of_ours = name.starts_with('.')
+            && name.ends_with(".safetensors.tmp")
+            && (name.starts_with(".replay") || name.starts_with(".checkpoint"));
+        (is_replay_file(name) && name != current_replay) || temp_of_ours
+    })
+}
+
+/// Removes the files of `dir` whose names `remove` picks.
+pub(crate) fn remove_where(dir: &Path, remove: impl Fn(&str) -> bool) -> Result<()> {
     let entries = std::fs::read_dir(dir).map_err(|source| LearnError::Io {
         action: "could not list run folder",
         path: dir.to_path_buf(),
         source,
     })?;
     for entry in entries.flatten() {
-        let name = entry.file_name().to_string_lossy().into_owned();
-        let temp_of_ours = name.starts_with('.')
-            && name.ends_with(".safetensors.tmp")
-            && (name.starts_with(".replay") || name.starts_with(".checkpoint"));
-        if (is_replay_file(&name) && name != current_replay) || temp_of_ours {
+        if remove(&entry.file_name().to_string_lossy()) {
             std::fs::remove_file(entry.path()).map_err(|source| LearnError::Io {
                 action: "could not remove stale file",
                 path: entry.path(),

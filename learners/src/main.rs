@@ -320,26 +320,6 @@ fn build_config(
     Ok(cfg)
 }
 
-/// Removes the TensorBoard event files of the run `--overwrite` replaces
-/// (only ours: `events.out.tfevents.*.concomm`).
-fn remove_event_files(dir: &Path) -> Result<(), LearnError> {
-    let entries = std::fs::read_dir(dir).map_err(|source| LearnError::Io {
-        action: "could not list run folder",
-        path: dir.to_path_buf(),
-        source,
-    })?;
-    for entry in entries.flatten() {
-        if learners::run_folder::is_event_file(&entry.file_name().to_string_lossy()) {
-            std::fs::remove_file(entry.path()).map_err(|source| LearnError::Io {
-                action: "could not remove",
-                path: entry.path(),
-                source,
-            })?;
-        }
-    }
-    Ok(())
-}
-
 /// Regression: a checkpoint of another run (another algorithm, seed or map)
 /// dropped into a run folder was resumed, and `config.toml` silently
 /// rewritten to the other run's config.
@@ -441,19 +421,7 @@ fn train(a: TrainArgs) -> Result<(), LearnError> {
                         out.display()
                     )));
                 }
-                // The checkpoint first: a folder without it is never resumed.
-                for f in [checkpoint::CHECKPOINT_FILE, "metrics.csv", "summary.json"] {
-                    let path = out.join(f);
-                    if path.exists() {
-                        std::fs::remove_file(&path).map_err(|source| LearnError::Io {
-                            action: "could not remove",
-                            path,
-                            source,
-                        })?;
-                    }
-                }
-                checkpoint::remove_stale_files(&out, "")?;
-                remove_event_files(&out)?;
+                learners::run_folder::clear_for_overwrite(&out)?;
             }
             std::fs::create_dir_all(&out).map_err(|source| LearnError::Io {
                 action: "could not create",

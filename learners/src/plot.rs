@@ -84,14 +84,15 @@ impl Canvas {
     }
 
     fn text(&mut self, x: i64, y: i64, s: &str, scale: i64, colour: [u8; 3]) {
-        draw_text(&mut self.px, self.w, x, y, s, scale, colour);
+        stamp(&mut self.px, self.w, x, y, s, scale, colour);
     }
 }
 
 /// Draws `s` into an RGB picture `px` of width `w` (3 bytes a pixel,
-/// row-major) with its top left at (x, y); pixels off the picture are
-/// skipped.
-fn draw_text(px: &mut [u8], w: usize, x: i64, y: i64, s: &str, scale: i64, colour: [u8; 3]) {
+/// row-major) with its top left at (x, y), each glyph pixel `scale` x
+/// `scale`; pixels off the picture are skipped. The charts' labels and the
+/// stamps of `concomm eval --gif`.
+pub fn stamp(px: &mut [u8], w: usize, x: i64, y: i64, s: &str, scale: i64, colour: [u8; 3]) {
     let h = px.len() / (3 * w.max(1));
     for (k, ch) in s.chars().enumerate() {
         for (row, bits) in glyph(ch).iter().enumerate() {
@@ -114,13 +115,6 @@ fn draw_text(px: &mut [u8], w: usize, x: i64, y: i64, s: &str, scale: i64, colou
             }
         }
     }
-}
-
-/// Writes `s` into an RGB picture of width `w` (3 bytes a pixel, row-major)
-/// at pixel (x, y), each glyph pixel `scale` x `scale`: the stamps of
-/// `concomm eval --gif`.
-pub fn stamp(img: &mut [u8], w: usize, x: i64, y: i64, s: &str, scale: i64, colour: [u8; 3]) {
-    draw_text(img, w, x, y, s, scale, colour);
 }
 
 fn label(v: f64) -> String {

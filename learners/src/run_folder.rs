@@ -91,6 +91,26 @@ pub fn check_new_run_folder(dir: &Path) -> Result<()> {
     )))
 }
 
+/// Removes what `train --overwrite` replaces of the run in `dir`: the
+/// checkpoint first (a folder without it is never resumed), then
+/// metrics.csv, summary.json, every replay, the checkpoint files' temporary
+/// files and the TensorBoard event files. config.toml and the pictures are
+/// rewritten by the new run.
+pub fn clear_for_overwrite(dir: &Path) -> Result<()> {
+    let checkpoint = dir.join(CHECKPOINT_FILE);
+    if checkpoint.exists() {
+        std::fs::remove_file(&checkpoint).map_err(|source| LearnError::Io {
+            action: "could not remove",
+            path: checkpoint,
+            source,
+        })?;
+    }
+    crate::checkpoint::remove_stale_files(dir, "")?;
+    crate::checkpoint::remove_where(dir, |name| {
+        ["metrics.csv", "summary.json"].contains(&name) || is_event_file(name)
+    })
+}
+
 /// Writes the marker into `dir` (once the run owns it).
 pub fn mark(dir: &Path) -> Result<()> {
     let path = dir.join(MARKER_FILE);

@@ -29,6 +29,24 @@ const TINY: [&str; 10] = [
     "eval_steps=50",
 ];
 
+/// Trains 60 steps of the tiny settings into `run` (with `extra` flags) and
+/// returns its checkpoint's path.
+fn train_tiny_run(run: &std::path::Path, extra: &[&str]) -> std::path::PathBuf {
+    let mut args = vec![
+        "train",
+        "--steps",
+        "60",
+        "--out",
+        run.to_str().unwrap(),
+        "--quiet",
+    ];
+    args.extend(TINY);
+    args.extend(extra);
+    let (code, _, stderr) = concomm(&args);
+    assert_eq!(code, 0, "{stderr}");
+    run.join("checkpoint.safetensors")
+}
+
 #[test]
 fn train_eval_and_resume_write_the_promised_files() {
     let dir = common::temp_dir("cli");
@@ -572,13 +590,7 @@ fn eval_and_resume_refuse_a_map_file_changed_since_training() {
         .unwrap();
     let run = dir.join("run");
     let (run_s, map_s) = (run.to_str().unwrap(), map.to_str().unwrap());
-    let mut args = vec![
-        "train", "--steps", "60", "--out", run_s, "--map", map_s, "--quiet",
-    ];
-    args.extend(TINY);
-    let (code, _, stderr) = concomm(&args);
-    assert_eq!(code, 0, "{stderr}");
-    let ckpt = run.join("checkpoint.safetensors");
+    let ckpt = train_tiny_run(&run, &["--map", map_s]);
     let eval = [
         "eval",
         "--checkpoint",
@@ -660,18 +672,7 @@ fn train_refuses_a_folder_of_the_users_own_files_and_touches_none() {
 fn eval_gif_animates_the_first_episode_frame_by_frame() {
     let dir = common::temp_dir("gif");
     let run = dir.join("run");
-    let mut args = vec![
-        "train",
-        "--steps",
-        "60",
-        "--out",
-        run.to_str().unwrap(),
-        "--quiet",
-    ];
-    args.extend(TINY);
-    let (code, _, stderr) = concomm(&args);
-    assert_eq!(code, 0, "{stderr}");
-    let ckpt = run.join("checkpoint.safetensors");
+    let ckpt = train_tiny_run(&run, &[]);
     let gif_path = dir.join("fleet.gif");
     let (code, stdout, stderr) = concomm(&[
         "eval",
