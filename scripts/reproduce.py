@@ -675,10 +675,14 @@ def rate_key(trial: dict) -> str:
     return f"{trial['kind']}:{trial['algo']}:{trial['scenario']}"
 
 
-def status(trials: list[dict], parallel: int) -> tuple[str, dict]:
+def status(trials: list[dict], parallel: int, priors: dict[str, float] | None = None) -> tuple[str, dict]:
     """What is done, the measured CPU seconds per 1,000 env steps of each trial
-    kind, and the time left at ``parallel`` trials at once (a kind with no
-    measured sitting yet is counted as unknown)."""
+    kind, and the time left at ``parallel`` trials at once. A kind with no
+    measured sitting yet takes its rate from ``priors`` (the budget's
+    ``prior_cpu_s_per_1k``, CPU seconds per 1,000 env steps measured on an
+    earlier campaign), marked as such, so a sweep not yet started has an
+    estimate too; a kind without either is counted as unknown."""
+    priors = priors or {}
     per_key: dict[str, list[float]] = {}
     totals = {"runs": len(trials), "complete": 0, "started": 0, "cpu_s": 0.0, "wall_s": 0.0}
     progress = {}
@@ -694,13 +698,18 @@ def status(trials: list[dict], parallel: int) -> tuple[str, dict]:
         if done > 0 and cpu > 0 and t["kind"] != "reference":
             per_key.setdefault(rate_key(t), []).append(cpu / done)
     rates = {k: sorted(v)[len(v) // 2] for k, v in per_key.items()}
-    left_cpu, unknown = 0.0, set()
+    left_cpu, from_priors, unknown = 0.0, 0.0, set()
     for t in trials:
         if is_complete(t) or t["kind"] == "reference":
             continue
-        rate = rates.get(rate_key(t))
+        key = rate_key(t)
+        rate = rates.get(key)
+        if rate is None and key in priors:
+            cost = priors[key] / 1000 * (t["steps"] - progress[t["id"]])
+            left_cpu, from_priors = left_cpu + cost, from_priors + cost
+            continue
         if rate is None:
-            unknown.add(rate_key(t))
+            unknown.add(key)
             continue
         left_cpu += rate * (t["steps"] - progress[t["id"]])
     lines = [
@@ -718,19 +727,25 @@ def status(trials: list[dict], parallel: int) -> tuple[str, dict]:
             continue
         done = sum(progress[t["id"]] for t in group)
         planned = sum(t["steps"] for t in group)
-        rate = f"{1000 * rates[key]:.1f}" if key in rates else "not measured yet"
+        if key in rates:
+            rate = f"{1000 * rates[key]:.1f}"
+        elif key in priors:
+            rate = f"about {priors[key]:.1f} (prior, not measured here yet)"
+        else:
+            rate = "not measured yet"
         lines.append(f"| {key} | {len(group)} | {complete} | {done:,} / {planned:,} | {rate} |")
     hours = left_cpu / 3600
     lines += [
         "",
         f"time left: about {hours:.1f} CPU-hours, {hours / max(parallel, 1):.1f} h of wall time at {parallel} trials at once"
+        + (f" ({from_priors / 3600:.1f} CPU-hours of it from prior rates)" if from_priors else "")
         + (
             f" (plus the trials of {len(unknown)} kinds not measured yet: {', '.join(sorted(unknown))})"
             if unknown
             else ""
         ),
     ]
-    totals.update(left_cpu_s=left_cpu, unknown=sorted(unknown), rates=rates)
+    totals.update(left_cpu_s=left_cpu, prior_cpu_s=from_priors, unknown=sorted(unknown), rates=rates)
     return "\n".join(lines), totals
 
 
@@ -882,7 +897,7 @@ def main(argv: list[str] | None = None) -> int:
     parallel = a.num_cpus or os.cpu_count() or 1
     if a.status:
         print(f"budget {a.budget}, results {results}")
-        print(status(trials, parallel)[0])
+        print(status(trials, parallel, budget.get("prior_cpu_s_per_1k", {}))[0])
         return 0
     if any(t["map"] == "vienna" for t in trials) and not (data_dir / "vienna_street_edges.csv").exists():
         print(f"error: {data_dir / 'vienna_street_edges.csv'} not found (give --data-dir)", file=sys.stderr)

@@ -186,6 +186,27 @@ def test_status_prints_what_is_done_and_the_time_left(smoke, tmp_path):
     assert "time left: about 0.0 CPU-hours" in done.stdout and "kinds not measured yet" not in done.stdout
 
 
+def test_status_estimates_a_sweep_not_started_from_the_budgets_prior_rates(tmp_path):
+    # Regression: `--status` on a fresh results folder said "about 0.0
+    # CPU-hours" left, because no kind had a measured rate yet.
+    experiments = reproduce.select(reproduce.load_experiments(), [1])
+    trials = reproduce.plan_trials(experiments, reproduce.load_budget("smoke"), tmp_path / "results", Path("/d"))
+    native = [t for t in trials if reproduce.rate_key(t) == "native:concomm:paper"]
+    assert native
+    text, totals = reproduce.status(trials, 2, {"native:concomm:paper": 9.0})
+    expected = 9.0 / 1000 * sum(t["steps"] for t in native)
+    assert totals["left_cpu_s"] == pytest.approx(expected)
+    assert totals["prior_cpu_s"] == pytest.approx(expected)
+    assert "about 9.0 (prior, not measured here yet)" in text
+    assert "native:ddpg:paper" in totals["unknown"]  # no prior given: still unknown
+    assert "native:concomm:paper" not in totals["unknown"]
+    # The full budget carries a prior for every native kind it plans.
+    full = reproduce.load_budget("full")
+    planned = reproduce.plan_trials(reproduce.load_experiments(), full, tmp_path / "r", Path("/d"))
+    for key in {reproduce.rate_key(t) for t in planned if t["kind"] == "native"}:
+        assert key in full["prior_cpu_s_per_1k"], key
+
+
 def test_report_changes_when_a_run_changes(smoke, tmp_path):
     copy = copy_of(smoke, tmp_path)
     run = copy / "convergence" / "concomm" / "0"
