@@ -12,6 +12,7 @@
 //!   city, a real street graph or a file.
 //! - [`World`]: `reset`, `observe`, `aggregate_messages`, `step`.
 //! - [`VecWorld`]: M worlds stepped in parallel with auto-reset.
+//! - [`execution`]: the execution phase's statistics, shared by every learner.
 //!
 //! ```
 //! use env_core::{World, WorldConfig};
@@ -32,6 +33,7 @@ pub mod comm;
 pub mod config;
 mod coverage;
 pub mod error;
+pub mod execution;
 pub mod files;
 pub mod map;
 pub mod math;

@@ -3,17 +3,19 @@
 //! in parallel; results are summed in seed order, so they do not depend on
 //! the thread count.
 //!
-//! Besides the paper's sensing / penalty / average reward, every evaluation
-//! measures the diagnostics a researcher needs to see why a policy is stuck
-//! (charging and station use, speed and heading, the spread of rewards over
-//! vehicles, the critic's Q against the returns it predicts, and message
-//! statistics), and can run with the messages zeroed or shuffled to measure
-//! how much of the reward they carry.
+//! What the world did (the paper's sensing / penalty / average reward, and
+//! the charging, station-use, speed, heading, reward-spread and visit
+//! diagnostics) is recorded by `env_core::execution`, the one
+//! implementation every learner's numbers come from, Python's included.
+//! This module adds what only a native policy has: the critic's Q against
+//! the returns it predicts, message statistics, and the messages zeroed or
+//! shuffled to measure how much of the reward they carry.
 
 use std::sync::Arc;
 
 use rayon::prelude::*;
 
+use env_core::execution::{std_dev, EpisodeStats, ExecutionStats};
 use env_core::{EventMap, World, WorldConfig};
 
 use crate::acting::ActingState;
@@ -21,9 +23,7 @@ use crate::agent::Networks;
 use crate::config::TrainConfig;
 use crate::error::{LearnError, Result};
 
-/// Number of heading bins in [`EvalResult::heading_hist`] (45 degrees each,
-/// bin 0 centred on north, clockwise).
-pub const HEADING_BINS: usize = 8;
+pub use env_core::execution::HEADING_BINS;
 
 /// What the moving actors receive as m_g during an evaluation.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -162,34 +162,16 @@ enum Mover<'a> {
     Reference(ReferenceFleet),
 }
 
-/// Sums of one episode.
+/// Sums of one episode: the world's (`env_core::execution`) and the policy's.
 struct Episode {
-    sensing: f64,
-    penalty: f64,
-    depletions: f64,
-    coverage: f64,
-    charging: f64,
-    station_use: Vec<f64>,
-    speed: f64,
-    heading: [f64; HEADING_BINS],
-    vehicle_reward: Vec<f64>,
+    world: EpisodeStats,
     q: f64,
     ret: f64,
     q_count: f64,
     msg_std_vehicles: f64,
     msg_std_time: f64,
-    visits: Vec<u64>,
     /// The m_g each vehicle received per step, `[steps, N, r]` (for shuffle).
     received_log: Vec<f32>,
-}
-
-fn std_dev(values: impl Iterator<Item = f64> + Clone) -> f64 {
-    let n = values.clone().count() as f64;
-    if n < 2.0 {
-        return 0.0;
-    }
-    let mean = values.clone().sum::<f64>() / n;
-    (values.map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt()
 }
 
 /// Called with the world after its reset and after each step of a watched
@@ -230,25 +212,13 @@ fn run_episode(
     };
     let (mut unit, mut physical, mut rewards) = (vec![0.0; 2 * n], vec![0.0; 2 * n], vec![0.0; n]);
     let mut obs = vec![0.0; n * world.obs_dim()];
-    // The map's own handle: the world is borrowed mutably while it steps.
-    let map = std::sync::Arc::clone(world.map());
-    let charge_r2 = cfg.charge_radius * cfg.charge_radius;
     let mut ep = Episode {
-        sensing: 0.0,
-        penalty: 0.0,
-        depletions: 0.0,
-        coverage: 0.0,
-        charging: 0.0,
-        station_use: vec![0.0; map.stations.len()],
-        speed: 0.0,
-        heading: [0.0; HEADING_BINS],
-        vehicle_reward: vec![0.0; n],
+        world: EpisodeStats::new(&world),
         q: 0.0,
         ret: 0.0,
         q_count: 0.0,
         msg_std_vehicles: 0.0,
         msg_std_time: 0.0,
-        visits: vec![0; cfg.width * cfg.height],
         received_log: Vec::with_capacity(steps * n * r),
     };
     // Q and reward per step and vehicle, for the return comparison.
@@ -297,33 +267,8 @@ fn run_episode(
         if let Some(w) = watch.as_mut() {
             w(&world)?;
         }
-        ep.sensing += world.last_sensing().iter().map(|&s| s as f64).sum::<f64>();
-        ep.penalty += info.penalty_total as f64;
-        ep.depletions += world.last_cost().iter().map(|&c| c as f64).sum::<f64>();
-        ep.coverage += info.coverage_fraction as f64;
-        for (v, &r) in rewards.iter().enumerate() {
-            ep.vehicle_reward[v] += r as f64;
-        }
+        ep.world.record(&world, &physical, &rewards, &info);
         r_log.extend(rewards.iter().map(|&r| r as f64));
-        for (v, p) in world.positions().iter().enumerate() {
-            let (i, j) = ((p[0] + 0.5) as usize, (p[1] + 0.5) as usize);
-            ep.visits[j.min(cfg.height - 1) * cfg.width + i.min(cfg.width - 1)] += 1;
-            // Charging where the world charges: within the radius of the
-            // nearest station.
-            let nearest = map.nearest_station(*p);
-            if let Some((s, _)) = nearest.filter(|&(_, d2)| d2 <= charge_r2) {
-                ep.charging += 1.0;
-                ep.station_use[s] += 1.0;
-            }
-            let speed = physical[2 * v].clamp(0.0, cfg.max_speed);
-            ep.speed += (speed / cfg.max_speed) as f64;
-            if speed > 0.1 * cfg.max_speed {
-                let turns =
-                    physical[2 * v + 1].rem_euclid(std::f32::consts::TAU) / std::f32::consts::TAU;
-                let bin = ((turns * HEADING_BINS as f32 + 0.5) as usize) % HEADING_BINS;
-                ep.heading[bin] += 1.0;
-            }
-        }
         if info.terminated {
             break;
         }
@@ -412,79 +357,44 @@ fn evaluate_mover(mover: Mover, setup: &EvalSetup, pool: &rayon::ThreadPool) -> 
             })
             .collect()
     });
-    let cfg = &setup.world;
-    let n = cfg.num_vehicles as f64;
-    let total_steps = setup.seeds.len() as f64 * setup.steps as f64;
-    let mut out = EvalResult {
-        sensing: 0.0,
-        penalty: 0.0,
-        depletions_per_million: 0.0,
-        avg_reward: 0.0,
-        coverage: 0.0,
-        charging_share: 0.0,
-        station_use: Vec::new(),
-        stations_used: 0,
-        mean_speed: 0.0,
-        heading_hist: [0.0; HEADING_BINS],
-        reward_spread: 0.0,
-        q_mean: 0.0,
-        return_mean: 0.0,
-        message_std_vehicles: 0.0,
-        message_std_time: 0.0,
-        visits: vec![0; cfg.width * cfg.height],
-    };
-    let (mut q_count, mut spread) = (0.0, 0.0);
-    for ep in episodes {
-        let ep = ep?;
-        out.sensing += ep.sensing;
-        out.penalty += ep.penalty;
-        out.depletions_per_million += ep.depletions;
-        out.coverage += ep.coverage;
-        out.charging_share += ep.charging;
-        if out.station_use.is_empty() {
-            out.station_use = vec![0.0; ep.station_use.len()];
-        }
-        for (a, b) in out.station_use.iter_mut().zip(&ep.station_use) {
-            *a += b;
-        }
-        out.mean_speed += ep.speed;
-        for (a, b) in out.heading_hist.iter_mut().zip(&ep.heading) {
-            *a += b;
-        }
-        spread += std_dev(ep.vehicle_reward.iter().map(|r| r / setup.steps as f64));
-        out.q_mean += ep.q;
-        out.return_mean += ep.ret;
+    let episodes = episodes.into_iter().collect::<Result<Vec<Episode>>>()?;
+    let world = ExecutionStats::from_episodes(
+        episodes.iter().map(|ep| &ep.world),
+        &setup.world,
+        setup.steps,
+    )?;
+    let (mut q_mean, mut return_mean, mut q_count) = (0.0, 0.0, 0.0);
+    let (mut message_std_vehicles, mut message_std_time) = (0.0, 0.0);
+    for ep in &episodes {
+        q_mean += ep.q;
+        return_mean += ep.ret;
         q_count += ep.q_count;
-        out.message_std_vehicles += ep.msg_std_vehicles;
-        out.message_std_time += ep.msg_std_time;
-        for (a, b) in out.visits.iter_mut().zip(&ep.visits) {
-            *a += b;
-        }
+        message_std_vehicles += ep.msg_std_vehicles;
+        message_std_time += ep.msg_std_time;
     }
-    let episodes = setup.seeds.len() as f64;
-    out.sensing /= n * total_steps;
-    out.penalty /= n * total_steps;
-    out.depletions_per_million *= 1e6 / (n * total_steps);
-    out.coverage /= total_steps;
-    out.avg_reward = out.sensing - out.penalty;
-    let charging = out.charging_share;
-    out.charging_share /= n * total_steps;
-    for s in out.station_use.iter_mut() {
-        *s = if charging > 0.0 { *s / charging } else { 0.0 };
-    }
-    out.stations_used = out.station_use.iter().filter(|&&s| s >= 0.05).count();
-    out.mean_speed /= n * total_steps;
-    let moving: f64 = out.heading_hist.iter().sum();
-    if moving > 0.0 {
-        out.heading_hist.iter_mut().for_each(|b| *b /= moving);
-    }
-    out.reward_spread = spread / episodes;
     if q_count > 0.0 {
-        out.q_mean /= q_count;
-        out.return_mean /= q_count;
+        q_mean /= q_count;
+        return_mean /= q_count;
     }
-    out.message_std_vehicles /= total_steps;
-    out.message_std_time /= episodes;
+    let total_steps = setup.seeds.len() as f64 * setup.steps as f64;
+    let out = EvalResult {
+        sensing: world.sensing,
+        penalty: world.penalty,
+        depletions_per_million: world.depletions_per_million,
+        avg_reward: world.avg_reward,
+        coverage: world.coverage,
+        charging_share: world.charging_share,
+        station_use: world.station_use,
+        stations_used: world.stations_used,
+        mean_speed: world.mean_speed,
+        heading_hist: world.heading_hist,
+        reward_spread: world.reward_spread,
+        q_mean,
+        return_mean,
+        message_std_vehicles: message_std_vehicles / total_steps,
+        message_std_time: message_std_time / setup.seeds.len() as f64,
+        visits: world.visits,
+    };
     Ok(out)
 }
 
@@ -565,11 +475,5 @@ mod tests {
                 "{err}"
             );
         }
-    }
-
-    #[test]
-    fn std_dev_of_constant_values_is_zero() {
-        assert_eq!(std_dev([2.0, 2.0, 2.0].into_iter()), 0.0);
-        assert!((std_dev([0.0, 2.0].into_iter()) - 1.0).abs() < 1e-12);
     }
 }

@@ -776,10 +776,98 @@ impl Batch {
     }
 }
 
+/// The execution phase for a policy in Python (`env_core::execution`): one
+/// world per seed, stepped together with unit-box actions `[M, N, 2]`, the
+/// statistics recorded by the same code as `concomm eval`'s.
+/// `mobile_sensing.evaluation.execution_phase` drives it.
+#[pyclass(module = "mobile_sensing._core")]
+struct ExecutionPhase {
+    inner: env_core::execution::ExecutionPhase,
+    n: usize,
+    obs_dim: usize,
+}
+
+#[pymethods]
+impl ExecutionPhase {
+    /// `ExecutionPhase(config_json, seeds, steps)`: the worlds, reset.
+    #[new]
+    fn new(config_json: &str, seeds: Vec<u64>, steps: u32) -> PyResult<Self> {
+        let config = parse_config(config_json)?;
+        let inner =
+            env_core::execution::ExecutionPhase::new(config, &seeds, steps).map_err(value_error)?;
+        let n = inner.worlds()[0].num_vehicles();
+        let obs_dim = inner.worlds()[0].obs_dim();
+        Ok(Self { inner, n, obs_dim })
+    }
+
+    /// Every world's observations `[M, N, obs_dim]` (a world whose episode
+    /// has ended keeps its last ones).
+    fn observations<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray3<f32>>> {
+        let m = self.inner.worlds().len();
+        let mut out = Vec::with_capacity(m * self.n * self.obs_dim);
+        for w in self.inner.worlds() {
+            out.extend_from_slice(w.observations());
+        }
+        PyArray1::from_vec(py, out)
+            .reshape([m, self.n, self.obs_dim])
+            .map_err(|e| PyValueError::new_err(e.to_string()))
+    }
+
+    /// Steps every running world with `actions` (`[M, N, 2]` float32 in the
+    /// unit box).
+    fn step(&mut self, actions: PyReadonlyArray3<'_, f32>) -> PyResult<()> {
+        let m = self.inner.worlds().len();
+        let shape = actions.shape().to_vec();
+        if shape != [m, self.n, 2] {
+            return Err(PyValueError::new_err(format!(
+                "actions of shape {shape:?}; expected [{m}, {}, 2] (worlds, vehicles, speed and angle)",
+                self.n
+            )));
+        }
+        let acts = actions
+            .as_slice()
+            .map_err(|_| PyTypeError::new_err("actions must be C-contiguous float32"))?;
+        self.inner.step(acts).map_err(value_error)
+    }
+
+    /// Whether every episode has ended.
+    #[getter]
+    fn done(&self) -> bool {
+        self.inner.done()
+    }
+
+    /// Whether each world's episode is still running, `[M]`.
+    #[getter]
+    fn running(&self) -> Vec<bool> {
+        self.inner.running().to_vec()
+    }
+
+    /// The per-vehicle, per-step means (`env_core::execution::ExecutionStats`)
+    /// as a dict.
+    fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let s = self.inner.stats().map_err(value_error)?;
+        let d = PyDict::new(py);
+        d.set_item("sensing", s.sensing)?;
+        d.set_item("penalty", s.penalty)?;
+        d.set_item("avg_reward", s.avg_reward)?;
+        d.set_item("coverage", s.coverage)?;
+        d.set_item("depletions_per_million", s.depletions_per_million)?;
+        d.set_item("charging_share", s.charging_share)?;
+        d.set_item("station_use", s.station_use)?;
+        d.set_item("stations_used", s.stations_used)?;
+        d.set_item("mean_speed", s.mean_speed)?;
+        d.set_item("heading_hist", s.heading_hist.to_vec())?;
+        d.set_item("reward_spread", s.reward_spread)?;
+        d.set_item("visits", s.visits)?;
+        Ok(d)
+    }
+}
+
 /// The compiled core of `mobile_sensing`.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Batch>()?;
+    m.add_class::<ExecutionPhase>()?;
     m.add_function(wrap_pyfunction!(resolve_config, m)?)?;
     m.add_function(wrap_pyfunction!(config_toml, m)?)?;
     m.add_function(wrap_pyfunction!(obs_dim, m)?)?;

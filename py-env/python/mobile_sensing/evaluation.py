@@ -33,8 +33,9 @@ from typing import Any
 
 import numpy as np
 
+from . import _core
+from ._config import config_tree, resolve
 from .files import write_atomically  # noqa: F401 (re-exported: the trainers import it from here)
-from .vector import VectorEnv
 
 #: The protocol's default seeds and episode length (docs/metrics.md).
 EVAL_SEEDS = (1000, 1001, 1002)
@@ -62,76 +63,43 @@ def execution_phase(
     ``penalty``, ``avg_reward``, ``coverage`` and the diagnostics of
     docs/metrics.md, per vehicle and step. ``q_mean`` and ``return_mean`` are
     NaN (no critic is evaluated here) and ``message_std`` is 0 (these
-    policies do not communicate)."""
+    policies do not communicate).
+
+    The worlds are stepped, and every number computed, by the same Rust code
+    as ``concomm eval`` (``env_core::execution`` through
+    ``_core.ExecutionPhase``): this function only asks ``policy`` for the
+    actions."""
     seeds = [int(s) for s in eval_seeds]
     if not seeds:
         raise ValueError("eval_seeds must hold at least one seed, got none")
     steps = int(eval_steps)
     if steps < 1:
         raise ValueError(f"eval_steps must be at least 1, got {eval_steps}")
-    cfg = dict(config)
-    cfg["episode_steps"] = steps
-    venv = VectorEnv(len(seeds), None, config=cfg, threads=1)
-    n = venv.num_vehicles
-    obs = venv.reset(world_seeds=seeds)
-    state = None
-    sensing = penalty = coverage = speed = charging = 0.0
-    alive = np.ones(len(seeds), bool)
-    vehicle_reward = np.zeros((len(seeds), n))
-    charge_r = float(cfg.get("charge_radius", 1.0))
-    stations = [venv.world_state(m)["stations"] for m in range(len(seeds))]
-    station_use = np.zeros(len(stations[0]))
-    for _ in range(steps):
+    config_json, _ = resolve(config_tree(None, dict(config), {}))
+    phase = _core.ExecutionPhase(config_json, seeds, steps)
+    obs, state = phase.observations(), None
+    while not phase.done:
         actions, state = policy(obs, state)
-        actions = np.asarray(actions, np.float32)
-        if actions.shape != (len(seeds), n, 2):
-            raise ValueError(f"the policy returned actions of shape {actions.shape}, expected {(len(seeds), n, 2)}")
-        obs, _, terminated, _, info = venv.step(actions)
-        sensing += float((info["sensing"].sum(axis=1) * alive).sum())
-        penalty += float((info["penalty_total"] * alive).sum())
-        coverage += float((info["coverage_fraction"] * alive).sum())
-        vehicle_reward += (info["sensing"] - info["penalty"]) * alive[:, None]
-        # The native diagnostics (learners/src/eval.rs): speed / S_max, stations in reach.
-        speed += float((speed_share(actions, cfg) * alive[:, None]).sum())
-        for m in range(len(seeds)):
-            pos = venv.world_state(m)["positions"]
-            d2 = ((pos[:, None, :] - stations[m][None, :, :]) ** 2).sum(axis=2)
-            near = d2.min(axis=1) <= charge_r**2
-            charging += float(near.sum() * alive[m])
-            np.add.at(station_use, d2.argmin(axis=1)[near], float(alive[m]))
-        alive &= ~terminated
-    per = len(seeds) * steps
-    s, p = sensing / (per * n), penalty / (per * n)
-    share = station_use / max(station_use.sum(), 1.0)
+        actions = np.ascontiguousarray(actions, np.float32)
+        if actions.shape != obs.shape[:2] + (2,):
+            raise ValueError(f"the policy returned actions of shape {actions.shape}, expected {obs.shape[:2] + (2,)}")
+        phase.step(actions)
+        obs = phase.observations()
+    stats = phase.stats()
     return {
-        "sensing": s,
-        "penalty": p,
-        "avg_reward": s - p,
-        "coverage": coverage / per,
-        "charging_share": charging / (per * n),
-        "stations_used": int((share >= 0.05).sum()),
-        "mean_speed": speed / (per * n),
-        "reward_spread": float((vehicle_reward / steps).std(axis=1).mean()),
+        **{key: stats[key] for key in EXECUTION_KEYS},
         "q_mean": math.nan,
         "return_mean": math.nan,
         "message_std": 0.0,
     }
 
 
-def speed_share(actions: np.ndarray, config: dict) -> np.ndarray:
-    """Speed / S_max of unit-box ``actions`` ``[..., 2]`` under the world's
-    ``action_mapping`` (env_core::action)."""
-    u = np.clip(np.asarray(actions, np.float32)[..., :2], -1.0, 1.0)
-    if config.get("action_mapping", "cartesian") == "polar":
-        share = (u[..., 0] + 1.0) / 2.0
-    else:
-        # Regression: (u0 + 1) / 2, the polar reading, was used for every
-        # mapping, so a cartesian fleet standing still (u = 0) reported half speed.
-        share = np.minimum(np.hypot(u[..., 0], u[..., 1]), 1.0)
-    zone = float(config.get("action_deadzone", 0.0))
-    if zone > 0:
-        share = np.maximum((share - zone) / (1.0 - zone), 0.0)
-    return share
+#: What :func:`execution_phase` reports from the Rust statistics, in the
+#: metrics row's order (the rest of ``ExecutionPhase.stats()``: station use,
+#: headings, visits, depletions, is there for callers who want it).
+EXECUTION_KEYS = (
+    "sensing", "penalty", "avg_reward", "coverage", "charging_share", "stations_used", "mean_speed", "reward_spread",
+)  # fmt: skip
 
 
 def world_toml(config: dict) -> str:
