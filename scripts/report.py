@@ -34,6 +34,17 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import stats as rstats  # noqa: E402
+from campaign import (  # noqa: E402
+    is_complete,
+    load_budget,
+    load_experiments,
+    plan_trials,
+    read_sittings,
+    run_folder,
+    select,
+    trial_progress,
+    write_atomically,
+)
 
 LAST = 10  # metrics rows averaged for "last 10 evaluations"
 FLAT_SHARE = 0.2  # the share of the budget over which a curve must be flat
@@ -65,8 +76,6 @@ def seeds_of(folder: Path) -> list[Path]:
 
 def variant_runs(results: Path, exp: dict, variant: dict) -> list[dict]:
     """Finished runs of one variant: {seed, rows, summary}."""
-    from reproduce import run_folder
-
     runs = []
     for run in seeds_of(run_folder(results, exp, variant)):
         summary_path = run / "summary.json"
@@ -562,8 +571,6 @@ def section_messages(ctx: dict, exp: dict) -> tuple[str, str]:
 
 def run_timing(run: dict) -> tuple[float, float]:
     """(wall seconds, CPU seconds) a run took over all its sittings (timing.json)."""
-    from reproduce import read_sittings
-
     sittings = read_sittings(run["path"] / "timing.json")
     if not sittings:
         return float("nan"), float("nan")
@@ -684,8 +691,6 @@ DIFFERENCES = """\
 def planned_runs(results: Path, exp: dict, all_experiments: dict, budget: dict) -> list[dict]:
     """The runs an experiment's section reads, as reproduce plans them
     (its own variants' and those it takes `from` or `same_as`)."""
-    from reproduce import plan_trials, select
-
     by_name = {e["name"]: n for n, e in all_experiments.items()}
     chosen = select(all_experiments, [by_name[exp["name"]]])
     return plan_trials(chosen, budget, results, Path("."))
@@ -693,8 +698,6 @@ def planned_runs(results: Path, exp: dict, all_experiments: dict, budget: dict) 
 
 def campaign_lines(results: Path, trials: list[dict]) -> list[str]:
     """Commit, machine, wall time and CPU time of the runs the report reads."""
-    from reproduce import read_sittings, trial_progress
-
     commits, cpu, hosts = {}, 0.0, {}
     for t in trials:
         for x in read_sittings(Path(t["out"]) / "timing.json"):
@@ -729,8 +732,6 @@ def campaign_lines(results: Path, trials: list[dict]) -> list[str]:
 
 
 def write_report(results: Path, experiments: dict, all_experiments: dict, budget: dict, failed: list[str]) -> Path:
-    from reproduce import is_complete, plan_trials
-
     results = Path(results)
     ctx = {
         "results": results,
@@ -808,16 +809,11 @@ def write_report(results: Path, experiments: dict, all_experiments: dict, budget
         ]
     path = results / "REPORT.md"
     results.mkdir(parents=True, exist_ok=True)
-    from reproduce import write_atomically
-
     write_atomically(path, "\n".join(out))
     return path
 
 
 def main(argv: list[str] | None = None) -> int:
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from reproduce import load_budget, load_experiments, select
-
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--results", default="results")
     p.add_argument("--budget", default="quick")

@@ -31,20 +31,21 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+import campaign  # noqa: E402
 import reproduce  # noqa: E402
 
-ROOT = reproduce.ROOT
+ROOT = campaign.ROOT
 KIND = {
     "concomm": "native",
     "concomm-nomi": "native",
     "ddpg": "native",
     "maddpg": "baseline",
     "mappo": "baseline",
-    **{library: "external" for library in reproduce.LIBRARIES},
+    **{library: "external" for library in campaign.LIBRARIES},
 }
 
 
-def load_space(path: Path = reproduce.EXPERIMENTS / "tune.toml") -> dict:
+def load_space(path: Path = campaign.EXPERIMENTS / "tune.toml") -> dict:
     with path.open("rb") as f:
         space = tomllib.load(f)
     sizes = {}
@@ -88,7 +89,7 @@ def plan(space: dict, budget: dict, algos: list[str], results: Path, data_dir: P
                 # The scoring seeds: a config key of the native learners and the
                 # baselines, a command-line flag of the external libraries.
                 evals = {} if KIND[algo] == "external" else {"eval_seeds": list(space["eval_seeds"])}
-                trial = reproduce.make_trial(
+                trial = campaign.make_trial(
                     f"tune/{algo}/trial-{t}/{seed}",
                     variant,
                     seed=seed,
@@ -108,7 +109,7 @@ def plan(space: dict, budget: dict, algos: list[str], results: Path, data_dir: P
 
 
 def score(trial: dict, last: int) -> float:
-    rows = reproduce.metrics_rows(Path(trial["out"]) / "metrics.csv")[-last:]
+    rows = campaign.metrics_rows(Path(trial["out"]) / "metrics.csv")[-last:]
     return statistics.fmean(r["avg_reward"] for r in rows) if rows else float("nan")
 
 
@@ -134,7 +135,7 @@ def write_choice(path: Path, trials: list[dict], space: dict, budget: dict) -> d
     chosen = {}
     for algo in dict.fromkeys(t["algo"] for t in trials):
         runs = [t for t in trials if t["algo"] == algo]
-        done = sum(reproduce.is_complete(t) for t in runs)
+        done = sum(campaign.is_complete(t) for t in runs)
         if done < len(runs):
             # Regression: an interrupted tuning chose from the settings that had finished.
             lines += [f"# {algo}: not chosen, {done} of {len(runs)} tuning runs complete", ""]
@@ -153,7 +154,7 @@ def write_choice(path: Path, trials: list[dict], space: dict, budget: dict) -> d
             lines.append(f"# {k[1]}: {points[k]} -> {means.get(k, float('nan')):.2f} (seeds: {scores})")
         lines.append("")
     path.parent.mkdir(parents=True, exist_ok=True)
-    reproduce.write_atomically(path, "\n".join(lines))
+    campaign.write_atomically(path, "\n".join(lines))
     return chosen
 
 
@@ -176,14 +177,14 @@ def main(argv: list[str] | None = None) -> int:
         if unknown:
             raise ValueError(f"--algos: unknown {unknown[0]!r}; expected some of {sorted(KIND)}")
         space = load_space()
-        budget = reproduce.load_budget(a.budget)
+        budget = campaign.load_budget(a.budget)
     except (ValueError, OSError, tomllib.TOMLDecodeError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     results = Path(a.results).resolve()
     data_dir = Path(a.data_dir or os.environ.get("CONCOMM_DATA_DIR") or ROOT.parent / "shared" / "data").resolve()
     trials = plan(space, budget, algos, results, data_dir)
-    todo = [t for t in trials if not reproduce.is_complete(t)]
+    todo = [t for t in trials if not campaign.is_complete(t)]
     print(f"tuning {', '.join(algos)}: {budget['tune_trials']} settings x {len(space['tuning_seeds'])} seeds each")
     print(f"{len(trials)} runs, {len(trials) - len(todo)} already complete (skipped), {len(todo)} to run")
     failed = []

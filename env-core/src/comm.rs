@@ -14,9 +14,9 @@
 //! means, with probability its attention weight for attention.
 
 use crate::config::{Aggregation, CommConfig, Receivers};
+use crate::error::check_len;
 use crate::error::{EnvError, Result};
 use crate::rng::{counter_uniform, mix64};
-use crate::world::check_len;
 
 /// What a learner needs of the channel besides the aggregates, per
 /// receiver (`[N]` each).

@@ -9,7 +9,22 @@ use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 use crate::error::{EnvError, Result};
-use crate::map::profile::TNO_ROAD_TRANSPORT_PROFILE;
+
+/// Road-transport hour-of-day factors for Europe, hours 00-01 ... 23-24,
+/// mean 1.0 over the day. Source: H. Denier van der Gon et al. (2011),
+/// "Description of current temporal emission patterns and sensitivity of
+/// predicted AQ for temporal emission patterns", TNO report for the EU FP7
+/// MACC project, deliverable D_D-EMIS_1.3, GNFR sector F (road transport),
+/// derived from European traffic counts. These are published figures.
+pub const TNO_ROAD_TRANSPORT_PROFILE: [f64; 24] = [
+    0.19, 0.09, 0.06, 0.05, 0.09, 0.22, 0.86, 1.84, 1.86, 1.41, 1.24, 1.20, 1.32, 1.44, 1.45, 1.59,
+    2.03, 2.08, 1.51, 1.06, 0.74, 0.62, 0.61, 0.44,
+];
+
+/// The most charging stations a map may have: 4096. Every step looks up
+/// each vehicle's nearest station, so the cost grows with the count; the
+/// paper has 5, the `scale` scenario 16.
+pub const MAX_STATIONS: usize = 4096;
 
 /// What happens when a vehicle's battery falls below zero.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -639,13 +654,13 @@ impl WorldConfig {
             "random_stations",
             self.random_stations as u64,
             0,
-            crate::map::MAX_STATIONS as u64,
+            MAX_STATIONS as u64,
         )?;
         int_in(
             "stations",
             self.stations.len() as u64,
             0,
-            crate::map::MAX_STATIONS as u64,
+            MAX_STATIONS as u64,
         )?;
         int_in("position_features", self.position_features as u64, 0, 12)?;
         if self.random_stations == 0 {

@@ -71,3 +71,17 @@ impl EnvError {
 
 /// Result alias used across env-core.
 pub type Result<T> = std::result::Result<T, EnvError>;
+
+/// `Ok` when a buffer handed to the world has the length it must have,
+/// else [`EnvError::Shape`] naming it.
+pub(crate) fn check_len(what: &'static str, expected: usize, got: usize) -> Result<()> {
+    if expected == got {
+        Ok(())
+    } else {
+        Err(EnvError::Shape {
+            what,
+            expected,
+            got,
+        })
+    }
+}

@@ -305,7 +305,7 @@ impl ExecutionPhase {
     /// episode has ended are not read).
     pub fn step(&mut self, unit: &[f32]) -> Result<()> {
         let n = self.rewards.len();
-        crate::world::check_len(
+        crate::error::check_len(
             "execution-phase actions",
             self.worlds.len() * n * 2,
             unit.len(),

@@ -25,7 +25,7 @@ use crate::action::unit_to_physical;
 use crate::comm::{Channel, LearnerView};
 use crate::config::{Depletion, PatchValues, StartHour, WorldConfig};
 use crate::coverage::{Coverage, PatchGrid};
-use crate::error::{EnvError, Result};
+use crate::error::{check_len, EnvError, Result};
 use crate::map::{profile::MAX_LEVEL, EventMap};
 use crate::math::{sin_cos, wrap_angle};
 use crate::observation::{ObservationLayout, SelfState};
@@ -892,18 +892,6 @@ impl<'a> StepIntensity<'a> {
     fn at(&self, idx: usize) -> f32 {
         self.levels[idx] as f32
             + self.noise_scale * counter_uniform(self.noise_key, self.first_counter + idx as u64)
-    }
-}
-
-pub(crate) fn check_len(what: &'static str, expected: usize, got: usize) -> Result<()> {
-    if expected == got {
-        Ok(())
-    } else {
-        Err(EnvError::Shape {
-            what,
-            expected,
-            got,
-        })
     }
 }
 

@@ -18,10 +18,7 @@ use raster::ClassWeights;
 /// Version of the map file format written by [`EventMap::save`].
 pub const MAP_FORMAT_VERSION: u32 = 1;
 
-/// The most charging stations a map may have: 4096. Every step looks up
-/// each vehicle's nearest station, so the cost grows with the count; the
-/// paper has 5, the `scale` scenario 16.
-pub const MAX_STATIONS: usize = 4096;
+pub use crate::config::MAX_STATIONS;
 
 /// The static part of a world: event levels per hour and cell, and stations.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -1,15 +1,6 @@
 //! Hour-of-day scaling of the static event levels.
 
-/// Road-transport hour-of-day factors for Europe, hours 00-01 ... 23-24,
-/// mean 1.0 over the day. Source: H. Denier van der Gon et al. (2011),
-/// "Description of current temporal emission patterns and sensitivity of
-/// predicted AQ for temporal emission patterns", TNO report for the EU FP7
-/// MACC project, deliverable D_D-EMIS_1.3, GNFR sector F (road transport),
-/// derived from European traffic counts. These are published figures.
-pub const TNO_ROAD_TRANSPORT_PROFILE: [f64; 24] = [
-    0.19, 0.09, 0.06, 0.05, 0.09, 0.22, 0.86, 1.84, 1.86, 1.41, 1.24, 1.20, 1.32, 1.44, 1.45, 1.59,
-    2.03, 2.08, 1.51, 1.06, 0.74, 0.62, 0.61, 0.44,
-];
+pub use crate::config::TNO_ROAD_TRANSPORT_PROFILE;
 
 /// The highest event level a map holds (the paper's five levels 0..=4).
 pub const MAX_LEVEL: u8 = 4;

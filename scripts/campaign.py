@@ -1,0 +1,313 @@
+"""The campaign's plan and its run folders' files, read by both the driver
+(scripts/reproduce.py, which runs the trials) and the report
+(scripts/report.py, which reads what they wrote): the experiments and
+budgets, the trials they plan and where each writes, and what a run folder
+says about its progress (metrics rows, sittings, completion). Neither of
+the two imports the other for these.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import tomllib
+from pathlib import Path
+
+from mobile_sensing.files import write_atomically as write_bytes_atomically
+
+ROOT = Path(__file__).resolve().parent.parent
+EXPERIMENTS = ROOT / "experiments"
+KINDS = ("native", "baseline", "external", "reference")
+#: The external libraries' trainers (``mobile_sensing.integrations.<name>``).
+LIBRARIES = ("sb3", "torchrl", "rllib", "agilerl", "benchmarl", "tianshou")
+#: Threads for every Python trainer of a trial: one trial, one CPU (the
+#: SB3 integration runs 24 x slower on two busy cores with torch's default).
+ONE_THREAD = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+
+
+def load_experiments(folder: Path = EXPERIMENTS) -> dict[int, dict]:
+    """Every ``N_name.toml`` in ``folder``, keyed by N, validated."""
+    experiments = {}
+    for path in sorted(folder.glob("[0-9]*_*.toml")):
+        number = int(path.name.split("_", 1)[0])
+        with path.open("rb") as f:
+            exp = tomllib.load(f)
+        exp["number"], exp["file"] = number, path.name
+        for key in ("name", "title", "claim"):
+            if not isinstance(exp.get(key), str):
+                raise ValueError(f"{path}: `{key}` must be a string")
+        for v in exp.get("variants", []):
+            if v.get("kind") not in KINDS:
+                raise ValueError(
+                    f"{path}: variant {v.get('name')!r} has kind {v.get('kind')!r}; expected one of {KINDS}"
+                )
+            for key in ("name", "label", "algo"):
+                if not isinstance(v.get(key), str):
+                    raise ValueError(f"{path}: every variant needs a string `{key}`")
+            if v["kind"] == "external" and v["algo"] not in LIBRARIES:
+                raise ValueError(
+                    f"{path}: external variant {v['name']!r} has algo {v['algo']!r}; expected one of {LIBRARIES}"
+                )
+            if "config" in v and (v["kind"] != "native" or not (ROOT / v["config"]).is_file()):
+                raise ValueError(
+                    f"{path}: variant {v['name']!r}: `config` must name a file of the repository, for a native run"
+                )
+        if exp.get("steps", "budget") not in ("budget", "library"):
+            raise ValueError(f'{path}: `steps` is {exp["steps"]!r}; expected "budget" or "library"')
+        if exp.get("seeds", "main") not in ("main", "sweep"):
+            raise ValueError(f'{path}: `seeds` is {exp["seeds"]!r}; expected "main" (the budget\'s seeds) or "sweep"')
+        if exp.get("variants") and not {"scenario", "map"} <= set(exp):
+            raise ValueError(f"{path}: an experiment with variants needs `scenario` and `map`")
+        experiments[number] = exp
+    by_name = {e["name"]: e for e in experiments.values()}
+    for exp in experiments.values():
+        source = exp.get("from")
+        if source is not None and source not in by_name:
+            raise ValueError(f"{exp['file']}: `from = {source!r}` names no experiment")
+        for v in exp.get("variants", []):
+            if "same_as" in v:
+                other, _, name = v["same_as"].partition("/")
+                names = [w["name"] for w in by_name.get(other, {}).get("variants", [])]
+                if name not in names:
+                    raise ValueError(
+                        f"{exp['file']}: variant {v['name']!r} has same_as {v['same_as']!r}, which names no variant"
+                    )
+    return experiments
+
+
+def run_folder(results: Path, exp: dict, variant: dict) -> Path:
+    """Where a variant's seeds live: its own folder, or the one it is `same_as`
+    (a run that another experiment already trains with the same config)."""
+    if "same_as" in variant:
+        return results / variant["same_as"]
+    return results / exp["name"] / variant["name"]
+
+
+def load_budget(name: str, folder: Path = EXPERIMENTS) -> dict:
+    """The budget ``name`` of ``budgets.toml``, with the optional keys filled:
+    ``sweep_seeds`` (default: ``seeds``), ``algo_steps`` (per algorithm, on
+    the ``paper`` scenario; default: ``steps``), ``library_steps`` and
+    ``library_eval_every`` (the external libraries)."""
+    with (folder / "budgets.toml").open("rb") as f:
+        budgets = tomllib.load(f)
+    if name not in budgets:
+        raise ValueError(f"--budget {name!r}: expected one of {sorted(budgets)}")
+    budget = dict(budgets[name], name=name)
+    for key in ("seeds", "steps", "scale_steps", "max_eval_steps"):
+        if key not in budget:
+            raise ValueError(f"budget {name!r} lacks `{key}`")
+    budget.setdefault("sweep_seeds", budget["seeds"])
+    budget.setdefault("algo_steps", {})
+    budget.setdefault("library_steps", budget["steps"])
+    budget.setdefault("library_eval_every", 2000)
+    for key in ("seeds", "sweep_seeds"):
+        if not budget[key] or not all(isinstance(x, int) and x >= 0 for x in budget[key]):
+            raise ValueError(f"budget {name!r}: `{key}` must be a non-empty list of seeds, got {budget[key]!r}")
+    return budget
+
+
+def only_seeds(budget: dict, seeds: list[int]) -> dict:
+    """The budget with only ``seeds`` of its main and sweep seeds."""
+    unknown = sorted(set(seeds) - set(budget["seeds"]) - set(budget["sweep_seeds"]))
+    if unknown:
+        raise ValueError(f"--seeds: {unknown[0]} is not a seed of budget {budget['name']!r} ({budget['seeds']})")
+    keep = dict(budget)
+    for key in ("seeds", "sweep_seeds"):
+        keep[key] = [s for s in budget[key] if s in seeds] or budget[key][:0]
+    if not keep["seeds"]:
+        raise ValueError(f"--seeds {seeds}: none of the budget's main seeds {budget['seeds']}")
+    return keep
+
+
+def seeds_for(exp: dict, budget: dict) -> list[int]:
+    """The training seeds of an experiment: the budget's main seeds, or its
+    sweep seeds for an experiment marked ``seeds = "sweep"``."""
+    return budget["sweep_seeds"] if exp.get("seeds", "main") == "sweep" else budget["seeds"]
+
+
+def steps_for(exp: dict, variant: dict, budget: dict) -> int:
+    """Env steps of one variant's runs: the scale budget at 128 vehicles, the
+    library budget for an external library, an on-policy learner's own
+    budget where the budget gives one, else the budget's steps."""
+    if exp.get("steps") == "library" or variant["kind"] == "external":
+        return budget["library_steps"]
+    if exp["scenario"] == "scale":
+        return budget["scale_steps"]
+    return budget["algo_steps"].get(variant["algo"], budget["steps"])
+
+
+def select(experiments: dict[int, dict], wanted: list[int] | None) -> dict[int, dict]:
+    """The chosen experiments plus every experiment they take runs `from`."""
+    if wanted is None:
+        return dict(experiments)
+    unknown = sorted(set(wanted) - set(experiments))
+    if unknown:
+        raise ValueError(f"--experiments: no experiment {unknown[0]}; expected some of {sorted(experiments)}")
+    chosen = {n: experiments[n] for n in wanted}
+    by_name = {e["name"]: n for n, e in experiments.items()}
+    for exp in list(chosen.values()):
+        sources = [exp.get("from")] + [ev.get("from") for ev in exp.get("evals", [])]
+        sources += [v["same_as"].split("/")[0] for v in exp.get("variants", []) if "same_as" in v]
+        for source in filter(None, sources):
+            chosen.setdefault(by_name[source], experiments[by_name[source]])
+    return dict(sorted(chosen.items()))
+
+
+def toml_literal(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return json.dumps(value)
+    return repr(value)
+
+
+def flatten(prefix: str, tree: dict) -> list[str]:
+    """``{"comm": {"range": 4.0}}`` -> ``["world.comm.range=4.0"]``."""
+    out = []
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            out += flatten(f"{prefix}{key}.", value)
+        else:
+            out.append(f"{prefix}{key}={toml_literal(value)}")
+    return out
+
+
+def load_tuned(path: Path | None) -> dict[str, dict]:
+    """Per algorithm, the settings `scripts/tune` chose (`[algo.settings]` of
+    its output file), or nothing without a file."""
+    if path is None:
+        return {}
+    with Path(path).open("rb") as f:
+        tree = tomllib.load(f)
+    return {algo: dict(entry.get("settings", {})) for algo, entry in tree.get("algo", {}).items()}
+
+
+def plan_trials(
+    experiments: dict[int, dict], budget: dict, results: Path, data_dir: Path, tuned: dict[str, dict] | None = None
+) -> list[dict]:
+    """One dict per training run: everything its trial needs, JSON-able.
+    `tuned` settings apply under the variant's own `set`/`hp` (a variant that
+    sets a field keeps its value)."""
+    tuned = tuned or {}
+    trials = []
+    for exp in experiments.values():
+        for v in exp.get("variants", []):
+            if "same_as" in v:
+                continue  # trained once, by the experiment it names
+            for seed in seeds_for(exp, budget):
+                trials.append(
+                    make_trial(
+                        f"{exp['name']}/{v['name']}/{seed}",
+                        v,
+                        seed=seed,
+                        steps=steps_for(exp, v, budget),
+                        exp=exp,
+                        budget=budget,
+                        data_dir=data_dir,
+                        out=results / exp["name"] / v["name"] / str(seed),
+                        settings=tuned.get(v["algo"], {}),
+                    )
+                )
+    return trials
+
+
+def library_protocol(budget: dict) -> list[str]:
+    """The external libraries' evaluation cadence and episode length, as
+    ``--set`` items for a native run beside them."""
+    return [f"eval_every={budget['library_eval_every']}", f"eval_steps={budget.get('library_eval_steps', 200)}"]
+
+
+def make_trial(
+    trial_id: str, v: dict, *, seed: int, steps: int, exp: dict, budget: dict, data_dir: Path, out: Path, settings
+) -> dict:
+    """One run's trial: the variant `v` of `exp` at `seed`, with `settings`
+    (tuned or tried) under the variant's own `set`/`hp`."""
+    kind = v["kind"]
+    return {
+        "id": trial_id,
+        "kind": kind,
+        "algo": v["algo"],
+        "seed": seed,
+        "steps": steps,
+        "scenario": exp["scenario"],
+        "map": exp["map"],
+        "data_dir": str(data_dir),
+        "config": str(ROOT / v["config"]) if "config" in v else None,
+        "native_set": list(budget.get("native_set", []))
+        + (list(budget.get("scale_set", [])) if kind == "native" and exp["scenario"] == "scale" else [])
+        # At the library budget every method evaluates at the libraries' cadence.
+        + (library_protocol(budget) if kind == "native" and exp.get("steps") == "library" else [])
+        + (flatten("", settings) if kind == "native" else [])
+        + list(v.get("set", [])),
+        "world": v.get("world", {}),
+        "hp": {
+            **budget.get("baseline_hp", {}).get(v["algo"], {}),
+            **(settings if kind in ("baseline", "external") else {}),
+            **v.get("hp", {}),
+        },
+        "keep_replay": bool(budget.get("keep_replays", True)),
+        "eval": {
+            "eval_every": budget["library_eval_every"],
+            "eval_steps": budget.get("library_eval_steps", 200),
+        },
+        "out": str(out),
+    }
+
+
+def is_complete(trial: dict) -> bool:
+    """A run is complete when its summary.json says it reached its steps."""
+    path = Path(trial["out"]) / "summary.json"
+    if not path.exists():
+        return False
+    try:
+        summary = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return False
+    return trial["kind"] == "reference" or summary.get("steps", 0) >= trial["steps"]
+
+
+def metrics_rows(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    with path.open() as f:
+        rows = list(csv.DictReader(f))
+    return [{k: float(v) for k, v in r.items() if v not in ("", None)} for r in rows]
+
+
+def last_step(out: Path) -> int:
+    rows = metrics_rows(out / "metrics.csv")
+    return int(rows[-1]["step"]) if rows else 0
+
+
+def read_sittings(path: Path) -> list[dict]:
+    """The ``sittings`` list of a ``timing.json`` or ``campaign.json``; empty
+    when the file is missing or unreadable (a sitting is then not counted,
+    never a crash)."""
+    try:
+        sittings = json.loads(Path(path).read_text()).get("sittings", [])
+    except (OSError, json.JSONDecodeError, AttributeError):
+        return []
+    return [x for x in sittings if isinstance(x, dict)] if isinstance(sittings, list) else []
+
+
+def trial_progress(trial: dict) -> tuple[int, float, float]:
+    """(steps done, wall seconds, CPU seconds) of a run so far, from its files."""
+    out = Path(trial["out"])
+    done = trial["steps"] if is_complete(trial) else last_step(out)
+    sittings = read_sittings(out / "timing.json")
+    wall = sum(float(s.get("wall_s", 0.0)) for s in sittings)
+    cpu = sum(float(s.get("cpu_s", 0.0)) for s in sittings)
+    if not is_complete(trial) and done > 0:
+        # A sitting in progress has no timing.json entry yet: its metrics'
+        # own clock (one thread, so about its CPU time) stands in.
+        rows = metrics_rows(out / "metrics.csv")
+        running = rows[-1].get("wall_time_s", 0.0) - (wall if sittings else 0.0)
+        if running > 0:
+            wall, cpu = wall + running, cpu + running
+    return done, wall, cpu
+
+
+def write_atomically(path: Path, text: str) -> None:
+    """A text file written atomically (mobile_sensing.files: temp file in the
+    folder, fsync, rename), so a killed sweep leaves the old file or the new."""
+    write_bytes_atomically(Path(path), text.encode())
