@@ -9,10 +9,9 @@ use ndarray::Array2;
 use env_core::comm::LearnerView;
 use env_core::World;
 
-use crate::agent::{fill_row, Networks};
 use crate::error::Result;
+use crate::networks::{fill_row, Networks, ACTOR, COMM, CRITIC, NETS};
 use crate::nn::RecurrentCache;
-use crate::replay::{ACTOR, COMM, CRITIC, NETS};
 
 /// What a fleet acting with one policy carries from one step to the next:
 /// the recurrent memories and the messages for the current observation.

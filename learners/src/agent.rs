@@ -11,217 +11,12 @@ use crate::attention;
 use crate::config::{MessageGradient, TrainConfig};
 use crate::error::{LearnError, Result};
 use crate::mi::MiEstimator;
+use crate::networks::{fill_row, Grads, Networks, Optimizers, ACTOR, COMM, CRITIC};
 use crate::nn::{
-    clip_grad_norm, soft_update, Activation, Adam, Init, Mlp, MlpCache, Params, RecurrentCache,
-    RecurrentNet,
+    clip_grad_norm, soft_update, Adam, MlpCache, Params, RecurrentCache, RecurrentNet,
 };
-use crate::replay::{Dims, Replay, ACTOR, COMM, CRITIC};
-
-/// The learnable state: online and target networks.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Networks {
-    /// Communication actor mu_m(o_i) -> m_i in (0, 1)^k (absent for DDPG).
-    pub comm: Option<RecurrentNet<f32>>,
-    /// Moving actor mu(o_i, m_g) -> (speed, angle) in (0, 1)^2.
-    pub actor: RecurrentNet<f32>,
-    /// Critic Q(o_i, a_i, m_g).
-    pub critic: RecurrentNet<f32>,
-    /// Variation network q(m_g | o_i, a_i) (absent for DDPG).
-    pub variation: Option<Mlp<f32>>,
-    /// Target moving actor.
-    pub actor_target: RecurrentNet<f32>,
-    /// Target critic.
-    pub critic_target: RecurrentNet<f32>,
-    /// Second critic for clipped double Q (`twin_critics`), and its target.
-    /// It reads the first critic's tracked memory, so the replay needs no
-    /// hidden-state stream of its own.
-    pub twin: Option<(RecurrentNet<f32>, RecurrentNet<f32>)>,
-}
-
-impl Networks {
-    /// Fresh networks for observation length `obs`, message size `k` and
-    /// received aggregates of length `received` (k, or 3k with the
-    /// directional aggregation).
-    pub fn new(obs: usize, k: usize, received: usize, hidden: usize, seed: u64) -> Self {
-        let mut init = Init::new(seed);
-        let comm =
-            (k > 0).then(|| RecurrentNet::new(obs, hidden, k, Activation::Sigmoid, &mut init));
-        let actor = RecurrentNet::new(obs + received, hidden, 2, Activation::Sigmoid, &mut init);
-        let critic = RecurrentNet::new(
-            obs + 2 + received,
-            hidden,
-            1,
-            Activation::Identity,
-            &mut init,
-        );
-        let variation = (k > 0).then(|| {
-            Mlp::new(
-                &[obs + 2, hidden, hidden, hidden, received],
-                Activation::Identity,
-                &mut init,
-            )
-        });
-        Self {
-            actor_target: actor.clone(),
-            critic_target: critic.clone(),
-            comm,
-            actor,
-            critic,
-            variation,
-            twin: None,
-        }
-    }
-
-    /// Adds the second critic of clipped double Q (TD3), with weights of its
-    /// own from `seed`, and its target.
-    pub fn add_twin_critic(&mut self, seed: u64) {
-        let mut init = Init::new(seed);
-        let c = &self.critic;
-        let twin = RecurrentNet::new(
-            c.fc.inputs(),
-            c.gru.hidden(),
-            1,
-            Activation::Identity,
-            &mut init,
-        );
-        self.twin = Some((twin.clone(), twin));
-    }
-
-    /// Message size k.
-    pub fn message_dim(&self) -> usize {
-        self.comm.as_ref().map(|c| c.head.outputs()).unwrap_or(0)
-    }
-
-    /// Length of one received aggregate m_g (0 without messages).
-    pub fn received_dim(&self) -> usize {
-        self.actor.fc.inputs() - self.obs_dim()
-    }
-
-    /// Observation length.
-    pub fn obs_dim(&self) -> usize {
-        match &self.comm {
-            Some(c) => c.fc.inputs(),
-            None => self.actor.fc.inputs(),
-        }
-    }
-
-    /// Hidden width.
-    pub fn hidden(&self) -> usize {
-        self.actor.gru.hidden()
-    }
-
-    /// Every network with its checkpoint prefix, for saving and loading.
-    pub fn named(&self) -> Vec<(&'static str, &dyn Params<f32>)> {
-        networks_by_name!(self)
-    }
-
-    /// Mutable version of [`Networks::named`].
-    pub fn named_mut(&mut self) -> Vec<(&'static str, &mut dyn Params<f32>)> {
-        networks_by_name!(self, mut)
-    }
-}
-
-/// The networks' checkpoint names and order, written once for
-/// [`Networks::named`] and [`Networks::named_mut`].
-macro_rules! networks_by_name {
-    ($nets:expr $(, $m:tt)?) => {{
-        let nets = $nets;
-        let mut v: Vec<(&'static str, &$($m)? dyn Params<f32>)> = vec![
-            ("actor", &$($m)? nets.actor),
-            ("critic", &$($m)? nets.critic),
-            ("actor_target", &$($m)? nets.actor_target),
-            ("critic_target", &$($m)? nets.critic_target),
-        ];
-        if let Some(c) = &$($m)? nets.comm {
-            v.push(("comm", c));
-        }
-        if let Some(q) = &$($m)? nets.variation {
-            v.push(("variation", q));
-        }
-        if let Some((c2, c2t)) = &$($m)? nets.twin {
-            v.push(("critic2", c2));
-            v.push(("critic2_target", c2t));
-        }
-        v
-    }};
-}
-use networks_by_name;
-
-/// Adam states of the trained networks.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Optimizers {
-    /// Of the communication actor.
-    pub comm: Option<Adam<f32>>,
-    /// Of the moving actor.
-    pub actor: Adam<f32>,
-    /// Of the critic.
-    pub critic: Adam<f32>,
-    /// Of the variation network.
-    pub variation: Option<Adam<f32>>,
-    /// Of the second critic (`twin_critics`).
-    pub critic2: Option<Adam<f32>>,
-}
-
-impl Optimizers {
-    /// Fresh states with the config's learning rates.
-    pub fn new(nets: &Networks, cfg: &TrainConfig) -> Self {
-        Self {
-            comm: nets.comm.as_ref().map(|c| Adam::new(c, cfg.comm_lr)),
-            actor: Adam::new(&nets.actor, cfg.actor_lr),
-            critic: Adam::new(&nets.critic, cfg.critic_lr),
-            variation: nets
-                .variation
-                .as_ref()
-                .map(|q| Adam::new(q, cfg.variation_lr)),
-            critic2: nets
-                .twin
-                .as_ref()
-                .map(|(c2, _)| Adam::new(c2, cfg.critic_lr)),
-        }
-    }
-
-    /// Every optimiser with its checkpoint prefix.
-    pub fn named(&self) -> Vec<(&'static str, &Adam<f32>)> {
-        optimizers_by_name!(self)
-    }
-
-    /// Mutable version of [`Optimizers::named`].
-    pub fn named_mut(&mut self) -> Vec<(&'static str, &mut Adam<f32>)> {
-        optimizers_by_name!(self, mut)
-    }
-}
-
-/// The optimisers' checkpoint names (those of their networks) and order,
-/// written once for [`Optimizers::named`] and [`Optimizers::named_mut`].
-macro_rules! optimizers_by_name {
-    ($opt:expr $(, $m:tt)?) => {{
-        let opt = $opt;
-        let mut v = vec![("actor", &$($m)? opt.actor), ("critic", &$($m)? opt.critic)];
-        if let Some(c) = &$($m)? opt.comm {
-            v.push(("comm", c));
-        }
-        if let Some(q) = &$($m)? opt.variation {
-            v.push(("variation", q));
-        }
-        if let Some(c2) = &$($m)? opt.critic2 {
-            v.push(("critic2", c2));
-        }
-        v
-    }};
-}
-use optimizers_by_name;
-
-pub(crate) fn fill_row(dst: &mut Array2<f32>, row: usize, parts: &[&[f32]]) {
-    let r = dst
-        .row_mut(row)
-        .into_slice()
-        .expect("rows of our arrays are contiguous");
-    let mut at = 0;
-    for p in parts {
-        r[at..at + p.len()].copy_from_slice(p);
-        at += p.len();
-    }
-}
+use crate::replay::{Dims, Replay};
+use crate::shards::{add_part_grads, each_part, join_if, part_sizes};
 
 /// Losses and diagnostics of one update.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -317,27 +112,6 @@ fn attention_stored<'a>(
 /// from the caches that the passes write).
 type AttentionRows<'a> = (&'a Array2<f32>, &'a Array2<f32>, &'a Array2<f32>, &'a [f32]);
 
-/// Gradient accumulators, one per trained network.
-struct Grads {
-    comm: Option<RecurrentNet<f32>>,
-    actor: RecurrentNet<f32>,
-    critic: RecurrentNet<f32>,
-    variation: Option<Mlp<f32>>,
-    critic2: Option<RecurrentNet<f32>>,
-}
-
-impl Grads {
-    fn zeros_like(nets: &Networks) -> Self {
-        Self {
-            comm: nets.comm.as_ref().map(RecurrentNet::zeros_like),
-            actor: nets.actor.zeros_like(),
-            critic: nets.critic.zeros_like(),
-            variation: nets.variation.as_ref().map(Mlp::zeros_like),
-            critic2: nets.twin.as_ref().map(|(c2, _)| c2.zeros_like()),
-        }
-    }
-}
-
 /// The update's settings that every part reads.
 #[derive(Clone, Copy)]
 struct UpdateSettings {
@@ -413,43 +187,6 @@ fn check_grads(update: u64, grads: &dyn Params<f32>, net: &str) -> Result<()> {
         }
     }
     Ok(())
-}
-
-/// Runs `pass` on every part: on the current rayon pool's threads when
-/// there are several, in place when there is one.
-fn each_part(parts: &mut [Part], pass: impl Fn(&mut Part) + Sync + Send) {
-    use rayon::prelude::*;
-    if parts.len() == 1 {
-        pass(&mut parts[0]);
-    } else {
-        parts.par_iter_mut().for_each(pass);
-    }
-}
-
-/// Adds the later parts' gradients of one network into the first part's,
-/// in part order, so that the sum does not depend on the threads.
-fn add_part_grads<P: Params<f32>>(parts: &mut [Part], pick: impl Fn(&mut Grads) -> Option<&mut P>) {
-    let (first, rest) = parts.split_at_mut(1);
-    let Some(total) = pick(&mut first[0].grads) else {
-        return;
-    };
-    for part in rest {
-        if let Some(g) = pick(&mut part.grads) {
-            for k in 0..total.tensor_count() {
-                for (t, &v) in total.tensor_mut(k).iter_mut().zip(g.tensor(k)) {
-                    *t += v;
-                }
-            }
-        }
-    }
-}
-
-/// The rows of each of `shards` parts of a minibatch of `batch`: as even
-/// as possible, the first parts one row longer.
-fn part_sizes(batch: usize, shards: usize) -> Vec<usize> {
-    (0..shards)
-        .map(|i| batch / shards + usize::from(i < batch % shards))
-        .collect()
 }
 
 impl Agent {
@@ -613,7 +350,7 @@ impl Agent {
         self.estimate_mi(dims, &mut stats)?;
         // The variation network's step, beside the critics' backward
         // passes (which read neither it nor its gradients).
-        add_part_grads(&mut self.parts, |g| g.variation.as_mut());
+        add_part_grads(&mut self.parts, |p| p.grads.variation.as_mut());
         let mut variation_grads = self.parts[0].grads.variation.take();
         let (nets, parts, max_norm) = (&mut self.nets, &mut self.parts, self.max_grad_norm);
         let (critic, twin) = (&nets.critic, &nets.twin);
@@ -710,7 +447,7 @@ impl Agent {
             stats.critic_loss,
             "critic loss (TD error against reward and target Q)",
         )?;
-        add_part_grads(&mut self.parts, |g| Some(&mut g.critic));
+        add_part_grads(&mut self.parts, |p| Some(&mut p.grads.critic));
         let (nets, g) = (&mut self.nets, &mut self.parts[0].grads);
         step_network(
             u,
@@ -723,7 +460,7 @@ impl Agent {
         if let Some((c2, _)) = &mut self.nets.twin {
             let sq2: f64 = self.parts.iter().map(|p| p.sums.critic2_sq).sum();
             check_finite(u, sq2 / batch, "second critic loss (TD error)")?;
-            add_part_grads(&mut self.parts, |g| g.critic2.as_mut());
+            add_part_grads(&mut self.parts, |p| p.grads.critic2.as_mut());
             if let (Some(g2), Some(opt2)) =
                 (&mut self.parts[0].grads.critic2, &mut self.opt.critic2)
             {
@@ -738,8 +475,8 @@ impl Agent {
     /// target networks.
     fn step_actors_and_targets(&mut self) -> Result<()> {
         let u = self.updates;
-        add_part_grads(&mut self.parts, |g| Some(&mut g.actor));
-        add_part_grads(&mut self.parts, |g| g.comm.as_mut());
+        add_part_grads(&mut self.parts, |p| Some(&mut p.grads.actor));
+        add_part_grads(&mut self.parts, |p| p.grads.comm.as_mut());
         let parallel = self.parts.len() > 1;
         let (nets, opt, g) = (&mut self.nets, &mut self.opt, &mut self.parts[0].grads);
         let (max_norm, tau) = (self.max_grad_norm, self.tau);
@@ -787,20 +524,6 @@ fn step_network<P: Params<f32>>(
     clip_grad_norm(grads, max_norm);
     opt.update(net, grads);
     Ok(())
-}
-
-/// `a` and `b` on two threads of the current pool when `parallel`, else
-/// one after the other here.
-fn join_if<A: Send, B: Send>(
-    parallel: bool,
-    a: impl FnOnce() -> A + Send,
-    b: impl FnOnce() -> B + Send,
-) -> (A, B) {
-    if parallel {
-        rayon::join(a, b)
-    } else {
-        (a(), b())
-    }
 }
 
 /// Copies a part's sequences (`buf.samples`) from the replay into the

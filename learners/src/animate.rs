@@ -12,9 +12,9 @@ use std::path::Path;
 use env_core::render::render_rgb;
 use env_core::World;
 
-use crate::agent::Networks;
 use crate::error::{LearnError, Result};
 use crate::eval::{watch_episode, EvalSetup};
+use crate::networks::Networks;
 use crate::plot::stamp;
 
 /// Height in pixels of the band under the map (step, hour, legend).

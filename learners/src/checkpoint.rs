@@ -26,11 +26,12 @@ use env_core::world::WorldSnapshot;
 use env_core::{EventMap, World};
 
 use crate::acting::ActingState;
-use crate::agent::{Agent, Networks, Optimizers};
+use crate::agent::Agent;
 use crate::config::TrainConfig;
 use crate::error::{LearnError, Result};
 use crate::metrics::MetricsRow;
 use crate::mi::MiEstimator;
+use crate::networks::{Networks, Optimizers};
 use crate::replay::{Dims, Replay};
 use crate::state::{Recent, TrainState};
 

@@ -19,9 +19,9 @@ use env_core::execution::{std_dev, EpisodeStats, ExecutionStats};
 use env_core::{EventMap, World, WorldConfig};
 
 use crate::acting::ActingState;
-use crate::agent::Networks;
 use crate::config::TrainConfig;
 use crate::error::{LearnError, Result};
+use crate::networks::Networks;
 
 pub use env_core::execution::HEADING_BINS;
 

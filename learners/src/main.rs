@@ -802,7 +802,7 @@ fn bench(a: BenchArgs) -> Result<(), LearnError> {
 /// backward, the actor's and the communication actor's backward. The
 /// elementwise work (gates, activations, Adam) is left out: it is a few
 /// percent. The twin critic, when on, adds its forward and backward.
-fn update_matmul_flop(nets: &learners::agent::Networks, batch: usize) -> f64 {
+fn update_matmul_flop(nets: &learners::networks::Networks, batch: usize) -> f64 {
     use learners::nn::{Mlp, RecurrentNet};
     let b = batch as f64;
     let forward = |n: &RecurrentNet<f32>| {

@@ -18,9 +18,9 @@
 use env_core::World;
 
 use crate::acting::ActingState;
-use crate::agent::Networks;
 use crate::error::{LearnError, Result};
 use crate::eval::EvalSetup;
+use crate::networks::Networks;
 
 /// What each probe predicts, in the order of [`ProbeReport::r2`]'s columns.
 pub const TARGETS: [&str; 7] = [

@@ -21,14 +21,7 @@ pub struct Dims {
     pub hidden: usize,
 }
 
-/// The recurrent networks whose hidden states are stored.
-pub const NETS: usize = 3;
-/// Index of the communication actor's hidden state.
-pub const COMM: usize = 0;
-/// Index of the moving actor's hidden state.
-pub const ACTOR: usize = 1;
-/// Index of the critic's hidden state.
-pub const CRITIC: usize = 2;
+use crate::networks::{COMM, NETS};
 
 /// The per-vehicle f32 columns of a [`StepRecord`] or a [`Replay`] (the two
 /// share field names) with their file names, in one order: the one list

@@ -14,7 +14,8 @@ use crate::config::TrainConfig;
 use crate::error::{LearnError, Result};
 use crate::eval::{evaluate, EvalResult, EvalSetup};
 use crate::metrics::MetricsRow;
-use crate::replay::{StepRecord, ACTOR, COMM, CRITIC, NETS};
+use crate::networks::{ACTOR, COMM, CRITIC, NETS};
+use crate::replay::StepRecord;
 use crate::state::{episode_seed, Recent, TrainState};
 
 /// Per-step buffers of [`Trainer::step_once`], allocated once (no state:

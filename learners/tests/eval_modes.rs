@@ -5,8 +5,8 @@
 use std::sync::Arc;
 
 use env_core::{EventMap, WorldConfig};
-use learners::agent::Networks;
 use learners::eval::{evaluate, evaluate_reference, EvalSetup, MessageMode, ReferenceFleet};
+use learners::networks::Networks;
 use learners::train::Trainer;
 use learners::TrainConfig;
 
