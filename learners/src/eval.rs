@@ -165,13 +165,162 @@ enum Mover<'a> {
 /// Sums of one episode: the world's (`env_core::execution`) and the policy's.
 struct Episode {
     world: EpisodeStats,
+    policy: PolicySums,
+    /// The m_g each vehicle received per step, `[steps, N, r]` (for shuffle).
+    received_log: Vec<f32>,
+}
+
+/// What only a native policy adds to an episode's statistics: its critic's
+/// Q against the return it predicts, and how its messages vary.
+#[derive(Default)]
+struct PolicySums {
     q: f64,
     ret: f64,
     q_count: f64,
     msg_std_vehicles: f64,
     msg_std_time: f64,
-    /// The m_g each vehicle received per step, `[steps, N, r]` (for shuffle).
-    received_log: Vec<f32>,
+}
+
+/// The per-step record behind [`PolicySums`], kept while an episode runs.
+struct PolicyLog {
+    /// Vehicles, message size k and received length r.
+    n: usize,
+    k: usize,
+    r: usize,
+    /// The m_g each vehicle received per step, `[steps, N, r]`.
+    received: Vec<f32>,
+    msg_std_vehicles: f64,
+    /// Q and reward per step and vehicle, for the return comparison.
+    q: Vec<f64>,
+    rewards: Vec<f64>,
+}
+
+impl PolicyLog {
+    fn new(n: usize, k: usize, r: usize, steps: usize) -> Self {
+        Self {
+            n,
+            k,
+            r,
+            received: Vec::with_capacity(steps * n * r),
+            msg_std_vehicles: 0.0,
+            q: Vec::with_capacity(steps * n),
+            rewards: Vec::with_capacity(steps * n),
+        }
+    }
+
+    /// This step's messages m_i (`[N, k]`) and what each vehicle received.
+    fn record_messages(&mut self, messages: &[f32], received: &[f32]) {
+        let (n, k) = (self.n, self.k);
+        self.received.extend_from_slice(received);
+        self.msg_std_vehicles += (0..k)
+            .map(|j| std_dev((0..n).map(|v| messages[v * k + j] as f64)))
+            .sum::<f64>()
+            / k as f64;
+    }
+
+    /// The sums over the `taken` steps of an episode of `setup`.
+    fn finish(self, taken: usize, setup: &EvalSetup) -> (PolicySums, Vec<f32>) {
+        let (n, k, r) = (self.n, self.k, self.r);
+        let mut sums = PolicySums {
+            msg_std_vehicles: self.msg_std_vehicles,
+            ..PolicySums::default()
+        };
+        if k > 0 && taken > 1 {
+            let log = &self.received;
+            let mut sum = 0.0;
+            // Over the mean block of m_g (its first k values; all of an
+            // attention m_g, which is shorter than the message).
+            let block = k.min(r);
+            for v in 0..n {
+                for j in 0..block {
+                    sum += std_dev((0..taken).map(|t| log[(t * n + v) * r + j] as f64));
+                }
+            }
+            sums.msg_std_time = sum / (n * block) as f64;
+        }
+        if !self.q.is_empty() && taken > 0 {
+            // Discounted returns to the episode's end, plus a stationary tail.
+            let g = setup.gamma;
+            let w = setup.task_weight;
+            let r_log = &self.rewards;
+            let mean_r = r_log.iter().sum::<f64>() / r_log.len() as f64;
+            let tail = w * mean_r / (1.0 - g);
+            let mut returns = vec![0.0; taken];
+            for v in 0..n {
+                let mut ret = tail;
+                for t in (0..taken).rev() {
+                    ret = w * r_log[t * n + v] + g * ret;
+                    returns[t] = ret;
+                }
+                for (t, ret_t) in returns.iter().enumerate().take(taken.div_ceil(2)) {
+                    sums.q += self.q[t * n + v] / setup.reward_scale;
+                    sums.ret += ret_t;
+                    sums.q_count += 1.0;
+                }
+            }
+        }
+        (sums, self.received)
+    }
+}
+
+/// The fleet of an episode: a policy with its acting state, or a reference
+/// fleet, which needs none.
+enum Fleet<'a> {
+    Policy(&'a Networks, Box<ActingState>),
+    Reference(ReferenceFleet),
+}
+
+impl Fleet<'_> {
+    /// Fills `physical` with this step's (speed, angle) per vehicle, given
+    /// the observations `obs` at step `t` (a policy also listens, records
+    /// its messages in `log` and has them cut or shuffled as `setup` says).
+    #[allow(clippy::too_many_arguments)]
+    fn act(
+        &mut self,
+        world: &World,
+        obs: &[f32],
+        t: usize,
+        setup: &EvalSetup,
+        shuffled: Option<&[f32]>,
+        log: &mut PolicyLog,
+        unit: &mut [f32],
+        physical: &mut [f32],
+        seed: u64,
+    ) -> Result<()> {
+        match self {
+            Fleet::Policy(nets, a) => {
+                let nets = *nets;
+                a.listen(nets, world)?;
+                let (n, r) = (log.n, log.r);
+                if log.k > 0 {
+                    log.record_messages(&a.messages, &a.received);
+                    let received = &mut a.received;
+                    match (setup.messages, shuffled) {
+                        (MessageMode::Normal, _) => {}
+                        (MessageMode::Zero, _) => received.fill(0.0),
+                        (MessageMode::Shuffle, Some(past)) if past.len() >= n * r => {
+                            // Half the normal run away (it may be shorter in hard mode).
+                            let logged = past.len() / (n * r);
+                            let from = ((t + logged / 2) % logged) * n * r;
+                            received.copy_from_slice(&past[from..from + n * r]);
+                        }
+                        (MessageMode::Shuffle, Some(_)) => {}
+                        (MessageMode::Shuffle, None) => {}
+                    }
+                }
+                a.act(nets, obs, unit, |_| {});
+                log.q.extend(a.critic_values().iter().map(|&q| q as f64));
+                crate::action::to_physical(&setup.world, unit, physical);
+            }
+            Fleet::Reference(ReferenceFleet::Random) => {
+                env_core::policy::random_actions(world, 0x72616e64 ^ seed, physical)
+            }
+            Fleet::Reference(ReferenceFleet::Greedy) => {
+                env_core::policy::greedy_actions(world, obs, seed, physical)
+            }
+        }
+        Ok(())
+    }
 }
 
 /// Called with the world after its reset and after each step of a watched
@@ -186,6 +335,8 @@ pub fn watch_episode(nets: &Networks, setup: &EvalSetup, seed: u64, watch: Watch
     run_episode(Mover::Policy(nets), setup, seed, None, Some(watch)).map(|_| ())
 }
 
+/// Steps one episode: the fleet acts, the world steps, the world's
+/// statistics ([`EpisodeStats`]) and the policy's ([`PolicyLog`]) record.
 fn run_episode(
     mover: Mover,
     setup: &EvalSetup,
@@ -193,120 +344,56 @@ fn run_episode(
     shuffled: Option<&[f32]>,
     mut watch: Option<Watcher>,
 ) -> Result<Episode> {
-    let cfg = &setup.world;
-    let mut world = World::with_map(cfg.clone(), setup.map.clone())?;
+    let mut world = World::with_map(setup.world.clone(), setup.map.clone())?;
     world.reset(seed);
     if let Some(w) = watch.as_mut() {
         w(&world)?;
     }
     let n = world.num_vehicles();
     let steps = setup.steps as usize;
-    // A policy acts through the shared acting step; a reference fleet needs none.
-    let mut acting = match mover {
-        Mover::Policy(nets) => Ok((nets, ActingState::new(nets, n))),
-        Mover::Reference(fleet) => Err(fleet),
+    let (mut fleet, k, r) = match mover {
+        Mover::Policy(nets) => (
+            Fleet::Policy(nets, Box::new(ActingState::new(nets, n))),
+            nets.message_dim(),
+            nets.received_dim(),
+        ),
+        Mover::Reference(f) => (Fleet::Reference(f), 0, 0),
     };
-    let (k, r) = match mover {
-        Mover::Policy(nets) => (nets.message_dim(), nets.received_dim()),
-        Mover::Reference(_) => (0, 0),
-    };
+    let mut log = PolicyLog::new(n, k, r, steps);
+    let mut stats = EpisodeStats::new(&world);
     let (mut unit, mut physical, mut rewards) = (vec![0.0; 2 * n], vec![0.0; 2 * n], vec![0.0; n]);
     let mut obs = vec![0.0; n * world.obs_dim()];
-    let mut ep = Episode {
-        world: EpisodeStats::new(&world),
-        q: 0.0,
-        ret: 0.0,
-        q_count: 0.0,
-        msg_std_vehicles: 0.0,
-        msg_std_time: 0.0,
-        received_log: Vec::with_capacity(steps * n * r),
-    };
-    // Q and reward per step and vehicle, for the return comparison.
-    let mut q_log = Vec::with_capacity(steps * n);
-    let mut r_log = Vec::with_capacity(steps * n);
     let mut taken = 0usize;
     for t in 0..steps {
         obs.copy_from_slice(world.observations());
-        match &mut acting {
-            Ok((nets, a)) => {
-                let nets = *nets;
-                a.listen(nets, &world)?;
-                if k > 0 {
-                    let (msgs, received) = (&a.messages, &mut a.received);
-                    ep.received_log.extend_from_slice(received);
-                    ep.msg_std_vehicles += (0..k)
-                        .map(|j| std_dev((0..n).map(|v| msgs[v * k + j] as f64)))
-                        .sum::<f64>()
-                        / k as f64;
-                    match (setup.messages, shuffled) {
-                        (MessageMode::Normal, _) => {}
-                        (MessageMode::Zero, _) => received.fill(0.0),
-                        (MessageMode::Shuffle, Some(log)) if log.len() >= n * r => {
-                            // Half the normal run away (it may be shorter in hard mode).
-                            let logged = log.len() / (n * r);
-                            let from = ((t + logged / 2) % logged) * n * r;
-                            received.copy_from_slice(&log[from..from + n * r]);
-                        }
-                        (MessageMode::Shuffle, Some(_)) => {}
-                        (MessageMode::Shuffle, None) => {}
-                    }
-                }
-                a.act(nets, &obs, &mut unit, |_| {});
-                q_log.extend(a.critic_values().iter().map(|&q| q as f64));
-                crate::action::to_physical(cfg, &unit, &mut physical);
-            }
-            Err(ReferenceFleet::Random) => {
-                env_core::policy::random_actions(&world, 0x72616e64 ^ seed, &mut physical)
-            }
-            Err(ReferenceFleet::Greedy) => {
-                env_core::policy::greedy_actions(&world, &obs, seed, &mut physical)
-            }
-        }
+        fleet.act(
+            &world,
+            &obs,
+            t,
+            setup,
+            shuffled,
+            &mut log,
+            &mut unit,
+            &mut physical,
+            seed,
+        )?;
         let info = world.step(&physical, &mut rewards)?;
         taken += 1;
         if let Some(w) = watch.as_mut() {
             w(&world)?;
         }
-        ep.world.record(&world, &physical, &rewards, &info);
-        r_log.extend(rewards.iter().map(|&r| r as f64));
+        stats.record(&world, &physical, &rewards, &info);
+        log.rewards.extend(rewards.iter().map(|&r| r as f64));
         if info.terminated {
             break;
         }
     }
-    if k > 0 && taken > 1 {
-        let log = &ep.received_log;
-        let mut sum = 0.0;
-        // Over the mean block of m_g (its first k values; all of an
-        // attention m_g, which is shorter than the message).
-        let block = k.min(r);
-        for v in 0..n {
-            for j in 0..block {
-                sum += std_dev((0..taken).map(|t| log[(t * n + v) * r + j] as f64));
-            }
-        }
-        ep.msg_std_time = sum / (n * block) as f64;
-    }
-    if !q_log.is_empty() && taken > 0 {
-        // Discounted returns to the episode's end, plus a stationary tail.
-        let g = setup.gamma;
-        let w = setup.task_weight;
-        let mean_r = r_log.iter().sum::<f64>() / r_log.len() as f64;
-        let tail = w * mean_r / (1.0 - g);
-        let mut returns = vec![0.0; taken];
-        for v in 0..n {
-            let mut ret = tail;
-            for t in (0..taken).rev() {
-                ret = w * r_log[t * n + v] + g * ret;
-                returns[t] = ret;
-            }
-            for (t, ret_t) in returns.iter().enumerate().take(taken.div_ceil(2)) {
-                ep.q += q_log[t * n + v] / setup.reward_scale;
-                ep.ret += ret_t;
-                ep.q_count += 1.0;
-            }
-        }
-    }
-    Ok(ep)
+    let (policy, received_log) = log.finish(taken, setup);
+    Ok(Episode {
+        world: stats,
+        policy,
+        received_log,
+    })
 }
 
 /// Runs one deterministic episode per seed of `setup` with the policy
@@ -366,11 +453,11 @@ fn evaluate_mover(mover: Mover, setup: &EvalSetup, pool: &rayon::ThreadPool) -> 
     let (mut q_mean, mut return_mean, mut q_count) = (0.0, 0.0, 0.0);
     let (mut message_std_vehicles, mut message_std_time) = (0.0, 0.0);
     for ep in &episodes {
-        q_mean += ep.q;
-        return_mean += ep.ret;
-        q_count += ep.q_count;
-        message_std_vehicles += ep.msg_std_vehicles;
-        message_std_time += ep.msg_std_time;
+        q_mean += ep.policy.q;
+        return_mean += ep.policy.ret;
+        q_count += ep.policy.q_count;
+        message_std_vehicles += ep.policy.msg_std_vehicles;
+        message_std_time += ep.policy.msg_std_time;
     }
     if q_count > 0.0 {
         q_mean /= q_count;
