@@ -40,6 +40,9 @@ pub enum LearnError {
         /// What is wrong with it.
         message: String,
     },
+    /// A picture of a run could not be drawn.
+    #[error("could not draw {0}")]
+    Plot(String),
     /// A file could not be read or written.
     #[error("{action} `{path}`: {source}")]
     Io {

@@ -448,13 +448,15 @@ fn train(a: TrainArgs) -> Result<(), LearnError> {
     let (summary, eval) = trainer.summary()?;
     let text = serde_json::to_string_pretty(&summary).unwrap_or_default();
     env_core::files::write_atomically(&out.join("summary.json"), text.as_bytes())?;
-    let (w, h) = (
-        trainer.state.cfg.world.width,
-        trainer.state.cfg.world.height,
+    let title = format!(
+        "{}, training seed {}, after {} env steps: the final execution phase",
+        trainer.state.cfg.algo.name(),
+        trainer.state.cfg.seed,
+        trainer.state.step
     );
     env_core::files::write_atomically(
         &out.join("visits.png"),
-        &learners::plot::heatmap_png(&eval.visits, w, h, 8),
+        &learners::plot::visit_map_png(&eval.visits, &trainer.state.map, &title)?,
     )?;
     print_summary(&summary);
     println!(
@@ -605,9 +607,16 @@ fn eval(a: EvalArgs) -> Result<(), LearnError> {
     if let (Some(path), Some(r)) = (a.heatmap, first) {
         write_heatmap(&path, &r.visits, cfg.world.width, cfg.world.height)?;
         let png = path.with_extension("png");
+        let title = format!(
+            "{} policy, {} episodes of {} steps, seeds {:?}",
+            cfg.algo.name(),
+            setup.seeds.len(),
+            setup.steps,
+            setup.seeds
+        );
         env_core::files::write_atomically(
             &png,
-            &learners::plot::heatmap_png(&r.visits, cfg.world.width, cfg.world.height, 8),
+            &learners::plot::visit_map_png(&r.visits, &setup.map, &title)?,
         )?;
         if !a.json {
             println!(

@@ -1,9 +1,27 @@
-//! Small pictures of a run, drawn without a plotting library: the learning
-//! curve (execution-phase average reward, sensing and penalty per step) and
-//! the vehicle visit heat map (the paper's Figure 7), as PNG files.
+//! A run's pictures, drawn with `plotters` in a font embedded in the binary
+//! (DejaVu Sans, from the `dejavu` crate), so the main job needs no Python:
+//!
+//! - [`learning_curve_png`]: the execution phase's average reward, sensing
+//!   and penalty per vehicle and step against env steps, with ticks, a
+//!   title (algorithm, map, seed, steps) and the greedy and random fleets'
+//!   rewards as reference lines;
+//! - [`visit_map_png`]: where the vehicles went in an execution phase (the
+//!   paper's Fig. 7) beside the map's mean event level, both in the
+//!   perceptual viridis colour map with a colour bar, stations marked.
+//!
+//! Also the 3 x 5 pixel glyphs that stamp the band of `concomm eval --gif`.
+
+use std::sync::OnceLock;
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use plotters::style::{register_font, FontStyle};
 
 use env_core::files::encode_png;
-use env_core::render::heat;
+use env_core::EventMap;
+
+use crate::error::{LearnError, Result};
+use crate::metrics::MetricsRow;
 
 /// 3 x 5 pixel glyphs for labels, legends and axis titles: digits, '-',
 /// '.', ':', '/', 'k', the capitals the charts and animations use, and space. Each row's bits are
@@ -50,48 +68,10 @@ fn glyph(c: char) -> [u8; 5] {
     }
 }
 
-const INK: [u8; 3] = [40, 40, 40];
-
-struct Canvas {
-    w: usize,
-    h: usize,
-    px: Vec<u8>,
-}
-
-impl Canvas {
-    fn new(w: usize, h: usize) -> Self {
-        Self {
-            w,
-            h,
-            px: vec![255; w * h * 3],
-        }
-    }
-
-    fn set(&mut self, x: i64, y: i64, c: [u8; 3]) {
-        if x >= 0 && y >= 0 && (x as usize) < self.w && (y as usize) < self.h {
-            self.px[(y as usize * self.w + x as usize) * 3..][..3].copy_from_slice(&c);
-        }
-    }
-
-    fn line(&mut self, (x0, y0): (i64, i64), (x1, y1): (i64, i64), c: [u8; 3]) {
-        let steps = (x1 - x0).abs().max((y1 - y0).abs()).max(1);
-        for s in 0..=steps {
-            let x = x0 + (x1 - x0) * s / steps;
-            let y = y0 + (y1 - y0) * s / steps;
-            self.set(x, y, c);
-            self.set(x, y + 1, c);
-        }
-    }
-
-    fn text(&mut self, x: i64, y: i64, s: &str, scale: i64, colour: [u8; 3]) {
-        stamp(&mut self.px, self.w, x, y, s, scale, colour);
-    }
-}
-
 /// Draws `s` into an RGB picture `px` of width `w` (3 bytes a pixel,
 /// row-major) with its top left at (x, y), each glyph pixel `scale` x
-/// `scale`; pixels off the picture are skipped. The charts' labels and the
-/// stamps of `concomm eval --gif`.
+/// `scale`; pixels off the picture are skipped: the band of `concomm eval
+/// --gif` (learners/src/animate.rs).
 pub fn stamp(px: &mut [u8], w: usize, x: i64, y: i64, s: &str, scale: i64, colour: [u8; 3]) {
     let h = px.len() / (3 * w.max(1));
     for (k, ch) in s.chars().enumerate() {
@@ -117,131 +97,331 @@ pub fn stamp(px: &mut [u8], w: usize, x: i64, y: i64, s: &str, scale: i64, colou
     }
 }
 
-fn label(v: f64) -> String {
-    if v.abs() >= 10_000.0 {
-        format!("{:.0}k", v / 1000.0)
-    } else if v.abs() >= 100.0 || v == v.round() {
-        format!("{v:.0}")
+/// The font every chart is drawn in, registered with plotters once.
+const FONT: &str = "sans-serif";
+
+fn font_ready() -> Result<()> {
+    static READY: OnceLock<bool> = OnceLock::new();
+    let ok = *READY
+        .get_or_init(|| register_font(FONT, FontStyle::Normal, dejavu::sans::regular()).is_ok());
+    if ok {
+        Ok(())
     } else {
-        format!("{v:.1}")
+        Err(LearnError::Plot(
+            "the embedded DejaVu Sans font could not be read".into(),
+        ))
     }
 }
 
-/// One line of a chart: its legend name (capitals, digits and spaces), its
-/// (x, y) points and RGB colour.
-pub struct Series {
-    /// Legend entry.
+fn plot_error(what: &str, e: impl std::fmt::Display) -> LearnError {
+    LearnError::Plot(format!("{what}: {e}"))
+}
+
+/// Draws into a white RGB picture of `w` x `h` pixels and encodes it as PNG.
+fn draw_png(
+    what: &str,
+    w: u32,
+    h: u32,
+    draw: impl FnOnce(&DrawingArea<BitMapBackend, Shift>) -> std::result::Result<(), String>,
+) -> Result<Vec<u8>> {
+    font_ready()?;
+    let mut px = vec![255u8; w as usize * h as usize * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut px, (w, h)).into_drawing_area();
+        draw(&root).map_err(|e| plot_error(what, e))?;
+        root.present().map_err(|e| plot_error(what, e))?;
+    }
+    Ok(encode_png(w as usize, h as usize, &px))
+}
+
+/// A reference fleet's execution-phase reward, drawn as a dashed line
+/// across a learning curve.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Reference {
+    /// Legend entry, e.g. "greedy heuristic".
     pub name: &'static str,
-    /// Points in data units.
-    pub points: Vec<(f64, f64)>,
-    /// Line colour.
-    pub colour: [u8; 3],
+    /// Its average reward per vehicle and step.
+    pub avg_reward: f64,
 }
 
-/// Titles of a chart's axes (capitals, digits and spaces).
-pub struct Axes {
-    /// Under the x axis.
-    pub x: &'static str,
-    /// Above the y axis.
-    pub y: &'static str,
-}
+const REWARD: RGBColor = RGBColor(31, 119, 180);
+const SENSING: RGBColor = RGBColor(44, 160, 44);
+const PENALTY: RGBColor = RGBColor(214, 39, 40);
+const GREEDY: RGBColor = RGBColor(120, 120, 120);
+const RANDOM: RGBColor = RGBColor(190, 150, 60);
 
-/// A line chart of several series sharing axes, as PNG: the x axis is
-/// labelled at its ends, the y axis at its ends and at 0, the axes carry
-/// their titles, and a legend in the top right names each series in its
-/// colour.
-pub fn line_chart_png(series: &[Series], axes: &Axes, width: usize, height: usize) -> Vec<u8> {
-    let mut c = Canvas::new(width, height);
-    let pts = series.iter().flat_map(|s| s.points.iter());
-    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, 0.0f64, 0.0f64);
-    for &(x, y) in pts {
-        if x.is_finite() && y.is_finite() {
-            x0 = x0.min(x);
-            x1 = x1.max(x);
-            y0 = y0.min(y);
-            y1 = y1.max(y);
-        }
-    }
-    if x0 >= x1 {
-        x1 = x0 + 1.0;
-    }
-    if y0 >= y1 {
-        y1 = y0 + 1.0;
-    }
-    let (left, right, top, bottom) = (60i64, width as i64 - 20, 20i64, height as i64 - 40);
-    let map = |x: f64, y: f64| {
-        let px = left as f64 + (x - x0) / (x1 - x0) * (right - left) as f64;
-        let py = bottom as f64 - (y - y0) / (y1 - y0) * (bottom - top) as f64;
-        (px as i64, py as i64)
+/// The learning curve of `rows` as an 900 x 480 PNG: average reward,
+/// sensing and penalty per vehicle and step against env steps, the
+/// `references` as dashed lines, `title` above.
+pub fn learning_curve_png(
+    rows: &[MetricsRow],
+    title: &str,
+    references: &[Reference],
+) -> Result<Vec<u8>> {
+    let pick = |f: fn(&MetricsRow) -> f64| -> Vec<(f64, f64)> {
+        rows.iter()
+            .map(|r| (r.step as f64, f(r)))
+            .filter(|p| p.1.is_finite())
+            .collect()
     };
-    let grey = [170, 170, 170];
-    c.line((left, top), (left, bottom), grey);
-    c.line((left, bottom), (right, bottom), grey);
-    let zero = map(x0, 0.0).1;
-    c.line((left, zero), (right, zero), [215, 215, 215]);
-    for (v, y) in [(y1, top), (0.0, zero), (y0, bottom)] {
-        c.text(4, y - 5, &label(v), 2, INK);
-    }
-    c.text(left, bottom + 12, &label(x0), 2, INK);
-    let xl = label(x1);
-    c.text(right - xl.len() as i64 * 8, bottom + 12, &xl, 2, INK);
-    let title_x = (left + right) / 2 - axes.x.len() as i64 * 4;
-    c.text(title_x, bottom + 12, axes.x, 2, INK);
-    c.text(left + 8, 4, axes.y, 2, INK);
-    for s in series {
-        for pair in s.points.windows(2) {
-            c.line(
-                map(pair[0].0, pair[0].1),
-                map(pair[1].0, pair[1].1),
-                s.colour,
-            );
+    let series = [
+        (
+            "average reward (sensing - penalty)",
+            pick(|r| r.avg_reward),
+            REWARD,
+        ),
+        ("sensing", pick(|r| r.sensing), SENSING),
+        ("battery penalty", pick(|r| r.penalty), PENALTY),
+    ];
+    let ys = series
+        .iter()
+        .flat_map(|s| s.1.iter().map(|p| p.1))
+        .chain(references.iter().map(|r| r.avg_reward))
+        .chain([0.0]);
+    let (lo, hi) = ys.fold((f64::MAX, f64::MIN), |(a, b), y| (a.min(y), b.max(y)));
+    // Headroom above the lines for the legend (upper right).
+    let (pad, headroom) = (((hi - lo) * 0.05).max(0.5), ((hi - lo) * 0.35).max(2.0));
+    let x_end = rows.last().map(|r| r.step as f64).unwrap_or(1.0).max(1.0);
+    draw_png("learning curve", 900, 480, |root| {
+        let e = |e: DrawingAreaErrorKind<_>| e.to_string();
+        root.fill(&WHITE).map_err(e)?;
+        let mut chart = ChartBuilder::on(root)
+            .caption(title, (FONT, 18))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(55)
+            .build_cartesian_2d(0.0..x_end, (lo - pad)..(hi + headroom))
+            .map_err(e)?;
+        chart
+            .configure_mesh()
+            .x_desc("env steps")
+            .y_desc("per vehicle and step (execution phase)")
+            .x_label_formatter(&|x| format!("{x:.0}"))
+            .y_label_formatter(&|y| format!("{y:.0}"))
+            .light_line_style(RGBColor(235, 235, 235))
+            .label_style((FONT, 13))
+            .draw()
+            .map_err(e)?;
+        for (k, r) in references.iter().enumerate() {
+            let colour = if k == 0 { GREEDY } else { RANDOM };
+            chart
+                .draw_series(DashedLineSeries::new(
+                    [(0.0, r.avg_reward), (x_end, r.avg_reward)],
+                    8,
+                    5,
+                    colour.stroke_width(2),
+                ))
+                .map_err(e)?
+                .label(format!("{} ({:.2})", r.name, r.avg_reward))
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+                });
         }
-    }
-    // The legend last, over the lines, on a white box so it stays readable.
-    let longest = series.iter().map(|s| s.name.len()).max().unwrap_or(0) as i64;
-    let (box_w, row_h) = (longest * 8 + 34, 14i64);
-    let (bx, by) = (right - box_w - 4, top + 4);
-    for y in by..by + row_h * series.len() as i64 + 4 {
-        for x in bx..bx + box_w {
-            c.set(x, y, [255, 255, 255]);
+        for (name, points, colour) in series {
+            let last = points.last().map(|p| p.1);
+            chart
+                .draw_series(LineSeries::new(points, colour.stroke_width(2)))
+                .map_err(e)?
+                .label(match last {
+                    Some(v) => format!("{name} ({v:.2})"),
+                    None => name.to_string(),
+                })
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+                });
         }
-    }
-    for (k, s) in series.iter().enumerate() {
-        let y = by + 4 + k as i64 * row_h;
-        c.line((bx + 4, y + 4), (bx + 20, y + 4), s.colour);
-        c.text(bx + 26, y, s.name, 2, s.colour);
-    }
-    encode_png(width, height, &c.px)
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.85))
+            .border_style(RGBColor(180, 180, 180))
+            .label_font((FONT, 13))
+            .draw()
+            .map_err(e)
+    })
 }
 
-/// A heat map of `values` (`[H * W]` row-major, y = row index, north up),
-/// scaled to its maximum, `cell_px` pixels a cell, as PNG.
-pub fn heatmap_png(values: &[u64], w: usize, h: usize, cell_px: usize) -> Vec<u8> {
-    let top = values.iter().copied().max().unwrap_or(0).max(1) as f32;
-    let (iw, ih) = (w * cell_px, h * cell_px);
-    let mut px = vec![0u8; iw * ih * 3];
-    for row in 0..ih {
-        let j = h - 1 - row / cell_px;
-        for col in 0..iw {
-            let v = values[j * w + col / cell_px] as f32 / top;
-            px[(row * iw + col) * 3..][..3].copy_from_slice(&heat(v.sqrt()));
-        }
+/// Viridis at `x` in [0, 1]: a perceptually uniform colour map.
+fn viridis(x: f64) -> RGBColor {
+    ViridisRGB::get_color(x.clamp(0.0, 1.0))
+}
+
+/// One panel of [`visit_map_png`]: `values` (`[H * W]` row-major, y the row
+/// index, north up) coloured by `colour(value / top)`, stations marked, a
+/// colour bar in the value's units on its right.
+fn grid_panel(
+    area: &DrawingArea<BitMapBackend, Shift>,
+    title: &str,
+    values: &[f64],
+    (w, h): (usize, usize),
+    stations: &[[f32; 2]],
+    scale: fn(f64) -> f64,
+    bar_label: &str,
+) -> std::result::Result<(), String> {
+    let e = |e: DrawingAreaErrorKind<_>| e.to_string();
+    let top = values.iter().cloned().fold(0.0f64, f64::max).max(1e-9);
+    let (map_area, bar_area) = area.split_horizontally(area.dim_in_pixel().0 - 95);
+    let mut chart = ChartBuilder::on(&map_area)
+        .caption(title, (FONT, 16))
+        .margin(8)
+        .x_label_area_size(30)
+        .y_label_area_size(35)
+        .build_cartesian_2d(-0.5..(w as f64 - 0.5), -0.5..(h as f64 - 0.5))
+        .map_err(e)?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc("x (grid cells)")
+        .y_desc("y (north up)")
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .y_label_formatter(&|y| format!("{y:.0}"))
+        .label_style((FONT, 12))
+        .draw()
+        .map_err(e)?;
+    chart
+        .draw_series((0..h).flat_map(|j| {
+            (0..w).map(move |i| {
+                let c = viridis(scale(values[j * w + i] / top));
+                Rectangle::new(
+                    [
+                        (i as f64 - 0.5, j as f64 - 0.5),
+                        (i as f64 + 0.5, j as f64 + 0.5),
+                    ],
+                    c.filled(),
+                )
+            })
+        }))
+        .map_err(e)?;
+    chart
+        .draw_series(
+            stations
+                .iter()
+                .map(|s| Circle::new((s[0] as f64, s[1] as f64), 6, WHITE.filled())),
+        )
+        .map_err(e)?;
+    chart
+        .draw_series(
+            stations
+                .iter()
+                .map(|s| Circle::new((s[0] as f64, s[1] as f64), 6, BLACK.stroke_width(2))),
+        )
+        .map_err(e)?;
+    let mut bar = ChartBuilder::on(&bar_area)
+        .margin_top(36)
+        .margin_bottom(38)
+        .margin_right(8)
+        .y_label_area_size(55)
+        .build_cartesian_2d(0.0..1.0, 0.0..top)
+        .map_err(e)?;
+    bar.configure_mesh()
+        .disable_mesh()
+        .disable_x_axis()
+        .y_desc(bar_label)
+        .y_label_formatter(&|v| {
+            if top >= 10.0 {
+                format!("{v:.0}")
+            } else {
+                format!("{v:.1}")
+            }
+        })
+        .label_style((FONT, 12))
+        .draw()
+        .map_err(e)?;
+    let steps = 100;
+    bar.draw_series((0..steps).map(|k| {
+        let (a, b) = (
+            top * k as f64 / steps as f64,
+            top * (k + 1) as f64 / steps as f64,
+        );
+        Rectangle::new(
+            [(0.0, a), (1.0, b)],
+            viridis(scale((a + b) / 2.0 / top)).filled(),
+        )
+    }))
+    .map_err(e)?;
+    Ok(())
+}
+
+/// Where the vehicles went (`visits`, `[H * W]` row-major, per grid point
+/// over an execution phase) beside the map's mean event level over the day,
+/// as a 1100 x 520 PNG: viridis, visits on a square-root scale (a few
+/// stations draw most visits), stations as white circles, `title` above.
+pub fn visit_map_png(visits: &[u64], map: &EventMap, title: &str) -> Result<Vec<u8>> {
+    let (w, h) = (map.width, map.height);
+    let cells = w * h;
+    if visits.len() != cells || map.levels.len() < 24 * cells {
+        return Err(LearnError::Plot(format!(
+            "visit map: {} visit counts and {} level values for a {w} x {h} map; expected {cells} and {}",
+            visits.len(),
+            map.levels.len(),
+            24 * cells
+        )));
     }
-    encode_png(iw, ih, &px)
+    let visits: Vec<f64> = visits.iter().map(|&v| v as f64).collect();
+    let levels: Vec<f64> = (0..cells)
+        .map(|c| {
+            (0..24)
+                .map(|hour| map.levels[hour * cells + c] as f64)
+                .sum::<f64>()
+                / 24.0
+        })
+        .collect();
+    draw_png("visit map", 1100, 520, |root| {
+        let e = |e: DrawingAreaErrorKind<_>| e.to_string();
+        root.fill(&WHITE).map_err(e)?;
+        let root = root.titled(title, (FONT, 18)).map_err(e)?;
+        let (left, right) = root.split_horizontally(550);
+        grid_panel(
+            &left,
+            "where the fleet went",
+            &visits,
+            (w, h),
+            &map.stations,
+            f64::sqrt,
+            "visits (square-root scale)",
+        )?;
+        grid_panel(
+            &right,
+            "mean event level over the day",
+            &levels,
+            (w, h),
+            &map.stations,
+            |x| x,
+            "level (0 to 4)",
+        )
+    })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
+    fn decode(png: &[u8]) -> Vec<u8> {
+        let mut reader = png::Decoder::new(std::io::Cursor::new(png))
+            .read_info()
+            .unwrap();
+        let mut px = vec![0; reader.output_buffer_size().unwrap()];
+        let info = reader.next_frame(&mut px).unwrap();
+        px.truncate(info.buffer_size());
+        px
+    }
+
+    fn size(png: &[u8]) -> (u32, u32) {
+        assert_eq!(&png[1..4], b"PNG");
+        (
+            u32::from_be_bytes(png[16..20].try_into().unwrap()),
+            u32::from_be_bytes(png[20..24].try_into().unwrap()),
+        )
+    }
+
     #[test]
-    fn every_character_of_the_chart_titles_has_a_glyph() {
+    fn every_character_of_the_gif_band_has_a_glyph() {
         for text in [
-            "REWARD",
+            "STEP 0123456789 HOUR 12:00",
+            "FULL",
+            "EMPTY",
+            "STATION",
             "SENSING",
-            "PENALTY",
-            "ENV STEPS",
-            "PER VEHICLE STEP",
         ] {
             for ch in text.chars().filter(|&c| c != ' ') {
                 assert_ne!(glyph(ch), [0; 5], "no glyph for {ch:?} in {text:?}");
@@ -250,22 +430,49 @@ mod tests {
     }
 
     #[test]
-    fn charts_and_heatmaps_are_png_files_of_the_asked_size() {
-        let line = Series {
-            name: "REWARD",
-            points: vec![(0.0, -3.0), (10.0, 5.0)],
-            colour: [200, 0, 0],
-        };
-        let axes = Axes {
-            x: "ENV STEPS",
-            y: "PER VEHICLE STEP",
-        };
-        let png = line_chart_png(&[line], &axes, 320, 200);
-        assert_eq!(&png[1..4], b"PNG");
-        assert_eq!(u32::from_be_bytes(png[16..20].try_into().unwrap()), 320);
-        assert_eq!(u32::from_be_bytes(png[20..24].try_into().unwrap()), 200);
-        let png = heatmap_png(&[0, 1, 2, 3], 2, 2, 5);
-        assert_eq!(&png[1..4], b"PNG");
-        assert_eq!(u32::from_be_bytes(png[16..20].try_into().unwrap()), 10);
+    fn a_learning_curve_is_a_png_with_ink_in_every_series_colour() {
+        let rows: Vec<MetricsRow> = (1..=20)
+            .map(|k| MetricsRow {
+                step: k * 200,
+                sensing: 10.0 + k as f64 * 0.5,
+                penalty: 2.0,
+                avg_reward: 8.0 + k as f64 * 0.5,
+                ..MetricsRow::default()
+            })
+            .collect();
+        let refs = [
+            Reference {
+                name: "greedy heuristic",
+                avg_reward: 15.3,
+            },
+            Reference {
+                name: "random moves",
+                avg_reward: -15.6,
+            },
+        ];
+        let png = learning_curve_png(&rows, "ConComm, procedural map, seed 0, 4,000 steps", &refs)
+            .unwrap();
+        assert_eq!(size(&png), (900, 480));
+        let px = decode(&png);
+        for c in [REWARD, SENSING, PENALTY, GREEDY, RANDOM] {
+            let hits = px.chunks_exact(3).filter(|p| p == &[c.0, c.1, c.2]).count();
+            assert!(hits > 50, "colour {c:?} drawn on {hits} pixels");
+        }
+    }
+
+    #[test]
+    fn a_visit_map_marks_the_stations_and_refuses_mismatched_counts() {
+        let map = EventMap::build(&env_core::WorldConfig::paper()).unwrap();
+        let mut visits = vec![0u64; map.width * map.height];
+        visits[5 * map.width + 7] = 100;
+        let png = visit_map_png(&visits, &map, "visits").unwrap();
+        assert_eq!(size(&png), (1100, 520));
+        let px = decode(&png);
+        let white = px.chunks_exact(3).filter(|p| p == &[255, 255, 255]).count();
+        assert!(white > 0);
+        let err = visit_map_png(&visits[1..], &map, "visits")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("expected 1600"), "{err}");
     }
 }

@@ -12,9 +12,10 @@ use ndarray::Array2;
 use crate::agent::UpdateStats;
 use crate::config::TrainConfig;
 use crate::error::{LearnError, Result};
-use crate::eval::{evaluate, EvalResult, EvalSetup};
+use crate::eval::{evaluate, evaluate_reference, EvalResult, EvalSetup, ReferenceFleet};
 use crate::metrics::MetricsRow;
 use crate::networks::{ACTOR, COMM, CRITIC, NETS};
+use crate::plot::Reference;
 use crate::replay::StepRecord;
 use crate::state::{episode_seed, Recent, TrainState};
 
@@ -67,6 +68,10 @@ pub struct Trainer {
     pub state: TrainState,
     pool: rayon::ThreadPool,
     scratch: StepScratch,
+    /// The greedy and random fleets' execution-phase rewards under this
+    /// run's protocol, measured once for the learning curve's reference
+    /// lines (they touch no training state).
+    references: Option<[Reference; 2]>,
 }
 
 impl Trainer {
@@ -97,6 +102,7 @@ impl Trainer {
             state,
             pool,
             scratch,
+            references: None,
         })
     }
 
@@ -212,6 +218,46 @@ impl Trainer {
         evaluate(&self.state.agent.nets, &setup, &self.pool)
     }
 
+    /// The greedy heuristic's and random moves' rewards under this run's
+    /// execution-phase protocol (measured on the first call).
+    pub fn references(&mut self) -> Result<[Reference; 2]> {
+        if let Some(r) = self.references {
+            return Ok(r);
+        }
+        let setup = EvalSetup::from_config(&self.state.cfg, self.state.map.clone());
+        let score = |fleet| evaluate_reference(fleet, &setup, &self.pool).map(|r| r.avg_reward);
+        let r = [
+            Reference {
+                name: "greedy heuristic",
+                avg_reward: score(ReferenceFleet::Greedy)?,
+            },
+            Reference {
+                name: "random moves",
+                avg_reward: score(ReferenceFleet::Random)?,
+            },
+        ];
+        self.references = Some(r);
+        Ok(r)
+    }
+
+    /// Writes `dir/learning_curve.png` from the rows so far, titled with
+    /// the algorithm, map, seed and steps, the reference fleets as lines.
+    pub fn write_learning_curve(&mut self, dir: &Path) -> Result<()> {
+        let references = self.references()?;
+        let cfg = &self.state.cfg;
+        let title = format!(
+            "{}, {}, training seed {}, {} of {} env steps",
+            cfg.algo.name(),
+            self.state.map.provenance,
+            cfg.seed,
+            self.state.step,
+            cfg.total_steps
+        );
+        let png = crate::plot::learning_curve_png(&self.state.rows, &title, &references)?;
+        env_core::files::write_atomically(&dir.join("learning_curve.png"), &png)?;
+        Ok(())
+    }
+
     fn metrics_row(&mut self, eval: &EvalResult, wall: f64) -> MetricsRow {
         let r = &self.state.recent;
         let per = |x: f64, k: u64| if k == 0 { 0.0 } else { x / k as f64 };
@@ -285,7 +331,7 @@ impl Trainer {
                 {
                     let wall = self.state.wall_time_before + started.elapsed().as_secs_f64();
                     crate::checkpoint::save(&self.state, dir, wall)?;
-                    write_learning_curve(dir, &self.state.rows)?;
+                    self.write_learning_curve(dir)?;
                 }
             }
             bar.tick(self.state.step);
@@ -321,37 +367,6 @@ pub fn write_metrics(dir: &Path, rows: &[MetricsRow]) -> Result<()> {
         text.push_str(&r.to_csv());
     }
     env_core::files::write_atomically(&dir.join("metrics.csv"), text.as_bytes())?;
-    Ok(())
-}
-
-/// Writes `dir/learning_curve.png`: execution-phase average reward (blue),
-/// sensing (green) and penalty (red) per vehicle and step against steps.
-pub fn write_learning_curve(dir: &Path, rows: &[MetricsRow]) -> Result<()> {
-    let series = |f: fn(&MetricsRow) -> f64| {
-        rows.iter()
-            .map(|r| (r.step as f64, f(r)))
-            .collect::<Vec<_>>()
-    };
-    use crate::plot::{Axes, Series};
-    let line = |name, f, colour| Series {
-        name,
-        points: series(f),
-        colour,
-    };
-    let png = crate::plot::line_chart_png(
-        &[
-            line("SENSING", |r| r.sensing, [40, 160, 60]),
-            line("PENALTY", |r| r.penalty, [210, 50, 40]),
-            line("REWARD", |r| r.avg_reward, [30, 80, 200]),
-        ],
-        &Axes {
-            x: "ENV STEPS",
-            y: "PER VEHICLE STEP",
-        },
-        800,
-        400,
-    );
-    env_core::files::write_atomically(&dir.join("learning_curve.png"), &png)?;
     Ok(())
 }
 
