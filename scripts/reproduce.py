@@ -218,14 +218,15 @@ def prune_replays(out: Path) -> list[str]:
 
 def baseline_world(trial: dict) -> dict:
     """The world config of a Python trainer: the variant's overrides and the
-    map (the Vienna street graph from the data folder, or procedural)."""
+    map (named as on the command line: env_core::config::named_map resolves it)."""
+    from mobile_sensing import _core
+
     world = json.loads(json.dumps(trial["world"]))
-    if trial["map"] == "vienna":
-        world.setdefault("map", {}).update(
-            source="street_graph", path=str(Path(trial["data_dir"]) / "vienna_street_edges.csv")
-        )
-    elif trial["map"] != "procedural":
-        raise ValueError(f"{trial['id']}: Python trainers take map `vienna` or `procedural`, not {trial['map']!r}")
+    try:
+        source, path = _core.named_map(trial["map"], trial["data_dir"])
+    except ValueError as err:
+        raise ValueError(f"{trial['id']}: {err}") from None
+    world.setdefault("map", {}).update(source=source, **({"path": path} if path else {}))
     return world
 
 

@@ -125,6 +125,54 @@ pub enum MapSource {
     File,
 }
 
+impl MapSource {
+    /// The name in config files (`procedural`, `street_graph`, `file`).
+    pub fn name(self) -> &'static str {
+        match self {
+            MapSource::Procedural => "procedural",
+            MapSource::StreetGraph => "street_graph",
+            MapSource::File => "file",
+        }
+    }
+}
+
+/// The file of the Vienna street graph (the paper's area) in the data folder.
+pub const VIENNA_FILE: &str = "vienna_street_edges.csv";
+
+/// The project's shared data folder: `$CONCOMM_DATA_DIR`, else
+/// `../shared/data` (beside the repository, seen from where a tool runs).
+pub fn data_dir() -> std::path::PathBuf {
+    std::env::var_os("CONCOMM_DATA_DIR")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| std::path::PathBuf::from("../shared/data"))
+}
+
+/// A map as a person names it (`concomm --map`, an experiment's `map`, the
+/// Python trainers): `procedural`, `vienna` (the street graph
+/// [`VIENNA_FILE`] in `data_dir`), a street-graph `.csv` or a saved map
+/// `.json`, as the `map.source` and `map.path` it stands for (`procedural`
+/// gives an empty path, which clears one a config file set). The one place
+/// these names are resolved, for Rust and Python.
+pub fn named_map(name: &str, data_dir: &std::path::Path) -> Result<(MapSource, String)> {
+    Ok(match name {
+        "procedural" => (MapSource::Procedural, String::new()),
+        "vienna" => (
+            MapSource::StreetGraph,
+            data_dir.join(VIENNA_FILE).display().to_string(),
+        ),
+        p if p.ends_with(".csv") => (MapSource::StreetGraph, p.to_string()),
+        p if p.ends_with(".json") => (MapSource::File, p.to_string()),
+        other => {
+            return Err(EnvError::config(
+                "map",
+                format!(
+                    "`{other}` names no map; expected procedural, vienna, a street-graph .csv or a map .json"
+                ),
+            ))
+        }
+    })
+}
+
 /// The hour the episode starts at: a fixed hour or one drawn at reset.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(try_from = "Value", into = "Value")]
@@ -1199,5 +1247,36 @@ mod tests {
         assert!(keys.contains(&"comm.dropout".to_string()));
         assert!(keys.contains(&"map.hourly_profile".to_string()));
         assert!(keys.contains(&"num_vehicles".to_string()));
+    }
+
+    #[test]
+    fn map_names_resolve_in_one_place_and_unknown_ones_are_named() {
+        let dir = std::path::Path::new("/data");
+        assert_eq!(
+            named_map("vienna", dir).unwrap(),
+            (
+                MapSource::StreetGraph,
+                "/data/vienna_street_edges.csv".into()
+            )
+        );
+        assert_eq!(
+            named_map("procedural", dir).unwrap(),
+            (MapSource::Procedural, String::new())
+        );
+        assert_eq!(named_map("a/b.csv", dir).unwrap().0, MapSource::StreetGraph);
+        assert_eq!(named_map("m.json", dir).unwrap().0, MapSource::File);
+        let err = named_map("wien", dir).unwrap_err().to_string();
+        assert!(
+            err.contains("`wien` names no map") && err.contains("vienna"),
+            "{err}"
+        );
+        for s in [
+            MapSource::Procedural,
+            MapSource::StreetGraph,
+            MapSource::File,
+        ] {
+            let json = serde_json::to_string(&s).unwrap();
+            assert_eq!(json, format!("\"{}\"", s.name()));
+        }
     }
 }

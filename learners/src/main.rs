@@ -197,35 +197,17 @@ struct BenchArgs {
     threads: usize,
 }
 
-fn data_dir() -> PathBuf {
-    std::env::var("CONCOMM_DATA_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| PathBuf::from("../shared/data"))
-}
-
-/// `--map` as world-layer flags (`map.source`, and `map.path` where the
-/// name gives one).
+/// `--map` as world-layer flags (`map.source` and `map.path`; the names
+/// are env-core's, `env_core::config::named_map`).
 fn map_flags(map: &str) -> Result<Vec<(String, serde_json::Value)>, LearnError> {
-    let (source, path) = match map {
-        "procedural" => ("procedural", String::new()),
-        "vienna" => (
-            "street_graph",
-            data_dir()
-                .join("vienna_street_edges.csv")
-                .display()
-                .to_string(),
-        ),
-        p if p.ends_with(".csv") => ("street_graph", p.to_string()),
-        p if p.ends_with(".json") => ("file", p.to_string()),
-        other => {
-            return Err(LearnError::Usage(format!(
-                "--map `{other}`: expected procedural, vienna, a street-graph .csv or a map .json"
-            )))
-        }
-    };
-    // `--map procedural` clears a path a config file may set for its map.
+    let (source, path) =
+        env_core::config::named_map(map, &env_core::config::data_dir()).map_err(|_| {
+            LearnError::Usage(format!(
+                "--map `{map}`: expected procedural, vienna, a street-graph .csv or a map .json"
+            ))
+        })?;
     Ok(vec![
-        ("map.source".to_string(), source.into()),
+        ("map.source".to_string(), source.name().into()),
         ("map.path".to_string(), path.into()),
     ])
 }

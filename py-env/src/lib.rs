@@ -56,6 +56,20 @@ fn save_map(config_json: &str, path: &str) -> PyResult<()> {
     map.save(std::path::Path::new(path)).map_err(value_error)
 }
 
+/// A map as a person names it (`procedural`, `vienna`, a `.csv` street
+/// graph, a `.json` map) as `(map.source, map.path)`, resolved by
+/// env-core (`env_core::config::named_map`) with `vienna` read from
+/// `data_dir` (default: `$CONCOMM_DATA_DIR`, else `../shared/data`).
+#[pyfunction]
+#[pyo3(signature = (name, data_dir=None))]
+fn named_map(name: &str, data_dir: Option<&str>) -> PyResult<(String, String)> {
+    let dir = data_dir
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(env_core::config::data_dir);
+    let (source, path) = env_core::config::named_map(name, &dir).map_err(value_error)?;
+    Ok((source.name().to_string(), path))
+}
+
 /// M worlds with the unit-box action interface and the optional message
 /// channel; the engine of both `parallel_env` (M = 1, no auto-reset) and
 /// `VectorEnv`.
@@ -872,6 +886,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(config_toml, m)?)?;
     m.add_function(wrap_pyfunction!(obs_dim, m)?)?;
     m.add_function(wrap_pyfunction!(save_map, m)?)?;
+    m.add_function(wrap_pyfunction!(named_map, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
