@@ -855,7 +855,20 @@ fn sgemm_rate(m: usize, k: usize, n: usize, reps: usize) -> f64 {
     2.0 * (m * k * n * reps) as f64 / start.elapsed().as_secs_f64() / 1e9
 }
 
+/// Lets a closed stdout end the process as it ends other Unix tools (the
+/// default SIGPIPE action), instead of Rust's ignored SIGPIPE turning it
+/// into a panic in `println!` (regression: `concomm keys | head` panicked).
+fn quiet_on_closed_pipe() {
+    #[cfg(unix)]
+    // SAFETY: restoring a signal's default action at the start of `main`,
+    // before any thread exists, is what every C tool does implicitly.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
 fn main() -> ExitCode {
+    quiet_on_closed_pipe();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Train(a) => train(a),

@@ -741,3 +741,28 @@ fn eval_gif_animates_the_first_episode_frame_by_frame() {
         "the checkpoint itself is no place for a GIF: {stderr}"
     );
 }
+
+#[test]
+fn a_closed_stdout_ends_concomm_quietly_not_with_a_panic() {
+    // Regression: `concomm keys | head -3` panicked ("failed printing to
+    // stdout: Broken pipe") with exit code 101.
+    use std::io::Read;
+    use std::process::Stdio;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_concomm"))
+        .arg("keys")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take()); // the reader goes away before concomm writes
+    let status = child.wait().unwrap();
+    let mut stderr = String::new();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut stderr)
+        .unwrap();
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_ne!(status.code(), Some(101), "{stderr}");
+}
