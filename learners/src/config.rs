@@ -321,6 +321,16 @@ impl TrainConfig {
         Ok(())
     }
 
+    /// Whether `key` is a training key (a top-level field other than the
+    /// world table).
+    pub fn is_key(key: &str) -> bool {
+        key != "world"
+            && Self::default()
+                .to_value()
+                .as_object()
+                .is_some_and(|o| o.contains_key(key))
+    }
+
     fn set_unvalidated(&mut self, key: &str, value: &str) -> Result<()> {
         if let Some(rest) = key.strip_prefix("world.") {
             if !WorldConfig::is_key(rest) {

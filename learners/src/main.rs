@@ -239,6 +239,27 @@ fn build_config(
         }
         None => serde_json::json!({}),
     };
+    // A world key at a training file's top level is the likeliest slip
+    // (a world config's layout): say where it belongs.
+    if let (Some((path, _)), Some(o)) = (&file_text, file.as_object()) {
+        let world_keys = env_core::WorldConfig::keys();
+        if let Some((k, v)) = o.iter().find(|(k, _)| {
+            *k == "scenario"
+                || env_core::WorldConfig::is_key(k)
+                || world_keys.iter().any(|w| w.starts_with(&format!("{k}.")))
+        }) {
+            let place = if v.is_object() {
+                format!("as the table [world.{k}]")
+            } else {
+                format!("as `{k} = ...` after a [world] line")
+            };
+            return Err(LearnError::Usage(format!(
+                "{}: `{k}` is a world key; a concomm config holds it under [world], {place} \
+                 (the README's Configuration has every spelling)",
+                path.display()
+            )));
+        }
+    }
     // A value of the wrong type is named with its key and where the file
     // has it (serde's own message names neither).
     if let Some((path, text)) = &file_text {
@@ -271,6 +292,25 @@ fn build_config(
             .map(|(k, v)| (k.trim(), v.trim()))
             .ok_or_else(|| LearnError::Usage(format!("--set `{kv}`: expected KEY=VALUE")))?;
         match k.strip_prefix("world.") {
+            Some(world_key)
+                if !env_core::WorldConfig::is_key(world_key) && TrainConfig::is_key(world_key) =>
+            {
+                return Err(LearnError::Usage(format!(
+                    "--set `{kv}`: `{world_key}` is a training key, written without `world.`; did you mean --set {world_key}={v}?"
+                )))
+            }
+            Some(world_key) if !env_core::WorldConfig::is_key(world_key) => {
+                // Named as typed, with its prefix (the world's own error
+                // would suggest a spelling --set refuses).
+                let keys: Vec<String> = env_core::WorldConfig::keys()
+                    .iter()
+                    .map(|w| format!("world.{w}"))
+                    .collect();
+                return Err(LearnError::Usage(format!(
+                    "--set `{kv}`: unknown config key `{k}`{} (`concomm keys` lists every key)",
+                    env_core::config::did_you_mean(k, &keys)
+                )));
+            }
             Some(world_key) => world_sets.push((world_key.to_string(), v.to_string())),
             None => train_sets.push((k, v)),
         }

@@ -48,6 +48,11 @@ def config_tree(scenario: str | None, config: str | os.PathLike | Mapping | None
         else:
             raise TypeError(f"config must be a path or a dict, got {type(config).__name__}")
     for key, value in overrides.items():
+        if "." in key:
+            dunder = key.replace(".", "__")
+            raise ValueError(
+                f"keyword {key!r}: nested keys are written {dunder}=... here (or as a dict, {key.split('.')[0]}={{...}})"
+            )
         node = tree
         parts = key.split("__")
         for part in parts[:-1]:
@@ -58,6 +63,13 @@ def config_tree(scenario: str | None, config: str | os.PathLike | Mapping | None
             node[parts[-1]].update(value)
         else:
             node[parts[-1]] = _plain(value)
+    if isinstance(tree.get("world"), Mapping):
+        # Regression guard: concomm's training configs nest the world under
+        # [world]; a world config (this one) holds its keys at the top.
+        raise ValueError(
+            "a world config holds the world's keys at its top level (comm={...}, num_vehicles=...); "
+            "the [world] table belongs to concomm's training configs, not to the env"
+        )
     if scenario is not None:
         if not isinstance(scenario, str):
             raise TypeError(f"scenario must be a string such as 'paper' or 'scale', got {type(scenario).__name__}")
