@@ -64,3 +64,26 @@ def test_a_killed_and_resumed_run_opens_in_tensorboard_with_every_column_once(co
         if column != "wall_time_s":  # the resumed sitting's clock differs from the killed one's
             want = [float(r[column]) for r in rows]
             assert [e.value for e in seen] == pytest.approx(want, rel=1e-6, abs=1e-6), tag
+
+
+def test_an_integrations_run_opens_in_tensorboard_with_its_metrics(tmp_path):
+    # The integrations write their rows through the Rust writer concomm
+    # train uses (_core.EventWriter), so their runs open the same way.
+    pytest.importorskip("stable_baselines3")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from mobile_sensing.evaluation import METRICS_COLUMNS
+    from mobile_sensing.integrations.sb3 import train_ppo
+
+    run = tmp_path / "sb3"
+    _, rows = train_ppo(1024, seed=0, out=run, eval_every=512, eval_steps=10)
+    steps = [r["step"] for r in rows]
+    assert len(steps) >= 2
+    shown = EventAccumulator(str(run), size_guidance={"scalars": 0})
+    shown.Reload()
+    tags = shown.Tags()["scalars"]
+    assert len(tags) == len(METRICS_COLUMNS)
+    reward = shown.Scalars("eval/avg_reward")
+    assert [e.step for e in reward] == steps
+    assert [e.value for e in reward] == pytest.approx([r["avg_reward"] for r in rows], rel=1e-6)
+    assert [e.value for e in shown.Scalars("train/updates")] == [float(r["updates"]) for r in rows]

@@ -43,6 +43,7 @@ pub mod policy;
 pub mod render;
 pub mod rng;
 pub mod shield;
+pub mod tensorboard;
 pub mod vec_world;
 pub mod world;
 

@@ -36,7 +36,6 @@ pub mod run_folder;
 pub mod safetensors_file;
 mod shards;
 pub mod state;
-pub mod tensorboard;
 pub mod train;
 
 pub use config::{Algo, TrainConfig};

@@ -73,6 +73,17 @@ pub struct MetricsRow {
 }
 
 impl MetricsRow {
+    /// Every column with its value, in [`COLUMNS`] order (the CSV's values,
+    /// parsed back): what TensorBoard logs per evaluation.
+    pub fn scalars(&self) -> Vec<(&'static str, f64)> {
+        let csv = self.to_csv();
+        COLUMNS
+            .iter()
+            .zip(csv.trim_end().split(','))
+            .map(|(&c, v)| (c, v.parse::<f64>().unwrap_or(f64::NAN)))
+            .collect()
+    }
+
     /// The CSV header line (with newline).
     pub fn header() -> String {
         format!("{}\n", COLUMNS.join(","))

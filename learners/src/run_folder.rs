@@ -42,7 +42,7 @@ pub fn is_run_file(name: &str) -> bool {
 
 /// Whether `name` is one of a run's TensorBoard event files.
 pub fn is_event_file(name: &str) -> bool {
-    name.starts_with(crate::tensorboard::FILE_PREFIX) && name.ends_with(".concomm")
+    name.starts_with(env_core::tensorboard::FILE_PREFIX) && name.ends_with(".concomm")
 }
 
 /// Whether `dir` is a run folder: it has the marker, or (runs made before

@@ -300,7 +300,7 @@ impl Trainer {
         // A sitting that resumes says so, so TensorBoard drops what an
         // earlier one logged past the checkpoint's step.
         let mut events = match out {
-            Some(dir) => Some(crate::tensorboard::EventWriter::create(
+            Some(dir) => Some(env_core::tensorboard::EventWriter::create(
                 dir,
                 (self.state.step > 0).then_some(self.state.step),
             )?),
@@ -322,7 +322,7 @@ impl Trainer {
                     write_metrics(dir, &self.state.rows)?;
                 }
                 if let (Some(w), Some(row)) = (events.as_mut(), self.state.rows.last()) {
-                    w.write_row(row)?;
+                    w.write_scalars(row.step, &row.scalars())?;
                 }
             }
             let every = self.state.cfg.checkpoint_every;

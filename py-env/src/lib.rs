@@ -877,11 +877,45 @@ impl ExecutionPhase {
     }
 }
 
+/// A TensorBoard event file in a run folder (`env_core::tensorboard`, the
+/// writer `concomm train` uses): one per sitting, appended to at each
+/// evaluation with every metrics column.
+#[pyclass(module = "mobile_sensing._core")]
+struct EventWriter {
+    inner: env_core::tensorboard::EventWriter,
+}
+
+#[pymethods]
+impl EventWriter {
+    /// `EventWriter(dir, resumed_at=None)`: this sitting's file in `dir`.
+    #[new]
+    #[pyo3(signature = (dir, resumed_at=None))]
+    fn new(dir: &str, resumed_at: Option<u64>) -> PyResult<Self> {
+        let inner =
+            env_core::tensorboard::EventWriter::create(std::path::Path::new(dir), resumed_at)
+                .map_err(value_error)?;
+        Ok(Self { inner })
+    }
+
+    /// Appends one evaluation: `scalars` maps column names to numbers.
+    fn write(&mut self, step: u64, scalars: Vec<(String, f64)>) -> PyResult<()> {
+        let pairs: Vec<(&str, f64)> = scalars.iter().map(|(k, v)| (k.as_str(), *v)).collect();
+        self.inner.write_scalars(step, &pairs).map_err(value_error)
+    }
+
+    /// The file's path.
+    #[getter]
+    fn path(&self) -> String {
+        self.inner.path().display().to_string()
+    }
+}
+
 /// The compiled core of `mobile_sensing`.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Batch>()?;
     m.add_class::<ExecutionPhase>()?;
+    m.add_class::<EventWriter>()?;
     m.add_function(wrap_pyfunction!(resolve_config, m)?)?;
     m.add_function(wrap_pyfunction!(config_toml, m)?)?;
     m.add_function(wrap_pyfunction!(obs_dim, m)?)?;

@@ -1,6 +1,8 @@
 """The run folder every integration writes (docs/metrics.md), in one place:
 ``config.toml`` when training starts, one ``metrics.csv`` row per
-evaluation (with a progress line on stderr), ``summary.json`` at the end."""
+evaluation (with a progress line on stderr) and the same row in a
+TensorBoard event file (``tensorboard --logdir results/``, written by the
+Rust writer ``concomm train`` uses), ``summary.json`` at the end."""
 
 from __future__ import annotations
 
@@ -9,7 +11,8 @@ import sys
 import time
 from pathlib import Path
 
-from ..evaluation import world_toml, write_atomically, write_metrics, write_summary
+from .. import _core
+from ..evaluation import METRICS_COLUMNS, world_toml, write_atomically, write_metrics, write_summary
 from ..mobile_sensing_v1 import parallel_env
 from ..run_folder import claim
 
@@ -50,6 +53,7 @@ class RunLog:
         self.rows: list[dict] = []
         self.started = time.perf_counter()
         self.lock = None
+        self.events = None
         if self.out is not None:
             # Only into a new, empty or run folder, one writer at a time; the
             # operating system releases the lock when the process ends.
@@ -60,6 +64,14 @@ class RunLog:
             lines += [f"# {prefix}.{k} = {v!r}" for k, v in hyper.items()]
             text = "\n".join(lines) + "\n\n" + world_toml(world_config)
             write_atomically(self.out / "config.toml", text.encode())
+
+    def __getstate__(self) -> dict:
+        # A pickled or copied log (BenchMARL pickles its callbacks, and logs
+        # through the copy) leaves the open event file with the original and
+        # opens its own at its first row; the lock stays a record too.
+        state = dict(self.__dict__)
+        state["events"] = None
+        return state
 
     def row(
         self, step: int, result: dict, *, train_reward: float, critic_loss: float, actor_loss: float, updates: int
@@ -80,6 +92,10 @@ class RunLog:
         self.rows.append(row)
         if self.out is not None:
             write_metrics(self.out, self.rows)
+        if self.out is not None:
+            if self.events is None:
+                self.events = _core.EventWriter(str(self.out))
+            self.events.write(step, [(c, float(row[c])) for c in METRICS_COLUMNS])
         print(
             f"{self.algo}: {step}/{self.total_steps} env steps, avg reward {row['avg_reward']:.2f}, "
             f"{row['wall_time_s']:.0f} s",

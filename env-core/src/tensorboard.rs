@@ -1,5 +1,7 @@
 //! TensorBoard event files in the run folder, so a run can be watched live
-//! (`tensorboard --logdir results/`) with every `metrics.csv` column.
+//! (`tensorboard --logdir results/`) with every `metrics.csv` column. One
+//! writer for every learner: `concomm train` (learners/src/train.rs) and,
+//! through py-env's `_core.EventWriter`, the Python integrations.
 //!
 //! An event file is a sequence of TFRecords (length, masked CRC-32C of the
 //! length, data, masked CRC-32C of the data), each holding one `Event`
@@ -19,8 +21,7 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use crate::error::{LearnError, Result};
-use crate::metrics::{MetricsRow, COLUMNS};
+use crate::error::{EnvError, Result};
 
 /// The start of every event file name (TensorBoard finds files by "tfevents").
 pub const FILE_PREFIX: &str = "events.out.tfevents.";
@@ -72,7 +73,7 @@ impl EventWriter {
             .create_new(true)
             .append(true)
             .open(&path)
-            .map_err(|source| LearnError::Io {
+            .map_err(|source| EnvError::Io {
                 action: "could not create the TensorBoard event file",
                 path: path.clone(),
                 source,
@@ -96,32 +97,37 @@ impl EventWriter {
         Ok(w)
     }
 
-    /// Appends one evaluation row: every column as a scalar at the row's step.
-    pub fn write_row(&mut self, row: &MetricsRow) -> Result<()> {
+    /// Appends one evaluation: each `(column, value)` as a scalar at
+    /// `step`, tagged by [`tag`].
+    pub fn write_scalars(&mut self, step: u64, scalars: &[(&str, f64)]) -> Result<()> {
         let wall = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .unwrap_or_default()
             .as_secs_f64();
-        let values = row_values(row);
         let mut summary = Vec::new();
-        for (column, value) in COLUMNS.iter().zip(values) {
+        for (column, value) in scalars {
             let mut v = Vec::new();
             string_field(&mut v, 1, &tag(column));
             v.push(0x15); // field 2 (simple_value), 32-bit
-            v.extend_from_slice(&(value as f32).to_le_bytes());
+            v.extend_from_slice(&(*value as f32).to_le_bytes());
             bytes_field(&mut summary, 1, &v);
         }
         let mut event = Vec::new();
-        event_header(&mut event, wall, row.step);
+        event_header(&mut event, wall, step);
         bytes_field(&mut event, 5, &summary);
         self.write_record(&event)?;
         // Flushed, not synced: a live view needs the bytes in the file, and
         // metrics.csv (atomic) stays the record that survives a crash.
-        self.file.flush().map_err(|source| LearnError::Io {
+        self.file.flush().map_err(|source| EnvError::Io {
             action: "could not write the TensorBoard event file",
             path: self.path.clone(),
             source,
         })
+    }
+
+    /// The file this sitting writes.
+    pub fn path(&self) -> &Path {
+        &self.path
     }
 
     fn write_record(&mut self, data: &[u8]) -> Result<()> {
@@ -131,23 +137,12 @@ impl EventWriter {
         record.extend_from_slice(&masked_crc(&len).to_le_bytes());
         record.extend_from_slice(data);
         record.extend_from_slice(&masked_crc(data).to_le_bytes());
-        self.file
-            .write_all(&record)
-            .map_err(|source| LearnError::Io {
-                action: "could not write the TensorBoard event file",
-                path: self.path.clone(),
-                source,
-            })
+        self.file.write_all(&record).map_err(|source| EnvError::Io {
+            action: "could not write the TensorBoard event file",
+            path: self.path.clone(),
+            source,
+        })
     }
-}
-
-/// A row's columns as numbers, in [`COLUMNS`] order (the CSV's values).
-fn row_values(row: &MetricsRow) -> Vec<f64> {
-    row.to_csv()
-        .trim_end()
-        .split(',')
-        .map(|v| v.parse::<f64>().unwrap_or(f64::NAN))
-        .collect()
 }
 
 /// TFRecord's checksum: CRC-32C, rotated and offset so that a CRC of data
@@ -215,12 +210,12 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         let mut w = EventWriter::create(&dir, Some(200)).unwrap();
-        let row = MetricsRow {
-            step: 400,
-            avg_reward: 12.5,
-            ..MetricsRow::default()
-        };
-        w.write_row(&row).unwrap();
+        let columns = ["sensing", "avg_reward", "critic_loss"];
+        w.write_scalars(
+            400,
+            &[(columns[0], 14.0), (columns[1], 12.5), (columns[2], 0.3)],
+        )
+        .unwrap();
         let bytes = std::fs::read(&w.path).unwrap();
         // Walk the records: lengths and checksums must tile the file.
         let (mut at, mut records) = (0, Vec::new());
@@ -237,9 +232,10 @@ mod tests {
         assert_eq!(records.len(), 3, "file version, session start, one row");
         let row_event = &records[2];
         let text = String::from_utf8_lossy(row_event);
-        for column in COLUMNS {
+        for column in columns {
             assert!(text.contains(&tag(column)), "{column} missing");
         }
+        assert!(text.contains("eval/avg_reward") && text.contains("train/critic_loss"));
         let needle = 12.5f32.to_le_bytes();
         assert!(row_event.windows(4).any(|w| w == needle));
         std::fs::remove_dir_all(&dir).ok();
