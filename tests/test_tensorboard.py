@@ -87,3 +87,27 @@ def test_an_integrations_run_opens_in_tensorboard_with_its_metrics(tmp_path):
     assert [e.step for e in reward] == steps
     assert [e.value for e in reward] == pytest.approx([r["avg_reward"] for r in rows], rel=1e-6)
     assert [e.value for e in shown.Scalars("train/updates")] == [float(r["updates"]) for r in rows]
+
+
+def test_a_resumed_baseline_run_opens_in_tensorboard_with_each_step_once(tmp_path):
+    # MADDPG and MAPPO write their rows through the same writer; a resumed
+    # sitting's file starts past the checkpoint, so no step shows twice.
+    pytest.importorskip("concomm_baselines")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    import mobile_sensing as ms
+    from concomm_baselines import MAPPO
+
+    def env():
+        return ms.VectorEnv(2, num_vehicles=3, width=12, height=12, stations=[[6, 6]], episode_steps=30)
+
+    run = tmp_path / "mappo"
+    MAPPO(env(), eval_every=48, eval_steps=10, n_steps=16, n_epochs=2).learn(96, progress_bar=False, out=run)
+    resumed = MAPPO.resume(run / "checkpoint.pt")
+    resumed.learn(192, progress_bar=False, out=run)
+    assert len(list(run.glob("events.out.tfevents.*.concomm"))) == 2  # one file per sitting
+    shown = EventAccumulator(str(run), size_guidance={"scalars": 0})
+    shown.Reload()
+    reward = shown.Scalars("eval/avg_reward")
+    assert [e.step for e in reward] == [r["step"] for r in resumed.rows]
+    assert [e.value for e in reward] == pytest.approx([r["avg_reward"] for r in resumed.rows], rel=1e-6)

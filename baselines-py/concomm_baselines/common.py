@@ -21,6 +21,7 @@ import torch
 from stable_baselines3.common.utils import set_random_seed
 
 import mobile_sensing as ms
+from mobile_sensing import _core
 from mobile_sensing.evaluation import (
     METRICS_COLUMNS,
     execution_phase,
@@ -295,6 +296,12 @@ class BaseAlgorithm(abc.ABC):
                 for name in ("checkpoint.pt", "metrics.csv", "summary.json"):
                     (out_dir / name).unlink(missing_ok=True)
             write_atomically(out_dir / "config.toml", self.config_toml().encode())
+        # TensorBoard event files in the run folder, from the writer concomm
+        # train uses; a resumed sitting starts a file of its own whose START
+        # drops what a killed sitting logged past the checkpoint.
+        events = None
+        if out_dir is not None:
+            events = _core.EventWriter(str(out_dir), self.num_timesteps or None)
         bar = Progress(progress_bar, total, self.algo)
         started = time.perf_counter()
         next_eval = (self.num_timesteps // self.hp["eval_every"] + 1) * self.hp["eval_every"]
@@ -313,6 +320,8 @@ class BaseAlgorithm(abc.ABC):
                     self.logger.dump(self.num_timesteps)
                 # A rollout may pass several eval points at once: one row, then the next point ahead.
                 next_eval = (self.num_timesteps // self.hp["eval_every"] + 1) * self.hp["eval_every"]
+                if events is not None:
+                    events.write(row["step"], [(c, float(row[c])) for c in METRICS_COLUMNS])
                 if out_dir is not None:
                     self._write_metrics(out_dir)
                     every = self.hp["checkpoint_every"]
