@@ -122,7 +122,7 @@ def test_done_agent_must_not_act():
 @pytest.mark.parametrize(
     "kwargs, error, message",
     [
-        (dict(num_vehicels=3), ValueError, "unknown field `num_vehicels`"),
+        (dict(num_vehicels=3), ValueError, "unknown config key `num_vehicels`; did you mean `num_vehicles`"),
         (
             dict(num_vehicles=0),
             ValueError,
@@ -256,7 +256,7 @@ def test_a_config_files_scenario_is_kept(tmp_path):
     assert len(ms.parallel_env(config=path).possible_agents) == 64
     assert ms.VectorEnv(1, config=path).num_vehicles == 64
     assert ms.parallel_env(config=path).config["width"] == 80
-    with pytest.raises(ValueError, match="scenario='paper', but the config says scenario = 'scale'"):
+    with pytest.raises(ValueError, match='scenario `paper` was named, but the config file says scenario = "scale"'):
         ms.parallel_env("paper", config=path)
 
 

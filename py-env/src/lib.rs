@@ -35,6 +35,36 @@ fn resolve_config(config_json: &str) -> PyResult<String> {
     serde_json::to_string(&cfg).map_err(|e| PyValueError::new_err(e.to_string()))
 }
 
+/// The world config of a Python front end, layered by env-core's
+/// `ConfigLayers` (the order every front end shares): the defaults, then
+/// `scenario` (or the file's own `scenario`; naming two different ones is
+/// an error), then the file or dict `file_json`, then `flags_json` (a JSON
+/// list of `[dotted key, value]`, the keyword arguments), validated once.
+/// Returns the resolved config as JSON.
+#[pyfunction]
+#[pyo3(signature = (scenario, file_json, flags_json))]
+fn resolve_layers(
+    scenario: Option<String>,
+    file_json: Option<&str>,
+    flags_json: &str,
+) -> PyResult<String> {
+    let parse = |text: &str| -> PyResult<serde_json::Value> {
+        serde_json::from_str(text).map_err(|e| PyValueError::new_err(e.to_string()))
+    };
+    let file = file_json.map(parse).transpose()?;
+    let flags: Vec<(String, serde_json::Value)> = serde_json::from_value(parse(flags_json)?)
+        .map_err(|e| PyValueError::new_err(format!("flags must be [key, value] pairs: {e}")))?;
+    let cfg = env_core::ConfigLayers {
+        scenario,
+        file,
+        flags,
+        sets: Vec::new(),
+    }
+    .resolve()
+    .map_err(value_error)?;
+    serde_json::to_string(&cfg).map_err(|e| PyValueError::new_err(e.to_string()))
+}
+
 /// The resolved config as TOML text.
 #[pyfunction]
 fn config_toml(config_json: &str) -> PyResult<String> {
@@ -917,6 +947,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<ExecutionPhase>()?;
     m.add_class::<EventWriter>()?;
     m.add_function(wrap_pyfunction!(resolve_config, m)?)?;
+    m.add_function(wrap_pyfunction!(resolve_layers, m)?)?;
     m.add_function(wrap_pyfunction!(config_toml, m)?)?;
     m.add_function(wrap_pyfunction!(obs_dim, m)?)?;
     m.add_function(wrap_pyfunction!(save_map, m)?)?;

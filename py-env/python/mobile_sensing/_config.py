@@ -1,8 +1,10 @@
 """Turning Python arguments into the world's config, and checking user input.
 
-The Rust core validates every config field again and names the bad one; this
-module only assembles the override tree and checks the shapes and types of
-arrays before they cross into Rust, so that errors name agents and fields.
+The layering of a config (defaults, scenario, file, keywords) and the
+validation of every field are the Rust core's (``env_core::ConfigLayers``,
+through ``_core.resolve_layers``); this module only reads the file, turns
+keywords into dotted keys, and checks the shapes and types of arrays before
+they cross into Rust, so that errors name agents and fields.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ import json
 import os
 import tomllib
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -21,15 +24,29 @@ from .files import CONFIG_FILE_LIMIT, read_limited
 _REAL_KINDS = "fiu"  # float, signed and unsigned integers
 
 
-def config_tree(scenario: str | None, config: str | os.PathLike | Mapping | None, overrides: Mapping[str, Any]) -> dict:
-    """Merge a config file or dict, a scenario name and keyword overrides.
-    Without a scenario name the config's own ``scenario`` applies (else
-    ``paper``); a name that contradicts the config's is an error.
+@dataclass(frozen=True)
+class Layers:
+    """A world config's layers as a Python front end gives them, for
+    env-core's ``ConfigLayers`` (``_core.resolve_layers``), which applies
+    them in the order every front end shares and validates once."""
+
+    scenario: str | None
+    file: dict | None
+    flags: list[tuple[str, Any]]
+
+
+def config_tree(
+    scenario: str | None, config: str | os.PathLike | Mapping | None, overrides: Mapping[str, Any]
+) -> Layers:
+    """The layers of a world config: a scenario name, a config file or
+    dict, and keyword overrides. Without a scenario name the config's own
+    ``scenario`` applies (else ``paper``); a name that contradicts the
+    config's is an error (raised by the core when resolved).
 
     Nested fields are given as dicts (``comm={"dropout": 0.1}``) or with a
-    double underscore (``comm__dropout=0.1``).
+    double underscore (``comm__dropout=0.1``); both become dotted keys.
     """
-    tree: dict = {}
+    tree: dict | None = None
     if config is not None:
         if isinstance(config, Mapping):
             tree = json.loads(json.dumps(dict(config)))
@@ -47,38 +64,34 @@ def config_tree(scenario: str | None, config: str | os.PathLike | Mapping | None
                 raise ValueError(f"config file {path!r} is nested too deeply to read") from None
         else:
             raise TypeError(f"config must be a path or a dict, got {type(config).__name__}")
+    flags: list[tuple[str, Any]] = []
     for key, value in overrides.items():
         if "." in key:
             dunder = key.replace(".", "__")
             raise ValueError(
                 f"keyword {key!r}: nested keys are written {dunder}=... here (or as a dict, {key.split('.')[0]}={{...}})"
             )
-        node = tree
-        parts = key.split("__")
-        for part in parts[:-1]:
-            node = node.setdefault(part, {})
-            if not isinstance(node, dict):
-                raise ValueError(f"config key {key!r}: {part!r} is not a table")
-        if isinstance(value, Mapping) and isinstance(node.get(parts[-1]), dict):
-            node[parts[-1]].update(value)
-        else:
-            node[parts[-1]] = _plain(value)
-    if isinstance(tree.get("world"), Mapping):
-        # Regression guard: concomm's training configs nest the world under
-        # [world]; a world config (this one) holds its keys at the top.
+        _leaves(key.replace("__", "."), _plain(value), flags)
+    if isinstance((tree or {}).get("world"), Mapping) or any(k == "world" or k.startswith("world.") for k, _ in flags):
+        # concomm's training configs nest the world under [world]; a world
+        # config (this one) holds its keys at the top.
         raise ValueError(
             "a world config holds the world's keys at its top level (comm={...}, num_vehicles=...); "
             "the [world] table belongs to concomm's training configs, not to the env"
         )
-    if scenario is not None:
-        if not isinstance(scenario, str):
-            raise TypeError(f"scenario must be a string such as 'paper' or 'scale', got {type(scenario).__name__}")
-        named = tree.get("scenario")
-        if named is not None and named != scenario:
-            # Regression: the argument's default "paper" silently replaced a file's "scale".
-            raise ValueError(f"scenario={scenario!r}, but the config says scenario = {named!r}: give one of them")
-        tree["scenario"] = scenario
-    return tree
+    if scenario is not None and not isinstance(scenario, str):
+        raise TypeError(f"scenario must be a string such as 'paper' or 'scale', got {type(scenario).__name__}")
+    return Layers(scenario, tree, flags)
+
+
+def _leaves(key: str, value: Any, out: list[tuple[str, Any]]) -> None:
+    """A keyword's value as dotted leaves: a dict is walked (its keys join
+    the name), anything else is one leaf."""
+    if isinstance(value, dict) and value:
+        for k, v in value.items():
+            _leaves(f"{key}.{k}", v, out)
+    else:
+        out.append((key, value))
 
 
 def _plain(value: Any) -> Any:
@@ -94,14 +107,15 @@ def _plain(value: Any) -> Any:
     return value
 
 
-def resolve(tree: dict) -> tuple[str, dict]:
-    """The config JSON the core accepts, and the fully resolved config."""
+def resolve(layers: Layers) -> tuple[str, dict]:
+    """The resolved config as the JSON the core accepts, and as a dict."""
     try:
-        text = json.dumps(tree, allow_nan=False)
+        file = None if layers.file is None else json.dumps(layers.file, allow_nan=False)
+        flags = json.dumps(layers.flags, allow_nan=False)
     except (TypeError, ValueError) as e:
         raise ValueError(f"config values must be numbers, strings, lists or tables: {e}") from None
-    resolved = json.loads(_core.resolve_config(text))
-    return text, resolved
+    text = _core.resolve_layers(layers.scenario, file, flags)
+    return text, json.loads(text)
 
 
 def check_int(name: str, value: Any, lo: int, hi: int | None = None) -> int:
