@@ -7,8 +7,8 @@ to the native ConComm and the greedy and random fleets.
     python scripts/bench_external.py [--budget smoke|quick|full] [--out DIR] [--learners native,sb3,torchrl,rllib,agilerl,benchmarl,tianshou]
 
 Each learner runs as its own command, the one a user would type
-(``concomm train``, ``python -m mobile_sensing.integrations.sb3``,
-``python -m mobile_sensing.integrations.torchrl``), one at a time, and
+(``concomm train``, ``python -m concomm_integrations.sb3``,
+``python -m concomm_integrations.torchrl``), one at a time, and
 writes its run folder under ``DIR/<learner>/<seed>/``; the table is
 ``DIR/bench_external.md`` and the chart ``DIR/bench_external.png``.
 "Env steps per second" is the whole run's env steps over its wall time,
@@ -66,12 +66,12 @@ LABELS = {
     "tianshou": "Tianshou PPO (shared policy)",
 }
 MODULES = {
-    "sb3": "mobile_sensing.integrations.sb3",
-    "torchrl": "mobile_sensing.integrations.torchrl",
-    "rllib": "mobile_sensing.integrations.rllib",
-    "agilerl": "mobile_sensing.integrations.agilerl",
-    "benchmarl": "mobile_sensing.integrations.benchmarl",
-    "tianshou": "mobile_sensing.integrations.tianshou",
+    "sb3": "concomm_integrations.sb3",
+    "torchrl": "concomm_integrations.torchrl",
+    "rllib": "concomm_integrations.rllib",
+    "agilerl": "concomm_integrations.agilerl",
+    "benchmarl": "concomm_integrations.benchmarl",
+    "tianshou": "concomm_integrations.tianshou",
 }
 
 

@@ -29,7 +29,7 @@ from bench_steppers import dict_stepper, rate  # noqa: E402
 def torchrl_step(infos: bool = True) -> Callable[[], None]:
     import torch
 
-    from mobile_sensing.integrations import torchrl as ms_torchrl
+    from concomm_integrations import torchrl as ms_torchrl
 
     env = ms_torchrl.make_env(seed=0, infos=infos)
     td = env.reset()
@@ -51,7 +51,7 @@ def torchrl_step(infos: bool = True) -> Callable[[], None]:
 
 
 def rllib_step() -> Callable[[], None]:
-    from mobile_sensing.integrations import rllib as ms_rllib
+    from concomm_integrations import rllib as ms_rllib
 
     env = ms_rllib.make_env({})
     env.reset(seed=0)

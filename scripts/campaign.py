@@ -18,7 +18,7 @@ from mobile_sensing.files import write_atomically as write_bytes_atomically
 ROOT = Path(__file__).resolve().parent.parent
 EXPERIMENTS = ROOT / "experiments"
 KINDS = ("native", "baseline", "external", "reference")
-#: The external libraries' trainers (``mobile_sensing.integrations.<name>``).
+#: The external libraries' trainers (``concomm_integrations.<name>``).
 LIBRARIES = ("sb3", "torchrl", "rllib", "agilerl", "benchmarl", "tianshou")
 #: Threads for every Python trainer of a trial: one trial, one CPU (the
 #: SB3 integration runs 24 x slower on two busy cores with torch's default).

@@ -15,7 +15,7 @@ Tune trial using 1 CPU:
 * a baseline is a trial that trains in-process (resuming from its
   ``checkpoint.pt`` when it has one) and reports each row;
 * an external library's run is a trial that starts the integration's own
-  command (``python -m mobile_sensing.integrations.LIB``) in that library's
+  command (``python -m concomm_integrations.LIB``) in that library's
   interpreter (``scripts/bench_external.py``'s venvs), on one thread;
 * a reference fleet is a trial that runs ``concomm reference``.
 
@@ -289,7 +289,7 @@ def run_external(trial: dict, report) -> None:
     world_file = out.parent / f"{out.name}.world.json"
     write_atomically(world_file, json.dumps(baseline_world(trial)))
     ev = trial["eval"]
-    cmd = [library_python(trial["algo"]), "-m", f"mobile_sensing.integrations.{trial['algo']}"]
+    cmd = [library_python(trial["algo"]), "-m", f"concomm_integrations.{trial['algo']}"]
     cmd += ["--steps", str(trial["steps"]), "--seed", str(trial["seed"]), "--out", str(out)]
     cmd += ["--scenario", trial["scenario"], "--config", str(world_file)]
     cmd += ["--eval-every", str(ev["eval_every"]), "--eval-steps", str(ev["eval_steps"])]

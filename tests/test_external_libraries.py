@@ -19,7 +19,7 @@ def test_supersuit_and_sb3_ppo_train_with_parameter_sharing():
     assert venv.num_envs == 6  # 2 copies x 3 vehicles share one policy
     # SuperSuit 3.11's SB3 wrapper lacks `seed()`, which SB3 2.9 calls when
     # given seed=...; plain SuperSuit seeds torch directly instead
-    # (mobile_sensing.integrations.sb3.vec_env adds the missing seed()).
+    # (concomm_integrations.sb3.vec_env adds the missing seed()).
     torch.manual_seed(0)
     model = sb3.PPO("MlpPolicy", venv, n_steps=64, batch_size=64, n_epochs=2, verbose=0)
     before = [p.detach().clone() for p in model.policy.parameters()]

@@ -14,8 +14,8 @@ import pytest
 
 pytest.importorskip("agilerl.algorithms.ippo", exc_type=ImportError)
 
+from concomm_integrations import agilerl as ms_agilerl  # noqa: E402
 from mobile_sensing.evaluation import METRICS_COLUMNS  # noqa: E402
-from mobile_sensing.integrations import agilerl as ms_agilerl  # noqa: E402
 
 TINY = dict(learn_step=100, epochs=1, eval_every=100, eval_seeds=(1000,), eval_steps=20)
 

@@ -13,8 +13,8 @@ import pytest
 
 pytest.importorskip("benchmarl.experiment", exc_type=ImportError)
 
+from concomm_integrations import benchmarl as ms_benchmarl  # noqa: E402
 from mobile_sensing.evaluation import METRICS_COLUMNS  # noqa: E402
-from mobile_sensing.integrations import benchmarl as ms_benchmarl  # noqa: E402
 
 TINY = dict(batch_env_steps=100, epochs=1, minibatch=50, eval_every=100, eval_seeds=(1000,), eval_steps=20)
 

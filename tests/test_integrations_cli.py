@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import pytest
 
-from mobile_sensing.integrations import _cli
+from concomm_integrations import _cli
 
 
 def fake_trainer(total_steps, *, seed=0, out=None, eval_every=2000, eval_seeds=(), eval_steps=200,

@@ -12,8 +12,8 @@ import pytest
 
 pytest.importorskip("ray.rllib", exc_type=ImportError)
 
+from concomm_integrations import rllib as ms_rllib  # noqa: E402
 from mobile_sensing.evaluation import METRICS_COLUMNS  # noqa: E402
-from mobile_sensing.integrations import rllib as ms_rllib  # noqa: E402
 
 TINY = dict(batch_env_steps=100, epochs=1, eval_every=100, eval_seeds=(1000,), eval_steps=20)
 

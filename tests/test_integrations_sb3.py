@@ -1,4 +1,4 @@
-"""The stable-baselines3 integration (mobile_sensing.integrations.sb3) and
+"""The stable-baselines3 integration (concomm_integrations.sb3) and
 the shared execution-phase protocol (mobile_sensing.evaluation)."""
 
 import csv
@@ -9,8 +9,8 @@ import pytest
 import torch
 from stable_baselines3 import PPO
 
+from concomm_integrations import sb3 as ms_sb3
 from mobile_sensing.evaluation import METRICS_COLUMNS, execution_phase
-from mobile_sensing.integrations import sb3 as ms_sb3
 
 TINY = dict(num_vehicles=3, width=16, height=16, stations=[[8, 8]], episode_steps=50)
 

@@ -13,8 +13,8 @@ pytest.importorskip("torchrl")
 
 from torchrl.envs.utils import check_env_specs  # noqa: E402
 
+from concomm_integrations import torchrl as ms_torchrl  # noqa: E402
 from mobile_sensing.evaluation import METRICS_COLUMNS  # noqa: E402
-from mobile_sensing.integrations import torchrl as ms_torchrl  # noqa: E402
 
 warnings.filterwarnings("ignore", message="PettingZoo in TorchRL is tested")
 

@@ -166,7 +166,7 @@ def test_external_libraries_are_an_experiment_of_the_report(smoke):
         run = smoke / "libraries" / library / "0"
         assert json.loads((run / "summary.json").read_text())["steps"] >= 400
         log = (smoke / "libraries" / library / "0.log").read_text()
-        assert f"mobile_sensing.integrations.{library}" in log
+        assert f"concomm_integrations.{library}" in log
 
 
 def test_status_prints_what_is_done_and_the_time_left(smoke, tmp_path):

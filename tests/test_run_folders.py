@@ -14,8 +14,8 @@ import pytest
 import mobile_sensing as ms
 from concomm_baselines import MAPPO
 from concomm_baselines.__main__ import main as cli_main
+from concomm_integrations._run import RunLog
 from mobile_sensing.files import read_limited
-from mobile_sensing.integrations._run import RunLog
 from mobile_sensing.run_folder import MARKER_FILE, RunFolderBusy, RunFolderError, claim
 
 SMALL_WORLD = "[world]\nnum_vehicles = 3\nwidth = 12\nheight = 12\nstations = [[6.0, 6.0]]\nepisode_steps = 30\n"

@@ -72,8 +72,8 @@ def test_an_integrations_run_opens_in_tensorboard_with_its_metrics(tmp_path):
     pytest.importorskip("stable_baselines3")
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
+    from concomm_integrations.sb3 import train_ppo
     from mobile_sensing.evaluation import METRICS_COLUMNS
-    from mobile_sensing.integrations.sb3 import train_ppo
 
     run = tmp_path / "sb3"
     _, rows = train_ppo(1024, seed=0, out=run, eval_every=512, eval_steps=10)

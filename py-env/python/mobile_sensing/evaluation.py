@@ -5,7 +5,7 @@ the same way (docs/metrics.md): no exploration, one fresh world per seed in
 ``eval_seeds`` (default 1000, 1001, 1002), ``eval_steps`` steps each (default
 200), sums averaged per vehicle and step. The Python baselines
 (``concomm_baselines``) and the external-library integrations
-(``mobile_sensing.integrations``) all call :func:`execution_phase`, so that a
+(``concomm_integrations``) all call :func:`execution_phase`, so that a
 number from any of them means the same thing.
 
 - :func:`execution_phase` runs a policy through the protocol and returns the

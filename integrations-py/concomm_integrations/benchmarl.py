@@ -4,13 +4,13 @@ own algorithms (MAPPO, IPPO, MADDPG, MASAC, ...) train on the world.
 BenchMARL's PettingZoo task builds only PettingZoo's built-in envs, so this
 module adds a task of its own: :class:`MobileSensingTask` (an enum with one
 task, ``MOBILE_SENSING_V1``) and its :class:`MobileSensingClass`, which
-builds the env with :func:`mobile_sensing.integrations.torchrl.make_env`
+builds the env with :func:`concomm_integrations.torchrl.make_env`
 (TorchRL's ``PettingZooWrapper``, every vehicle in the group ``vehicle``,
 continuous actions). The task's YAML, ``benchmarl_task.yaml`` beside this
 file, holds the world's keyword arguments (those of
 :func:`mobile_sensing.parallel_env`)::
 
-    from mobile_sensing.integrations import benchmarl as ms_benchmarl
+    from concomm_integrations import benchmarl as ms_benchmarl
     task = ms_benchmarl.MobileSensingTask.MOBILE_SENSING_V1.get_from_yaml(ms_benchmarl.TASK_YAML)
     # ... then benchmarl.experiment.Experiment(task=task, algorithm_config=..., ...), as for any task
 
@@ -26,8 +26,8 @@ BenchMARL 1.5 pins TorchRL < 0.12, which clashes with the test venv's
 TorchRL: install it into a venv of its own::
 
     python -m venv .venv-benchmarl
-    .venv-benchmarl/bin/pip install "./py-env[benchmarl]"
-    .venv-benchmarl/bin/python -m mobile_sensing.integrations.benchmarl --algorithm mappo --steps 20000 --out runs/benchmarl-mappo/0
+    .venv-benchmarl/bin/pip install ./py-env "./integrations-py[benchmarl]"
+    .venv-benchmarl/bin/python -m concomm_integrations.benchmarl --algorithm mappo --steps 20000 --out runs/benchmarl-mappo/0
 
 Only ``depletion = "relaxed"`` (the default): with the hard mode the
 wrapper adds a per-vehicle mask that BenchMARL's continuous-action
@@ -59,11 +59,12 @@ try:
     from torchrl.data import Composite
 except ImportError as err:  # pragma: no cover - depends on the installation
     raise ImportError(
-        f"mobile_sensing.integrations.benchmarl needs benchmarl ({err}); it pins its own TorchRL, so install it "
-        'into a venv of its own: pip install "./py-env[benchmarl]"'
+        f"concomm_integrations.benchmarl needs benchmarl ({err}); it pins its own TorchRL, so install it "
+        'into a venv of its own: pip install ./py-env "./integrations-py[benchmarl]"'
     ) from err
 
-from ..evaluation import EVAL_SEEDS, EVAL_STEPS
+from mobile_sensing.evaluation import EVAL_SEEDS, EVAL_STEPS
+
 from . import _cli
 from . import torchrl as ms_torchrl
 from ._cli import positive
@@ -303,7 +304,7 @@ def train(
 
 def main(argv: list[str] | None = None) -> int:
     ap = _cli.parser(
-        "python -m mobile_sensing.integrations.benchmarl",
+        "python -m concomm_integrations.benchmarl",
         "Train one of BenchMARL's algorithms on mobile_sensing_v1 (a BenchMARL task of this package) and write a "
         "run folder scored with the native execution phase (docs/metrics.md).",
     )

@@ -11,10 +11,10 @@ import sys
 import time
 from pathlib import Path
 
-from .. import _core
-from ..evaluation import METRICS_COLUMNS, world_toml, write_atomically, write_metrics, write_summary
-from ..mobile_sensing_v1 import parallel_env
-from ..run_folder import claim
+from mobile_sensing import _core
+from mobile_sensing.evaluation import METRICS_COLUMNS, world_toml, write_atomically, write_metrics, write_summary
+from mobile_sensing.mobile_sensing_v1 import parallel_env
+from mobile_sensing.run_folder import claim
 
 
 def env_config(**env_kwargs) -> dict:

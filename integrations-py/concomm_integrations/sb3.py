@@ -16,7 +16,7 @@ Two things SuperSuit 3.11 gets wrong for this env are fixed here:
 
 Use it as a library::
 
-    from mobile_sensing.integrations import sb3 as ms_sb3
+    from concomm_integrations import sb3 as ms_sb3
     from stable_baselines3 import PPO
     venv = ms_sb3.vec_env(copies=2)
     model = PPO("MlpPolicy", venv, seed=0).learn(10_000)
@@ -24,7 +24,7 @@ Use it as a library::
 
 or train and write a run folder (docs/metrics.md) from the shell::
 
-    python -m mobile_sensing.integrations.sb3 --steps 20000 --seed 0 --out runs/sb3-ppo/0
+    python -m concomm_integrations.sb3 --steps 20000 --seed 0 --out runs/sb3-ppo/0
 
 "Env steps" are world steps, as for every learner here: one step of one
 world moves all N vehicles (SB3 counts N timesteps for it).
@@ -46,16 +46,17 @@ try:
     from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
 except ImportError as err:  # pragma: no cover - depends on the installation
     raise ImportError(
-        "mobile_sensing.integrations.sb3 needs stable-baselines3 and supersuit "
-        f'({err}); install them with: pip install "./py-env[sb3]"'
+        "concomm_integrations.sb3 needs stable-baselines3 and supersuit "
+        f'({err}); install them with: pip install ./py-env "./integrations-py[sb3]"'
     ) from err
 
-from ..evaluation import (
+from mobile_sensing.evaluation import (
     EVAL_SEEDS,
     EVAL_STEPS,
     execution_phase,
 )
-from ..mobile_sensing_v1 import parallel_env
+from mobile_sensing.mobile_sensing_v1 import parallel_env
+
 from . import _cli
 from ._run import RunLog
 
@@ -241,7 +242,7 @@ def train_ppo(
 
 def main(argv: list[str] | None = None) -> int:
     ap = _cli.parser(
-        "python -m mobile_sensing.integrations.sb3",
+        "python -m concomm_integrations.sb3",
         "Train stable-baselines3 PPO (one policy shared by every vehicle) on mobile_sensing_v1 "
         "and write a run folder scored with the native execution phase (docs/metrics.md).",
     )

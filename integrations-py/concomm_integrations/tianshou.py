@@ -16,12 +16,12 @@ pulls its own extras (numba, tensorboard, ...), so it gets a venv of its own
 like the other libraries::
 
     python -m venv .venv-tianshou
-    .venv-tianshou/bin/pip install "./py-env[tianshou]"
-    .venv-tianshou/bin/python -m mobile_sensing.integrations.tianshou --steps 20000 --seed 0 --out runs/tianshou-ppo/0
+    .venv-tianshou/bin/pip install ./py-env "./integrations-py[tianshou]"
+    .venv-tianshou/bin/python -m concomm_integrations.tianshou --steps 20000 --seed 0 --out runs/tianshou-ppo/0
 
 As a library::
 
-    from mobile_sensing.integrations import tianshou as ms_tianshou
+    from concomm_integrations import tianshou as ms_tianshou
     algorithm, rows = ms_tianshou.train_ppo(20_000, seed=0)
     ms_tianshou.evaluate(algorithm.policy, ms_tianshou.env_config())  # the native execution phase
 
@@ -52,11 +52,12 @@ try:
     from torch.distributions import Independent, Normal
 except ImportError as err:  # pragma: no cover - depends on the installation
     raise ImportError(
-        f'mobile_sensing.integrations.tianshou needs tianshou ({err}); install it with: pip install "./py-env[tianshou]"'
+        f'concomm_integrations.tianshou needs tianshou ({err}); install it with: pip install ./py-env "./integrations-py[tianshou]"'
     ) from err
 
-from ..evaluation import EVAL_SEEDS, EVAL_STEPS, execution_phase, write_atomically
-from ..vector import VectorEnv
+from mobile_sensing.evaluation import EVAL_SEEDS, EVAL_STEPS, execution_phase, write_atomically
+from mobile_sensing.vector import VectorEnv
+
 from . import _cli
 from ._cli import positive
 from ._run import RunLog, env_config, require_relaxed
@@ -274,7 +275,7 @@ def train_ppo(
 
 def main(argv: list[str] | None = None) -> int:
     ap = _cli.parser(
-        "python -m mobile_sensing.integrations.tianshou",
+        "python -m concomm_integrations.tianshou",
         "Train Tianshou's PPO (one policy shared by every vehicle, each vehicle one Tianshou env) on "
         "mobile_sensing_v1 and write a run folder scored with the native execution phase (docs/metrics.md).",
     )

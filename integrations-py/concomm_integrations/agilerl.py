@@ -16,13 +16,13 @@ AgileRL pins PettingZoo < 1.27 and its own TensorDict, which clash with the
 test venv's: install it into a venv of its own::
 
     python -m venv .venv-agilerl
-    .venv-agilerl/bin/pip install "./py-env[agilerl]"
-    .venv-agilerl/bin/python -m mobile_sensing.integrations.agilerl --steps 20000 --seed 0 --out runs/agilerl-ippo/0
+    .venv-agilerl/bin/pip install ./py-env "./integrations-py[agilerl]"
+    .venv-agilerl/bin/python -m concomm_integrations.agilerl --steps 20000 --seed 0 --out runs/agilerl-ippo/0
 
 (``scripts/bench_external --learners agilerl`` makes such a venv, layered
 over the test venv.) As a library::
 
-    from mobile_sensing.integrations import agilerl as ms_agilerl
+    from concomm_integrations import agilerl as ms_agilerl
     agent, rows = ms_agilerl.train_ippo(20_000, seed=0)
     ms_agilerl.evaluate(agent, ms_agilerl.env_config())  # the native execution phase
 
@@ -44,12 +44,13 @@ try:
     from agilerl.vector.dummy_vec_env import PzDummyVecEnv
 except ImportError as err:  # pragma: no cover - depends on the installation
     raise ImportError(
-        f"mobile_sensing.integrations.agilerl needs agilerl ({err}); it pins its own PettingZoo, so install it "
-        'into a venv of its own: pip install "./py-env[agilerl]"'
+        f"concomm_integrations.agilerl needs agilerl ({err}); it pins its own PettingZoo, so install it "
+        'into a venv of its own: pip install ./py-env "./integrations-py[agilerl]"'
     ) from err
 
-from ..evaluation import EVAL_SEEDS, EVAL_STEPS, execution_phase
-from ..mobile_sensing_v1 import parallel_env
+from mobile_sensing.evaluation import EVAL_SEEDS, EVAL_STEPS, execution_phase
+from mobile_sensing.mobile_sensing_v1 import parallel_env
+
 from . import _cli
 from ._cli import positive
 from ._run import RunLog, env_config, require_relaxed
@@ -200,7 +201,7 @@ def train_ippo(
 
 def main(argv: list[str] | None = None) -> int:
     ap = _cli.parser(
-        "python -m mobile_sensing.integrations.agilerl",
+        "python -m concomm_integrations.agilerl",
         "Train AgileRL's IPPO (one actor and critic shared by every vehicle) on mobile_sensing_v1 and write a run "
         "folder scored with the native execution phase (docs/metrics.md).",
     )

@@ -12,7 +12,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from ..evaluation import EVAL_SEEDS, EVAL_STEPS
+from mobile_sensing.evaluation import EVAL_SEEDS, EVAL_STEPS
 
 
 def positive(name: str, value: Any) -> int:

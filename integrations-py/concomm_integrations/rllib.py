@@ -11,12 +11,12 @@ RLlib pins its own Gymnasium (1.2.2 for Ray 2.61), which clashes with the
 test venv's: install it into a venv of its own::
 
     python -m venv .venv-rllib
-    .venv-rllib/bin/pip install "./py-env[rllib]"
-    .venv-rllib/bin/python -m mobile_sensing.integrations.rllib --steps 20000 --seed 0 --out runs/rllib-ppo/0
+    .venv-rllib/bin/pip install ./py-env "./integrations-py[rllib]"
+    .venv-rllib/bin/python -m concomm_integrations.rllib --steps 20000 --seed 0 --out runs/rllib-ppo/0
 
 As a library::
 
-    from mobile_sensing.integrations import rllib as ms_rllib
+    from concomm_integrations import rllib as ms_rllib
     algo, rows = ms_rllib.train_ppo(20_000, seed=0)
     ms_rllib.evaluate(algo, ms_rllib.env_config(seed=0))  # the native execution phase
 
@@ -41,12 +41,13 @@ try:
     from ray.tune.registry import register_env
 except ImportError as err:  # pragma: no cover - depends on the installation
     raise ImportError(
-        f"mobile_sensing.integrations.rllib needs ray[rllib] ({err}); it pins its own Gymnasium, so install it "
-        'into a venv of its own: pip install "./py-env[rllib]"'
+        f"concomm_integrations.rllib needs ray[rllib] ({err}); it pins its own Gymnasium, so install it "
+        'into a venv of its own: pip install ./py-env "./integrations-py[rllib]"'
     ) from err
 
-from ..evaluation import EVAL_SEEDS, EVAL_STEPS, execution_phase
-from ..mobile_sensing_v1 import parallel_env
+from mobile_sensing.evaluation import EVAL_SEEDS, EVAL_STEPS, execution_phase
+from mobile_sensing.mobile_sensing_v1 import parallel_env
+
 from . import _cli
 from ._cli import positive
 from ._run import RunLog, env_config
@@ -178,7 +179,7 @@ def train_ppo(
 
 def main(argv: list[str] | None = None) -> int:
     ap = _cli.parser(
-        "python -m mobile_sensing.integrations.rllib",
+        "python -m concomm_integrations.rllib",
         "Train RLlib PPO (one policy shared by every vehicle) on mobile_sensing_v1 and write a run folder "
         "scored with the native execution phase (docs/metrics.md).",
     )

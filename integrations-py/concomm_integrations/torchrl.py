@@ -15,14 +15,14 @@ parameters, clipped PPO, GAE), written with TorchRL's own parts, current
 for TorchRL 0.15 (``torchrl.collectors.Collector``, ``entropy_coeff``).
 Use it as a library::
 
-    from mobile_sensing.integrations import torchrl as ms_torchrl
+    from concomm_integrations import torchrl as ms_torchrl
     env = ms_torchrl.make_env(seed=0)               # a TorchRL EnvBase
     policy, rows = ms_torchrl.train_mappo(20_000, seed=0)
     ms_torchrl.evaluate(policy, env.config)         # the native execution phase
 
 or train and write a run folder (docs/metrics.md) from the shell::
 
-    python -m mobile_sensing.integrations.torchrl --steps 20000 --seed 0 --out runs/torchrl-mappo/0
+    python -m concomm_integrations.torchrl --steps 20000 --seed 0 --out runs/torchrl-mappo/0
 
 "Env steps" are world steps, as for every learner here: one TorchRL frame
 of this env moves all N vehicles.
@@ -52,11 +52,12 @@ try:
     from torchrl.objectives import ClipPPOLoss, ValueEstimators
 except ImportError as err:  # pragma: no cover - depends on the installation
     raise ImportError(
-        f'mobile_sensing.integrations.torchrl needs torchrl ({err}); install it with: pip install "./py-env[torchrl]"'
+        f'concomm_integrations.torchrl needs torchrl ({err}); install it with: pip install ./py-env "./integrations-py[torchrl]"'
     ) from err
 
-from ..evaluation import EVAL_SEEDS, EVAL_STEPS, execution_phase, write_atomically
-from ..mobile_sensing_v1 import parallel_env
+from mobile_sensing.evaluation import EVAL_SEEDS, EVAL_STEPS, execution_phase, write_atomically
+from mobile_sensing.mobile_sensing_v1 import parallel_env
+
 from . import _cli
 from ._cli import positive
 from ._run import RunLog
@@ -271,7 +272,7 @@ def train_mappo(
 
 def main(argv: list[str] | None = None) -> int:
     ap = _cli.parser(
-        "python -m mobile_sensing.integrations.torchrl",
+        "python -m concomm_integrations.torchrl",
         "Train TorchRL MAPPO (one policy shared by every vehicle, a centralised critic) on "
         "mobile_sensing_v1 and write a run folder scored with the native execution phase (docs/metrics.md).",
     )
