@@ -10,6 +10,7 @@ import sys
 import tomllib
 
 import mobile_sensing as ms
+from mobile_sensing import wandb_log
 from mobile_sensing.files import CONFIG_FILE_LIMIT, read_limited
 
 from . import MADDPG, MAPPO
@@ -29,6 +30,12 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--config", default=None, help="TOML file: hyperparameters, and the world under [world]")
     t.add_argument("--num-envs", type=int, default=8, help="worlds stepped together")
     t.add_argument("--tensorboard", default=None, help="also log to TensorBoard in this folder (needs tensorboard)")
+    t.add_argument(
+        "--wandb",
+        default=None,
+        metavar="PROJECT",
+        help="also log every metrics row to this Weights & Biases project (needs wandb, not a dependency)",
+    )
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.add_argument(
         "--resume",
@@ -85,7 +92,24 @@ def main(argv: list[str] | None = None) -> int:
                 from stable_baselines3.common.logger import configure
 
                 model.logger = configure(a.tensorboard, ["tensorboard"])
-            model.learn(a.steps, progress_bar=not a.quiet, out=a.out or f"results/{a.algo}", overwrite=a.overwrite)
+            callback, run = None, None
+            if a.wandb:
+                run = wandb_log.start(a.wandb, name=f"{a.algo}-seed{model.hp.get('seed', 0)}", config=dict(model.hp))
+                logged = [0]
+
+                def callback(_locals, _globals):
+                    # Each metrics row once, as the loop appends it.
+                    for row in model.rows[logged[0] :]:
+                        wandb_log.log_row(run, row)
+                    logged[0] = len(model.rows)
+                    return True
+
+            try:
+                model.learn(a.steps, callback, not a.quiet, out=a.out or f"results/{a.algo}", overwrite=a.overwrite)
+            finally:
+                if run is not None:
+                    callback(None, None)
+                    run.finish()
             print(json.dumps(model.rows[-1] if model.rows else {}, indent=2))
         else:
             algo = read_checkpoint(a.checkpoint).get("algo")

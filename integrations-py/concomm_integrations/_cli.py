@@ -78,6 +78,12 @@ def parser(prog: str, description: str) -> argparse.ArgumentParser:
         "with PyTorch's default of one thread per core and 6 s with one)",
     )
     ap.add_argument(
+        "--wandb",
+        default=None,
+        metavar="PROJECT",
+        help="also log every metrics row to this Weights & Biases project (needs wandb, not a dependency)",
+    )
+    ap.add_argument(
         "--hp",
         type=hyperparameter,
         action="append",
@@ -116,6 +122,19 @@ def run(
                   file=sys.stderr)  # fmt: skip
             return 2
         extra.update(hp)
+    wandb_run = None
+    if getattr(args, "wandb", None):
+        from mobile_sensing import wandb_log
+
+        from . import _run
+
+        name = f"{train.__module__.rsplit('.', 1)[-1]}-seed{args.seed}"
+        try:
+            wandb_run = wandb_log.start(args.wandb, name=name, config={"steps": args.steps, "seed": args.seed, **hp})
+        except ValueError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
+        _run.WANDB_RUN = wandb_run
     try:
         _, rows = train(
             args.steps,
@@ -131,6 +150,12 @@ def run(
     except (ValueError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    finally:
+        if wandb_run is not None:
+            from . import _run
+
+            _run.WANDB_RUN = None
+            wandb_run.finish()
     last = rows[-1]
     print(f"final: avg reward {last['avg_reward']:.2f} (sensing {last['sensing']:.2f}, penalty {last['penalty']:.2f})")
     return 0

@@ -15,6 +15,11 @@ from mobile_sensing import _core
 from mobile_sensing.evaluation import METRICS_COLUMNS, world_toml, write_atomically, write_metrics, write_summary
 from mobile_sensing.mobile_sensing_v1 import parallel_env
 from mobile_sensing.run_folder import claim
+from mobile_sensing.wandb_log import log_row
+
+#: The wandb run every RunLog of this process logs to (``--wandb``; see
+#: :func:`concomm_integrations._cli.run`), or None.
+WANDB_RUN = None
 
 
 def env_config(**env_kwargs) -> dict:
@@ -92,6 +97,8 @@ class RunLog:
         self.rows.append(row)
         if self.out is not None:
             write_metrics(self.out, self.rows)
+        if WANDB_RUN is not None:
+            log_row(WANDB_RUN, row)
         if self.out is not None:
             if self.events is None:
                 self.events = _core.EventWriter(str(self.out))

@@ -907,6 +907,13 @@ impl ExecutionPhase {
     }
 }
 
+/// The TensorBoard (and Weights & Biases) tag of a metrics column:
+/// `eval/...` for the execution phase's numbers, `train/...` for the rest.
+#[pyfunction]
+fn metric_tag(column: &str) -> String {
+    env_core::tensorboard::tag(column)
+}
+
 /// A TensorBoard event file in a run folder (`env_core::tensorboard`, the
 /// writer `concomm train` uses): one per sitting, appended to at each
 /// evaluation with every metrics column.
@@ -946,6 +953,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Batch>()?;
     m.add_class::<ExecutionPhase>()?;
     m.add_class::<EventWriter>()?;
+    m.add_function(wrap_pyfunction!(metric_tag, m)?)?;
     m.add_function(wrap_pyfunction!(resolve_config, m)?)?;
     m.add_function(wrap_pyfunction!(resolve_layers, m)?)?;
     m.add_function(wrap_pyfunction!(config_toml, m)?)?;
