@@ -518,6 +518,7 @@ impl WorldConfig {
             ..ConfigLayers::default()
         }
         .resolve()
+        .map(ValidConfig::into_inner)
     }
 
     /// Parses TOML text (see [`WorldConfig::from_value`]).
@@ -890,6 +891,39 @@ fn first_non_finite(v: &toml::Value, prefix: &str) -> Option<String> {
     }
 }
 
+/// A world config that has passed [`WorldConfig::validate`]: what the
+/// config entry ([`ConfigLayers::resolve`]) returns and what builds worlds
+/// ([`crate::World::from_valid`], [`crate::VecWorld`], the execution phase)
+/// without checking again, so a front end validates a config once however
+/// many worlds and episodes it builds from it. Read it as a `WorldConfig`
+/// (it derefs to one); change it by taking it out ([`ValidConfig::into_inner`])
+/// and validating again.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ValidConfig(WorldConfig);
+
+impl ValidConfig {
+    /// The config itself, to change it (then [`WorldConfig::validated`] again).
+    pub fn into_inner(self) -> WorldConfig {
+        self.0
+    }
+}
+
+impl std::ops::Deref for ValidConfig {
+    type Target = WorldConfig;
+    fn deref(&self) -> &WorldConfig {
+        &self.0
+    }
+}
+
+impl WorldConfig {
+    /// Checks every field ([`WorldConfig::validate`]) and returns the config
+    /// as a [`ValidConfig`].
+    pub fn validated(self) -> Result<ValidConfig> {
+        self.validate()?;
+        Ok(ValidConfig(self))
+    }
+}
+
 /// Overwrites `base` with `over`, recursing into tables.
 /// The one order in which every front end (`concomm`, `rollout`, the
 /// Python package) builds a world config: the defaults, then the scenario,
@@ -913,7 +947,7 @@ pub struct ConfigLayers {
 
 impl ConfigLayers {
     /// Applies the layers in order and validates the result once.
-    pub fn resolve(self) -> Result<WorldConfig> {
+    pub fn resolve(self) -> Result<ValidConfig> {
         let mut file = self
             .file
             .unwrap_or_else(|| Value::Object(Default::default()));
@@ -950,7 +984,7 @@ impl ConfigLayers {
         }
         // The `--set` layer, then the one validation of every layer.
         cfg.set_all(&self.sets)?;
-        Ok(cfg)
+        Ok(ValidConfig(cfg))
     }
 }
 
@@ -1278,5 +1312,25 @@ mod tests {
             let json = serde_json::to_string(&s).unwrap();
             assert_eq!(json, format!("\"{}\"", s.name()));
         }
+    }
+
+    #[test]
+    fn the_config_entry_returns_a_validated_config_that_builds_worlds_unchecked() {
+        let bad = WorldConfig {
+            num_vehicles: 0,
+            ..WorldConfig::paper()
+        };
+        assert!(bad.validated().is_err());
+        let valid = ConfigLayers {
+            scenario: Some("scale".into()),
+            ..ConfigLayers::default()
+        }
+        .resolve()
+        .unwrap();
+        assert_eq!(valid.num_vehicles, 128); // reads as a WorldConfig
+        let map = std::sync::Arc::new(crate::EventMap::build(&valid).unwrap());
+        let a = crate::World::from_valid(valid.clone(), map.clone()).unwrap();
+        let b = crate::World::with_map(valid.into_inner(), map).unwrap();
+        assert_eq!(a.observations(), b.observations());
     }
 }

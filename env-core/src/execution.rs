@@ -264,14 +264,15 @@ impl ExecutionPhase {
         let config = WorldConfig {
             episode_steps: steps,
             ..config
-        };
-        config.validate()?;
+        }
+        .validated()?;
         let map = Arc::new(EventMap::build(&config)?);
-        let mut worlds = Vec::with_capacity(seeds.len());
-        for &seed in seeds {
-            let mut world = World::with_map(config.clone(), map.clone())?;
+        // One world built and checked; the others are its copies, each
+        // reset with its seed (as a VecWorld does).
+        let first = World::from_valid(config.clone(), map)?;
+        let mut worlds = vec![first; seeds.len()];
+        for (world, &seed) in worlds.iter_mut().zip(seeds) {
             world.reset(seed);
-            worlds.push(world);
         }
         let episodes = worlds.iter().map(EpisodeStats::new).collect();
         let n = config.num_vehicles;

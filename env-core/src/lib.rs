@@ -49,7 +49,7 @@ pub mod world;
 
 pub use config::{
     ActionMapping, Aggregation, CommConfig, ConfigLayers, Depletion, MapConfig, MapSource,
-    PatchValues, Receivers, Shield, StartHour, WorldConfig,
+    PatchValues, Receivers, Shield, StartHour, ValidConfig, WorldConfig,
 };
 pub use error::{EnvError, Result};
 pub use map::EventMap;

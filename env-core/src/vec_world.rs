@@ -134,14 +134,24 @@ impl VecWorld {
     /// with the global pool's threads as helpers; `Some(k)`: k, with a
     /// private pool of k - 1 helpers (none for k = 1).
     pub fn new(config: WorldConfig, num_envs: usize, threads: Option<usize>) -> Result<Self> {
-        config.validate()?;
+        let config = config.validated()?;
         let map = Arc::new(EventMap::build(&config)?);
-        Self::with_map(config, map, num_envs, threads)
+        Self::from_valid(config, map, num_envs, threads)
     }
 
     /// Like [`VecWorld::new`] on an existing map.
     pub fn with_map(
         config: WorldConfig,
+        map: Arc<EventMap>,
+        num_envs: usize,
+        threads: Option<usize>,
+    ) -> Result<Self> {
+        Self::from_valid(config.validated()?, map, num_envs, threads)
+    }
+
+    /// Like [`VecWorld::with_map`] for a config validated before.
+    pub fn from_valid(
+        config: crate::config::ValidConfig,
         map: Arc<EventMap>,
         num_envs: usize,
         threads: Option<usize>,
@@ -167,7 +177,7 @@ impl VecWorld {
                 ))
             }
         };
-        let first = World::with_map(config, map)?;
+        let first = World::from_valid(config, map)?;
         let first_n = first.num_vehicles();
         // Each world, its last-step record and the step buffers kept per
         // world (observations and final observations, here and again in the

@@ -200,14 +200,25 @@ impl World {
 
     /// Builds the map from `config` and resets with seed 0.
     pub fn new(config: WorldConfig) -> Result<Self> {
-        config.validate()?;
+        Self::build(config.validated()?)
+    }
+
+    /// [`World::new`] for a config validated before.
+    pub fn build(config: crate::config::ValidConfig) -> Result<Self> {
         let map = Arc::new(EventMap::build(&config)?);
-        Self::with_map(config, map)
+        Self::from_valid(config, map)
     }
 
     /// A world on an existing map (shared, e.g. by a [`crate::VecWorld`]).
     pub fn with_map(config: WorldConfig, map: Arc<EventMap>) -> Result<Self> {
-        config.validate()?;
+        Self::from_valid(config.validated()?, map)
+    }
+
+    /// A world of a config validated before ([`crate::ValidConfig`]) on an
+    /// existing map: the map is checked against it, the config is not
+    /// checked again.
+    pub fn from_valid(config: crate::config::ValidConfig, map: Arc<EventMap>) -> Result<Self> {
+        let config = config.into_inner();
         map.validate()?;
         if (map.width, map.height) != (config.width, config.height) {
             return Err(EnvError::Map(format!(

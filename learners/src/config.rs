@@ -380,8 +380,25 @@ impl TrainConfig {
         Ok(())
     }
 
+    /// Checks every field ([`TrainConfig::validate`]) and returns the
+    /// world's config as validated: what builds the run's world and its
+    /// evaluation worlds without checking again.
+    pub fn validated_world(&self) -> Result<env_core::ValidConfig> {
+        self.validate_training_fields()?;
+        let world = self.world.clone().validated()?;
+        self.validate_with_world()?;
+        Ok(world)
+    }
+
     /// Checks every field; the error names the first bad one.
     pub fn validate(&self) -> Result<()> {
+        self.validate_training_fields()?;
+        self.world.validate()?;
+        self.validate_with_world()
+    }
+
+    /// The training fields' own ranges (checked before the world's).
+    fn validate_training_fields(&self) -> Result<()> {
         let bad = |field: &str, msg: String| {
             Err(LearnError::InvalidConfig {
                 field: field.into(),
@@ -484,7 +501,18 @@ impl TrainConfig {
         }
         int_in("eval_steps", self.eval_steps as u64, 1, 1 << 24)?;
         int_in("threads", self.threads as u64, 1, 256)?;
-        self.world.validate()?;
+        Ok(())
+    }
+
+    /// What the training fields must agree on with a valid world (checked
+    /// after the world's own fields).
+    fn validate_with_world(&self) -> Result<()> {
+        let bad = |field: &str, msg: String| {
+            Err(LearnError::InvalidConfig {
+                field: field.into(),
+                message: msg,
+            })
+        };
         self.world
             .comm
             .check_message_dim(self.effective_message_dim())?;

@@ -16,7 +16,7 @@ use std::sync::Arc;
 use rayon::prelude::*;
 
 use env_core::execution::{std_dev, EpisodeStats, ExecutionStats};
-use env_core::{EventMap, World, WorldConfig};
+use env_core::{EventMap, ValidConfig, World};
 
 use crate::acting::ActingState;
 use crate::config::TrainConfig;
@@ -75,8 +75,8 @@ pub enum ReferenceFleet {
 /// [`EvalSetup::from_config`].
 #[derive(Clone, Debug)]
 pub struct EvalSetup {
-    /// The world of every episode.
-    pub world: WorldConfig,
+    /// The world of every episode, validated once for all of them.
+    pub world: ValidConfig,
     /// Its event map.
     pub map: Arc<EventMap>,
     /// One episode per seed.
@@ -95,10 +95,11 @@ pub struct EvalSetup {
 
 impl EvalSetup {
     /// The execution-phase protocol of a run: its eval seeds and steps,
-    /// normal messages.
-    pub fn from_config(cfg: &TrainConfig, map: Arc<EventMap>) -> Self {
-        Self {
-            world: cfg.world.clone(),
+    /// normal messages. The world config is validated here, once for every
+    /// episode the setup runs.
+    pub fn from_config(cfg: &TrainConfig, map: Arc<EventMap>) -> Result<Self> {
+        Ok(Self {
+            world: cfg.world.clone().validated()?,
             map,
             seeds: cfg.eval_seeds.clone(),
             steps: cfg.eval_steps,
@@ -106,7 +107,7 @@ impl EvalSetup {
             gamma: cfg.gamma,
             reward_scale: cfg.reward_scale,
             task_weight: 1.0 - cfg.effective_rho(),
-        }
+        })
     }
 }
 
@@ -344,7 +345,7 @@ fn run_episode(
     shuffled: Option<&[f32]>,
     mut watch: Option<Watcher>,
 ) -> Result<Episode> {
-    let mut world = World::with_map(setup.world.clone(), setup.map.clone())?;
+    let mut world = World::from_valid(setup.world.clone(), setup.map.clone())?;
     world.reset(seed);
     if let Some(w) = watch.as_mut() {
         w(&world)?;
@@ -554,7 +555,7 @@ mod tests {
             let setup = EvalSetup {
                 seeds,
                 steps,
-                ..EvalSetup::from_config(&cfg, map.clone())
+                ..EvalSetup::from_config(&cfg, map.clone()).unwrap()
             };
             let err = evaluate_reference(ReferenceFleet::Random, &setup, &pool).unwrap_err();
             assert!(

@@ -326,7 +326,7 @@ fn build_config(
     }
     .resolve()?;
     let mut cfg = TrainConfig::from_value(file)?;
-    cfg.world = world;
+    cfg.world = world.into_inner();
     if let Some(algo) = algo {
         cfg.algo = algo;
     }
@@ -581,7 +581,7 @@ fn eval(a: EvalArgs) -> Result<(), LearnError> {
     if let Some(shield) = &a.shield {
         cfg.set("world.shield", &format!("\"{shield}\""))?;
     }
-    let mut setup = EvalSetup::from_config(&cfg, map);
+    let mut setup = EvalSetup::from_config(&cfg, map)?;
     setup.seeds = (0..a.episodes)
         .map(|i| cfg.eval_seeds.get(i).copied().unwrap_or(10_000 + i as u64))
         .collect();
@@ -693,7 +693,7 @@ fn reference(a: ReferenceArgs) -> Result<(), LearnError> {
     };
     let cfg = build_config(&a.source, None, None, None)?;
     let map = std::sync::Arc::new(env_core::EventMap::build(&cfg.world)?);
-    let setup = EvalSetup::from_config(&cfg, map);
+    let setup = EvalSetup::from_config(&cfg, map)?;
     let pool = Trainer::pool_for(cfg.threads)?;
     let r = learners::eval::evaluate_reference(fleet, &setup, &pool)?;
     if a.json {

@@ -85,7 +85,7 @@ pub fn collect(nets: &Networks, setup: &EvalSetup) -> Result<ProbeData> {
     let cfg = &setup.world;
     let (k, r) = (nets.message_dim(), nets.received_dim());
     for (e, &seed) in setup.seeds.iter().enumerate() {
-        let mut world = World::with_map(cfg.clone(), setup.map.clone())?;
+        let mut world = World::from_valid(cfg.clone(), setup.map.clone())?;
         world.reset(seed);
         let n = world.num_vehicles();
         let d = world.obs_dim();

@@ -87,9 +87,9 @@ impl TrainState {
     /// training episode, fresh networks, an empty replay, and the messages
     /// for the first observation.
     pub fn new(cfg: TrainConfig) -> Result<Self> {
-        cfg.validate()?;
-        let map = Arc::new(EventMap::build(&cfg.world)?);
-        let mut world = World::with_map(cfg.world.clone(), map.clone())?;
+        let world_cfg = cfg.validated_world()?;
+        let map = Arc::new(EventMap::build(&world_cfg)?);
+        let mut world = World::from_valid(world_cfg, map.clone())?;
         world.reset(episode_seed(cfg.seed, 0));
         let n = world.num_vehicles();
         let k = cfg.effective_message_dim();

@@ -72,6 +72,8 @@ pub struct Trainer {
     /// run's protocol, measured once for the learning curve's reference
     /// lines (they touch no training state).
     references: Option<[Reference; 2]>,
+    /// The run's execution-phase protocol, its world validated once.
+    eval_setup: EvalSetup,
 }
 
 impl Trainer {
@@ -98,11 +100,13 @@ impl Trainer {
             ),
             state.cfg.hidden,
         );
+        let eval_setup = EvalSetup::from_config(&state.cfg, state.map.clone())?;
         Ok(Self {
             state,
             pool,
             scratch,
             references: None,
+            eval_setup,
         })
     }
 
@@ -214,8 +218,7 @@ impl Trainer {
 
     /// Evaluates the current policy on the fixed seeds.
     pub fn evaluate(&self) -> Result<EvalResult> {
-        let setup = EvalSetup::from_config(&self.state.cfg, self.state.map.clone());
-        evaluate(&self.state.agent.nets, &setup, &self.pool)
+        evaluate(&self.state.agent.nets, &self.eval_setup, &self.pool)
     }
 
     /// The greedy heuristic's and random moves' rewards under this run's
@@ -224,8 +227,8 @@ impl Trainer {
         if let Some(r) = self.references {
             return Ok(r);
         }
-        let setup = EvalSetup::from_config(&self.state.cfg, self.state.map.clone());
-        let score = |fleet| evaluate_reference(fleet, &setup, &self.pool).map(|r| r.avg_reward);
+        let score =
+            |fleet| evaluate_reference(fleet, &self.eval_setup, &self.pool).map(|r| r.avg_reward);
         let r = [
             Reference {
                 name: "greedy heuristic",

@@ -19,7 +19,7 @@ fn setup(messages: MessageMode) -> EvalSetup {
     let map = Arc::new(EventMap::build(&cfg.world).unwrap());
     EvalSetup {
         messages,
-        ..EvalSetup::from_config(&cfg, map)
+        ..EvalSetup::from_config(&cfg, map).unwrap()
     }
 }
 

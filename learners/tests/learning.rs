@@ -16,7 +16,7 @@ fn learns(algo: Algo) {
     let setup = EvalSetup {
         seeds: vec![11, 12, 13],
         steps: 100,
-        ..EvalSetup::from_config(&cfg, t.state.map.clone())
+        ..EvalSetup::from_config(&cfg, t.state.map.clone()).unwrap()
     };
     let trained = evaluate(&t.state.agent.nets, &setup, &pool).unwrap();
     let random = evaluate_reference(ReferenceFleet::Random, &setup, &pool).unwrap();

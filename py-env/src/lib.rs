@@ -28,6 +28,18 @@ fn parse_config(config_json: &str) -> PyResult<WorldConfig> {
     WorldConfig::from_json_str(config_json).map_err(value_error)
 }
 
+/// The config of a JSON override tree, validated once (for the worlds it builds).
+fn parse_valid_config(config_json: &str) -> PyResult<env_core::ValidConfig> {
+    let tree: serde_json::Value =
+        serde_json::from_str(config_json).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    env_core::ConfigLayers {
+        file: Some(tree),
+        ..Default::default()
+    }
+    .resolve()
+    .map_err(value_error)
+}
+
 /// The resolved config of a JSON override tree, as JSON (keys: every field).
 #[pyfunction]
 fn resolve_config(config_json: &str) -> PyResult<String> {
@@ -62,7 +74,7 @@ fn resolve_layers(
     }
     .resolve()
     .map_err(value_error)?;
-    serde_json::to_string(&cfg).map_err(|e| PyValueError::new_err(e.to_string()))
+    serde_json::to_string(&*cfg).map_err(|e| PyValueError::new_err(e.to_string()))
 }
 
 /// The resolved config as TOML text.
@@ -400,7 +412,8 @@ impl Batch {
         auto_reset: bool,
         threads: Option<usize>,
     ) -> PyResult<Self> {
-        let config = parse_config(config_json)?;
+        let valid = parse_valid_config(config_json)?;
+        let config: WorldConfig = (*valid).clone();
         if comm_dim > 64 {
             return Err(PyValueError::new_err(format!(
                 "comm_dim must be in [0, 64], got {comm_dim}"
@@ -415,8 +428,7 @@ impl Batch {
             )));
         }
         let map = Arc::new(EventMap::build(&config).map_err(value_error)?);
-        let mut inner =
-            VecWorld::with_map(config.clone(), map, num_envs, threads).map_err(value_error)?;
+        let mut inner = VecWorld::from_valid(valid, map, num_envs, threads).map_err(value_error)?;
         inner.set_auto_reset(auto_reset);
         let n = config.num_vehicles;
         let obs_dim = inner.worlds()[0].obs_dim();

@@ -100,7 +100,7 @@ fn run() -> Result<(), String> {
         ));
     }
     std::fs::create_dir_all(&args.out).map_err(|e| format!("{}: {e}", args.out.display()))?;
-    let mut world = World::new(cfg.clone()).map_err(|e| e.to_string())?;
+    let mut world = World::build(cfg.clone()).map_err(|e| e.to_string())?;
     env_core::files::write_atomically(
         &args.out.join("config.toml"),
         cfg.to_toml_string().as_bytes(),
