@@ -1,11 +1,22 @@
 """Shared fixtures of the Python tests (run by scripts/test)."""
 
 import os
+import subprocess
+from pathlib import Path
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="session")
+def concomm() -> str:
+    """The release `concomm` binary, built once for the session."""
+    subprocess.run(["cargo", "build", "--release", "-q", "--locked", "--bin", "concomm"], cwd=ROOT, check=True)
+    return str(Path(os.environ.get("CARGO_TARGET_DIR", str(ROOT / "target"))) / "release" / "concomm")
 
 
 @pytest.fixture

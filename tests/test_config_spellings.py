@@ -5,7 +5,6 @@ keywords take the dict form and the one double-underscore alias."""
 
 from __future__ import annotations
 
-import os
 import subprocess
 from pathlib import Path
 
@@ -15,12 +14,6 @@ import mobile_sensing as ms
 
 ROOT = Path(__file__).resolve().parent.parent
 README = (ROOT / "README.md").read_text()
-
-
-@pytest.fixture(scope="module")
-def concomm() -> str:
-    subprocess.run(["cargo", "build", "--release", "-q", "--locked", "--bin", "concomm"], cwd=ROOT, check=True)
-    return str(Path(os.environ.get("CARGO_TARGET_DIR", str(ROOT / "target"))) / "release" / "concomm")
 
 
 @pytest.fixture(scope="module")

@@ -17,12 +17,6 @@ GOOD_ROW = "1,2,G,91.2,16.33,48.16,16.331,48.161\n"
 
 
 @pytest.fixture(scope="module")
-def concomm() -> str:
-    subprocess.run(["cargo", "build", "--release", "-q", "--locked", "--bin", "concomm"], cwd=ROOT, check=True)
-    return str(Path(os.environ.get("CARGO_TARGET_DIR", str(ROOT / "target"))) / "release" / "concomm")
-
-
-@pytest.fixture(scope="module")
 def files(tmp_path_factory, concomm) -> dict[str, Path]:
     d = tmp_path_factory.mktemp("probe")
     f = {"dir": d}

@@ -24,13 +24,6 @@ TINY = [
 ]
 
 
-@pytest.fixture(scope="module")
-def concomm() -> str:
-    subprocess.run(["cargo", "build", "--release", "-q", "--locked", "--bin", "concomm"], cwd=ROOT, check=True)
-    target = os.environ.get("CARGO_TARGET_DIR", str(ROOT / "target"))
-    return str(Path(target) / "release" / "concomm")
-
-
 def test_a_killed_and_resumed_run_opens_in_tensorboard_with_every_column_once(concomm, tmp_path):
     run = tmp_path / "run"
     sets = [arg for kv in TINY for arg in ("--set", kv)]

@@ -528,9 +528,7 @@ impl WorldConfig {
 
     /// Parses JSON text (see [`WorldConfig::from_value`]).
     pub fn from_json_str(text: &str) -> Result<Self> {
-        let v: Value =
-            serde_json::from_str(text).map_err(|e| EnvError::ConfigParse(e.to_string()))?;
-        Self::from_value(v)
+        ValidConfig::from_json_str(text).map(ValidConfig::into_inner)
     }
 
     /// Reads a `.toml` or `.json` file.
@@ -902,6 +900,18 @@ fn first_non_finite(v: &toml::Value, prefix: &str) -> Option<String> {
 pub struct ValidConfig(WorldConfig);
 
 impl ValidConfig {
+    /// A JSON override tree over the defaults (and its `scenario`), layered
+    /// and validated once (see [`WorldConfig::from_value`]).
+    pub fn from_json_str(text: &str) -> Result<Self> {
+        let v: Value =
+            serde_json::from_str(text).map_err(|e| EnvError::ConfigParse(e.to_string()))?;
+        ConfigLayers {
+            file: Some(v),
+            ..ConfigLayers::default()
+        }
+        .resolve()
+    }
+
     /// The config itself, to change it (then [`WorldConfig::validated`] again).
     pub fn into_inner(self) -> WorldConfig {
         self.0

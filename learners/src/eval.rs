@@ -111,33 +111,14 @@ impl EvalSetup {
     }
 }
 
-/// Per-vehicle, per-step means over all evaluation episodes.
+/// Per-vehicle, per-step means over all evaluation episodes: the world's
+/// statistics (`env_core::execution`, read through this type: `r.sensing`,
+/// `r.visits`, ...) and what only a native policy adds.
 #[derive(Clone, Debug, PartialEq)]
 pub struct EvalResult {
-    /// Sensing reward per vehicle and step (eq. 7).
-    pub sensing: f64,
-    /// Battery penalty per vehicle and step.
-    pub penalty: f64,
-    /// Depletion events (a step whose battery use would take a vehicle
-    /// below zero: the cost signal) per million vehicle-steps.
-    pub depletions_per_million: f64,
-    /// Average step reward per vehicle: sensing - penalty (the paper's y-axis).
-    pub avg_reward: f64,
-    /// Mean share of event points covered.
-    pub coverage: f64,
-    /// Share of vehicle-steps that end within `charge_radius` of a station.
-    pub charging_share: f64,
-    /// Per station (map order), its share of all charging vehicle-steps.
-    pub station_use: Vec<f64>,
-    /// Stations that hold at least 5% of the charging vehicle-steps.
-    pub stations_used: usize,
-    /// Mean speed as a share of S_max.
-    pub mean_speed: f64,
-    /// Share of moving steps (speed above 10% of S_max) per heading bin.
-    pub heading_hist: [f64; HEADING_BINS],
-    /// Standard deviation over vehicles of each vehicle's mean reward per
-    /// step (averaged over episodes): 0 when every vehicle earns the same.
-    pub reward_spread: f64,
+    /// Sensing, penalty, depletions, coverage, charging, stations, speed,
+    /// headings, reward spread and visits, as every learner's are computed.
+    pub world: ExecutionStats,
     /// Mean critic value Q / reward_scale over the first half of each
     /// episode, in reward units (0 for reference fleets).
     pub q_mean: f64,
@@ -152,8 +133,13 @@ pub struct EvalResult {
     /// Mean over vehicles and dimensions of the standard deviation of the
     /// received m_g over time (0 without messages).
     pub message_std_time: f64,
-    /// Visits per grid point, `[H * W]` row-major (the paper's Fig. 7).
-    pub visits: Vec<u64>,
+}
+
+impl std::ops::Deref for EvalResult {
+    type Target = ExecutionStats;
+    fn deref(&self) -> &ExecutionStats {
+        &self.world
+    }
 }
 
 /// Which moves an evaluation episode makes.
@@ -466,22 +452,11 @@ fn evaluate_mover(mover: Mover, setup: &EvalSetup, pool: &rayon::ThreadPool) -> 
     }
     let total_steps = setup.seeds.len() as f64 * setup.steps as f64;
     let out = EvalResult {
-        sensing: world.sensing,
-        penalty: world.penalty,
-        depletions_per_million: world.depletions_per_million,
-        avg_reward: world.avg_reward,
-        coverage: world.coverage,
-        charging_share: world.charging_share,
-        station_use: world.station_use,
-        stations_used: world.stations_used,
-        mean_speed: world.mean_speed,
-        heading_hist: world.heading_hist,
-        reward_spread: world.reward_spread,
+        world,
         q_mean,
         return_mean,
         message_std_vehicles: message_std_vehicles / total_steps,
         message_std_time: message_std_time / setup.seeds.len() as f64,
-        visits: world.visits,
     };
     Ok(out)
 }

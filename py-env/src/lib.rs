@@ -30,14 +30,7 @@ fn parse_config(config_json: &str) -> PyResult<WorldConfig> {
 
 /// The config of a JSON override tree, validated once (for the worlds it builds).
 fn parse_valid_config(config_json: &str) -> PyResult<env_core::ValidConfig> {
-    let tree: serde_json::Value =
-        serde_json::from_str(config_json).map_err(|e| PyValueError::new_err(e.to_string()))?;
-    env_core::ConfigLayers {
-        file: Some(tree),
-        ..Default::default()
-    }
-    .resolve()
-    .map_err(value_error)
+    env_core::ValidConfig::from_json_str(config_json).map_err(value_error)
 }
 
 /// The resolved config of a JSON override tree, as JSON (keys: every field).

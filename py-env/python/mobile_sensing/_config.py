@@ -87,7 +87,8 @@ def config_tree(
 def _leaves(key: str, value: Any, out: list[tuple[str, Any]]) -> None:
     """A keyword's value as dotted leaves: a dict is walked (its keys join
     the name), anything else is one leaf."""
-    if isinstance(value, dict) and value:
+    if isinstance(value, dict):
+        # A table merges into the one below it (an empty one changes nothing).
         for k, v in value.items():
             _leaves(f"{key}.{k}", v, out)
     else:
