@@ -295,6 +295,9 @@ class BaseAlgorithm(abc.ABC):
             if self.num_timesteps == 0:
                 for name in ("checkpoint.pt", "metrics.csv", "summary.json"):
                     (out_dir / name).unlink(missing_ok=True)
+                # The replaced run's TensorBoard files would show beside this one's.
+                for events in out_dir.glob("events.out.tfevents.*.concomm"):
+                    events.unlink()
             write_atomically(out_dir / "config.toml", self.config_toml().encode())
         # TensorBoard event files in the run folder, from the writer concomm
         # train uses; a resumed sitting starts a file of its own whose START

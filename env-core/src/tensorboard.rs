@@ -62,22 +62,39 @@ impl EventWriter {
         // TensorBoard reads a folder's files in name order: the time, then
         // the sitting's first step, keep the sittings in order even within
         // one second; the pid keeps two names apart.
-        let name = format!(
-            "{FILE_PREFIX}{:010}.{:013}.{}.concomm",
+        let stem = format!(
+            "{FILE_PREFIX}{:010}.{:013}.{}",
             now.as_secs(),
             resumed_at.unwrap_or(0),
             std::process::id()
         );
-        let path = dir.join(name);
-        let file = std::fs::OpenOptions::new()
-            .create_new(true)
-            .append(true)
-            .open(&path)
-            .map_err(|source| EnvError::Io {
-                action: "could not create the TensorBoard event file",
-                path: path.clone(),
-                source,
-            })?;
+        // Two sittings of one process within a second (a Python trainer
+        // retrained in place) would get one name: the later takes the next
+        // free number (regression: the second sitting failed with "File exists").
+        let mut k = 0u32;
+        let (path, file) = loop {
+            let name = if k == 0 {
+                format!("{stem}.concomm")
+            } else {
+                format!("{stem}.{k}.concomm")
+            };
+            let path = dir.join(name);
+            match std::fs::OpenOptions::new()
+                .create_new(true)
+                .append(true)
+                .open(&path)
+            {
+                Ok(file) => break (path, file),
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists && k < 1000 => k += 1,
+                Err(source) => {
+                    return Err(EnvError::Io {
+                        action: "could not create the TensorBoard event file",
+                        path,
+                        source,
+                    })
+                }
+            }
+        };
         let mut w = Self { path, file };
         let wall = now.as_secs_f64();
         let mut head = Vec::new();
@@ -238,6 +255,18 @@ mod tests {
         assert!(text.contains("eval/avg_reward") && text.contains("train/critic_loss"));
         let needle = 12.5f32.to_le_bytes();
         assert!(row_event.windows(4).any(|w| w == needle));
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn two_sittings_of_one_process_in_one_second_get_two_files() {
+        let dir = std::env::temp_dir().join(format!("tb-twice-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let a = EventWriter::create(&dir, None).unwrap();
+        let b = EventWriter::create(&dir, None).unwrap();
+        assert_ne!(a.path(), b.path());
+        assert!(b.path().to_string_lossy().ends_with(".concomm"));
         std::fs::remove_dir_all(&dir).ok();
     }
 }
