@@ -35,6 +35,7 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import stats as rstats  # noqa: E402
 from campaign import (  # noqa: E402
+    ROOT,
     is_complete,
     load_budget,
     load_experiments,
@@ -46,6 +47,9 @@ from campaign import (  # noqa: E402
     write_atomically,
 )
 
+# The files of a run folder this report reads (and `campaigns/.gitignore`
+# keeps in git), beside each results folder's `campaign.json`.
+RUN_RECORDS = ("config.toml", "metrics.csv", "summary.json", "timing.json", "eval.jsonl", "visits.csv")
 LAST = 10  # metrics rows averaged for "last 10 evaluations"
 FLAT_SHARE = 0.2  # the share of the budget over which a curve must be flat
 CMAP = "viridis"  # perceptual colour map of every heat map
@@ -53,6 +57,12 @@ BAND = "bands: 95% bootstrap interval of the mean over seeds"
 
 
 # ------------------------------------------------------------ reading runs
+
+
+def display_path(path: Path) -> str:
+    """``path`` relative to the repository when it lies inside it."""
+    path = Path(path).resolve()
+    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
 
 
 def read_rows(path: Path) -> list[dict]:
@@ -731,11 +741,16 @@ def campaign_lines(results: Path, trials: list[dict]) -> list[str]:
     return lines
 
 
-def write_report(results: Path, experiments: dict, all_experiments: dict, budget: dict, failed: list[str]) -> Path:
+def write_report(
+    results: Path, experiments: dict, all_experiments: dict, budget: dict, failed: list[str], out: Path | None = None
+) -> Path:
+    """Writes ``OUT/REPORT.md`` and ``OUT/figures/`` (OUT: ``results`` unless
+    given) from the run folders under ``results``; returns the report's path."""
     results = Path(results)
+    out_dir = Path(out) if out is not None else results
     ctx = {
         "results": results,
-        "figures": results / "figures",
+        "figures": out_dir / "figures",
         "by_name": {e["name"]: e for e in all_experiments.values()},
     }
     trials = plan_trials(experiments, budget, results, Path("."))
@@ -757,7 +772,8 @@ def write_report(results: Path, experiments: dict, all_experiments: dict, budget
             "",
         ]
     out += [
-        f"Written by `scripts/reproduce --budget {budget['name']}` from the run folders under this folder; "
+        f"Written by `scripts/reproduce --budget {budget['name']}` from the run folders under "
+        f"{'this folder' if out_dir == results else '`' + display_path(results) + '`'}; "
         "every number and figure below is read from the runs' `metrics.csv`, `summary.json`, `eval.jsonl` and "
         "`timing.json` files (`python scripts/report.py` rewrites it).",
         "",
@@ -807,8 +823,8 @@ def write_report(results: Path, experiments: dict, all_experiments: dict, budget
             body,
             "",
         ]
-    path = results / "REPORT.md"
-    results.mkdir(parents=True, exist_ok=True)
+    path = out_dir / "REPORT.md"
+    out_dir.mkdir(parents=True, exist_ok=True)
     write_atomically(path, "\n".join(out))
     return path
 
@@ -818,10 +834,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--results", default="results")
     p.add_argument("--budget", default="quick")
     p.add_argument("--experiments", default=None, help="comma-separated numbers (default: all)")
+    p.add_argument("--out", default=None, help="folder of REPORT.md and its figures (default: --results)")
+    p.add_argument("--tuned", default=None, help="the --tuned file the runs trained with, named in the report")
     a = p.parse_args(argv)
     all_experiments = load_experiments()
     wanted = [int(x) for x in a.experiments.split(",")] if a.experiments else None
-    print(write_report(Path(a.results), select(all_experiments, wanted), all_experiments, load_budget(a.budget), []))
+    budget = dict(load_budget(a.budget), tuned=a.tuned)
+    experiments = select(all_experiments, wanted)
+    print(write_report(Path(a.results), experiments, all_experiments, budget, [], Path(a.out) if a.out else None))
     return 0
 
 

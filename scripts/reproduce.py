@@ -319,21 +319,144 @@ RUNNERS = {"native": run_native, "baseline": run_baseline, "external": run_exter
 
 def trial_main(config: dict) -> None:
     """The Tune trainable: one run, its rows reported as they appear, its
-    sitting's wall and CPU time recorded in the run folder."""
+    sitting's wall and CPU time recorded in the run folder. With
+    ``node_dir`` (a cluster without a shared disk) the run folder lives on
+    the trial's node and travels through Tune's storage (``Handoff``)."""
     from ray import tune
 
     trial = config["trial"]
+    handoff = Handoff.start(trial, config["node_dir"]) if config.get("node_dir") else None
+    if handoff is not None:
+        trial = handoff.trial
+    report = handoff.report if handoff is not None else tune.report
     if is_complete(trial):
         for row in metrics_rows(Path(trial["out"]) / "metrics.csv") or [{"step": 0.0}]:
-            tune.report(row)
+            report(row)
+        if handoff is not None:
+            handoff.hand_off()
         return
     started, cpu_before = time.time(), cpu_seconds()
     steps_before = last_step(Path(trial["out"]))
     try:
-        RUNNERS[trial["kind"]](trial, tune.report)
+        RUNNERS[trial["kind"]](trial, report)
     finally:
         if Path(trial["out"]).exists():
             record_sitting(trial, started, cpu_before, steps_before)
+    if handoff is not None:
+        handoff.hand_off()
+
+
+# Names in a handed-off folder: the run folder and its trainer's log.
+HANDOFF_RUN, HANDOFF_LOG = "run", "run.log"
+
+
+class Handoff:
+    """A run folder on its trial's own node, for a cluster without a shared
+    disk: it lives under ``NODE_DIR/<node id>/<trial id>`` and goes to Tune's
+    storage (``--storage``, which every node reaches) as the trial's
+    checkpoint each time the run writes a checkpoint of its own, and at the
+    end. A trial retried on another node after a node loss starts from its
+    last hand-off (a native or baseline run then resumes from its
+    checkpoint); the driver copies each trial's last hand-off into
+    ``--results`` (``collect_handoffs``)."""
+
+    def __init__(self, trial: dict, out: Path):
+        self.trial = dict(trial, out=str(out))
+        self.out = out
+        self.log = out.parent / f"{out.name}.log"
+        self.stamp = self.checkpoint_stamp()
+        self.last_row: dict = {"step": 0.0}
+
+    @classmethod
+    def start(cls, trial: dict, node_dir: str) -> Handoff:
+        """The node-local folder of ``trial``, restored from its last hand-off
+        when Tune has one (a retry) and otherwise empty."""
+        import shutil
+
+        import ray
+        from ray import tune
+
+        out = Path(node_dir) / ray.get_runtime_context().get_node_id() / trial["id"]
+        shutil.rmtree(out, ignore_errors=True)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        checkpoint = tune.get_checkpoint()
+        if checkpoint is not None:
+            with checkpoint.as_directory() as folder:
+                unpack_handoff(Path(folder), out)
+        return cls(trial, out)
+
+    def checkpoint_stamp(self) -> tuple:
+        files = [self.out / "checkpoint.safetensors", self.out / "checkpoint.pt"]
+        return tuple(f.stat().st_mtime_ns if f.exists() else 0 for f in files)
+
+    def report(self, row: dict) -> None:
+        """Tune's report, with a hand-off when the run wrote a new checkpoint."""
+        from ray import tune
+
+        self.last_row = row
+        stamp = self.checkpoint_stamp()
+        if stamp != self.stamp:
+            self.stamp = stamp
+            self.hand_off()
+        else:
+            tune.report(row)
+
+    def hand_off(self) -> None:
+        """Reports the last row with the run folder as Tune's checkpoint. The
+        files are linked, not copied, into the folder Tune uploads: every
+        writer replaces its files by rename, so the links stay a consistent
+        snapshot."""
+        import tempfile
+
+        from ray import tune
+
+        with tempfile.TemporaryDirectory(dir=self.out.parent) as staging:
+            staged = Path(staging)
+            if self.out.exists():
+                link_tree(self.out, staged / HANDOFF_RUN)
+            if self.log.exists():
+                (staged / HANDOFF_LOG).write_bytes(self.log.read_bytes())
+            tune.report(self.last_row, checkpoint=tune.Checkpoint.from_directory(staging))
+
+
+def link_tree(source: Path, target: Path) -> None:
+    import shutil
+
+    def link(src: str, dst: str) -> None:
+        try:
+            os.link(src, dst)
+        except OSError:
+            shutil.copy2(src, dst)
+
+    shutil.copytree(source, target, copy_function=link)
+
+
+def unpack_handoff(folder: Path, out: Path, log: Path | None = None) -> None:
+    """A hand-off's run folder into ``out`` (replacing what was there) and its
+    log beside it."""
+    import shutil
+
+    shutil.rmtree(out, ignore_errors=True)
+    if (folder / HANDOFF_RUN).is_dir():
+        shutil.copytree(folder / HANDOFF_RUN, out)
+    if (folder / HANDOFF_LOG).exists():
+        log = log or out.parent / f"{out.name}.log"
+        shutil.copyfile(folder / HANDOFF_LOG, log)
+
+
+def collect_handoffs(grid) -> int:
+    """The driver's side: each trial's last hand-off into its run folder under
+    ``--results``; returns how many were collected."""
+    collected = 0
+    for result in grid:
+        if result.checkpoint is None:
+            continue
+        out = Path(result.config["trial"]["out"])
+        out.parent.mkdir(parents=True, exist_ok=True)
+        with result.checkpoint.as_directory() as folder:
+            unpack_handoff(Path(folder), out)
+        collected += 1
+    return collected
 
 
 # ------------------------------------------------------- extra evaluations
@@ -367,16 +490,24 @@ def plan_evals(experiments: dict[int, dict], all_experiments: dict[int, dict], b
     return calls
 
 
-def run_evals(calls: list[dict], data_dir: Path) -> list[str]:
+def run_evals(calls: list[dict], data_dir: Path, complete: set[Path]) -> list[str]:
+    """Runs the planned evaluations of the runs in ``complete`` that have none
+    yet, or none since their last checkpoint; returns the failures. A run
+    still training waits for a later sitting (regression: an interrupted
+    sweep evaluated half-trained checkpoints). A campaign record
+    (``campaigns/``) keeps a run's evaluation but not its checkpoint, so an
+    evaluation without a checkpoint beside it is done, not a failure."""
     failures = []
     for call in calls:
+        if call["run"] not in complete:
+            continue
         target = call["out"] / "eval.jsonl"
         checkpoint = call["run"] / "checkpoint.safetensors"
+        if target.exists() and (not checkpoint.exists() or target.stat().st_mtime >= checkpoint.stat().st_mtime):
+            continue  # done after the run's last checkpoint: nothing new to evaluate
         if not checkpoint.exists():
             failures.append(f"{call['out']}: no checkpoint in {call['run']} (its training run failed?)")
             continue
-        if target.exists() and target.stat().st_mtime >= checkpoint.stat().st_mtime:
-            continue  # done after the run's last checkpoint: nothing new to evaluate
         call["out"].mkdir(parents=True, exist_ok=True)
         cmd = [concomm_binary(), "eval", "--checkpoint", str(checkpoint), *call["args"]]
         done = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, CONCOMM_DATA_DIR=str(data_dir)))
@@ -512,7 +643,18 @@ def parse_args(argv: list[str] | None):
     p.add_argument(
         "--address", default=None, help="an existing Ray cluster: HOST:PORT or auto (default: start a local one)"
     )
-    p.add_argument("--storage", default=None, help="Tune's own state (default RESULTS/_tune)")
+    p.add_argument(
+        "--storage",
+        default=None,
+        help="Tune's own state, a path or a pyarrow URI such as s3://bucket/path (default RESULTS/_tune); "
+        "with --node-dir, every node must reach it",
+    )
+    p.add_argument(
+        "--node-dir",
+        default=None,
+        help="a cluster without a shared disk: each node writes its run folders under this local folder and "
+        "hands them to --storage, from which the driver copies them into --results (docs/reproduce.md)",
+    )
     p.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray cluster (default: all)")
     p.add_argument("--data-dir", default=None, help="folder of vienna_street_edges.csv (default ../shared/data)")
     p.add_argument(
@@ -549,10 +691,14 @@ def parse_args(argv: list[str] | None):
     return a
 
 
-def run_sweep(trials: list[dict], name: str, address: str | None, num_cpus: int | None, storage: str) -> list[str]:
+def run_sweep(
+    trials: list[dict], name: str, address: str | None, num_cpus: int | None, storage: str, node_dir: str | None = None
+) -> list[str]:
     """All trials on Ray Tune (one CPU each); returns the ids of the trials
     that failed twice (each is retried once). Without ``address`` it starts a
-    Ray instance of its own, never one already running on the machine."""
+    Ray instance of its own, never one already running on the machine. With
+    ``node_dir`` the run folders are written on each trial's node and reach
+    ``--results`` through Tune's storage (``Handoff``)."""
     # No usage reports from a research sweep (and none possible offline).
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     import ray
@@ -572,7 +718,7 @@ def run_sweep(trials: list[dict], name: str, address: str | None, num_cpus: int 
         storage = str(Path(storage).resolve())
     tuner = tune.Tuner(
         tune.with_resources(trial_main, {"cpu": 1}),
-        param_space={"trial": tune.grid_search(trials)},
+        param_space={"trial": tune.grid_search(trials), "node_dir": node_dir},
         tune_config=tune.TuneConfig(
             trial_name_creator=lambda t: t.config["trial"]["id"].replace("/", "-"),
             trial_dirname_creator=lambda t: t.config["trial"]["id"].replace("/", "-"),
@@ -581,11 +727,15 @@ def run_sweep(trials: list[dict], name: str, address: str | None, num_cpus: int 
             name=name,
             storage_path=storage,
             failure_config=tune.FailureConfig(max_failures=1),
+            # A hand-off is a whole run folder: only the last one is needed.
+            checkpoint_config=tune.CheckpointConfig(num_to_keep=1) if node_dir else None,
             verbose=1,
         ),
     )
     try:
         grid = tuner.fit()
+        if node_dir:
+            print(f"collected {collect_handoffs(grid)} run folders from Tune's storage ({storage})")
         failed = []
         for result in grid:
             if result.error is not None:
@@ -637,12 +787,15 @@ def main(argv: list[str] | None = None) -> int:
         try:
             if todo:
                 storage = a.storage or str(results / "_tune")
-                failed = run_sweep(todo, f"reproduce-{a.budget}", a.address, a.num_cpus, storage)
+                failed = run_sweep(todo, f"reproduce-{a.budget}", a.address, a.num_cpus, storage, a.node_dir)
             missing = [t["id"] for t in trials if not is_complete(t)]
             if missing and not failed:
                 # Ray Tune stops gracefully on Ctrl-C and returns: the files say what finished.
                 interrupted = True
-            failed += run_evals(plan_evals(experiments, all_experiments, budget, results), data_dir)
+            # The runs the evaluations read may belong to experiments not selected.
+            sources = plan_trials(all_experiments, budget, results, data_dir, tuned)
+            complete = {Path(t["out"]) for t in sources if is_complete(t)}
+            failed += run_evals(plan_evals(experiments, all_experiments, budget, results), data_dir, complete)
         except KeyboardInterrupt:
             interrupted = True
         if interrupted:

@@ -99,6 +99,48 @@ def test_a_budget_without_replays_prunes_only_replay_files(tmp_path):
     assert sorted(p.name for p in run.iterdir()) == ["checkpoint.safetensors", "metrics.csv", "notes-replay.txt"]
 
 
+def test_a_campaign_folder_keeps_in_git_what_the_report_reads_and_nothing_heavy():
+    """campaigns/ carries the `full` campaign from sitting to sitting in git:
+    every record the report reads is kept, checkpoints and the rest are not."""
+    import report
+
+    def ignored(rel: str) -> bool:
+        done = subprocess.run(["git", "check-ignore", "--no-index", "-q", rel], cwd=ROOT)
+        assert done.returncode in (0, 1), f"git check-ignore failed on {rel}"
+        return done.returncode == 0
+
+    run = "campaigns/full/convergence/concomm/0"
+    for name in report.RUN_RECORDS:
+        assert not ignored(f"{run}/{name}"), f"{name}: the report reads it, so the campaign must keep it"
+    assert not ignored("campaigns/full/campaign.json")
+    heavy = ["checkpoint.safetensors", "replay-50000.safetensors", "learning_curve.png", "visits.png",
+             "events.out.tfevents.1766000000.0000000000000.42.concomm", "checkpoint.pt"]  # fmt: skip
+    for name in heavy:
+        assert ignored(f"{run}/{name}"), name
+    for rel in ["campaigns/full/convergence/concomm/0.log", "campaigns/full/REPORT.md",
+                "campaigns/full/figures/convergence.png", "campaigns/full/_tune/reproduce-full/trial/metrics.csv"]:  # fmt: skip
+        assert ignored(rel), rel
+
+
+def test_evaluations_wait_for_their_run_and_a_recorded_one_needs_no_checkpoint(tmp_path):
+    """Regression: an interrupted sweep evaluated half-trained checkpoints; and a
+    campaign record keeps a run's evaluation but not its checkpoint."""
+    training, recorded, lost = tmp_path / "training", tmp_path / "recorded", tmp_path / "lost"
+    for run in (training, recorded, lost):
+        run.mkdir()
+    (training / "checkpoint.safetensors").write_text("not yet a finished run")
+    (tmp_path / "recorded-eval").mkdir()
+    (tmp_path / "recorded-eval" / "eval.jsonl").write_text("{}\n")
+    calls = [
+        {"run": training, "out": tmp_path / "training-eval", "args": ["--json"]},
+        {"run": recorded, "out": tmp_path / "recorded-eval", "args": ["--json"]},
+        {"run": lost, "out": tmp_path / "lost-eval", "args": ["--json"]},
+    ]
+    failures = reproduce.run_evals(calls, tmp_path, complete={recorded, lost})
+    assert not (tmp_path / "training-eval").exists(), "a run still training is not evaluated"
+    assert len(failures) == 1 and "no checkpoint" in failures[0] and "lost-eval" in failures[0]
+
+
 def test_world_overrides_become_set_arguments():
     assert reproduce.flatten("world.", {"comm": {"receivers": "range", "range": 4.0}}) == [
         'world.comm.receivers="range"',
