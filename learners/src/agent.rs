@@ -126,6 +126,9 @@ struct UpdateSettings {
     /// The query and signature length d with the attention aggregate, else
     /// `None` (the means, whose m_g is linear in each message).
     attention_dim: Option<usize>,
+    /// The Lagrangian multiplier: the price of a stored cost in the TD
+    /// target (read only from a replay with costs).
+    cost_price: f32,
 }
 
 /// Networks, optimisers, MI moments and all buffers of the learner.
@@ -300,12 +303,19 @@ impl Agent {
                 reward_scale: cfg.reward_scale as f32,
                 message_gradient: cfg.message_gradient,
                 attention_dim: attention,
+                cost_price: 0.0,
             },
             mi_received: vec![0.0; if shards > 1 { b * r } else { 0 }],
             mi_predicted: vec![0.0; if shards > 1 { b * r } else { 0 }],
             mi_reward: vec![0.0; if shards > 1 { b } else { 0 }],
             parts,
         }
+    }
+
+    /// Sets the price of a stored cost in the next updates' targets (the
+    /// Lagrangian learner's multiplier, `crate::lagrangian`).
+    pub fn set_cost_price(&mut self, price: f64) {
+        self.settings.cost_price = price as f32;
     }
 
     /// One update of every network from a minibatch of `replay`, in the
@@ -596,7 +606,7 @@ fn gather_minibatch(buf: &mut TrainBuffers, replay: &Replay, set: UpdateSettings
                 replay.sampled_direction[2 * i + 1],
             ],
         };
-        let ret = replay.n_step_return(last, v, set.n_step, set.gamma);
+        let ret = replay.n_step_return(last, v, set.n_step, set.gamma, set.cost_price);
         buf.reward[row] = ret.reward;
         buf.bootstrap[row] = ret.bootstrap;
         // The target reads the state after the window's last step.

@@ -29,6 +29,7 @@ use crate::agent::Agent;
 use crate::config::TrainConfig;
 use crate::error::{LearnError, Result};
 use crate::failpoint::failpoint;
+use crate::lagrangian::Multiplier;
 use crate::metrics::MetricsRow;
 use crate::mi::MiEstimator;
 use crate::networks::{Networks, Optimizers};
@@ -137,6 +138,9 @@ pub fn save(t: &TrainState, dir: &Path, wall_time: f64) -> Result<()> {
     meta.insert("world".into(), json(&t.world.snapshot()));
     meta.insert("recent".into(), json(&t.recent));
     meta.insert("rows".into(), json(&t.rows));
+    if let Some(m) = &t.multiplier {
+        meta.insert("lagrangian".into(), json(m));
+    }
     let replay_name = replay_file(t.step);
     meta.insert("replay_file".into(), replay_name.clone());
     meta.insert("run_id".into(), t.run_id.clone());
@@ -260,7 +264,7 @@ impl From<RecentFile> for Recent {
 /// Config fields added after checkpoint format 2, with their defaults (as
 /// TOML lines). At its default such a field is left out of the checksum, so
 /// a checkpoint written before the field existed still resumes.
-const FIELDS_ADDED_SINCE_V2: [&str; 14] = [
+const FIELDS_ADDED_SINCE_V2: [&str; 18] = [
     "n_step = 1",
     "position_features = 0",
     "agent_id = false",
@@ -275,6 +279,10 @@ const FIELDS_ADDED_SINCE_V2: [&str; 14] = [
     "hour_features = false",
     "shield = \"none\"",
     "attention_dim = 2",
+    "lagrangian = false",
+    "cost_limit = 0.001",
+    "multiplier_lr = 0.05",
+    "multiplier_init = 0.0",
 ];
 
 /// CRC-32 of a config's TOML text (all but `total_steps`, which `--resume
@@ -319,6 +327,9 @@ fn write_replay(
         .into_iter()
         .map(|(name, values)| field(name.into(), values))
         .collect();
+    if !r.costs.is_empty() {
+        tensors.push(field("costs".into(), &r.costs));
+    }
     tensors.push((
         "episode".into(),
         vec![slots],
@@ -334,10 +345,13 @@ fn write_replay(
     write_safetensors(path, &tensors, &meta)
 }
 
+/// Reads a replay file; `costs`: the run keeps each transition's cost (the
+/// Lagrangian learner), which the file must then hold.
 fn load_replay(
     path: &Path,
     capacity: usize,
     dims: Dims,
+    costs: bool,
     step: u64,
     run_id: &str,
     config_crc: &str,
@@ -365,7 +379,7 @@ fn load_replay(
             format!("replay is from step {saved_step} but the checkpoint from step {step}"),
         ));
     }
-    let mut r = Replay::new(capacity, dims);
+    let mut r = Replay::with_costs(capacity, dims, costs);
     r.head = st.meta_parse("head")?;
     r.len = st.meta_parse("len")?;
     if r.head >= r.slots || r.len > r.slots {
@@ -411,6 +425,16 @@ fn load_replay(
         *column = read(name, column.len())?;
     }
     check_senders(&st.path, "sampled_sender", &r.sampled_sender, n)?;
+    if costs {
+        let all = r.costs.len();
+        r.costs = read("costs", all)?;
+        if let Some(bad) = r.costs.iter().find(|&&c| c != 0.0 && c != 1.0) {
+            return Err(ck(
+                path,
+                format!("tensor `costs`: expected 0 or 1 per transition, found {bad}"),
+            ));
+        }
+    }
     let episodes = stored("episode", slots);
     r.episode = if st.dtype("episode") == Some(Dtype::F64) {
         // Format 2 stored the counters as F64 (exact below 2^53).
@@ -607,10 +631,28 @@ pub fn load(dir: &Path) -> Result<TrainState> {
         &dir.join(replay_name(&st)?),
         cfg.replay_capacity,
         dims,
+        cfg.lagrangian,
         step,
         &run_id,
         &config_crc,
     )?;
+    let multiplier = if cfg.lagrangian {
+        let m: Multiplier = serde_json::from_str(st.meta("lagrangian")?)
+            .map_err(|e| ck(&path, format!("the Lagrangian multiplier: {e}")))?;
+        if !(0.0..=crate::lagrangian::MAX_MULTIPLIER).contains(&m.value) {
+            return Err(ck(
+                &path,
+                format!(
+                    "the Lagrangian multiplier is {}; expected a number in [0, {}]",
+                    m.value,
+                    crate::lagrangian::MAX_MULTIPLIER
+                ),
+            ));
+        }
+        Some(m)
+    } else {
+        None
+    };
     let recent: RecentFile = serde_json::from_str(st.meta("recent")?)
         .map_err(|e| ck(&path, format!("recent stats: {e}")))?;
     let rows: Vec<MetricsRow> = serde_json::from_str(st.meta("rows")?)
@@ -642,6 +684,7 @@ pub fn load(dir: &Path) -> Result<TrainState> {
         wall_time_before: st.meta_parse("wall_time_s")?,
         rows,
         run_id,
+        multiplier,
     })
 }
 
@@ -693,7 +736,10 @@ mod tests {
         let st = SafeTensors::read(&new).unwrap();
         assert_eq!(st.count("obs"), Some(3 * 2 * 3));
         assert_eq!(st.count("episode"), Some(3));
-        assert_eq!(load_replay(&new, 20, dims, 7, "run", "crc").unwrap(), r);
+        assert_eq!(
+            load_replay(&new, 20, dims, false, 7, "run", "crc").unwrap(),
+            r
+        );
         // Earlier builds wrote all 10 slots, the unfilled ones as zeros.
         let old = dir.join("old.safetensors");
         write_replay(&r, r.slots, &old, 7, "run", "crc").unwrap();
@@ -701,7 +747,10 @@ mod tests {
             SafeTensors::read(&old).unwrap().count("obs"),
             Some(10 * 2 * 3)
         );
-        assert_eq!(load_replay(&old, 20, dims, 7, "run", "crc").unwrap(), r);
+        assert_eq!(
+            load_replay(&old, 20, dims, false, 7, "run", "crc").unwrap(),
+            r
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
@@ -741,7 +790,10 @@ mod tests {
             *j = (i % 2) as f32;
         }
         own.sampled_direction.fill(0.0);
-        assert_eq!(load_replay(&old, 20, dims, 7, "run", "crc").unwrap(), own);
+        assert_eq!(
+            load_replay(&old, 20, dims, false, 7, "run", "crc").unwrap(),
+            own
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

@@ -181,6 +181,26 @@ pub struct TrainConfig {
     /// Worker threads for evaluation episodes and for the minibatch parts
     /// of an update (`update_shards`); results do not depend on it.
     pub threads: usize,
+    /// The Lagrangian learner (the paper's future work, hard battery
+    /// constraints; `crate::lagrangian`): the battery penalty of the
+    /// training reward becomes a learned multiplier on the cost (1 on a
+    /// depletion event), raised while the training fleet's cost per
+    /// vehicle-step exceeds `cost_limit` and lowered below it. The world's
+    /// `depletion_penalty` still prices the evaluations, so their rewards
+    /// compare with every other run's. Default false.
+    pub lagrangian: bool,
+    /// The constraint `d` of the Lagrangian learner: depletion events per
+    /// vehicle-step it aims to stay below (0.001: 1,000 per million, about
+    /// the rate of the best penalty-trained policies at execution,
+    /// docs/ablations.md).
+    pub cost_limit: f64,
+    /// Step size of the multiplier's dual ascent, per environment step:
+    /// `lambda += multiplier_lr * (fleet cost - cost_limit)`. 0.05 lifts it
+    /// from 0 to about the default penalty (40) within the warm-up, when
+    /// random moves deplete on most vehicle-steps.
+    pub multiplier_lr: f64,
+    /// The multiplier at step 0 (0: no price until costs are seen).
+    pub multiplier_init: f64,
     /// The world.
     pub world: WorldConfig,
 }
@@ -221,6 +241,10 @@ impl Default for TrainConfig {
             eval_steps: 200,
             checkpoint_every: 5_000,
             threads: 2,
+            lagrangian: false,
+            cost_limit: 0.001,
+            multiplier_lr: 0.05,
+            multiplier_init: 0.0,
             world: WorldConfig::paper(),
         }
     }
@@ -501,6 +525,15 @@ impl TrainConfig {
         }
         int_in("eval_steps", self.eval_steps as u64, 1, 1 << 24)?;
         int_in("threads", self.threads as u64, 1, 256)?;
+        in_range("cost_limit", self.cost_limit, 0.0, 1.0, false)?;
+        in_range("multiplier_lr", self.multiplier_lr, 0.0, 1e3, true)?;
+        in_range(
+            "multiplier_init",
+            self.multiplier_init,
+            0.0,
+            crate::lagrangian::MAX_MULTIPLIER,
+            false,
+        )?;
         Ok(())
     }
 

@@ -24,6 +24,7 @@ pub mod config;
 pub mod error;
 pub mod eval;
 mod failpoint;
+pub mod lagrangian;
 pub mod lock;
 pub mod metrics;
 pub mod mi;

@@ -83,6 +83,9 @@ pub struct StepRecord<'a> {
     pub hidden_in: [&'a [f32]; NETS],
     /// Hidden states after the step, per net.
     pub hidden_out: [&'a [f32]; NETS],
+    /// Costs (1 on a depletion event), for a replay that keeps them
+    /// ([`Replay::with_costs`]); empty otherwise.
+    pub costs: &'a [f32],
     /// Episode counter, so sequences never cross a reset.
     pub episode: u64,
 }
@@ -140,20 +143,35 @@ pub struct Replay {
     pub hidden_out: [Vec<f32>; NETS],
     /// Episode counter per slot.
     pub episode: Vec<u64>,
+    /// Costs per transition for the Lagrangian learner, whose rewards are
+    /// then the sensing rewards alone (`crate::lagrangian`); empty for
+    /// every other run, whose rewards carry the battery penalty.
+    pub costs: Vec<f32>,
 }
 
 impl Replay {
     /// A buffer of `capacity` vehicle transitions (rounded down to whole steps).
     /// Bytes [`Replay::new`] allocates for `capacity` (checked before
     /// allocating; kept beside `new` so the two agree).
-    pub fn bytes_needed(capacity: usize, dims: Dims) -> u128 {
+    pub fn bytes_needed(capacity: usize, dims: Dims, costs: bool) -> u128 {
         let slots = (capacity / dims.vehicles).max(2) as u128;
-        let floats_per_vehicle =
-            2 * dims.obs + 2 + dims.msg + 2 * dims.received + 6 + (2 * NETS - 1) * dims.hidden;
+        let floats_per_vehicle = 2 * dims.obs
+            + 2
+            + dims.msg
+            + 2 * dims.received
+            + 6
+            + (2 * NETS - 1) * dims.hidden
+            + usize::from(costs);
         slots * dims.vehicles as u128 * floats_per_vehicle as u128 * 4 + slots * 8
     }
 
+    /// A buffer without costs (every learner but the Lagrangian).
     pub fn new(capacity: usize, dims: Dims) -> Self {
+        Self::with_costs(capacity, dims, false)
+    }
+
+    /// A buffer that also keeps each transition's cost when `costs`.
+    pub fn with_costs(capacity: usize, dims: Dims, costs: bool) -> Self {
         let slots = (capacity / dims.vehicles).max(2);
         let per = |w: usize| vec![0.0f32; slots * dims.vehicles * w];
         Self {
@@ -175,6 +193,7 @@ impl Replay {
             hidden_in: [per(dims.hidden), per(dims.hidden), per(dims.hidden)],
             hidden_out: [Vec::new(), per(dims.hidden), per(dims.hidden)],
             episode: vec![0; slots],
+            costs: if costs { per(1) } else { Vec::new() },
         }
     }
 
@@ -204,6 +223,9 @@ impl Replay {
         };
         for ((_, dst), (_, src)) in self.columns_mut().into_iter().zip(replay_columns!(r)) {
             put(dst, src);
+        }
+        if !self.costs.is_empty() {
+            self.costs[s * n..(s + 1) * n].copy_from_slice(r.costs);
         }
         self.episode[s] = r.episode;
         self.head = (self.head + 1) % self.slots;
@@ -251,13 +273,16 @@ impl Replay {
     /// termination). The window stops early at a termination, at an episode
     /// boundary and at the newest stored step, so it never reads a step
     /// that is not part of the same stored trajectory. With `n = 1` this is
-    /// (r_t, `first_slot`, gamma (1 - done_t)), the one-step target.
+    /// (r_t, `first_slot`, gamma (1 - done_t)), the one-step target. A
+    /// replay with costs prices each step's cost at `cost_price` (the
+    /// Lagrangian multiplier of this update): r_t - price * cost_t.
     pub fn n_step_return(
         &self,
         first_slot: usize,
         vehicle: usize,
         n: usize,
         gamma: f32,
+        cost_price: f32,
     ) -> NStepReturn {
         let nv = self.dims.vehicles;
         let oldest = (self.head + self.slots - self.len) % self.slots;
@@ -272,7 +297,11 @@ impl Replay {
                 break;
             }
             let i = slot * nv + vehicle;
-            total += discount * self.rewards[i];
+            if self.costs.is_empty() {
+                total += discount * self.rewards[i];
+            } else {
+                total += discount * (self.rewards[i] - cost_price * self.costs[i]);
+            }
             last = slot;
             if self.done[i] != 0.0 {
                 return NStepReturn {
@@ -326,8 +355,40 @@ mod tests {
             done: &done,
             hidden_in: [&hid, &hid, &hid],
             hidden_out: [&hid, &hid, &hid],
+            // A replay with costs: each step's cost is its value too.
+            costs: if r.costs.is_empty() { &[] } else { &one },
             episode,
         });
+    }
+
+    #[test]
+    fn a_replay_with_costs_prices_them_at_the_update_and_one_without_ignores_the_price() {
+        let d = ONE_VEHICLE;
+        let (mut plain, mut priced) = (Replay::new(10, d), Replay::with_costs(10, d, true));
+        for step in 0..3u64 {
+            push_step(&mut plain, (step + 1) as f32, 0.0, 0);
+            push_step(&mut priced, (step + 1) as f32, 0.0, 0);
+        }
+        assert!(plain.costs.is_empty() && priced.costs[..3] == [1.0, 2.0, 3.0]);
+        let g = 0.5f32;
+        // Rewards 1, 2, 3 with costs 1, 2, 3 priced at 2: each step r - 2c = -r.
+        assert_eq!(
+            priced.n_step_return(0, 0, 3, g, 2.0).reward,
+            -(1.0 + g * 2.0 + g * g * 3.0)
+        );
+        assert_eq!(
+            priced.n_step_return(0, 0, 3, g, 0.0),
+            plain.n_step_return(0, 0, 3, g, 0.0)
+        );
+        assert_eq!(
+            plain.n_step_return(0, 0, 3, g, 2.0),
+            plain.n_step_return(0, 0, 3, g, 0.0)
+        );
+        assert_eq!(
+            Replay::bytes_needed(10, d, true) - Replay::bytes_needed(10, d, false),
+            10 * 4,
+            "one f32 per transition"
+        );
     }
 
     #[test]
@@ -401,22 +462,22 @@ mod tests {
         }
         let g = 0.5f32;
         // One step is the plain TD target.
-        let one = r.n_step_return(0, 0, 1, g);
+        let one = r.n_step_return(0, 0, 1, g, 0.0);
         assert_eq!((one.reward, one.bootstrap_slot, one.bootstrap), (1.0, 0, g));
         // Three steps inside episode 0.
-        let three = r.n_step_return(0, 0, 3, g);
+        let three = r.n_step_return(0, 0, 3, g, 0.0);
         assert_eq!(three.reward, 1.0 + g * 2.0 + g * g * 3.0);
         assert_eq!((three.bootstrap_slot, three.bootstrap), (2, g * g * g));
         // Stops at the episode boundary after step 4.
-        let cut = r.n_step_return(3, 0, 5, g);
+        let cut = r.n_step_return(3, 0, 5, g, 0.0);
         assert_eq!(cut.reward, 4.0 + g * 5.0);
         assert_eq!((cut.bootstrap_slot, cut.bootstrap), (4, g * g));
         // Stops at the termination of step 6, with no bootstrap.
-        let term = r.n_step_return(5, 0, 5, g);
+        let term = r.n_step_return(5, 0, 5, g, 0.0);
         assert_eq!(term.reward, 6.0 + g * 7.0);
         assert_eq!((term.bootstrap_slot, term.bootstrap), (6, 0.0));
         // Stops at the newest stored step (7).
-        let newest = r.n_step_return(7, 0, 4, g);
+        let newest = r.n_step_return(7, 0, 4, g, 0.0);
         assert_eq!((newest.reward, newest.bootstrap_slot), (8.0, 7));
         assert_eq!(newest.bootstrap, g);
     }
@@ -436,9 +497,9 @@ mod tests {
         }
         // Slots: 0 -> step 4, 1 -> step 5 (newest), 2 -> step 2, 3 -> step 3.
         let g = 1.0f32;
-        let wrap = r.n_step_return(3, 1, 3, g);
+        let wrap = r.n_step_return(3, 1, 3, g, 0.0);
         assert_eq!((wrap.reward, wrap.bootstrap_slot), (3.0 + 4.0 + 5.0, 1));
-        let capped = r.n_step_return(2, 0, 10, g);
+        let capped = r.n_step_return(2, 0, 10, g, 0.0);
         assert_eq!(
             (capped.reward, capped.bootstrap_slot),
             (2.0 + 3.0 + 4.0 + 5.0, 1)

@@ -13,6 +13,7 @@ use crate::acting::ActingState;
 use crate::agent::{Agent, UpdateStats};
 use crate::config::TrainConfig;
 use crate::error::Result;
+use crate::lagrangian::Multiplier;
 use crate::metrics::MetricsRow;
 use crate::replay::{Dims, Replay};
 
@@ -80,6 +81,8 @@ pub struct TrainState {
     /// two runs are never mixed on resume. Not used by training (two runs
     /// with one seed still train bit for bit alike).
     pub run_id: String,
+    /// The Lagrangian learner's multiplier (`lagrangian = true`), else `None`.
+    pub multiplier: Option<Multiplier>,
 }
 
 impl TrainState {
@@ -108,9 +111,9 @@ impl TrainState {
         env_core::memory::check_allocation(
             "replay_capacity",
             "the replay buffer",
-            Replay::bytes_needed(cfg.replay_capacity, dims),
+            Replay::bytes_needed(cfg.replay_capacity, dims, cfg.lagrangian),
         )?;
-        let replay = Replay::new(cfg.replay_capacity, dims);
+        let replay = Replay::with_costs(cfg.replay_capacity, dims, cfg.lagrangian);
         Ok(Self {
             rng: SplitMix64::new(stream_key(cfg.seed, 0x7270_6c79)), // "rply"
             world,
@@ -124,6 +127,7 @@ impl TrainState {
             wall_time_before: 0.0,
             rows: Vec::new(),
             run_id: new_run_id(cfg.seed),
+            multiplier: cfg.lagrangian.then(|| Multiplier::new(cfg.multiplier_init)),
             cfg,
         })
     }

@@ -162,7 +162,9 @@ impl Trainer {
         for (d, &alive) in sc.done.iter_mut().zip(st.world.alive()) {
             *d = if alive { 0.0 } else { 1.0 };
         }
-        // replay
+        // replay: the Lagrangian learner keeps the sensing reward and the
+        // cost apart, and prices the cost at each update (crate::lagrangian)
+        let lagrangian = st.multiplier.is_some();
         st.replay.push(&StepRecord {
             obs: &sc.obs,
             actions: &sc.unit,
@@ -171,7 +173,11 @@ impl Trainer {
             self_weight: &sc.self_weight,
             sampled_sender: &sc.sampled_sender,
             sampled_direction: &sc.sampled_direction,
-            rewards: &sc.rewards,
+            rewards: if lagrangian {
+                st.world.last_sensing()
+            } else {
+                &sc.rewards
+            },
             next_obs: st.world.observations(),
             next_received: &st.acting.received,
             done: &sc.done,
@@ -185,8 +191,26 @@ impl Trainer {
                 flat(&st.acting.hidden[ACTOR]),
                 flat(&st.acting.hidden[CRITIC]),
             ],
+            costs: if lagrangian {
+                st.world.last_cost()
+            } else {
+                &[]
+            },
             episode: st.episode,
         });
+        // The warm-up's uniform moves are not the policy the constraint is
+        // on: the multiplier starts to move with the learner's own moves.
+        if let Some(m) = st
+            .multiplier
+            .as_mut()
+            .filter(|_| st.step >= st.cfg.warmup_steps)
+        {
+            m.observe(
+                st.world.last_cost(),
+                st.cfg.cost_limit,
+                st.cfg.multiplier_lr,
+            );
+        }
         st.step += 1;
         if info.truncated || info.terminated {
             st.episode += 1;
@@ -196,6 +220,9 @@ impl Trainer {
         }
         // update
         if st.step > st.cfg.warmup_steps && st.replay.len >= st.cfg.seq_len {
+            if let Some(m) = &st.multiplier {
+                st.agent.set_cost_price(m.value);
+            }
             let (agent, replay, rng) = (&mut st.agent, &st.replay, &mut st.rng);
             // The pool runs the minibatch's parts (`update_shards`); one
             // part runs here, which spares a hand-over to a pool thread
@@ -324,6 +351,12 @@ impl Trainer {
                 if let Some(dir) = out {
                     write_metrics(dir, &self.state.rows)?;
                 }
+                if let Some(m) = self.state.multiplier.as_mut() {
+                    m.record(self.state.step, eval.depletions_per_million / 1e6);
+                    if let Some(dir) = out {
+                        m.write_csv(dir)?;
+                    }
+                }
                 if let (Some(w), Some(row)) = (events.as_mut(), self.state.rows.last()) {
                     w.write_scalars(row.step, &row.scalars())?;
                 }
@@ -347,7 +380,7 @@ impl Trainer {
     /// evaluation it came from (its visit counts make `visits.png`).
     pub fn summary(&self) -> Result<(serde_json::Value, EvalResult)> {
         let eval = self.evaluate()?;
-        let json = serde_json::json!({
+        let mut json = serde_json::json!({
             "algo": self.state.cfg.algo.name(),
             "steps": self.state.step,
             "updates": self.state.agent.updates,
@@ -359,6 +392,11 @@ impl Trainer {
             "diagnostics": crate::eval::diagnostics_json(&eval),
             "note": "our world and maps; these are not the paper's numbers",
         });
+        if let Some(m) = &self.state.multiplier {
+            json["lagrange_multiplier"] = m.value.into();
+            json["cost_limit"] = self.state.cfg.cost_limit.into();
+            json["depletions_per_million_vehicle_steps"] = eval.depletions_per_million.into();
+        }
         Ok((json, eval))
     }
 }

@@ -317,3 +317,64 @@ fn two_updates_per_step_resume_bit_for_bit_and_double_the_updates() {
     assert_ne!(common::weight_bits(&full), common::weight_bits(&single));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn the_lagrangian_learner_resumes_bit_for_bit_and_prices_depletion_by_its_multiplier() {
+    let dir = common::temp_dir("resume-lagrangian");
+    // A tiny battery: random warm-up moves deplete often, so the multiplier rises.
+    let lagrangian = |steps| {
+        let mut c = TrainConfig {
+            lagrangian: true,
+            cost_limit: 0.01,
+            multiplier_lr: 0.5,
+            ..small(&dir, Algo::Concomm, steps, 1)
+        };
+        c.world.battery_capacity = 3.0;
+        c
+    };
+    let (full, resumed) = common::full_and_resumed(&dir, lagrangian);
+    assert_eq!(
+        common::weight_bits(&full),
+        common::weight_bits(&resumed),
+        "weights differ after resume"
+    );
+    assert_eq!(full.state.multiplier, resumed.state.multiplier);
+    assert_eq!(full.state.replay, resumed.state.replay);
+    let m = full.state.multiplier.as_ref().unwrap();
+    assert!(
+        m.value > 0.0,
+        "depletions above the limit raise the multiplier"
+    );
+    assert_eq!(
+        m.rows.len(),
+        full.state.rows.len(),
+        "a multiplier row per metrics row"
+    );
+    // The replay keeps the sensing reward and the cost apart.
+    let stored = full.state.replay.len * 2;
+    let costs = &full.state.replay.costs[..stored];
+    assert!(costs.iter().any(|&c| c == 1.0) && costs.iter().all(|&c| c == 0.0 || c == 1.0));
+    assert!(
+        full.state.replay.rewards[..stored]
+            .iter()
+            .all(|&r| r >= 0.0),
+        "no penalty in the stored rewards"
+    );
+    let csv = std::fs::read_to_string(dir.join("part").join("lagrangian.csv")).unwrap();
+    assert_eq!(
+        csv.lines().next(),
+        Some("step,multiplier,train_cost,eval_cost")
+    );
+    assert_eq!(csv.lines().count(), 1 + m.rows.len());
+    // Without it the same config trains otherwise (the world's penalty in
+    // the replay's rewards, no costs kept).
+    let mut plain = Trainer::new(TrainConfig {
+        lagrangian: false,
+        ..lagrangian(180)
+    })
+    .unwrap();
+    plain.run(None, false).unwrap();
+    assert!(plain.state.multiplier.is_none() && plain.state.replay.costs.is_empty());
+    assert_ne!(common::weight_bits(&full), common::weight_bits(&plain));
+    std::fs::remove_dir_all(&dir).ok();
+}
