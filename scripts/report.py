@@ -49,7 +49,15 @@ from campaign import (  # noqa: E402
 
 # The files of a run folder this report reads (and `campaigns/.gitignore`
 # keeps in git), beside each results folder's `campaign.json`.
-RUN_RECORDS = ("config.toml", "metrics.csv", "summary.json", "timing.json", "eval.jsonl", "visits.csv")
+RUN_RECORDS = (
+    "config.toml",
+    "metrics.csv",
+    "summary.json",
+    "timing.json",
+    "eval.jsonl",
+    "visits.csv",
+    "lagrangian.csv",
+)
 LAST = 10  # metrics rows averaged for "last 10 evaluations"
 FLAT_SHARE = 0.2  # the share of the budget over which a curve must be flat
 CMAP = "viridis"  # perceptual colour map of every heat map
@@ -579,6 +587,133 @@ def section_messages(ctx: dict, exp: dict) -> tuple[str, str]:
     return "\n\n".join(parts), verdict
 
 
+def vehicles_of(run: Path) -> int:
+    """Vehicles of a run, from its config.toml (0 when unreadable)."""
+    try:
+        with (run / "config.toml").open("rb") as f:
+            return int(tomllib.load(f)["world"]["num_vehicles"])
+    except (OSError, KeyError, ValueError, tomllib.TOMLDecodeError):
+        return 0
+
+
+def shield_pairs(ctx: dict, exp: dict) -> list[dict]:
+    """Per policy (source experiment and variant), each seed's evaluation as
+    trained (tag `free`) and behind the shield (tag `shield`), on the same
+    episodes, with the vehicle-steps each covers."""
+    groups = []
+    for ev in exp.get("evals", []):
+        if ev.get("tag") != "shield":
+            continue
+        source = ctx["by_name"][ev.get("from", exp.get("from", exp["name"]))]
+        natives = [v for v in source.get("variants", []) if v["kind"] == "native"]
+        chosen = natives if ev["variant"] == "*" else [v for v in natives if v["name"] == ev["variant"]]
+        for v in chosen:
+            pairs = []
+            for shielded in seeds_of(ctx["results"] / exp["name"] / f"{v['name']}-shield"):
+                free = ctx["results"] / exp["name"] / f"{v['name']}-free" / shielded.name
+                a, b = read_json_lines(free / "eval.jsonl"), read_json_lines(shielded / "eval.jsonl")
+                if not (a and b):
+                    continue
+                n = vehicles_of(run_folder(ctx["results"], source, v) / shielded.name)
+                pairs.append({"free": a[-1], "shield": b[-1], "vehicle_steps": b[-1]["episodes"] * b[-1]["steps"] * n})
+            if pairs:
+                groups.append({"source": source, "variant": v, "pairs": pairs})
+    return groups
+
+
+def section_shield(ctx: dict, exp: dict) -> tuple[str, str]:
+    """Each policy as trained and behind the shield: the depletion events the
+    guarantee removes and the reward and sensing it costs."""
+    groups = shield_pairs(ctx, exp)
+    if not groups:
+        return "", "No evaluations were written: nothing to judge."
+    lines = [
+        "| policy | seeds | avg reward as trained | behind the shield | change: IQM [95% CI] | sensing change (%) "
+        "| depletion events per 10^6 vehicle-steps: as trained / shield | vehicle-steps behind the shield |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    events, steps, within, worst = 0.0, 0, 0, None
+    for g in groups:
+        free = [p["free"] for p in g["pairs"]]
+        shield = [p["shield"] for p in g["pairs"]]
+        reward_free = [r["avg_reward_per_vehicle_step"] for r in free]
+        reward_shield = [r["avg_reward_per_vehicle_step"] for r in shield]
+        change = [b - a for a, b in zip(reward_free, reward_shield, strict=True)]
+        sensing = [
+            100.0 * (b["sensing_per_vehicle_step"] - a["sensing_per_vehicle_step"]) / a["sensing_per_vehicle_step"]
+            for a, b in zip(free, shield, strict=True)
+        ]
+        rate = lambda rows: statistics.fmean(r["depletions_per_million_vehicle_steps"] for r in rows)  # noqa: E731
+        covered = sum(p["vehicle_steps"] for p in g["pairs"])
+        events += sum(r["depletions_per_million_vehicle_steps"] * p["vehicle_steps"] / 1e6
+                      for r, p in zip(shield, g["pairs"], strict=True))  # fmt: skip
+        steps += covered
+        sensing_iqm = rstats.iqm(sensing)
+        within += sensing_iqm >= -5.0
+        worst = sensing_iqm if worst is None else min(worst, sensing_iqm)
+        label = f"{g['source']['name']}: {g['variant']['label']}"
+        lines.append(
+            f"| {label} | {len(change)} | {interval(reward_free)} | {interval(reward_shield)} | {interval(change)} "
+            f"| {sensing_iqm:+.1f} | {rate(free):,.0f} / {rate(shield):,.0f} | {covered:,} |"
+        )
+    verdict = (
+        f"Beyond the paper: behind the shield, {events:.0f} depletion events in {steps / 1e6:.2f} million "
+        f"vehicle-steps over {len(groups)} policies; the sensing of {within} of {len(groups)} stays within 5% of "
+        f"their own as trained (the largest change {worst:+.1f}%)."
+    )
+    return "\n".join(lines), verdict
+
+
+def depletion_rate(run: dict) -> float:
+    """Execution-phase depletion events per vehicle-step over a run's last
+    10 evaluations: its penalty column over the price c it was evaluated at."""
+    try:
+        with (run["path"] / "config.toml").open("rb") as f:
+            price = float(tomllib.load(f)["world"]["depletion_penalty"])
+    except (OSError, KeyError, ValueError, tomllib.TOMLDecodeError):
+        return float("nan")
+    return last_mean(run, "penalty") / price if price > 0 else float("nan")
+
+
+def section_lagrangian(ctx: dict, exp: dict) -> tuple[str, str]:
+    """The Lagrangian learner against its limit d: rewards priced at the
+    world's c, and the execution phase's depletion rate against d."""
+    table, table_stats = learner_table(ctx["results"], exp, exp["variants"])
+    if not table_stats:
+        return table, "No runs finished: nothing to judge."
+    lines = [
+        "| method | limit d | depletion events per vehicle-step, last 10 evals: IQM [95% CI] "
+        "| multiplier at the end (mean over seeds) |",
+        "|---|---|---|---|",
+    ]
+    verdicts = []
+    for v in exp["variants"]:
+        runs = variant_runs(ctx["results"], exp, v)
+        if not runs:
+            continue
+        rates = [depletion_rate(r) for r in runs]
+        limits = {float(r["summary"]["cost_limit"]) for r in runs if "cost_limit" in r["summary"]}
+        multipliers = [
+            float(r["summary"]["lagrange_multiplier"]) for r in runs if "lagrange_multiplier" in r["summary"]
+        ]
+        d = limits.pop() if len(limits) == 1 else None
+        est = rstats.estimate_iqm(rates) if all(x == x for x in rates) else None
+        multiplier = f"{statistics.fmean(multipliers):.1f}" if multipliers else "-"
+        limit = d if d is not None else "-"
+        lines.append(f"| {v['label']} | {limit} | {est.text(5) if est else '-'} | {multiplier} |")
+        if d is not None and est is not None:
+            kept = "within it" if est.high <= d else ("above it" if est.low > d else "not resolved")
+            verdicts.append(f"{v['label']}: {est.value:.5f} against d = {d} ({kept})")
+    verdict = (
+        "Beyond the paper: the execution phase's depletion rate of each Lagrangian learner against its limit: "
+        + "; ".join(verdicts)
+        + "."
+        if verdicts
+        else "No Lagrangian run finished: nothing to judge."
+    )
+    return table + "\n\n" + "\n".join(lines), verdict
+
+
 def run_timing(run: dict) -> tuple[float, float]:
     """(wall seconds, CPU seconds) a run took over all its sittings (timing.json)."""
     sittings = read_sittings(run["path"] / "timing.json")
@@ -684,6 +819,8 @@ SECTIONS = {
     "scale": section_scale,
     "messages": section_messages,
     "libraries": section_libraries,
+    "shield": section_shield,
+    "lagrangian": section_lagrangian,
 }
 
 DIFFERENCES = """\

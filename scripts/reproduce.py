@@ -474,16 +474,23 @@ def plan_evals(experiments: dict[int, dict], all_experiments: dict[int, dict], b
             for variant in variants:
                 for seed in seeds_for(source, budget):
                     run = run_folder(results, source, variant) / str(seed)
-                    out = results / exp["name"] / variant["name"] / str(seed)
+                    # `tag` keeps two evaluations of one run apart (with and without the shield).
+                    folder = variant["name"] + (f"-{ev['tag']}" if ev.get("tag") else "")
+                    out = results / exp["name"] / folder / str(seed)
                     args = ["--json"]
                     if "steps" in ev:
                         args += ["--steps", str(min(ev["steps"], budget["max_eval_steps"]))]
                     if "episodes" in ev:
-                        args += ["--episodes", str(ev["episodes"])]
+                        args += [
+                            "--episodes",
+                            str(min(ev["episodes"], budget.get("max_eval_episodes", ev["episodes"]))),
+                        ]
                     if "messages" in ev:
                         args += ["--messages", ev["messages"]]
                     if "penalty" in ev:
                         args += ["--penalty", str(ev["penalty"])]
+                    if "shield" in ev:
+                        args += ["--shield", ev["shield"]]
                     if ev.get("heatmap"):
                         args += ["--heatmap", str(out / "visits.csv")]
                     calls.append({"run": run, "out": out, "args": args})
@@ -665,6 +672,11 @@ def parse_args(argv: list[str] | None):
     )
     p.add_argument("--report-only", action="store_true", help="only rewrite REPORT.md and the figures")
     p.add_argument(
+        "--evals-only",
+        action="store_true",
+        help="train nothing: run the extra evaluations of the runs that are complete, then write the report",
+    )
+    p.add_argument(
         "--status",
         action="store_true",
         help="print what is done, the CPU time per trial kind and the time left, then exit (runs nothing)",
@@ -782,14 +794,17 @@ def main(argv: list[str] | None = None) -> int:
         todo = [t for t in trials if not is_complete(t)]
         names = ", ".join(f"{n} {e['name']}" for n, e in experiments.items())
         print(f"budget {a.budget}: experiments {names}")
-        print(f"{len(trials)} runs, {len(trials) - len(todo)} already complete (skipped), {len(todo)} to run")
+        print(
+            f"{len(trials)} runs, {len(trials) - len(todo)} already complete (skipped), "
+            + ("none trained (--evals-only)" if a.evals_only else f"{len(todo)} to run")
+        )
         outcome = "finished"
         try:
-            if todo:
+            if todo and not a.evals_only:
                 storage = a.storage or str(results / "_tune")
                 failed = run_sweep(todo, f"reproduce-{a.budget}", a.address, a.num_cpus, storage, a.node_dir)
             missing = [t["id"] for t in trials if not is_complete(t)]
-            if missing and not failed:
+            if missing and not failed and not a.evals_only:
                 # Ray Tune stops gracefully on Ctrl-C and returns: the files say what finished.
                 interrupted = True
             # The runs the evaluations read may belong to experiments not selected.

@@ -22,7 +22,7 @@ sys.path.insert(0, str(ROOT / "scripts"))
 
 import reproduce  # noqa: E402
 
-ALL = ",".join(str(n) for n in range(1, 10))
+ALL = ",".join(str(n) for n in range(1, 12))
 # Experiment 1 at the smoke budget: ten learners (three at the best
 # settings, two with the attention aggregate) and two reference fleets, one
 # seed.
@@ -61,7 +61,7 @@ def copy_of(results: Path, tmp_path: Path, experiments: tuple[str, ...] = ("conv
 
 def test_every_experiment_config_loads_and_plans():
     experiments = reproduce.load_experiments()
-    assert sorted(experiments) == list(range(1, 10))
+    assert sorted(experiments) == list(range(1, 12))
     budget = reproduce.load_budget("quick")
     trials = reproduce.plan_trials(experiments, budget, Path("/r"), Path("/d"))
     ids = [t["id"] for t in trials]
@@ -141,6 +141,93 @@ def test_evaluations_wait_for_their_run_and_a_recorded_one_needs_no_checkpoint(t
     assert len(failures) == 1 and "no checkpoint" in failures[0] and "lost-eval" in failures[0]
 
 
+def test_the_shield_experiment_pairs_each_policy_with_itself_behind_the_shield(tmp_path):
+    import report
+
+    experiments = reproduce.load_experiments()
+    (number,) = [n for n, e in experiments.items() if e["name"] == "shield"]
+    calls = reproduce.plan_evals({number: experiments[number]}, experiments, reproduce.load_budget("full"), tmp_path)
+    by_out = {c["out"].relative_to(tmp_path).as_posix(): c for c in calls}
+    free, shield = by_out["shield/concomm-free/0"], by_out["shield/concomm-shield/0"]
+    assert free["run"] == shield["run"] == tmp_path / "convergence" / "concomm" / "0"
+    assert shield["args"] == ["--json", "--episodes", "100", "--shield", "reserve"]
+    assert free["args"] == ["--json", "--episodes", "100"]
+    assert by_out["shield/c-40-shield/1"]["args"] == [
+        "--json",
+        "--episodes",
+        "100",
+        "--penalty",
+        "40.0",
+        "--shield",
+        "reserve",
+    ]
+    assert by_out["shield/c-20-shield/1"]["run"] == tmp_path / "penalty" / "c-20" / "1"
+    smoke = reproduce.plan_evals({number: experiments[number]}, experiments, reproduce.load_budget("smoke"), tmp_path)
+    assert all(c["args"][1:3] == ["--episodes", "3"] for c in smoke), "the smoke budget caps the episodes"
+
+    # Two seeds of experiment 1's ConComm, evaluated both ways.
+    def line(avg, sensing, rate):
+        return json.dumps({"episodes": 100, "steps": 200, "avg_reward_per_vehicle_step": avg,
+                           "sensing_per_vehicle_step": sensing, "depletions_per_million_vehicle_steps": rate})  # fmt: skip
+
+    for seed, (a, b) in enumerate([(20.0, 20.5), (19.0, 19.5)]):
+        run = tmp_path / "convergence" / "concomm" / str(seed)
+        run.mkdir(parents=True)
+        (run / "config.toml").write_text("[world]\nnum_vehicles = 12\n")
+        for tag, text in (("free", line(a, 25.0, 1000.0)), ("shield", line(b, 24.0, 0.0))):
+            out = tmp_path / "shield" / f"concomm-{tag}" / str(seed)
+            out.mkdir(parents=True)
+            (out / "eval.jsonl").write_text(text + "\n")
+    ctx = {
+        "results": tmp_path,
+        "figures": tmp_path / "figures",
+        "by_name": {e["name"]: e for e in experiments.values()},
+    }
+    body, verdict = report.section_shield(ctx, experiments[number])
+    (row,) = [r for r in body.splitlines() if r.startswith("| convergence: ConComm |")]
+    cells = [c.strip() for c in row.split("|")[1:-1]]
+    assert cells[1] == "2" and cells[4].startswith("0.50 [0.50, 0.50]")
+    assert cells[5:] == ["-4.0", "1,000 / 0", "480,000"]
+    assert verdict == (
+        "Beyond the paper: behind the shield, 0 depletion events in 0.48 million vehicle-steps over 1 policies; "
+        "the sensing of 1 of 1 stays within 5% of their own as trained (the largest change -4.0%)."
+    )
+
+
+def test_the_lagrangian_experiment_judges_each_limit_by_the_execution_phase_depletion_rate(tmp_path):
+    import report
+
+    experiments = reproduce.load_experiments()
+    (number,) = [n for n, e in experiments.items() if e["name"] == "lagrangian"]
+    exp = experiments[number]
+    trials = reproduce.plan_trials({number: exp}, reproduce.load_budget("full"), tmp_path, Path("/d"))
+    sets = {t["id"]: t["native_set"] for t in trials}
+    assert sets["lagrangian/concomm-d-0.003/2"] == ["lagrangian=true", "cost_limit=0.003"]
+    assert sets["lagrangian/ddpg-d-0.001/0"] == ["lagrangian=true"]
+    assert not any(t["id"].startswith("lagrangian/concomm-c-40") for t in trials), "experiment 1's runs"
+
+    # d = 0.001 kept (0.0005 per vehicle-step: penalty 0.02 at c = 40); d = 0.0003 broken (0.001).
+    for variant, penalty, d in (("concomm-d-0.001", 0.02, 0.001), ("concomm-d-0.0003", 0.04, 0.0003)):
+        for seed in (0, 1):
+            run = tmp_path / "lagrangian" / variant / str(seed)
+            run.mkdir(parents=True)
+            (run / "config.toml").write_text("[world]\ndepletion_penalty = 40.0\n")
+            rows = "step,avg_reward,sensing,penalty\n" + "".join(f"{k},20.0,20.02,{penalty}\n" for k in range(12))
+            (run / "metrics.csv").write_text(rows)
+            summary = {"steps": 50000, "avg_reward_per_vehicle_step": 20.0, "sensing_per_vehicle_step": 20.02,
+                       "penalty_per_vehicle_step": penalty, "cost_limit": d, "lagrange_multiplier": 50.0 + seed}  # fmt: skip
+            (run / "summary.json").write_text(json.dumps(summary))
+    ctx = {
+        "results": tmp_path,
+        "figures": tmp_path / "figures",
+        "by_name": {e["name"]: e for e in experiments.values()},
+    }
+    body, verdict = report.section_lagrangian(ctx, exp)
+    assert "| ConComm, d = 0.001 (default) | 0.001 | 0.00050 [0.00050, 0.00050] | 50.5 |" in body
+    assert "ConComm, d = 0.001 (default): 0.00050 against d = 0.001 (within it)" in verdict
+    assert "ConComm, d = 0.0003: 0.00100 against d = 0.0003 (above it)" in verdict
+
+
 def test_world_overrides_become_set_arguments():
     assert reproduce.flatten("world.", {"comm": {"receivers": "range", "range": 4.0}}) == [
         'world.comm.receivers="range"',
@@ -172,7 +259,7 @@ def test_smoke_sweep_writes_every_run_and_the_report(smoke):
         )
     report = (smoke / "REPORT.md").read_text()
     assert "Partial" not in report
-    for number in range(1, 10):
+    for number in range(1, 12):
         assert f"## {number}. " in report
     assert "**Paper's claim:**" in report and "**Here:**" in report
     for ext in ("png", "svg"):
