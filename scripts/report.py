@@ -605,8 +605,9 @@ def shield_pairs(ctx: dict, exp: dict) -> list[dict]:
         if ev.get("tag") != "shield":
             continue
         source = ctx["by_name"][ev.get("from", exp.get("from", exp["name"]))]
-        natives = [v for v in source.get("variants", []) if v["kind"] == "native"]
-        chosen = natives if ev["variant"] == "*" else [v for v in natives if v["name"] == ev["variant"]]
+        kinds = ev.get("kinds", ["native"])
+        own = [v for v in source.get("variants", []) if v["kind"] in kinds]
+        chosen = own if ev["variant"] == "*" else [v for v in own if v["name"] == ev["variant"]]
         for v in chosen:
             pairs = []
             for shielded in seeds_of(ctx["results"] / exp["name"] / f"{v['name']}-shield"):

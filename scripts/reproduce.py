@@ -469,8 +469,11 @@ def plan_evals(experiments: dict[int, dict], all_experiments: dict[int, dict], b
     for exp in experiments.values():
         for ev in exp.get("evals", []):
             source = by_name[ev.get("from", exp.get("from", exp["name"]))]
-            natives = [v for v in source.get("variants", []) if v["kind"] == "native"]
-            variants = natives if ev["variant"] == "*" else [v for v in natives if v["name"] == ev["variant"]]
+            # Native runs by default; `kinds` adds the Python baselines (their
+            # `eval --json` prints what concomm's does).
+            kinds = ev.get("kinds", ["native"])
+            own = [v for v in source.get("variants", []) if v["kind"] in kinds]
+            variants = own if ev["variant"] == "*" else [v for v in own if v["name"] == ev["variant"]]
             for variant in variants:
                 for seed in seeds_for(source, budget):
                     run = run_folder(results, source, variant) / str(seed)
@@ -493,7 +496,7 @@ def plan_evals(experiments: dict[int, dict], all_experiments: dict[int, dict], b
                         args += ["--shield", ev["shield"]]
                     if ev.get("heatmap"):
                         args += ["--heatmap", str(out / "visits.csv")]
-                    calls.append({"run": run, "out": out, "args": args})
+                    calls.append({"run": run, "out": out, "args": args, "kind": variant["kind"]})
     return calls
 
 
@@ -509,15 +512,18 @@ def run_evals(calls: list[dict], data_dir: Path, complete: set[Path]) -> list[st
         if call["run"] not in complete:
             continue
         target = call["out"] / "eval.jsonl"
-        checkpoint = call["run"] / "checkpoint.safetensors"
+        baseline = call.get("kind") == "baseline"
+        checkpoint = call["run"] / ("checkpoint.pt" if baseline else "checkpoint.safetensors")
         if target.exists() and (not checkpoint.exists() or target.stat().st_mtime >= checkpoint.stat().st_mtime):
             continue  # done after the run's last checkpoint: nothing new to evaluate
         if not checkpoint.exists():
             failures.append(f"{call['out']}: no checkpoint in {call['run']} (its training run failed?)")
             continue
         call["out"].mkdir(parents=True, exist_ok=True)
-        cmd = [concomm_binary(), "eval", "--checkpoint", str(checkpoint), *call["args"]]
-        done = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, CONCOMM_DATA_DIR=str(data_dir)))
+        evaluator = [sys.executable, "-m", "concomm_baselines"] if baseline else [concomm_binary()]
+        cmd = [*evaluator, "eval", "--checkpoint", str(checkpoint), *call["args"]]
+        env = dict(os.environ, CONCOMM_DATA_DIR=str(data_dir), **ONE_THREAD)
+        done = subprocess.run(cmd, capture_output=True, text=True, env=env)
         if done.returncode != 0:
             failures.append(f"{call['out']}: {' '.join(cmd)} failed: {done.stderr.strip()}")
             continue

@@ -259,6 +259,40 @@ def test_cli_train_and_eval(tmp_path):
     assert main(["train", "--algo", "maddpg", "--steps", "10", "--config", str(tmp_path / "none.toml")]) == 2
 
 
+def test_cli_eval_json_is_concomm_evals_and_honours_the_shield_and_the_price(tmp_path, capsys):
+    """The sweep's extra evaluations read a baseline's `eval --json` as they
+    read `concomm eval --json` (experiment 10: the shield)."""
+    from concomm_baselines import MAPPO
+    from concomm_baselines.__main__ import main
+
+    # A battery that runs dry within an episode unless the fleet recharges.
+    world = {"num_vehicles": 3, "width": 12, "height": 12, "stations": [[6.0, 6.0]], "battery_capacity": 20.0}
+    model = MAPPO(ms.VectorEnv(2, config=world), seed=0, n_steps=16, eval_every=40, eval_steps=60)
+    model.learn(40, progress_bar=False, out=tmp_path / "run")
+    ckpt = str(tmp_path / "run" / "checkpoint.pt")
+    capsys.readouterr()
+
+    def eval_json(*flags):
+        assert main(["eval", "--checkpoint", ckpt, "--json", *flags]) == 0
+        return json.loads(capsys.readouterr().out)
+
+    own = eval_json()
+    assert own["episodes"] == 3 and own["steps"] == 60
+    plain = model.evaluate()
+    assert own["avg_reward_per_vehicle_step"] == plain["avg_reward"], "the run's own episodes, as evaluate()"
+    free, shielded = eval_json("--episodes", "5"), eval_json("--episodes", "5", "--shield", "reserve")
+    assert free["episodes"] == shielded["episodes"] == 5
+    assert free["depletions_per_million_vehicle_steps"] > 0, "a young policy runs dry on this battery"
+    assert shielded["depletions_per_million_vehicle_steps"] == 0
+    priced = eval_json("--episodes", "5", "--penalty", "0")
+    assert (
+        priced["penalty_per_vehicle_step"] == 0
+        and priced["sensing_per_vehicle_step"] == free["sensing_per_vehicle_step"]
+    )
+    assert main(["eval", "--checkpoint", ckpt, "--episodes", "5"]) == 2
+    assert "--episodes need --json" in capsys.readouterr().err
+
+
 def test_cli_trains_on_one_torch_thread_unless_told(tmp_path, capsys):
     import torch
 

@@ -152,6 +152,10 @@ def test_the_shield_experiment_pairs_each_policy_with_itself_behind_the_shield(t
     assert free["run"] == shield["run"] == tmp_path / "convergence" / "concomm" / "0"
     assert shield["args"] == ["--json", "--episodes", "100", "--shield", "reserve"]
     assert free["args"] == ["--json", "--episodes", "100"]
+    maddpg = by_out["shield/maddpg-shield/4"]
+    assert maddpg["kind"] == "baseline" and maddpg["run"] == tmp_path / "convergence" / "maddpg" / "4"
+    assert "shield/greedy-shield/0" not in by_out, "a reference fleet has no policy to evaluate"
+    assert "shield/c-0-shield/0" in by_out and by_out["shield/c-0-shield/0"]["kind"] == "native"
     assert by_out["shield/c-40-shield/1"]["args"] == [
         "--json",
         "--episodes",

@@ -53,6 +53,17 @@ def main(argv: list[str] | None = None) -> int:
     )
     e = sub.add_parser("eval", help="execution phase of a saved model")
     e.add_argument("--checkpoint", required=True)
+    e.add_argument(
+        "--json",
+        action="store_true",
+        help="print what `concomm eval --json` prints for a native policy (the sweep's extra evaluations read it)",
+    )
+    e.add_argument("--episodes", type=int, default=None, help="with --json: episodes (default: the run's eval seeds)")
+    e.add_argument("--steps", type=int, default=None, help="with --json: steps per episode (default: the run's)")
+    e.add_argument(
+        "--shield", choices=["none", "reserve"], default=None, help="with --json: the world's battery shield"
+    )
+    e.add_argument("--penalty", type=float, default=None, help="with --json: price depletion at this c instead")
     a = p.parse_args(argv)
     try:
         if a.command == "train":
@@ -116,7 +127,22 @@ def main(argv: list[str] | None = None) -> int:
             cls = ALGOS.get(algo)
             if cls is None:
                 raise ValueError(f"{a.checkpoint!r} is not a baselines checkpoint (algo {algo!r})")
-            print(json.dumps(cls.load(a.checkpoint).evaluate(), indent=2))
+            extra = {"--episodes": a.episodes, "--steps": a.steps, "--shield": a.shield, "--penalty": a.penalty}
+            if not a.json and any(v is not None for v in extra.values()):
+                given = [k for k, v in extra.items() if v is not None]
+                raise ValueError(f"{', '.join(given)} need --json (the plain output is the run's own evaluation)")
+            model = cls.load(a.checkpoint)
+            if not a.json:
+                print(json.dumps(model.evaluate(), indent=2))
+            else:
+                world = {}
+                if a.shield is not None:
+                    world["shield"] = a.shield
+                if a.penalty is not None:
+                    if not (a.penalty >= 0 and a.penalty < float("inf")):
+                        raise ValueError(f"--penalty: expected a finite battery penalty >= 0, got {a.penalty}")
+                    world["depletion_penalty"] = a.penalty
+                print(json.dumps(model.evaluate_as_concomm(a.episodes, a.steps, world)))
     except RecursionError:
         print("error: the config is nested too deeply to read (a TOML table inside itself hundreds of times)",
               file=sys.stderr)  # fmt: skip

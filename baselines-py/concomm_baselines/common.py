@@ -25,6 +25,7 @@ from mobile_sensing import _core
 from mobile_sensing.evaluation import (
     METRICS_COLUMNS,
     execution_phase,
+    execution_stats,
     world_toml,
     write_atomically,
     write_metrics,
@@ -250,6 +251,36 @@ class BaseAlgorithm(abc.ABC):
         return execution_phase(
             policy, self.env.config, eval_seeds=self.hp["eval_seeds"], eval_steps=self.hp["eval_steps"]
         )
+
+    def evaluate_as_concomm(
+        self, episodes: int | None = None, steps: int | None = None, world: dict | None = None
+    ) -> dict:
+        """What ``concomm eval --json`` reports for a native policy, for this
+        model: ``episodes`` episodes (the run's eval seeds first, then seed
+        10000 + i for the i-th, the native rule), ``steps`` each (default
+        ``eval_steps``), on the run's world with ``world``'s keys changed
+        (``shield``, ``depletion_penalty``)."""
+        seeds = list(self.hp["eval_seeds"])
+        n = check("episodes", episodes, int, 1, 100_000) if episodes is not None else len(seeds)
+        seeds = [seeds[i] if i < len(seeds) else 10_000 + i for i in range(n)]
+        steps = check("steps", steps, int, 1, 2**24) if steps is not None else self.hp["eval_steps"]
+        config = dict(self.env.config, **(world or {}))
+
+        def policy(obs, state):
+            return self.predict(obs, state=state, deterministic=True)
+
+        stats = execution_stats(policy, config, eval_seeds=seeds, eval_steps=steps)
+        return {
+            "algo": self.algo,
+            "messages": "none",
+            "episodes": n,
+            "steps": steps,
+            "sensing_per_vehicle_step": stats["sensing"],
+            "penalty_per_vehicle_step": stats["penalty"],
+            "depletions_per_million_vehicle_steps": stats["depletions_per_million"],
+            "avg_reward_per_vehicle_step": stats["avg_reward"],
+            "coverage": stats["coverage"],
+        }
 
     # ----- learning loop ----------------------------------------------------
     def learn(

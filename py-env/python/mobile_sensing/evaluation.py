@@ -69,6 +69,25 @@ def execution_phase(
     as ``concomm eval`` (``env_core::execution`` through
     ``_core.ExecutionPhase``): this function only asks ``policy`` for the
     actions."""
+    stats = execution_stats(policy, config, eval_seeds=eval_seeds, eval_steps=eval_steps)
+    return {
+        **{key: stats[key] for key in EXECUTION_KEYS},
+        "q_mean": math.nan,
+        "return_mean": math.nan,
+        "message_std": 0.0,
+    }
+
+
+def execution_stats(
+    policy: Policy,
+    config: dict,
+    *,
+    eval_seeds: Sequence[int] = EVAL_SEEDS,
+    eval_steps: int = EVAL_STEPS,
+) -> dict:
+    """:func:`execution_phase`'s run, with every statistic the Rust phase
+    keeps (``ExecutionPhase.stats()``: also station use, headings, visits and
+    ``depletions_per_million``)."""
     seeds = [int(s) for s in eval_seeds]
     if not seeds:
         raise ValueError("eval_seeds must hold at least one seed, got none")
@@ -85,13 +104,7 @@ def execution_phase(
             raise ValueError(f"the policy returned actions of shape {actions.shape}, expected {obs.shape[:2] + (2,)}")
         phase.step(actions)
         obs = phase.observations()
-    stats = phase.stats()
-    return {
-        **{key: stats[key] for key in EXECUTION_KEYS},
-        "q_mean": math.nan,
-        "return_mean": math.nan,
-        "message_std": 0.0,
-    }
+    return phase.stats()
 
 
 #: What :func:`execution_phase` reports from the Rust statistics, in the
