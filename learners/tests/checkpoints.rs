@@ -353,7 +353,7 @@ fn the_lagrangian_learner_resumes_bit_for_bit_and_prices_depletion_by_its_multip
     // The replay keeps the sensing reward and the cost apart.
     let stored = full.state.replay.len * 2;
     let costs = &full.state.replay.costs[..stored];
-    assert!(costs.iter().any(|&c| c == 1.0) && costs.iter().all(|&c| c == 0.0 || c == 1.0));
+    assert!(costs.contains(&1.0) && costs.iter().all(|&c| c == 0.0 || c == 1.0));
     assert!(
         full.state.replay.rewards[..stored]
             .iter()
