@@ -240,16 +240,19 @@ class BaseAlgorithm(abc.ABC):
         self.rng = np.random.default_rng(seed)
 
     # ----- evaluation (docs/metrics.md) -------------------------------------
+    def _deterministic_policy(self, obs, state):
+        """The policy both evaluations run: no exploration noise."""
+        return self.predict(obs, state=state, deterministic=True)
+
     def evaluate(self) -> dict:
         """The native execution phase (``mobile_sensing.evaluation``): no
         exploration, world m reset with ``eval_seeds[m]``, ``eval_steps``
         steps, means per vehicle and step."""
-
-        def policy(obs, state):
-            return self.predict(obs, state=state, deterministic=True)
-
         return execution_phase(
-            policy, self.env.config, eval_seeds=self.hp["eval_seeds"], eval_steps=self.hp["eval_steps"]
+            self._deterministic_policy,
+            self.env.config,
+            eval_seeds=self.hp["eval_seeds"],
+            eval_steps=self.hp["eval_steps"],
         )
 
     def evaluate_as_concomm(
@@ -265,11 +268,7 @@ class BaseAlgorithm(abc.ABC):
         seeds = [seeds[i] if i < len(seeds) else 10_000 + i for i in range(n)]
         steps = check("steps", steps, int, 1, 2**24) if steps is not None else self.hp["eval_steps"]
         config = dict(self.env.config, **(world or {}))
-
-        def policy(obs, state):
-            return self.predict(obs, state=state, deterministic=True)
-
-        stats = execution_stats(policy, config, eval_seeds=seeds, eval_steps=steps)
+        stats = execution_stats(self._deterministic_policy, config, eval_seeds=seeds, eval_steps=steps)
         return {
             "algo": self.algo,
             "messages": "none",
