@@ -340,6 +340,31 @@ def test_status_estimates_a_sweep_not_started_from_the_budgets_prior_rates(tmp_p
         assert key in full["prior_cpu_s_per_1k"], key
 
 
+def test_status_splits_the_budgets_cpu_time_by_experiment(tmp_path):
+    experiments = reproduce.select(reproduce.load_experiments(), [1, 2])
+    trials = reproduce.plan_trials(experiments, reproduce.load_budget("smoke"), tmp_path / "results", Path("/d"))
+    priors = {reproduce.rate_key(t): 10.0 for t in trials if t["kind"] == "native"}
+    text, totals = reproduce.status(trials, 2, priors)
+    rows = {line.split(" | ")[0].lstrip("| "): line for line in text.splitlines() if line.startswith("| ")}
+    # A row per experiment that trains (the execution phase only evaluates experiment 1's runs).
+    training = {t["id"].split("/")[0] for t in trials}
+    assert experiments[1]["name"] in training and experiments[2]["name"] not in training
+    for name in training:
+        assert name in rows, name
+    # The native trials' CPU time to come, by experiment, adds up to the total;
+    # the baselines have no prior here, so their experiment is marked open.
+    native_left = {
+        name: 10.0 / 1000 * sum(t["steps"] for t in trials if t["kind"] == "native" and t["id"].startswith(name + "/"))
+        for name in training
+    }
+    assert sum(native_left.values()) == pytest.approx(totals["left_cpu_s"])
+    for name, cost in native_left.items():
+        cells = rows[name].strip("| ").split(" | ")
+        assert cells[4].startswith(f"{cost / 3600:.2f}"), rows[name]
+    convergence = experiments[1]["name"]
+    assert rows[convergence].count("+ ?") == 3, rows[convergence]
+
+
 def test_report_changes_when_a_run_changes(smoke, tmp_path):
     copy = copy_of(smoke, tmp_path)
     run = copy / "convergence" / "concomm" / "0"
