@@ -166,6 +166,13 @@ def flatness_of(runs: list[dict]) -> rstats.Flatness | None:
     return rstats.flatness(*curve, share=FLAT_SHARE)
 
 
+def dips_of(runs: list[dict]) -> rstats.Dips | None:
+    curve = curve_of(runs)
+    if curve is None or not np.isfinite(curve[1]).all():
+        return None
+    return rstats.dips(*curve, skip=FLAT_SHARE)
+
+
 def flat_text(f: rstats.Flatness | None) -> str:
     if f is None:
         return "-"
@@ -175,14 +182,14 @@ def flat_text(f: rstats.Flatness | None) -> str:
 def learner_table(results: Path, exp: dict, variants: list[dict]) -> tuple[str, dict]:
     lines = [
         "| method | seeds | avg reward, last 10 evals: IQM [95% CI] | final execution phase: IQM [95% CI] "
-        "| sensing | penalty | env steps | last 20%: change / seed sd |",
-        "|---|---|---|---|---|---|---|---|",
+        "| sensing | penalty | env steps | last 20%: change / seed sd | dips: seeds (worst eval) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     table_stats = {}
     for v in variants:
         runs = variant_runs(results, exp, v)
         if not runs:
-            lines.append(f"| {v['label']} | 0 | - | - | - | - | - | - |")
+            lines.append(f"| {v['label']} | 0 | - | - | - | - | - | - | - |")
             continue
         st = table_stats[v["name"]] = {
             "final": [final(r, "avg_reward") for r in runs],
@@ -192,12 +199,14 @@ def learner_table(results: Path, exp: dict, variants: list[dict]) -> tuple[str, 
             "kind": v["kind"],
             "label": v["label"],
             "flat": flatness_of(runs) if v["kind"] != "reference" else None,
+            "dips": dips_of(runs) if v["kind"] != "reference" else None,
             "steps": max(int(r["summary"].get("steps", 0)) for r in runs),
         }
         last = interval(st["last"]) if v["kind"] != "reference" else "-"
         lines.append(
             f"| {v['label']} | {len(runs)} | {last} | {interval(st['final'])} | {fmt(st['sensing'])} | "
-            f"{fmt(st['penalty'])} | {st['steps']:,} | {flat_text(st['flat'])} |"
+            f"{fmt(st['penalty'])} | {st['steps']:,} | {flat_text(st['flat'])} | "
+            f"{st['dips'].text() if st['dips'] else '-'} |"
         )
     return "\n".join(lines), table_stats
 
@@ -270,6 +279,12 @@ def ranking_verdict(table_stats: dict, key: str, what: str, subjects: list[str] 
         else:
             head = f"Holds for {label} ({mine.text()} {what}): above every other learner, each interval of the difference above 0"
         sentences.append(f"{head}; closest: {detail}.")
+        dips = table_stats[subject].get("dips")
+        if dips and dips.seeds:
+            sentences.append(
+                f"Its training curve collapses and recovers in {dips.seeds} of {dips.judged} seeds "
+                f"(an evaluation below half the final level after the first 20%, the lowest {dips.worst:.1f})."
+            )
     greedy = table_stats.get("greedy", {}).get("final", [])
     tail = f" The greedy heuristic reaches {rstats.mean(greedy):.2f}." if greedy else ""
     return " ".join(sentences) + tail, comparison_table(table_stats, found)
@@ -921,7 +936,10 @@ def write_report(
         "interval, and the probability of improvement P(X > Y) with its interval (the rliable protocol, computed by "
         "`scripts/stats.py` from its definitions). A claim *holds* only where the interval of the IQM difference "
         "excludes 0. *Last 20%: change / seed sd* is the rise of the mean curve over the last 20% of the budget "
-        "against the spread over seeds of their means there: *flat* when within it.",
+        "against the spread over seeds of their means there: *flat* when within it. A curve that collapses and "
+        "recovers can be *flat* by that rule with a wide spread, so the last column (*dips*) counts the seeds with an "
+        "evaluation after the first 20% of the budget below half their final level (the mean of their last 10), "
+        "and gives the lowest such evaluation.",
         "- **Map:** as each experiment says: `paper` scenario (12 vehicles, 40 x 40, 5 stations) or `scale` "
         "(128 vehicles, 80 x 80, 16 random stations); `vienna` is the street graph, `procedural` the embedded city.",
         *campaign_lines(results, trials),

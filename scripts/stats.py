@@ -223,3 +223,34 @@ def flatness(steps, curves, share: float = 0.2) -> Flatness:
     per_seed = curves[:, window].mean(1)
     spread = float(per_seed.std(ddof=1)) if per_seed.size > 1 else 0.0
     return Flatness(change, spread, (float(xs[0]), float(xs[-1])))
+
+
+@dataclass(frozen=True)
+class Dips:
+    """Collapses that a curve recovers from, which a mean over its last
+    evaluations hides: a seed dips when one of its evaluations after the
+    first ``skip`` of the budget falls below ``fraction`` of its own final
+    level (the mean of its last ``last`` evaluations). Seeds whose final
+    level is not above 0 cannot be judged by that rule and are left out of
+    ``judged``."""
+
+    seeds: int
+    judged: int
+    worst: float
+
+    def text(self) -> str:
+        return f"{self.seeds} of {self.judged} (worst {self.worst:.1f})" if self.judged else "-"
+
+
+def dips(steps, curves, *, skip: float = 0.2, fraction: float = 0.5, last: int = 10) -> Dips:
+    """``curves`` is one row per seed of the evaluations at ``steps``."""
+    steps = np.asarray(steps, dtype=float)
+    curves = np.asarray(curves, dtype=float)
+    if curves.ndim != 2 or curves.shape[1] != steps.size or steps.size == 0:
+        raise ValueError(f"expected one curve per seed over {steps.size} steps, got shape {curves.shape}")
+    after = curves[:, steps >= skip * steps[-1]]
+    final = curves[:, -last:].mean(1)
+    judged = final > 0
+    dipped = (after < fraction * final[:, None]).any(1) & judged
+    worst = float(after[judged].min()) if judged.any() else float("nan")
+    return Dips(int(dipped.sum()), int(judged.sum()), worst)

@@ -506,3 +506,24 @@ def test_tuning_gives_every_algorithm_the_same_budget_and_writes_the_choice(tmp_
     chosen = reproduce.load_tuned(out)
     assert set(chosen) == {"ddpg"} and set(chosen["ddpg"]) == {"actor_lr", "critic_lr", "exploration_std"}
     assert "trial-0" in out.read_text() and "trial-1" in out.read_text(), "every trial's score is recorded"
+
+
+def test_the_verdict_says_when_the_subjects_curve_collapsed_and_recovered():
+    """Regression: ConComm's Vienna runs fell to about -35 for a few thousand
+    steps and recovered; the last-20% rule called the curve flat, because the
+    collapse widened the seed spread, and the verdict said nothing of it."""
+    import report
+    import stats as rstats
+
+    def learner(label, scores, dips):
+        return {"last": scores, "final": scores, "kind": "native", "label": label, "dips": dips}
+
+    table = {
+        "concomm": learner("ConComm", [18.0, 18.5, 19.0], rstats.Dips(2, 3, -35.8)),
+        "ddpg": learner("DDPG", [19.5, 20.0, 20.5], rstats.Dips(0, 3, 14.4)),
+    }
+    verdict, _ = report.ranking_verdict(table, "last", "over the last 10 evaluations")
+    assert "collapses and recovers in 2 of 3 seeds" in verdict and "-35.8" in verdict
+    table["concomm"]["dips"] = rstats.Dips(0, 3, 16.0)
+    verdict, _ = report.ranking_verdict(table, "last", "over the last 10 evaluations")
+    assert "collapses" not in verdict

@@ -86,6 +86,25 @@ def test_flatness_is_the_rise_over_the_last_fifth_against_the_seed_spread():
     assert stats.flatness(steps, level).flat
 
 
+def test_dips_count_the_seeds_that_collapse_after_the_first_fifth_and_recover():
+    steps = np.arange(0, 10001, 500.0)
+    steady = np.full(steps.size, 20.0)
+    collapse = steady.copy()
+    collapse[15] = -30.0  # at 7,500 steps, then back to 20
+    early = steady.copy()
+    early[1] = 0.0  # at 500 steps: still the first fifth, not counted
+    d = stats.dips(steps, np.vstack([steady, collapse, early]))
+    assert (d.seeds, d.judged, d.worst) == (1, 3, -30.0)
+    assert d.text() == "1 of 3 (worst -30.0)"
+    # Exactly half the final level is not a dip; a final level at or below 0 is not judged.
+    half = steady.copy()
+    half[12] = 10.0
+    assert stats.dips(steps, np.vstack([half])).seeds == 0
+    d = stats.dips(steps, np.vstack([steady, np.full(steps.size, -5.0)]))
+    assert (d.seeds, d.judged, d.worst) == (0, 1, 20.0)
+    assert stats.dips(steps, np.vstack([np.full(steps.size, -5.0)])).text() == "-"
+
+
 def test_bad_tables_are_clear_errors():
     with pytest.raises(ValueError, match="at least one run"):
         stats.iqm([])
@@ -93,3 +112,5 @@ def test_bad_tables_are_clear_errors():
         stats.iqm([1.0, float("nan")])
     with pytest.raises(ValueError, match="one curve per seed over 3 steps"):
         stats.flatness([0, 1, 2], [[1, 2]])
+    with pytest.raises(ValueError, match="one curve per seed over 3 steps"):
+        stats.dips([0, 1, 2], [[1, 2]])
