@@ -468,6 +468,25 @@ def test_the_full_budget_evaluates_128_vehicle_runs_less_often_and_tunes_librari
     assert budget["tune_library_steps"] == budget["library_steps"]
 
 
+def test_the_full_budgets_replay_holds_a_whole_12_vehicle_run_for_every_off_policy_learner():
+    """Regression: at the learners' default of 400,000 transitions the replay
+    wrapped at 33,333 of the 50,000 steps, and ConComm at the paper's
+    settings then collapsed and recovered in every seed."""
+    budget = reproduce.load_budget("full")
+    experiments = reproduce.select(reproduce.load_experiments(), [1, 7])
+    trials = {t["id"]: t for t in reproduce.plan_trials(experiments, budget, Path("/r"), Path("/d"))}
+    whole_run = 12 * budget["steps"]
+
+    def capacity(trial):  # the last --set of a key wins
+        return [int(s.split("=")[1]) for s in trial["native_set"] if s.startswith("replay_capacity=")][-1]
+
+    for name in ("concomm", "concomm-nomi", "ddpg", "concomm-best"):
+        assert capacity(trials[f"convergence/{name}/0"]) >= whole_run, name
+    assert trials["convergence/maddpg/0"]["hp"]["buffer_size"] == capacity(trials["convergence/concomm/0"])
+    # 128 vehicles keep the learners' default: no replay this machine affords holds their run.
+    assert capacity(trials["scale/concomm/0"]) == 400_000
+
+
 def test_an_interrupted_tuning_chooses_nothing_for_an_algorithm_with_unfinished_runs(tmp_path):
     import tune
 
