@@ -72,7 +72,9 @@ def load_experiments(folder: Path = EXPERIMENTS) -> dict[int, dict]:
                     raise ValueError(
                         f"{exp['file']}: variant {v['name']!r} has same_as {v['same_as']!r}, which names no variant"
                     )
-    return experiments
+    # By number: the files sort as text, which put 10 and 11 before 1 (in the
+    # report's sections and the sweep's order).
+    return dict(sorted(experiments.items()))
 
 
 def run_folder(results: Path, exp: dict, variant: dict) -> Path:

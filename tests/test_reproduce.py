@@ -546,3 +546,9 @@ def test_the_verdict_says_when_the_subjects_curve_collapsed_and_recovered():
     table["concomm"]["dips"] = rstats.Dips(0, 3, 16.0)
     verdict, _ = report.ranking_verdict(table, "last", "over the last 10 evaluations")
     assert "collapses" not in verdict
+
+
+def test_experiments_come_in_the_order_of_their_numbers():
+    # Regression: the files sort as text, so the report began with 10 and 11.
+    numbers = list(reproduce.load_experiments())
+    assert numbers == sorted(numbers) and numbers[:2] == [1, 2]
