@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import json
+import subprocess
 import tomllib
 from pathlib import Path
 
@@ -23,6 +24,9 @@ LIBRARIES = ("sb3", "torchrl", "rllib", "agilerl", "benchmarl", "tianshou")
 #: Threads for every Python trainer of a trial: one trial, one CPU (the
 #: SB3 integration runs 24 x slower on two busy cores with torch's default).
 ONE_THREAD = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+#: What a run computes with: a change anywhere else (docs, experiments'
+#: texts, the report) leaves runs of two commits comparable.
+TRAINING_CODE = ("env-core", "learners", "py-env", "baselines-py", "integrations-py", "Cargo.toml", "Cargo.lock")
 
 
 def load_experiments(folder: Path = EXPERIMENTS) -> dict[int, dict]:
@@ -313,3 +317,25 @@ def write_atomically(path: Path, text: str) -> None:
     """A text file written atomically (mobile_sensing.files: temp file in the
     folder, fsync, rename), so a killed sweep leaves the old file or the new."""
     write_bytes_atomically(Path(path), text.encode())
+
+
+def code_differs(commits: list[str], root: Path = ROOT) -> bool | None:
+    """Whether the training code (``TRAINING_CODE``) differs between the first
+    of ``commits`` and any other: False when git shows no change there, None
+    when it cannot tell (a ``-dirty`` or ``unknown`` commit, one this clone
+    does not have, or no git)."""
+    if any(c.endswith("-dirty") or c == "unknown" for c in commits):
+        return None
+    first, *others = commits
+    for other in others:
+        try:
+            done = subprocess.run(
+                ["git", "diff", "--quiet", first, other, "--", *TRAINING_CODE], cwd=root, capture_output=True
+            )
+        except OSError:
+            return None
+        if done.returncode == 1:
+            return True
+        if done.returncode != 0:
+            return None
+    return False

@@ -36,6 +36,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import stats as rstats  # noqa: E402
 from campaign import (  # noqa: E402
     ROOT,
+    TRAINING_CODE,
+    code_differs,
     is_complete,
     load_budget,
     load_experiments,
@@ -875,7 +877,15 @@ def campaign_lines(results: Path, trials: list[dict]) -> list[str]:
         shown = ", ".join(
             f"`{c[:12]}{'-dirty' if c.endswith('-dirty') else ''}` ({n} sittings)" for c, n in commits.items()
         )
-        warn = " **More than one commit trained these runs: they are not from one code.**" if len(commits) > 1 else ""
+        differs = code_differs(list(commits)) if len(commits) > 1 else False
+        if differs is None:
+            warn = " **More than one commit trained these runs, and whether their code differs is unknown.**"
+        elif differs:
+            warn = " **More than one commit trained these runs: they are not from one code.**"
+        elif len(commits) > 1:
+            warn = f" The training code ({', '.join(TRAINING_CODE)}) is the same at all of them."
+        else:
+            warn = ""
         lines.append(f"- **Code:** trained at commit {shown}.{warn}")
     if len(hosts) > 1:
         lines.append("- **Hosts:** " + ", ".join(f"{h} ({n} sittings)" for h, n in sorted(hosts.items())) + ".")

@@ -552,3 +552,33 @@ def test_experiments_come_in_the_order_of_their_numbers():
     # Regression: the files sort as text, so the report began with 10 and 11.
     numbers = list(reproduce.load_experiments())
     assert numbers == sorted(numbers) and numbers[:2] == [1, 2]
+
+
+def test_runs_of_commits_that_differ_only_outside_the_training_code_count_as_one_code(tmp_path):
+    """Regression: a docs-only commit between two sittings made the report say
+    the runs were "not from one code"."""
+    from campaign import code_differs
+
+    def git(*args):
+        return subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True, text=True).stdout.strip()
+
+    git("init", "-q")
+    git("config", "user.email", "t@example.com")
+    git("config", "user.name", "t")
+    (tmp_path / "learners").mkdir()
+    (tmp_path / "docs").mkdir()
+    (tmp_path / "learners" / "a.rs").write_text("1")
+    (tmp_path / "docs" / "a.md").write_text("1")
+    git("add", "-A")
+    git("commit", "-q", "-m", "a")
+    first = git("rev-parse", "HEAD")
+    (tmp_path / "docs" / "a.md").write_text("2")
+    git("commit", "-q", "-am", "docs")
+    docs = git("rev-parse", "HEAD")
+    (tmp_path / "learners" / "a.rs").write_text("2")
+    git("commit", "-q", "-am", "code")
+    code = git("rev-parse", "HEAD")
+    assert code_differs([first, docs], tmp_path) is False
+    assert code_differs([first, docs, code], tmp_path) is True
+    assert code_differs([first, docs + "-dirty"], tmp_path) is None
+    assert code_differs([first, "0" * 40], tmp_path) is None  # a commit this clone lacks
