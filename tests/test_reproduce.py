@@ -205,9 +205,12 @@ def test_the_lagrangian_experiment_judges_each_limit_by_the_execution_phase_depl
     (number,) = [n for n, e in experiments.items() if e["name"] == "lagrangian"]
     exp = experiments[number]
     trials = reproduce.plan_trials({number: exp}, reproduce.load_budget("full"), tmp_path, Path("/d"))
-    sets = {t["id"]: t["native_set"] for t in trials}
+    # The variant's own settings, after the budget's (its replay holds the whole run).
+    budget_set = reproduce.load_budget("full")["native_set"]
+    sets = {t["id"]: t["native_set"][len(budget_set) :] for t in trials}
     assert sets["lagrangian/concomm-d-0.003/2"] == ["lagrangian=true", "cost_limit=0.003"]
     assert sets["lagrangian/ddpg-d-0.001/0"] == ["lagrangian=true"]
+    assert all(t["native_set"][: len(budget_set)] == budget_set for t in trials)
     assert not any(t["id"].startswith("lagrangian/concomm-c-40") for t in trials), "experiment 1's runs"
 
     # d = 0.001 kept (0.0005 per vehicle-step: penalty 0.02 at c = 40); d = 0.0003 broken (0.001).
