@@ -27,6 +27,12 @@ ONE_THREAD = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THRE
 #: What a run computes with: a change anywhere else (docs, experiments'
 #: texts, the report) leaves runs of two commits comparable.
 TRAINING_CODE = ("env-core", "learners", "py-env", "baselines-py", "integrations-py", "Cargo.toml", "Cargo.lock")
+#: The same as a git pathspec, less the crates' integration tests and benches,
+#: which no run executes.
+TRAINING_CODE_PATHSPEC = (
+    *TRAINING_CODE,
+    *(f":(exclude){crate}/{part}" for crate in ("env-core", "learners", "py-env") for part in ("tests", "benches")),
+)
 
 
 def load_experiments(folder: Path = EXPERIMENTS) -> dict[int, dict]:
@@ -320,7 +326,7 @@ def write_atomically(path: Path, text: str) -> None:
 
 
 def code_differs(commits: list[str], root: Path = ROOT) -> bool | None:
-    """Whether the training code (``TRAINING_CODE``) differs between the first
+    """Whether the training code (``TRAINING_CODE_PATHSPEC``) differs between the first
     of ``commits`` and any other: False when git shows no change there, None
     when it cannot tell (a ``-dirty`` or ``unknown`` commit, one this clone
     does not have, or no git)."""
@@ -330,7 +336,7 @@ def code_differs(commits: list[str], root: Path = ROOT) -> bool | None:
     for other in others:
         try:
             done = subprocess.run(
-                ["git", "diff", "--quiet", first, other, "--", *TRAINING_CODE], cwd=root, capture_output=True
+                ["git", "diff", "--quiet", first, other, "--", *TRAINING_CODE_PATHSPEC], cwd=root, capture_output=True
             )
         except OSError:
             return None

@@ -883,7 +883,10 @@ def campaign_lines(results: Path, trials: list[dict]) -> list[str]:
         elif differs:
             warn = " **More than one commit trained these runs: they are not from one code.**"
         elif len(commits) > 1:
-            warn = f" The training code ({', '.join(TRAINING_CODE)}) is the same at all of them."
+            warn = (
+                f" The training code ({', '.join(TRAINING_CODE)}, less the crates' tests and benches) "
+                "is the same at all of them."
+            )
         else:
             warn = ""
         lines.append(f"- **Code:** trained at commit {shown}.{warn}")

@@ -54,7 +54,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from campaign import (  # noqa: E402 (the plan and the run folders' files)
     ONE_THREAD,
     ROOT,
-    TRAINING_CODE,
+    TRAINING_CODE_PATHSPEC,
     flatten,
     is_complete,
     last_step,
@@ -82,12 +82,12 @@ def concomm_binary() -> str:
 
 def git_commit(root: Path = ROOT) -> str:
     """The commit the code runs at, with ``-dirty`` when tracked files of the
-    training code (``TRAINING_CODE``) differ from it (an edit to the docs or
+    training code (``TRAINING_CODE_PATHSPEC``) differ from it (an edit to the docs or
     the report while a sweep runs changes no run), or ``unknown`` outside a
     git checkout."""
     try:
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", *TRAINING_CODE],
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", *TRAINING_CODE_PATHSPEC],
                                cwd=root, capture_output=True, text=True, check=True)  # fmt: skip
     except (OSError, subprocess.CalledProcessError):
         return "unknown"

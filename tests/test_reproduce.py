@@ -582,11 +582,18 @@ def test_runs_of_commits_that_differ_only_outside_the_training_code_count_as_one
     git("commit", "-q", "-am", "code")
     code = git("rev-parse", "HEAD")
     assert code_differs([first, docs], tmp_path) is False
+    (tmp_path / "learners" / "tests").mkdir()
+    (tmp_path / "learners" / "tests" / "t.rs").write_text("a test no run executes")
+    git("add", "-A")
+    git("commit", "-q", "-m", "test")
+    test = git("rev-parse", "HEAD")
+    assert code_differs([code, test], tmp_path) is False  # only a test no run executes
     assert code_differs([first, docs, code], tmp_path) is True
     assert code_differs([first, docs + "-dirty"], tmp_path) is None
     assert code_differs([first, "0" * 40], tmp_path) is None  # a commit this clone lacks
     # A sitting records a commit as dirty only for an edit of the training code.
     (tmp_path / "docs" / "a.md").write_text("an edit while a sweep runs")
-    assert reproduce.git_commit(tmp_path) == code
+    (tmp_path / "learners" / "tests" / "t.rs").write_text("and of a test")
+    assert reproduce.git_commit(tmp_path) == test
     (tmp_path / "learners" / "a.rs").write_text("3")
-    assert reproduce.git_commit(tmp_path) == code + "-dirty"
+    assert reproduce.git_commit(tmp_path) == test + "-dirty"

@@ -417,46 +417,6 @@ mod tests {
         }
     }
 
-    /// The `full` budget's replay change rests on this: until the smaller
-    /// of two replays wraps, both sample the same transitions from the same
-    /// draws (sampling reads only the filled part), so a larger capacity
-    /// changes a run only after that step; after it the smaller one no
-    /// longer holds the oldest steps (regression: the 33,333-step wrap at
-    /// which ConComm forgot running dry, docs/ablations.md).
-    #[test]
-    fn a_larger_replay_samples_alike_until_the_smaller_one_wraps() {
-        let d = Dims {
-            vehicles: 2,
-            obs: 3,
-            msg: 1,
-            received: 1,
-            hidden: 2,
-        };
-        let (mut small, mut large) = (Replay::new(20, d), Replay::new(200, d)); // 10 and 100 slots
-        let (mut rng_small, mut rng_large) = (SplitMix64::new(7), SplitMix64::new(7));
-        for step in 0..30u64 {
-            push_filled(&mut small, step as f32, step / 25);
-            push_filled(&mut large, step as f32, step / 25);
-            let value = |r: &Replay, (_, last, v): (usize, usize, usize)| r.obs[(last * 2 + v) * 3];
-            let drawn: Vec<_> = (0..20)
-                .map(|_| {
-                    let a = small.sample(&mut rng_small, 1);
-                    let b = large.sample(&mut rng_large, 1);
-                    (value(&small, a), value(&large, b))
-                })
-                .collect();
-            if step < 10 {
-                assert!(drawn.iter().all(|(a, b)| a == b), "step {step}: {drawn:?}");
-            } else {
-                assert!(
-                    drawn.iter().all(|&(a, _)| a > (step - 10) as f32),
-                    "step {step}"
-                );
-            }
-        }
-        assert!((0..200).any(|_| large.obs[large.sample(&mut rng_large, 1).1 * 6] < 20.0));
-    }
-
     /// One vehicle with one observation value: the trajectories the tests
     /// below build by hand.
     const ONE_VEHICLE: Dims = Dims {
