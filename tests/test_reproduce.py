@@ -531,7 +531,7 @@ def test_tuning_gives_every_algorithm_the_same_budget_and_writes_the_choice(tmp_
 
 
 def test_the_verdict_says_when_the_subjects_curve_collapsed_and_recovered():
-    """Regression: ConComm's Vienna runs fell to about -35 for a few thousand
+    """Regression: ConComm's Vienna runs fell to -10 to -36 for a few thousand
     steps and recovered; the last-20% rule called the curve flat, because the
     collapse widened the seed spread, and the verdict said nothing of it."""
     import report
