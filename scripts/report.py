@@ -161,18 +161,20 @@ def curve_of(runs: list[dict], key: str = "avg_reward") -> tuple[np.ndarray, np.
     return steps, ys
 
 
-def flatness_of(runs: list[dict]) -> rstats.Flatness | None:
+def finite_curve_of(runs: list[dict]) -> tuple[np.ndarray, np.ndarray] | None:
+    """:func:`curve_of`, or None where some evaluation is missing or not finite."""
     curve = curve_of(runs)
-    if curve is None or len(runs) < 2 or not np.isfinite(curve[1]).all():
-        return None
-    return rstats.flatness(*curve, share=FLAT_SHARE)
+    return curve if curve is not None and np.isfinite(curve[1]).all() else None
+
+
+def flatness_of(runs: list[dict]) -> rstats.Flatness | None:
+    curve = finite_curve_of(runs)
+    return rstats.flatness(*curve, share=FLAT_SHARE) if curve is not None and len(runs) >= 2 else None
 
 
 def dips_of(runs: list[dict]) -> rstats.Dips | None:
-    curve = curve_of(runs)
-    if curve is None or not np.isfinite(curve[1]).all():
-        return None
-    return rstats.dips(*curve, skip=FLAT_SHARE)
+    curve = finite_curve_of(runs)
+    return rstats.dips(*curve, skip=FLAT_SHARE) if curve is not None else None
 
 
 def flat_text(f: rstats.Flatness | None) -> str:
@@ -877,18 +879,14 @@ def campaign_lines(results: Path, trials: list[dict]) -> list[str]:
         shown = ", ".join(
             f"`{c[:12]}{'-dirty' if c.endswith('-dirty') else ''}` ({n} sittings)" for c, n in commits.items()
         )
-        differs = code_differs(list(commits)) if len(commits) > 1 else False
-        if differs is None:
-            warn = " **More than one commit trained these runs, and whether their code differs is unknown.**"
-        elif differs:
-            warn = " **More than one commit trained these runs: they are not from one code.**"
-        elif len(commits) > 1:
-            warn = (
-                f" The training code ({', '.join(TRAINING_CODE)}, less the crates' tests and benches) "
-                "is the same at all of them."
-            )
-        else:
-            warn = ""
+        warn = ""
+        if len(commits) > 1:
+            warn = {
+                None: " **More than one commit trained these runs, and whether their code differs is unknown.**",
+                True: " **More than one commit trained these runs: they are not from one code.**",
+                False: f" The training code ({', '.join(TRAINING_CODE)}, less the crates' tests and benches) "
+                "is the same at all of them.",
+            }[code_differs(list(commits))]
         lines.append(f"- **Code:** trained at commit {shown}.{warn}")
     if len(hosts) > 1:
         lines.append("- **Hosts:** " + ", ".join(f"{h} ({n} sittings)" for h, n in sorted(hosts.items())) + ".")

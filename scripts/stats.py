@@ -205,13 +205,20 @@ class Flatness:
         return abs(self.change) <= self.spread
 
 
-def flatness(steps, curves, share: float = 0.2) -> Flatness:
-    """``curves`` is one row per seed of the evaluations at ``steps``; the
-    window is the evaluations at or after ``(1 - share)`` of the last step."""
+def _seed_curves(steps, curves) -> tuple[np.ndarray, np.ndarray]:
+    """``steps`` and ``curves`` (one row per seed over those steps) as float
+    arrays, or a ``ValueError`` that names the shapes."""
     steps = np.asarray(steps, dtype=float)
     curves = np.asarray(curves, dtype=float)
     if curves.ndim != 2 or curves.shape[1] != steps.size or steps.size == 0:
         raise ValueError(f"expected one curve per seed over {steps.size} steps, got shape {curves.shape}")
+    return steps, curves
+
+
+def flatness(steps, curves, share: float = 0.2) -> Flatness:
+    """``curves`` is one row per seed of the evaluations at ``steps``; the
+    window is the evaluations at or after ``(1 - share)`` of the last step."""
+    steps, curves = _seed_curves(steps, curves)
     start = (1.0 - share) * steps[-1]
     window = steps >= start
     xs, mean_curve = steps[window], curves[:, window].mean(0)
@@ -244,10 +251,7 @@ class Dips:
 
 def dips(steps, curves, *, skip: float = 0.2, fraction: float = 0.5, last: int = 10) -> Dips:
     """``curves`` is one row per seed of the evaluations at ``steps``."""
-    steps = np.asarray(steps, dtype=float)
-    curves = np.asarray(curves, dtype=float)
-    if curves.ndim != 2 or curves.shape[1] != steps.size or steps.size == 0:
-        raise ValueError(f"expected one curve per seed over {steps.size} steps, got shape {curves.shape}")
+    steps, curves = _seed_curves(steps, curves)
     after = curves[:, steps >= skip * steps[-1]]
     final = curves[:, -last:].mean(1)
     judged = final > 0
