@@ -734,6 +734,16 @@ def section_lagrangian(ctx: dict, exp: dict) -> tuple[str, str]:
     return table + "\n\n" + "\n".join(lines), verdict
 
 
+def section_constraints(ctx: dict, exp: dict) -> tuple[str, str]:
+    """Experiments 10 and 11 in one, on an experiment's own runs: the
+    depletion rate of each learner against its limit, then each policy as
+    trained and behind the shield."""
+    limits, limits_verdict = section_lagrangian(ctx, exp)
+    shield, shield_verdict = section_shield(ctx, exp)
+    shield_verdict = shield_verdict.removeprefix("Beyond the paper: ")
+    return limits + "\n\n" + shield, f"{limits_verdict} {shield_verdict[:1].upper()}{shield_verdict[1:]}"
+
+
 def run_timing(run: dict) -> tuple[float, float]:
     """(wall seconds, CPU seconds) a run took over all its sittings (timing.json)."""
     sittings = read_sittings(run["path"] / "timing.json")
@@ -841,6 +851,7 @@ SECTIONS = {
     "libraries": section_libraries,
     "shield": section_shield,
     "lagrangian": section_lagrangian,
+    "constraints_procedural": section_constraints,
 }
 
 DIFFERENCES = """\

@@ -22,7 +22,7 @@ sys.path.insert(0, str(ROOT / "scripts"))
 
 import reproduce  # noqa: E402
 
-ALL = ",".join(str(n) for n in range(1, 12))
+ALL = ",".join(str(n) for n in reproduce.load_experiments())
 # Experiment 1 at the smoke budget: ten learners (three at the best
 # settings, two with the attention aggregate) and two reference fleets, one
 # seed.
@@ -61,7 +61,7 @@ def copy_of(results: Path, tmp_path: Path, experiments: tuple[str, ...] = ("conv
 
 def test_every_experiment_config_loads_and_plans():
     experiments = reproduce.load_experiments()
-    assert sorted(experiments) == list(range(1, 12))
+    assert sorted(experiments) == list(range(1, 13))
     budget = reproduce.load_budget("quick")
     trials = reproduce.plan_trials(experiments, budget, Path("/r"), Path("/d"))
     ids = [t["id"] for t in trials]
@@ -233,6 +233,59 @@ def test_the_lagrangian_experiment_judges_each_limit_by_the_execution_phase_depl
     assert "| ConComm, d = 0.001 (default) | 0.001 | 0.00050 [0.00050, 0.00050] | 50.5 |" in body
     assert "ConComm, d = 0.001 (default): 0.00050 against d = 0.001 (within it)" in verdict
     assert "ConComm, d = 0.0003: 0.00100 against d = 0.0003 (above it)" in verdict
+
+
+def test_the_constraints_on_the_procedural_map_train_and_judge_their_own_runs_both_ways(tmp_path):
+    """Issue 30 asks for both maps: experiment 12 trains on the procedural map
+    and evaluates its own policies as trained and behind the shield."""
+    import report
+
+    experiments = reproduce.load_experiments()
+    (number,) = [n for n, e in experiments.items() if e["name"] == "constraints_procedural"]
+    exp = experiments[number]
+    full = reproduce.load_budget("full")
+    trials = reproduce.plan_trials({number: exp}, full, tmp_path, Path("/d"))
+    assert {t["map"] for t in trials} == {"procedural"} and len(trials) == 4 * len(full["sweep_seeds"])
+    by_id = {t["id"]: t for t in trials}
+    assert by_id["constraints_procedural/ddpg-d-0.001/2"]["native_set"][-1] == "lagrangian=true"
+    assert "lagrangian=true" not in by_id["constraints_procedural/concomm/0"]["native_set"]
+    calls = reproduce.plan_evals({number: exp}, experiments, full, tmp_path)
+    by_out = {c["out"].relative_to(tmp_path).as_posix(): c for c in calls}
+    assert len(calls) == 2 * len(trials)
+    shielded = by_out["constraints_procedural/concomm-d-0.001-shield/1"]
+    assert shielded["run"] == tmp_path / "constraints_procedural" / "concomm-d-0.001" / "1"
+    assert shielded["args"] == ["--json", "--episodes", "100", "--shield", "reserve"]
+
+    # One seed of the Lagrangian ConComm: 0.0005 events per vehicle-step at
+    # c = 40 (within d = 0.001), then none behind the shield.
+    run = tmp_path / "constraints_procedural" / "concomm-d-0.001" / "0"
+    run.mkdir(parents=True)
+    (run / "config.toml").write_text("[world]\ndepletion_penalty = 40.0\nnum_vehicles = 12\n")
+    (run / "metrics.csv").write_text(
+        "step,avg_reward,sensing,penalty\n" + "".join(f"{k},20.0,20.02,0.02\n" for k in range(12))
+    )
+    summary = {"steps": 50000, "avg_reward_per_vehicle_step": 20.0, "sensing_per_vehicle_step": 20.02,
+               "penalty_per_vehicle_step": 0.02, "cost_limit": 0.001, "lagrange_multiplier": 7.0}  # fmt: skip
+    (run / "summary.json").write_text(json.dumps(summary))
+    for tag, avg, sensing, rate in (("free", 20.0, 20.02, 500.0), ("shield", 20.1, 20.1, 0.0)):
+        out = tmp_path / "constraints_procedural" / f"concomm-d-0.001-{tag}" / "0"
+        out.mkdir(parents=True)
+        row = {"episodes": 100, "steps": 200, "avg_reward_per_vehicle_step": avg,
+               "sensing_per_vehicle_step": sensing, "depletions_per_million_vehicle_steps": rate}  # fmt: skip
+        (out / "eval.jsonl").write_text(json.dumps(row) + "\n")
+    ctx = {
+        "results": tmp_path,
+        "figures": tmp_path / "figures",
+        "by_name": {e["name"]: e for e in experiments.values()},
+    }
+    body, verdict = report.section_constraints(ctx, exp)
+    assert "| ConComm, d = 0.001 | 0.001 | 0.00050 [0.00050, 0.00050] | 7.0 |" in body
+    assert "| constraints_procedural: ConComm, d = 0.001 | 1 |" in body
+    assert "ConComm, d = 0.001: 0.00050 against d = 0.001 (within it)" in verdict
+    assert verdict.endswith(
+        "Behind the shield, 0 depletion events in 0.24 million vehicle-steps over 1 policies; "
+        "the sensing of 1 of 1 stays within 5% of their own as trained (the largest change +0.4%)."
+    )
 
 
 def test_world_overrides_become_set_arguments():
