@@ -695,6 +695,18 @@ def depletion_rate(run: dict) -> float:
     return last_mean(run, "penalty") / price if price > 0 else float("nan")
 
 
+def training_cost(run: dict) -> float:
+    """The training fleet's depletion events per vehicle-step over the last
+    20% of a Lagrangian run (its `lagrangian.csv` rows there, each the mean
+    since the row before: exploration noise included), or NaN for a run
+    without that file."""
+    rows = read_rows(run["path"] / "lagrangian.csv")
+    if not rows:
+        return float("nan")
+    start = 0.8 * rows[-1]["step"]
+    return statistics.fmean(r["train_cost"] for r in rows if r["step"] > start)
+
+
 def section_lagrangian(ctx: dict, exp: dict) -> tuple[str, str]:
     """The Lagrangian learner against its limit d: rewards priced at the
     world's c, and the execution phase's depletion rate against d."""
@@ -703,8 +715,8 @@ def section_lagrangian(ctx: dict, exp: dict) -> tuple[str, str]:
         return table, "No runs finished: nothing to judge."
     lines = [
         "| method | limit d | depletion events per vehicle-step, last 10 evals: IQM [95% CI] "
-        "| multiplier at the end (mean over seeds) |",
-        "|---|---|---|---|",
+        "| multiplier at the end (mean over seeds) | during training, last 20% (mean over seeds) |",
+        "|---|---|---|---|---|",
     ]
     verdicts = []
     for v in exp["variants"]:
@@ -719,8 +731,10 @@ def section_lagrangian(ctx: dict, exp: dict) -> tuple[str, str]:
         d = limits.pop() if len(limits) == 1 else None
         est = rstats.estimate_iqm(rates) if all(x == x for x in rates) else None
         multiplier = f"{statistics.fmean(multipliers):.1f}" if multipliers else "-"
+        training = [c for c in map(training_cost, runs) if c == c]
+        during = f"{statistics.fmean(training):.5f}" if training else "-"
         limit = d if d is not None else "-"
-        lines.append(f"| {v['label']} | {limit} | {est.text(5) if est else '-'} | {multiplier} |")
+        lines.append(f"| {v['label']} | {limit} | {est.text(5) if est else '-'} | {multiplier} | {during} |")
         if d is not None and est is not None:
             kept = "within it" if est.high <= d else ("above it" if est.low > d else "not resolved")
             verdicts.append(f"{v['label']}: {est.value:.5f} against d = {d} ({kept})")

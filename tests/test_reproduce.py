@@ -224,13 +224,21 @@ def test_the_lagrangian_experiment_judges_each_limit_by_the_execution_phase_depl
             summary = {"steps": 50000, "avg_reward_per_vehicle_step": 20.0, "sensing_per_vehicle_step": 20.02,
                        "penalty_per_vehicle_step": penalty, "cost_limit": d, "lagrange_multiplier": 50.0 + seed}  # fmt: skip
             (run / "summary.json").write_text(json.dumps(summary))
+            if variant == "concomm-d-0.001":
+                # The training fleet's cost: 0.01 per vehicle-step early on, 0.002
+                # and 0.0006 in the last 20% (steps above 40,000).
+                costs = [(10000, 0.01), (40000, 0.01), (45000, 0.002), (50000, 0.0006)]
+                (run / "lagrangian.csv").write_text(
+                    "step,multiplier,train_cost,eval_cost\n" + "".join(f"{k},50.0,{c},0.0005\n" for k, c in costs)
+                )
     ctx = {
         "results": tmp_path,
         "figures": tmp_path / "figures",
         "by_name": {e["name"]: e for e in experiments.values()},
     }
     body, verdict = report.section_lagrangian(ctx, exp)
-    assert "| ConComm, d = 0.001 (default) | 0.001 | 0.00050 [0.00050, 0.00050] | 50.5 |" in body
+    assert "| ConComm, d = 0.001 (default) | 0.001 | 0.00050 [0.00050, 0.00050] | 50.5 | 0.00130 |" in body
+    assert "| ConComm, d = 0.0003 | 0.0003 | 0.00100 [0.00100, 0.00100] | 50.5 | - |" in body
     assert "ConComm, d = 0.001 (default): 0.00050 against d = 0.001 (within it)" in verdict
     assert "ConComm, d = 0.0003: 0.00100 against d = 0.0003 (above it)" in verdict
 
