@@ -327,7 +327,10 @@ def curve_figure(results: Path, exp: dict, variants: list[dict], figures: Path, 
     ax.set_ylabel(ylabel)
     ax.set_title(f"{exp['title']}: mean over seeds; {BAND}", fontsize=9)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7)
+    else:
+        ax.text(0.5, 0.5, "no finished runs yet", transform=ax.transAxes, ha="center", va="center")
     return save(fig, figures, name)
 
 
@@ -881,11 +884,25 @@ DIFFERENCES = """\
 
 
 def planned_runs(results: Path, exp: dict, all_experiments: dict, budget: dict) -> list[dict]:
-    """The runs an experiment's section reads, as reproduce plans them
-    (its own variants' and those it takes `from` or `same_as`)."""
-    by_name = {e["name"]: n for n, e in all_experiments.items()}
-    chosen = select(all_experiments, [by_name[exp["name"]]])
-    return plan_trials(chosen, budget, results, Path("."))
+    """The runs an experiment's section reads, as reproduce plans them: its
+    own variants', every run of an experiment it takes `from` (its own or an
+    evaluation's), and only the named run of each `same_as`. (Regression: a
+    `same_as` used to bring the whole experiment it names, so experiment 11,
+    which reads experiment 1's ConComm, waited for experiment 1's attention
+    rows before giving a verdict.)"""
+    by_name = {e["name"]: e for e in all_experiments.values()}
+    sources = {exp["name"], exp.get("from")} | {ev.get("from") for ev in exp.get("evals", [])}
+    whole = [by_name[name] for name in sorted(sources - {None})]
+    trials = plan_trials(dict(enumerate(whole)), budget, results, Path("."))
+    for v in exp.get("variants", []):
+        if "same_as" in v:
+            other = by_name[v["same_as"].partition("/")[0]]
+            folder = run_folder(results, exp, v)
+            trials += [
+                t for t in plan_trials({0: other}, budget, results, Path(".")) if Path(t["out"]).parent == folder
+            ]
+    unique = {t["id"]: t for t in trials}
+    return list(unique.values())
 
 
 def campaign_lines(results: Path, trials: list[dict]) -> list[str]:

@@ -464,6 +464,29 @@ def test_a_missing_run_makes_the_report_partial_without_verdicts(smoke, tmp_path
     assert "Holds for" not in report and "Does not hold" not in report
 
 
+def test_an_experiment_waits_only_for_the_runs_it_reads():
+    """Regression: experiment 11 reads experiment 1's ConComm (`same_as`), yet
+    it waited for all of experiment 1, its attention rows included, before
+    giving a verdict."""
+    import report
+
+    experiments = reproduce.load_experiments()
+    full = reproduce.load_budget("full")
+    by_name = {e["name"]: e for e in experiments.values()}
+
+    def reads(name):
+        return {t["id"] for t in report.planned_runs(Path("/r"), by_name[name], experiments, full)}
+
+    lagrangian = reads("lagrangian")
+    assert {i for i in lagrangian if i.startswith("convergence/")} == {
+        f"convergence/concomm/{s}" for s in full["seeds"]
+    }
+    assert "lagrangian/ddpg-d-0.001/2" in lagrangian
+    # An experiment that takes runs `from` another reads all of them.
+    assert reads("execution") == reads("convergence")
+    assert {"convergence/maddpg/0", "penalty/c-20/1"} <= reads("shield")
+
+
 def test_interrupted_sweep_resumes_without_rerunning_finished_trials(smoke, tmp_path):
     copy = copy_of(smoke, tmp_path)
     # One run never started; one native and one baseline run stopped after
