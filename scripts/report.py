@@ -294,6 +294,26 @@ def ranking_verdict(table_stats: dict, key: str, what: str, subjects: list[str] 
     return " ".join(sentences) + tail, comparison_table(table_stats, found)
 
 
+def levelling_verdict(table_stats: dict) -> str:
+    """Which learners had not levelled off within the budget: those whose
+    mean curve still moves over the last 20% by more than their seeds'
+    spread there (the table's flatness column), named with the numbers."""
+    judged = {n: s for n, s in table_stats.items() if s.get("flat") is not None}
+    if not judged:
+        return ""
+    moving = [
+        f"{s['label']} ({s['flat'].change:+.2f} against a seed sd of {s['flat'].spread:.2f})"
+        for s in judged.values()
+        if not s["flat"].flat
+    ]
+    if not moving:
+        return f"Every learner here ({len(judged)}) had levelled off: flat over the last 20% of its budget."
+    return (
+        f"Not levelled off within the budget ({len(moving)} of {len(judged)}), their mean curve still moving over the "
+        f"last 20% by more than the spread over seeds: {'; '.join(moving)}."
+    )
+
+
 def mean_band(ys: np.ndarray, reps: int = 1000, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Per evaluation, the 95% bootstrap interval of the mean over seeds."""
     rng = np.random.default_rng(seed)
@@ -347,7 +367,8 @@ def section_convergence(ctx: dict, exp: dict) -> tuple[str, str]:
         exp["name"],
     )
     verdict, against = ranking_verdict(stats, "last", f"over the last {LAST} evaluations", subjects_of(variants))
-    return f"![{exp['title']}]({fig})\n\n{table}\n\n{against}", verdict
+    levelling = levelling_verdict(stats)
+    return f"![{exp['title']}]({fig})\n\n{table}\n\n{against}", f"{verdict} {levelling}".strip()
 
 
 def section_execution(ctx: dict, exp: dict) -> tuple[str, str]:
@@ -853,6 +874,7 @@ def section_libraries(ctx: dict, exp: dict) -> tuple[str, str]:
                 f"P(native > library) = {c.improvement.text()}, {c.verdict}"
             )
         verdict += "."
+    verdict = f"{verdict} {levelling_verdict(table_stats)}".strip()
     return f"![{exp['title']}]({path})\n\n" + "\n".join(lines) + f"\n\n{table}", verdict
 
 

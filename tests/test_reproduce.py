@@ -635,6 +635,24 @@ def test_the_verdict_says_when_the_subjects_curve_collapsed_and_recovered():
     assert "collapses" not in verdict
 
 
+def test_the_report_names_each_learner_that_had_not_levelled_off():
+    import report
+    import stats as rstats
+
+    def learner(label, change, spread):
+        return {"label": label, "flat": rstats.Flatness(change, spread, (40000.0, 50000.0))}
+
+    table = {"a": learner("ConComm", 0.21, 0.42), "b": learner("ConComm (best settings)", 0.22, 0.19)}
+    table["greedy"] = {"label": "greedy heuristic", "flat": None}
+    assert report.levelling_verdict(table) == (
+        "Not levelled off within the budget (1 of 2), their mean curve still moving over the last 20% by more than "
+        "the spread over seeds: ConComm (best settings) (+0.22 against a seed sd of 0.19)."
+    )
+    table["b"] = learner("ConComm (best settings)", -0.1, 0.19)
+    assert report.levelling_verdict(table).startswith("Every learner here (2) had levelled off")
+    assert report.levelling_verdict({"greedy": table["greedy"]}) == ""
+
+
 def test_experiments_come_in_the_order_of_their_numbers():
     # Regression: the files sort as text, so the report began with 10 and 11.
     numbers = list(reproduce.load_experiments())
