@@ -1,6 +1,6 @@
 """Fair tuning on Ray Tune: the same search budget for every algorithm.
 
-    scripts/tune --budget smoke|quick|paper [--algos concomm,ddpg,...]
+    scripts/tune --budget smoke|quick|full|paper [--algos concomm,ddpg,...]
                  [--out experiments/tuned.toml] [--results results/tune]
                  [--address HOST:PORT|auto] [--num-cpus N]
 
@@ -162,7 +162,9 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(
         prog="scripts/tune", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    p.add_argument("--budget", default="quick", help="smoke, quick or paper (experiments/budgets.toml); default quick")
+    p.add_argument(
+        "--budget", default="quick", help="smoke, quick, full or paper (experiments/budgets.toml); default quick"
+    )
     p.add_argument("--algos", default=",".join(KIND), help=f"comma-separated, default {','.join(KIND)}")
     p.add_argument("--out", default="experiments/tuned.toml", help="where the chosen settings go")
     p.add_argument("--results", default="results/tune", help="folder of the tuning runs")
