@@ -368,7 +368,8 @@ def section_convergence(ctx: dict, exp: dict) -> tuple[str, str]:
     )
     verdict, against = ranking_verdict(stats, "last", f"over the last {LAST} evaluations", subjects_of(variants))
     levelling = levelling_verdict(stats)
-    return f"![{exp['title']}]({fig})\n\n{table}\n\n{against}", f"{verdict} {levelling}".strip()
+    body = "\n\n".join(part for part in (f"![{exp['title']}]({fig})", table, against) if part)
+    return body, f"{verdict} {levelling}".strip()
 
 
 def section_execution(ctx: dict, exp: dict) -> tuple[str, str]:
@@ -380,7 +381,7 @@ def section_execution(ctx: dict, exp: dict) -> tuple[str, str]:
         return table, "No finished runs: nothing to judge."
     path = section_bars(ctx, exp, stats, names, "fleet")
     verdict, against = ranking_verdict(stats, "final", "in the final execution phase", subjects_of(variants))
-    return f"![{exp['title']}]({path})\n\n{table}\n\n{against}", verdict
+    return "\n\n".join(part for part in (f"![{exp['title']}]({path})", table, against) if part), verdict
 
 
 def mean_intensity(config_toml: Path) -> tuple[np.ndarray, list] | tuple[None, list]:
