@@ -780,7 +780,8 @@ def section_constraints(ctx: dict, exp: dict) -> tuple[str, str]:
     limits, limits_verdict = section_lagrangian(ctx, exp)
     shield, shield_verdict = section_shield(ctx, exp)
     shield_verdict = shield_verdict.removeprefix("Beyond the paper: ")
-    return limits + "\n\n" + shield, f"{limits_verdict} {shield_verdict[:1].upper()}{shield_verdict[1:]}"
+    body = "\n\n".join(part for part in (limits, shield) if part)
+    return body, f"{limits_verdict} {shield_verdict[:1].upper()}{shield_verdict[1:]}"
 
 
 def run_timing(run: dict) -> tuple[float, float]:
