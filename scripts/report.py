@@ -648,6 +648,10 @@ def shield_pairs(ctx: dict, exp: dict) -> list[dict]:
     for ev in exp.get("evals", []):
         if ev.get("tag") != "shield":
             continue
+        if "reference" in ev:
+            group = reference_pair(ctx, exp, ev)
+            groups += [group] if group else []
+            continue
         source = ctx["by_name"][ev.get("from", exp.get("from", exp["name"]))]
         kinds = ev.get("kinds", ["native"])
         own = [v for v in source.get("variants", []) if v["kind"] in kinds]
@@ -666,6 +670,21 @@ def shield_pairs(ctx: dict, exp: dict) -> list[dict]:
     return groups
 
 
+def reference_pair(ctx: dict, exp: dict, ev: dict) -> dict | None:
+    """A reference fleet's one evaluation as trained ("free") and behind the
+    shield, as a group of `shield_pairs` (its moves depend only on the
+    episodes' seeds: one pair, not one per training seed)."""
+    name = ev["reference"]
+    free = read_json_lines(ctx["results"] / exp["name"] / f"{name}-free" / "0" / "eval.jsonl")
+    shield = read_json_lines(ctx["results"] / exp["name"] / f"{name}-shield" / "0" / "eval.jsonl")
+    if not (free and shield):
+        return None
+    row = shield[-1]
+    pair = {"free": free[-1], "shield": row, "vehicle_steps": row["episodes"] * row["steps"] * row["vehicles"]}
+    label = {"random": "random moves", "greedy": "greedy heuristic"}.get(name, name)
+    return {"source": {"name": "reference"}, "variant": {"label": f"{label} ({ev['map']})"}, "pairs": [pair]}
+
+
 def section_shield(ctx: dict, exp: dict) -> tuple[str, str]:
     """Each policy as trained and behind the shield: the depletion events the
     guarantee removes and the reward and sensing it costs."""
@@ -677,7 +696,7 @@ def section_shield(ctx: dict, exp: dict) -> tuple[str, str]:
         "| depletion events per 10^6 vehicle-steps: as trained / shield | vehicle-steps behind the shield |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    events, steps, within, worst = 0.0, 0, 0, None
+    events, steps, within, worst, policies = 0.0, 0, 0, None, 0
     for g in groups:
         free = [p["free"] for p in g["pairs"]]
         shield = [p["shield"] for p in g["pairs"]]
@@ -694,19 +713,26 @@ def section_shield(ctx: dict, exp: dict) -> tuple[str, str]:
                       for r, p in zip(shield, g["pairs"], strict=True))  # fmt: skip
         steps += covered
         sensing_iqm = rstats.iqm(sensing)
-        within += sensing_iqm >= -5.0
-        worst = sensing_iqm if worst is None else min(worst, sensing_iqm)
+        if g["source"]["name"] != "reference":  # the 5% bound is on what trained policies sense
+            policies += 1
+            within += sensing_iqm >= -5.0
+            worst = sensing_iqm if worst is None else min(worst, sensing_iqm)
         label = f"{g['source']['name']}: {g['variant']['label']}"
         lines.append(
             f"| {label} | {len(change)} | {interval(reward_free)} | {interval(reward_shield)} | {interval(change)} "
             f"| {sensing_iqm:+.1f} | {rate(free):,.0f} / {rate(shield):,.0f} | {covered:,} |"
         )
-    verdict = (
-        f"Beyond the paper: behind the shield, {events:.0f} depletion events in {steps / 1e6:.2f} million "
-        f"vehicle-steps over {len(groups)} policies; the sensing of {within} of {len(groups)} stays within 5% of "
-        f"their own as trained (the largest change {worst:+.1f}%)."
+    references = len(groups) - policies
+    fleets = f"{policies} policies" + (
+        f" and {references} reference fleet{'s' * (references > 1)}" if references else ""
     )
-    return "\n".join(lines), verdict
+    verdict = f"Beyond the paper: behind the shield, {events:.0f} depletion events in {steps / 1e6:.2f} million vehicle-steps over {fleets}"
+    if policies:
+        verdict += (
+            f"; the sensing of {within} of {policies} policies stays within 5% of their own as trained "
+            f"(the largest change {worst:+.1f}%)"
+        )
+    return "\n".join(lines), verdict + "."
 
 
 def depletion_rate(run: dict) -> float:

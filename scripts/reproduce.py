@@ -471,6 +471,9 @@ def plan_evals(experiments: dict[int, dict], all_experiments: dict[int, dict], b
     calls = []
     for exp in experiments.values():
         for ev in exp.get("evals", []):
+            if "reference" in ev:
+                calls.append(reference_eval(exp, ev, budget, results))
+                continue
             source = by_name[ev.get("from", exp.get("from", exp["name"]))]
             # Native runs by default; `kinds` adds the Python baselines (their
             # `eval --json` prints what concomm's does).
@@ -503,6 +506,51 @@ def plan_evals(experiments: dict[int, dict], all_experiments: dict[int, dict], b
     return calls
 
 
+def episode_seeds(episodes: int) -> list[int]:
+    """The seeds of `concomm eval --episodes N`'s episodes: the default eval
+    seeds, then 10000 + i for the i-th episode (learners/src/main.rs)."""
+    first = [1000, 1001, 1002]
+    return first[:episodes] + [10_000 + i for i in range(len(first), episodes)]
+
+
+def reference_eval(exp: dict, ev: dict, budget: dict, results: Path) -> dict:
+    """A reference fleet's evaluation (`concomm reference`): no run to read,
+    and one result, since its moves depend only on each episode's seed."""
+    episodes = min(ev["episodes"], budget.get("max_eval_episodes", ev["episodes"]))
+    seeds = ", ".join(str(s) for s in episode_seeds(episodes))
+    args = ["--json", "--scenario", ev["scenario"], "--map", ev["map"], "--set", "threads=1"]
+    args += ["--set", f"eval_seeds=[{seeds}]"]
+    if "shield" in ev:
+        args += ["--set", f'world.shield="{ev["shield"]}"']
+    folder = ev["reference"] + (f"-{ev['tag']}" if ev.get("tag") else "")
+    return {
+        "run": None,
+        "out": results / exp["name"] / folder / "0",
+        "args": args,
+        "kind": "reference",
+        "fleet": ev["reference"],
+        "scenario": ev["scenario"],
+    }
+
+
+def run_reference_eval(call: dict, data_dir: Path) -> str | None:
+    """Runs one reference fleet's evaluation into its eval.jsonl, with the
+    fleet's vehicle count (the report counts vehicle-steps); returns a
+    failure or None."""
+    import mobile_sensing
+
+    cmd = [concomm_binary(), "reference", "--fleet", call["fleet"], *call["args"]]
+    env = dict(os.environ, CONCOMM_DATA_DIR=str(data_dir), **ONE_THREAD)
+    done = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    if done.returncode != 0:
+        return f"{call['out']}: {' '.join(cmd)} failed: {done.stderr.strip()}"
+    row = json.loads(done.stdout.splitlines()[-1])
+    row["vehicles"] = len(mobile_sensing.parallel_env(call["scenario"]).possible_agents)
+    call["out"].mkdir(parents=True, exist_ok=True)
+    write_atomically(call["out"] / "eval.jsonl", json.dumps(row) + "\n")
+    return None
+
+
 def run_evals(calls: list[dict], data_dir: Path, complete: set[Path]) -> list[str]:
     """Runs the planned evaluations of the runs in ``complete`` that have none
     yet, or none since their last checkpoint; returns the failures. A run
@@ -512,9 +560,13 @@ def run_evals(calls: list[dict], data_dir: Path, complete: set[Path]) -> list[st
     evaluation without a checkpoint beside it is done, not a failure."""
     failures = []
     for call in calls:
+        target = call["out"] / "eval.jsonl"
+        if call.get("kind") == "reference":
+            failure = None if target.exists() else run_reference_eval(call, data_dir)
+            failures += [failure] if failure else []
+            continue
         if call["run"] not in complete:
             continue
-        target = call["out"] / "eval.jsonl"
         baseline = call.get("kind") == "baseline"
         checkpoint = call["run"] / ("checkpoint.pt" if baseline else "checkpoint.safetensors")
         if target.exists() and (not checkpoint.exists() or target.stat().st_mtime >= checkpoint.stat().st_mtime):

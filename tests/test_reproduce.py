@@ -167,7 +167,14 @@ def test_the_shield_experiment_pairs_each_policy_with_itself_behind_the_shield(t
     ]
     assert by_out["shield/c-20-shield/1"]["run"] == tmp_path / "penalty" / "c-20" / "1"
     smoke = reproduce.plan_evals({number: experiments[number]}, experiments, reproduce.load_budget("smoke"), tmp_path)
-    assert all(c["args"][1:3] == ["--episodes", "3"] for c in smoke), "the smoke budget caps the episodes"
+    policies = [c for c in smoke if c["kind"] != "reference"]
+    assert all(c["args"][1:3] == ["--episodes", "3"] for c in policies), "the smoke budget caps the episodes"
+
+    def eval_seeds(call):
+        (item,) = [a for a in call["args"] if a.startswith("eval_seeds=")]
+        return json.loads(item.removeprefix("eval_seeds="))
+
+    assert all(eval_seeds(c) == [1000, 1001, 1002] for c in smoke if c["kind"] == "reference")
 
     # Two seeds of experiment 1's ConComm, evaluated both ways.
     def line(avg, sensing, rate):
@@ -194,8 +201,45 @@ def test_the_shield_experiment_pairs_each_policy_with_itself_behind_the_shield(t
     assert cells[5:] == ["-4.0", "1,000 / 0", "480,000"]
     assert verdict == (
         "Beyond the paper: behind the shield, 0 depletion events in 0.48 million vehicle-steps over 1 policies; "
-        "the sensing of 1 of 1 stays within 5% of their own as trained (the largest change -4.0%)."
+        "the sensing of 1 of 1 policies stays within 5% of their own as trained (the largest change -4.0%)."
     )
+
+    # The random fleet: one evaluation each way, over more than 10^6 vehicle-steps.
+    (random_free,) = [c for c in calls if c["out"] == tmp_path / "shield" / "random-free" / "0"]
+    (random_shield,) = [c for c in calls if c["out"] == tmp_path / "shield" / "random-shield" / "0"]
+    assert random_free["kind"] == random_shield["kind"] == "reference" and random_shield["run"] is None
+    assert random_shield["args"][-2:] == ["--set", 'world.shield="reserve"']
+    seeds = eval_seeds(random_free)
+    assert seeds[:4] == [1000, 1001, 1002, 10003] and len(seeds) * 200 * 12 >= 1_000_000
+    for tag, avg, sensing, rate in (("free", -16.7, 16.9, 839538.0), ("shield", 15.3, 15.3, 0.0)):
+        row = {"episodes": 420, "steps": 200, "vehicles": 12, "avg_reward_per_vehicle_step": avg,
+               "sensing_per_vehicle_step": sensing, "depletions_per_million_vehicle_steps": rate}  # fmt: skip
+        out = tmp_path / "shield" / f"random-{tag}" / "0"
+        out.mkdir(parents=True)
+        (out / "eval.jsonl").write_text(json.dumps(row) + "\n")
+    body, verdict = report.section_shield(ctx, experiments[number])
+    assert "| reference: random moves (vienna) | 1 |" in body and "| 839,538 / 0 | 1,008,000 |" in body
+    assert verdict.startswith(
+        "Beyond the paper: behind the shield, 0 depletion events in 1.49 million vehicle-steps over 1 policies "
+        "and 1 reference fleet; the sensing of 1 of 1 policies stays within 5%"
+    )
+
+
+def test_the_random_fleet_is_evaluated_each_way_without_a_run_to_read(tmp_path):
+    experiments = reproduce.load_experiments()
+    (number,) = [n for n, e in experiments.items() if e["name"] == "shield"]
+    smoke = reproduce.plan_evals({number: experiments[number]}, experiments, reproduce.load_budget("smoke"), tmp_path)
+    calls = [c for c in smoke if c["kind"] == "reference"]
+    data = ROOT.parent / "shared" / "data"
+    assert reproduce.run_evals(calls, data, complete=set()) == []
+    rows = {c["out"].parent.name: json.loads((c["out"] / "eval.jsonl").read_text()) for c in calls}
+    assert set(rows) == {"random-free", "random-shield"}
+    assert rows["random-free"]["depletions_per_million_vehicle_steps"] > 0, "random moves run dry"
+    assert rows["random-shield"]["depletions_per_million_vehicle_steps"] == 0
+    assert rows["random-shield"]["episodes"] == 3 and rows["random-shield"]["vehicles"] == 12
+    before = {c["out"]: (c["out"] / "eval.jsonl").stat().st_mtime_ns for c in calls}
+    assert reproduce.run_evals(calls, data, complete=set()) == []
+    assert {c["out"]: (c["out"] / "eval.jsonl").stat().st_mtime_ns for c in calls} == before, "done once"
 
 
 def test_the_lagrangian_experiment_judges_each_limit_by_the_execution_phase_depletion_rate(tmp_path):
@@ -292,7 +336,7 @@ def test_the_constraints_on_the_procedural_map_train_and_judge_their_own_runs_bo
     assert "ConComm, d = 0.001: 0.00050 against d = 0.001 (within it)" in verdict
     assert verdict.endswith(
         "Behind the shield, 0 depletion events in 0.24 million vehicle-steps over 1 policies; "
-        "the sensing of 1 of 1 stays within 5% of their own as trained (the largest change +0.4%)."
+        "the sensing of 1 of 1 policies stays within 5% of their own as trained (the largest change +0.4%)."
     )
 
 
