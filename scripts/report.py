@@ -586,6 +586,54 @@ def section_scale(ctx: dict, exp: dict) -> tuple[str, str]:
     return section_convergence(ctx, exp)
 
 
+#: What `concomm eval --probe` predicts, in its JSON's names, and as the report says them.
+PROBE_TARGETS = {
+    "global_level": "map-wide event level",
+    "local_level": "event level of its cell",
+    "hour_cos": "hour (cos)",
+    "hour_sin": "hour (sin)",
+    "battery": "battery",
+}
+
+
+def probe_table(ctx: dict, exp: dict) -> tuple[str, str]:
+    """The linear probes (`concomm eval --probe`) of each policy that learns
+    messages: per target, how much held-out R² the received aggregate adds
+    to the vehicle's own observation (what the messages bring that it cannot
+    see), IQM over seeds with its interval."""
+    rows, gains_by = [], {}
+    for ev in (e for e in exp.get("evals", []) if e.get("probe")):
+        source = ctx["by_name"][ev.get("from", exp.get("from", exp["name"]))]
+        label = next((w["label"] for w in source.get("variants", []) if w["name"] == ev["variant"]), ev["variant"])
+        found = []
+        for run in seeds_of(ctx["results"] / exp["name"] / f"{ev['variant']}-{ev.get('tag', 'probe')}"):
+            lines = [r for r in read_json_lines(run / "eval.jsonl") if "probe_r2" in r]
+            found += [lines[-1]["probe_r2"]] if lines else []
+        if not found:
+            continue
+        gains = {
+            t: [p["observation+received"][t] - p["observation"][t] for p in found if t in p["observation"]]
+            for t in PROBE_TARGETS
+        }
+        gains_by[label] = gains
+        rows.append(f"| {label} | {len(found)} | " + " | ".join(interval(gains[t]) for t in PROBE_TARGETS) + " |")
+    if not rows:
+        return "", ""
+    head = (
+        "Linear probes of the messages (`concomm eval --probe`, ridge regressions fitted on the first half of 10 "
+        "episodes and scored on the rest): the held-out R² that the received aggregate adds to the vehicle's own "
+        "observation, per target, IQM over seeds [95% CI]. Above 0: the messages bring the vehicle something its "
+        "observation does not hold.\n\n"
+        "| policy | seeds | " + " | ".join(PROBE_TARGETS.values()) + " |\n|---|---|" + "---|" * len(PROBE_TARGETS)
+    )
+    carried = []
+    for label, gains in gains_by.items():
+        above = [PROBE_TARGETS[t] for t, g in gains.items() if g and rstats.estimate_iqm(g).low > 0]
+        carried.append(f"{label}: {', '.join(above) if above else 'nothing resolved'}")
+    verdict = "what the received messages add to the observation (probe R², interval above 0): " + "; ".join(carried)
+    return head + "\n" + "\n".join(rows), verdict
+
+
 def section_messages(ctx: dict, exp: dict) -> tuple[str, str]:
     parts, verdicts = [], []
     for ablation in (ev for ev in exp.get("evals", []) if "messages" in ev):
@@ -615,6 +663,10 @@ def section_messages(ctx: dict, exp: dict) -> tuple[str, str]:
                 f"shuffling {label}'s messages costs {est.text()} reward per vehicle-step "
                 f"({matters}; {positive} of {len(drops)} seeds positive)"
             )
+    probes, probe_verdict = probe_table(ctx, exp)
+    if probes:
+        parts.append(probes)
+        verdicts.append(probe_verdict)
     trained = exp.get("variants", [])
     if trained:
         table, table_stats = learner_table(ctx["results"], exp, trained)

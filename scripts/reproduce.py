@@ -496,6 +496,8 @@ def plan_evals(experiments: dict[int, dict], all_experiments: dict[int, dict], b
                         ]
                     if "messages" in ev:
                         args += ["--messages", ev["messages"]]
+                    if ev.get("probe"):
+                        args += ["--probe"]
                     if "penalty" in ev:
                         args += ["--penalty", str(ev["penalty"])]
                     if "shield" in ev:

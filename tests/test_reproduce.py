@@ -225,6 +225,39 @@ def test_the_shield_experiment_pairs_each_policy_with_itself_behind_the_shield(t
     )
 
 
+def test_the_probes_say_what_the_received_messages_add_to_the_observation(tmp_path):
+    import report
+
+    experiments = reproduce.load_experiments()
+    (number,) = [n for n, e in experiments.items() if e["name"] == "messages"]
+    exp = experiments[number]
+    calls = reproduce.plan_evals({number: exp}, experiments, reproduce.load_budget("full"), tmp_path)
+    by_out = {c["out"].relative_to(tmp_path).as_posix(): c for c in calls}
+    probe = by_out["messages/concomm-nomi-attention-probe/2"]
+    assert probe["run"] == tmp_path / "convergence" / "concomm-nomi-attention" / "2"
+    assert probe["args"] == ["--json", "--episodes", "10", "--probe"]
+
+    # Two seeds of the best settings: the aggregate adds 0.05 and 0.07 of R² for
+    # the map-wide level and nothing for the battery, which a vehicle sees.
+    for seed, gain in ((0, 0.05), (1, 0.07)):
+        r2 = {t: 0.5 for t in report.PROBE_TARGETS}
+        with_received = dict(r2, global_level=0.5 + gain, battery=0.5 - gain / 10)
+        out = tmp_path / "messages" / "concomm-best-probe" / str(seed)
+        out.mkdir(parents=True)
+        line = {"probe_r2": {"observation": r2, "observation+received": with_received}, "test_samples": 100}
+        (out / "eval.jsonl").write_text(json.dumps(line) + "\n")
+    ctx = {
+        "results": tmp_path,
+        "figures": tmp_path / "figures",
+        "by_name": {e["name"]: e for e in experiments.values()},
+    }
+    table, verdict = report.probe_table(ctx, exp)
+    (row,) = [r for r in table.splitlines() if r.startswith("| ConComm (best settings) |")]
+    cells = [c.strip() for c in row.split("|")[1:-1]]
+    assert cells[1] == "2" and cells[2].startswith("0.06 [0.05, 0.07]") and cells[6].startswith("-0.01")
+    assert verdict.endswith("ConComm (best settings): map-wide event level")
+
+
 def test_the_random_fleet_is_evaluated_each_way_without_a_run_to_read(tmp_path):
     experiments = reproduce.load_experiments()
     (number,) = [n for n, e in experiments.items() if e["name"] == "shield"]
