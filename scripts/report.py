@@ -851,14 +851,67 @@ def section_lagrangian(ctx: dict, exp: dict) -> tuple[str, str]:
     return table + "\n\n" + "\n".join(lines), verdict
 
 
+def free_points(ctx: dict, exp: dict) -> list[dict]:
+    """Per policy evaluated as trained (the evaluations tagged `free`), each
+    seed's sensing and depletion events per 10^6 vehicle-steps."""
+    points = []
+    for ev in exp.get("evals", []):
+        if ev.get("tag") != "free" or "reference" in ev:
+            continue
+        source = ctx["by_name"][ev.get("from", exp.get("from", exp["name"]))]
+        own = [v for v in source.get("variants", []) if v["kind"] in ev.get("kinds", ["native"])]
+        for v in own if ev["variant"] == "*" else [v for v in own if v["name"] == ev["variant"]]:
+            rows = [
+                read_json_lines(run / "eval.jsonl")
+                for run in seeds_of(ctx["results"] / exp["name"] / f"{v['name']}-free")
+            ]
+            rows = [r[-1] for r in rows if r]
+            if rows:
+                points.append({
+                    "label": v["label"],
+                    "lagrangian": "lagrangian=true" in v.get("set", []),
+                    "sensing": [r["sensing_per_vehicle_step"] for r in rows],
+                    "depletions": [r["depletions_per_million_vehicle_steps"] for r in rows],
+                })  # fmt: skip
+    return points
+
+
+def tradeoff_figure(ctx: dict, exp: dict) -> str:
+    """The analogue of Fig. 9 against the limit d: each policy's sensing
+    against how often it runs dry, the penalty c's policies and the
+    Lagrangian's on the same episodes (small dots: seeds; large: the mean)."""
+    points = free_points(ctx, exp)
+    if not points:
+        return ""
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    colours = plt.get_cmap(CMAP)(np.linspace(0.0, 0.9, len(points)))
+    for p, colour in zip(points, colours, strict=True):
+        marker = "s" if p["lagrangian"] else "o"
+        ax.scatter(p["depletions"], p["sensing"], s=12, color=colour, alpha=0.5, marker=marker)
+        ax.scatter([statistics.fmean(p["depletions"])], [statistics.fmean(p["sensing"])], s=70, color=colour,
+                   marker=marker, edgecolor="black", lw=0.6, label=p["label"])  # fmt: skip
+    ax.set_xlabel("depletion events per 10^6 vehicle-steps, as trained (execution phase)")
+    ax.set_ylabel("sensing per vehicle and step")
+    ax.set_title("sensing against running dry: squares learn the limit d, circles pay the penalty c\n"
+                 "small marks: seeds; large: their mean (100 episodes per seed)", fontsize=9)  # fmt: skip
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    return save(fig, ctx["figures"], f"{exp['name']}_tradeoff")
+
+
 def section_constraints(ctx: dict, exp: dict) -> tuple[str, str]:
     """Experiments 10 and 11 in one, on an experiment's own runs: the
     depletion rate of each learner against its limit, then each policy as
-    trained and behind the shield."""
+    trained and behind the shield, and a figure of sensing against the
+    depletions of every policy evaluated as trained."""
     limits, limits_verdict = section_lagrangian(ctx, exp)
     shield, shield_verdict = section_shield(ctx, exp)
     shield_verdict = shield_verdict.removeprefix("Beyond the paper: ")
-    body = "\n\n".join(part for part in (limits, shield) if part)
+    figure = tradeoff_figure(ctx, exp)
+    figure = f"![sensing against depletions: {exp['title']}]({figure})" if figure else ""
+    body = "\n\n".join(part for part in (limits, shield, figure) if part)
+    if not shield:
+        return body, limits_verdict
     return body, f"{limits_verdict} {shield_verdict[:1].upper()}{shield_verdict[1:]}"
 
 
@@ -969,7 +1022,7 @@ SECTIONS = {
     "messages": section_messages,
     "libraries": section_libraries,
     "shield": section_shield,
-    "lagrangian": section_lagrangian,
+    "lagrangian": section_constraints,
     "constraints_procedural": section_constraints,
 }
 

@@ -319,6 +319,22 @@ def test_the_lagrangian_experiment_judges_each_limit_by_the_execution_phase_depl
     assert "ConComm, d = 0.001 (default): 0.00050 against d = 0.001 (within it)" in verdict
     assert "ConComm, d = 0.0003: 0.00100 against d = 0.0003 (above it)" in verdict
 
+    # Its figure: each policy evaluated as trained, experiment 6's c = 0 beside the limits.
+    for folder, sensing, rate in (("concomm-d-0.001-free", 19.0, 400.0), ("c-0-free", 21.0, 90000.0)):
+        for seed in (0, 1):
+            out = tmp_path / "lagrangian" / folder / str(seed)
+            out.mkdir(parents=True)
+            row = {"episodes": 100, "steps": 200, "avg_reward_per_vehicle_step": sensing - rate * 40 / 1e6,
+                   "sensing_per_vehicle_step": sensing + seed, "depletions_per_million_vehicle_steps": rate}  # fmt: skip
+            (out / "eval.jsonl").write_text(json.dumps(row) + "\n")
+    points = {p["label"]: p for p in report.free_points(ctx, exp)}
+    assert set(points) == {"ConComm, d = 0.001 (default)", "c = 0"}
+    assert points["c = 0"]["sensing"] == [21.0, 22.0] and not points["c = 0"]["lagrangian"]
+    assert points["ConComm, d = 0.001 (default)"]["lagrangian"]
+    body, verdict = report.section_constraints(ctx, exp)
+    assert "(figures/lagrangian_tradeoff.png)" in body and (tmp_path / "figures" / "lagrangian_tradeoff.png").exists()
+    assert verdict.startswith("Beyond the paper: the execution phase's depletion rate")
+
 
 def test_the_constraints_on_the_procedural_map_train_and_judge_their_own_runs_both_ways(tmp_path):
     """Issue 30 asks for both maps: experiment 12 trains on the procedural map
