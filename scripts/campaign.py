@@ -345,3 +345,125 @@ def code_differs(commits: list[str], root: Path = ROOT) -> bool | None:
         if done.returncode != 0:
             return None
     return False
+
+
+# ------------------------------------------------------------------ status
+
+
+def rate_key(trial: dict) -> str:
+    """Trials whose CPU time per env step is alike: same runner, algorithm and scenario."""
+    return f"{trial['kind']}:{trial['algo']}:{trial['scenario']}"
+
+
+def status(trials: list[dict], parallel: int, priors: dict[str, float] | None = None) -> tuple[str, dict]:
+    """What is done, the measured CPU seconds per 1,000 env steps of each trial
+    kind, and the time left at ``parallel`` trials at once. A kind with no
+    measured sitting yet takes its rate from ``priors`` (the budget's
+    ``prior_cpu_s_per_1k``, CPU seconds per 1,000 env steps measured on an
+    earlier campaign), marked as such, so a sweep not yet started has an
+    estimate too; a kind without either is counted as unknown."""
+    priors = priors or {}
+    per_key: dict[str, list[float]] = {}
+    totals = {"runs": len(trials), "complete": 0, "started": 0, "cpu_s": 0.0, "wall_s": 0.0}
+    progress, spent = {}, {}
+    for t in trials:
+        done, wall, cpu = trial_progress(t)
+        progress[t["id"]] = done
+        spent[t["id"]] = cpu
+        totals["cpu_s"] += cpu
+        totals["wall_s"] += wall
+        if is_complete(t):
+            totals["complete"] += 1
+        elif done > 0:
+            totals["started"] += 1
+        if done > 0 and cpu > 0 and t["kind"] != "reference":
+            per_key.setdefault(rate_key(t), []).append(cpu / done)
+    rates = {k: sorted(v)[len(v) // 2] for k, v in per_key.items()}
+    # Each unfinished trial's CPU seconds still to come (None: no rate known).
+    left: dict[str, float | None] = {}
+    left_cpu, from_priors, unknown = 0.0, 0.0, set()
+    for t in trials:
+        if is_complete(t) or t["kind"] == "reference":
+            continue
+        key = rate_key(t)
+        rate = rates.get(key)
+        if rate is None and key in priors:
+            cost = priors[key] / 1000 * (t["steps"] - progress[t["id"]])
+            left[t["id"]] = cost
+            left_cpu, from_priors = left_cpu + cost, from_priors + cost
+            continue
+        if rate is None:
+            left[t["id"]] = None
+            unknown.add(key)
+            continue
+        left[t["id"]] = rate * (t["steps"] - progress[t["id"]])
+        left_cpu += left[t["id"]]
+    lines = [
+        f"{totals['complete']} of {totals['runs']} runs complete, {totals['started']} part-trained; "
+        f"{totals['cpu_s'] / 3600:.2f} CPU-hours spent so far",
+        "",
+        "| trials | runs | complete | env steps done / planned | CPU s per 1,000 env steps |",
+        "|---|---|---|---|---|",
+    ]
+    for key in sorted({rate_key(t) for t in trials}):
+        group = [t for t in trials if rate_key(t) == key]
+        complete = sum(is_complete(t) for t in group)
+        if group[0]["kind"] == "reference":
+            lines.append(f"| {key} | {len(group)} | {complete} | - | - |")
+            continue
+        done = sum(progress[t["id"]] for t in group)
+        planned = sum(t["steps"] for t in group)
+        if key in rates:
+            rate = f"{1000 * rates[key]:.1f}"
+        elif key in priors:
+            rate = f"about {priors[key]:.1f} (prior, not measured here yet)"
+        else:
+            rate = "not measured yet"
+        lines.append(f"| {key} | {len(group)} | {complete} | {done:,} / {planned:,} | {rate} |")
+    lines += ["", *experiment_table(trials, spent, left, parallel)]
+    hours = left_cpu / 3600
+    lines += [
+        "",
+        f"time left: about {hours:.1f} CPU-hours, {hours / max(parallel, 1):.1f} h of wall time at {parallel} trials at once"
+        + (f" ({from_priors / 3600:.1f} CPU-hours of it from prior rates)" if from_priors else "")
+        + (
+            f" (plus the trials of {len(unknown)} kinds not measured yet: {', '.join(sorted(unknown))})"
+            if unknown
+            else ""
+        ),
+    ]
+    totals.update(left_cpu_s=left_cpu, prior_cpu_s=from_priors, unknown=sorted(unknown), rates=rates)
+    return "\n".join(lines), totals
+
+
+def experiment_table(
+    trials: list[dict], spent: dict[str, float], left: dict[str, float | None], parallel: int
+) -> list[str]:
+    """The budget's CPU time by experiment (a trial belongs to the experiment
+    its id starts with): spent so far, still to come at the measured or
+    prior rates, and the whole, with its wall time at ``parallel`` trials at
+    once. Reference fleets train nothing and count as 0; an experiment with
+    trials of an unmeasured kind is marked "+ ?"."""
+    rows: dict[str, dict] = {}
+    for t in trials:
+        r = rows.setdefault(t["id"].split("/")[0], {"runs": 0, "complete": 0, "spent": 0.0, "left": 0.0, "open": 0})
+        r["runs"] += 1
+        r["complete"] += is_complete(t)
+        r["spent"] += spent.get(t["id"], 0.0)
+        cost = left.get(t["id"], 0.0)
+        if cost is None:
+            r["open"] += 1
+        else:
+            r["left"] += cost
+    lines = [
+        "| experiment | runs | complete | CPU-h spent | CPU-h to come | CPU-h in all | wall h in all |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name, r in rows.items():
+        mark = " + ?" if r["open"] else ""
+        whole = (r["spent"] + r["left"]) / 3600
+        lines.append(
+            f"| {name} | {r['runs']} | {r['complete']} | {r['spent'] / 3600:.2f} | {r['left'] / 3600:.2f}{mark} "
+            f"| {whole:.2f}{mark} | {whole / max(parallel, 1):.2f}{mark} |"
+        )
+    return lines

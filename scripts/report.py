@@ -45,6 +45,7 @@ from campaign import (  # noqa: E402
     read_sittings,
     run_folder,
     select,
+    status,
     trial_progress,
     write_atomically,
 )
@@ -1187,10 +1188,31 @@ def write_report(
             body,
             "",
         ]
+    out += time_section(results, trials, budget)
     path = out_dir / "REPORT.md"
     out_dir.mkdir(parents=True, exist_ok=True)
     write_atomically(path, "\n".join(out))
     return path
+
+
+def time_section(results: Path, trials: list[dict], budget: dict) -> list[str]:
+    """Where the CPU time went: `scripts/reproduce --status`'s tables (CPU
+    seconds per 1,000 env steps by trial kind, CPU and wall hours by
+    experiment) from the runs' `timing.json`, at as many trials at once as
+    the last sitting's machine had cores."""
+    sittings = read_sittings(results / "campaign.json")
+    cores = int(sittings[-1].get("machine", {}).get("cores", 1) or 1) if sittings else 1
+    text, _ = status(trials, cores, budget.get("prior_cpu_s_per_1k", {}))
+    return [
+        "## Where the time went",
+        "",
+        f"The training runs' CPU time from their `timing.json` (the extra evaluations and the driver not included), "
+        f"by trial kind and by experiment; wall hours at {cores} trials at once, one per core of the last sitting's "
+        "machine (`scripts/reproduce --status` prints the same tables while a campaign runs).",
+        "",
+        text,
+        "",
+    ]
 
 
 def main(argv: list[str] | None = None) -> int:

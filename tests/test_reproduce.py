@@ -20,6 +20,7 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "scripts"))
 
+import campaign  # noqa: E402
 import reproduce  # noqa: E402
 
 ALL = ",".join(str(n) for n in reproduce.load_experiments())
@@ -443,6 +444,11 @@ def test_every_run_records_its_time_and_commit_and_the_report_sums_them(smoke):
     report = (smoke / "REPORT.md").read_text()
     assert f"trained at commit `{sitting['commit'][:12]}" in report
     assert "CPU-hours in the training runs" in report and "- **Machine:** " in report
+    # Where the time went: the status tables, every run complete, nothing left.
+    time = report.split("## Where the time went")[1]
+    planned = reproduce.plan_trials(reproduce.load_experiments(), reproduce.load_budget("smoke"), smoke, Path("/d"))
+    assert f"{len(planned)} of {len(planned)} runs complete" in time
+    assert "| native:concomm:paper |" in time and "| convergence |" in time and "time left: about 0.0 CPU-hours" in time
 
 
 def test_external_libraries_are_an_experiment_of_the_report(smoke):
@@ -481,7 +487,7 @@ def test_status_estimates_a_sweep_not_started_from_the_budgets_prior_rates(tmp_p
     # CPU-hours" left, because no kind had a measured rate yet.
     experiments = reproduce.select(reproduce.load_experiments(), [1])
     trials = reproduce.plan_trials(experiments, reproduce.load_budget("smoke"), tmp_path / "results", Path("/d"))
-    native = [t for t in trials if reproduce.rate_key(t) == "native:concomm:paper"]
+    native = [t for t in trials if campaign.rate_key(t) == "native:concomm:paper"]
     assert native
     text, totals = reproduce.status(trials, 2, {"native:concomm:paper": 9.0})
     expected = 9.0 / 1000 * sum(t["steps"] for t in native)
@@ -493,14 +499,14 @@ def test_status_estimates_a_sweep_not_started_from_the_budgets_prior_rates(tmp_p
     # The full budget carries a prior for every native kind it plans.
     full = reproduce.load_budget("full")
     planned = reproduce.plan_trials(reproduce.load_experiments(), full, tmp_path / "r", Path("/d"))
-    for key in {reproduce.rate_key(t) for t in planned if t["kind"] == "native"}:
+    for key in {campaign.rate_key(t) for t in planned if t["kind"] == "native"}:
         assert key in full["prior_cpu_s_per_1k"], key
 
 
 def test_status_splits_the_budgets_cpu_time_by_experiment(tmp_path):
     experiments = reproduce.select(reproduce.load_experiments(), [1, 2])
     trials = reproduce.plan_trials(experiments, reproduce.load_budget("smoke"), tmp_path / "results", Path("/d"))
-    priors = {reproduce.rate_key(t): 10.0 for t in trials if t["kind"] == "native"}
+    priors = {campaign.rate_key(t): 10.0 for t in trials if t["kind"] == "native"}
     text, totals = reproduce.status(trials, 2, priors)
     rows = {line.split(" | ")[0].lstrip("| "): line for line in text.splitlines() if line.startswith("| ")}
     # A row per experiment that trains (the execution phase only evaluates experiment 1's runs).
