@@ -131,6 +131,17 @@ def only_seeds(budget: dict, seeds: list[int]) -> dict:
     return keep
 
 
+def eval_variants(exp: dict, ev: dict, by_name: dict[str, dict]) -> tuple[dict, list[dict]]:
+    """The experiment an extra evaluation `ev` of `exp` reads (its `from`,
+    else the experiment's own `from`, else the experiment itself) and the
+    variants it evaluates there: those of its `kinds` (native runs unless it
+    says), every one for `variant = "*"`, else the one named."""
+    source = by_name[ev.get("from", exp.get("from", exp["name"]))]
+    kinds = ev.get("kinds", ["native"])
+    own = [v for v in source.get("variants", []) if v["kind"] in kinds]
+    return source, own if ev["variant"] == "*" else [v for v in own if v["name"] == ev["variant"]]
+
+
 def seeds_for(exp: dict, budget: dict) -> list[int]:
     """The training seeds of an experiment: the budget's main seeds, or its
     sweep seeds for an experiment marked ``seeds = "sweep"``."""

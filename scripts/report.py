@@ -38,6 +38,7 @@ from campaign import (  # noqa: E402
     ROOT,
     TRAINING_CODE,
     code_differs,
+    eval_variants,
     is_complete,
     load_budget,
     load_experiments,
@@ -604,8 +605,7 @@ def probe_table(ctx: dict, exp: dict) -> tuple[str, str]:
     see), IQM over seeds with its interval."""
     rows, gains_by = [], {}
     for ev in (e for e in exp.get("evals", []) if e.get("probe")):
-        source = ctx["by_name"][ev.get("from", exp.get("from", exp["name"]))]
-        label = next((w["label"] for w in source.get("variants", []) if w["name"] == ev["variant"]), ev["variant"])
+        label = next((v["label"] for v in eval_variants(exp, ev, ctx["by_name"])[1]), ev["variant"])
         found = []
         for run in seeds_of(ctx["results"] / exp["name"] / f"{ev['variant']}-{ev.get('tag', 'probe')}"):
             lines = [r for r in read_json_lines(run / "eval.jsonl") if "probe_r2" in r]
@@ -638,8 +638,8 @@ def probe_table(ctx: dict, exp: dict) -> tuple[str, str]:
 def section_messages(ctx: dict, exp: dict) -> tuple[str, str]:
     parts, verdicts = [], []
     for ablation in (ev for ev in exp.get("evals", []) if "messages" in ev):
-        source = ctx["by_name"][ablation.get("from", exp.get("from", exp["name"]))]
-        label = next((w["label"] for w in source.get("variants", []) if w["name"] == ablation["variant"]), "ConComm")
+        source, chosen = eval_variants(exp, ablation, ctx["by_name"])
+        label = next((w["label"] for w in chosen), "ConComm")
         v = {"name": ablation["variant"], "label": label, "kind": "native"}
         modes = ablation["messages"].split(",")
         by_mode = {m: eval_stats(ctx, exp, [v], m).get(v["name"]) for m in modes}
@@ -705,10 +705,7 @@ def shield_pairs(ctx: dict, exp: dict) -> list[dict]:
             group = reference_pair(ctx, exp, ev)
             groups += [group] if group else []
             continue
-        source = ctx["by_name"][ev.get("from", exp.get("from", exp["name"]))]
-        kinds = ev.get("kinds", ["native"])
-        own = [v for v in source.get("variants", []) if v["kind"] in kinds]
-        chosen = own if ev["variant"] == "*" else [v for v in own if v["name"] == ev["variant"]]
+        source, chosen = eval_variants(exp, ev, ctx["by_name"])
         for v in chosen:
             pairs = []
             for shielded in seeds_of(ctx["results"] / exp["name"] / f"{v['name']}-shield"):
@@ -734,7 +731,7 @@ def reference_pair(ctx: dict, exp: dict, ev: dict) -> dict | None:
         return None
     row = shield[-1]
     pair = {"free": free[-1], "shield": row, "vehicle_steps": row["episodes"] * row["steps"] * row["vehicles"]}
-    label = {"random": "random moves", "greedy": "greedy heuristic"}.get(name, name)
+    label = ev.get("label", name)
     return {"source": {"name": "reference"}, "variant": {"label": f"{label} ({ev['map']})"}, "pairs": [pair]}
 
 
@@ -859,9 +856,7 @@ def free_points(ctx: dict, exp: dict) -> list[dict]:
     for ev in exp.get("evals", []):
         if ev.get("tag") != "free" or "reference" in ev:
             continue
-        source = ctx["by_name"][ev.get("from", exp.get("from", exp["name"]))]
-        own = [v for v in source.get("variants", []) if v["kind"] in ev.get("kinds", ["native"])]
-        for v in own if ev["variant"] == "*" else [v for v in own if v["name"] == ev["variant"]]:
+        for v in eval_variants(exp, ev, ctx["by_name"])[1]:
             rows = [
                 read_json_lines(run / "eval.jsonl")
                 for run in seeds_of(ctx["results"] / exp["name"] / f"{v['name']}-free")

@@ -55,6 +55,7 @@ from campaign import (  # noqa: E402 (the plan and the run folders' files)
     ONE_THREAD,
     ROOT,
     TRAINING_CODE_PATHSPEC,
+    eval_variants,
     flatten,
     is_complete,
     last_step,
@@ -474,12 +475,9 @@ def plan_evals(experiments: dict[int, dict], all_experiments: dict[int, dict], b
             if "reference" in ev:
                 calls.append(reference_eval(exp, ev, budget, results))
                 continue
-            source = by_name[ev.get("from", exp.get("from", exp["name"]))]
             # Native runs by default; `kinds` adds the Python baselines (their
             # `eval --json` prints what concomm's does).
-            kinds = ev.get("kinds", ["native"])
-            own = [v for v in source.get("variants", []) if v["kind"] in kinds]
-            variants = own if ev["variant"] == "*" else [v for v in own if v["name"] == ev["variant"]]
+            source, variants = eval_variants(exp, ev, by_name)
             for variant in variants:
                 for seed in seeds_for(source, budget):
                     run = run_folder(results, source, variant) / str(seed)

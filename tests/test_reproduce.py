@@ -60,6 +60,30 @@ def copy_of(results: Path, tmp_path: Path, experiments: tuple[str, ...] = ("conv
     return copy
 
 
+def report_context(results: Path, experiments: dict) -> dict:
+    """What report's sections read: the results, the figures folder and the experiments by name."""
+    return {"results": results, "figures": results / "figures", "by_name": {e["name"]: e for e in experiments.values()}}
+
+
+def write_eval(out: Path, avg: float, sensing: float, rate: float, episodes: int = 100, **extra) -> None:
+    """One extra evaluation's eval.jsonl line (200-step episodes)."""
+    out.mkdir(parents=True)
+    row = {"episodes": episodes, "steps": 200, "avg_reward_per_vehicle_step": avg,
+           "sensing_per_vehicle_step": sensing, "depletions_per_million_vehicle_steps": rate, **extra}  # fmt: skip
+    (out / "eval.jsonl").write_text(json.dumps(row) + "\n")
+
+
+def write_lagrangian_run(run: Path, penalty: float, cost_limit: float, multiplier: float) -> None:
+    """A finished 50,000-step Lagrangian run: 12 evaluations at `penalty` (priced at c = 40)."""
+    run.mkdir(parents=True)
+    (run / "config.toml").write_text("[world]\ndepletion_penalty = 40.0\nnum_vehicles = 12\n")
+    rows = "step,avg_reward,sensing,penalty\n" + "".join(f"{k},20.0,20.02,{penalty}\n" for k in range(12))
+    (run / "metrics.csv").write_text(rows)
+    summary = {"steps": 50000, "avg_reward_per_vehicle_step": 20.0, "sensing_per_vehicle_step": 20.02,
+               "penalty_per_vehicle_step": penalty, "cost_limit": cost_limit, "lagrange_multiplier": multiplier}  # fmt: skip
+    (run / "summary.json").write_text(json.dumps(summary))
+
+
 def test_every_experiment_config_loads_and_plans():
     experiments = reproduce.load_experiments()
     assert sorted(experiments) == list(range(1, 13))
@@ -178,23 +202,13 @@ def test_the_shield_experiment_pairs_each_policy_with_itself_behind_the_shield(t
     assert all(eval_seeds(c) == [1000, 1001, 1002] for c in smoke if c["kind"] == "reference")
 
     # Two seeds of experiment 1's ConComm, evaluated both ways.
-    def line(avg, sensing, rate):
-        return json.dumps({"episodes": 100, "steps": 200, "avg_reward_per_vehicle_step": avg,
-                           "sensing_per_vehicle_step": sensing, "depletions_per_million_vehicle_steps": rate})  # fmt: skip
-
     for seed, (a, b) in enumerate([(20.0, 20.5), (19.0, 19.5)]):
         run = tmp_path / "convergence" / "concomm" / str(seed)
         run.mkdir(parents=True)
         (run / "config.toml").write_text("[world]\nnum_vehicles = 12\n")
-        for tag, text in (("free", line(a, 25.0, 1000.0)), ("shield", line(b, 24.0, 0.0))):
-            out = tmp_path / "shield" / f"concomm-{tag}" / str(seed)
-            out.mkdir(parents=True)
-            (out / "eval.jsonl").write_text(text + "\n")
-    ctx = {
-        "results": tmp_path,
-        "figures": tmp_path / "figures",
-        "by_name": {e["name"]: e for e in experiments.values()},
-    }
+        write_eval(tmp_path / "shield" / "concomm-free" / str(seed), a, 25.0, 1000.0)
+        write_eval(tmp_path / "shield" / "concomm-shield" / str(seed), b, 24.0, 0.0)
+    ctx = report_context(tmp_path, experiments)
     body, verdict = report.section_shield(ctx, experiments[number])
     (row,) = [r for r in body.splitlines() if r.startswith("| convergence: ConComm |")]
     cells = [c.strip() for c in row.split("|")[1:-1]]
@@ -213,11 +227,7 @@ def test_the_shield_experiment_pairs_each_policy_with_itself_behind_the_shield(t
     seeds = eval_seeds(random_free)
     assert seeds[:4] == [1000, 1001, 1002, 10003] and len(seeds) * 200 * 12 >= 1_000_000
     for tag, avg, sensing, rate in (("free", -16.7, 16.9, 839538.0), ("shield", 15.3, 15.3, 0.0)):
-        row = {"episodes": 420, "steps": 200, "vehicles": 12, "avg_reward_per_vehicle_step": avg,
-               "sensing_per_vehicle_step": sensing, "depletions_per_million_vehicle_steps": rate}  # fmt: skip
-        out = tmp_path / "shield" / f"random-{tag}" / "0"
-        out.mkdir(parents=True)
-        (out / "eval.jsonl").write_text(json.dumps(row) + "\n")
+        write_eval(tmp_path / "shield" / f"random-{tag}" / "0", avg, sensing, rate, episodes=420, vehicles=12)
     body, verdict = report.section_shield(ctx, experiments[number])
     assert "| reference: random moves (vienna) | 1 |" in body and "| 839,538 / 0 | 1,008,000 |" in body
     assert verdict.startswith(
@@ -247,12 +257,7 @@ def test_the_probes_say_what_the_received_messages_add_to_the_observation(tmp_pa
         out.mkdir(parents=True)
         line = {"probe_r2": {"observation": r2, "observation+received": with_received}, "test_samples": 100}
         (out / "eval.jsonl").write_text(json.dumps(line) + "\n")
-    ctx = {
-        "results": tmp_path,
-        "figures": tmp_path / "figures",
-        "by_name": {e["name"]: e for e in experiments.values()},
-    }
-    table, verdict = report.probe_table(ctx, exp)
+    table, verdict = report.probe_table(report_context(tmp_path, experiments), exp)
     (row,) = [r for r in table.splitlines() if r.startswith("| ConComm (best settings) |")]
     cells = [c.strip() for c in row.split("|")[1:-1]]
     assert cells[1] == "2" and cells[2].startswith("0.06 [0.05, 0.07]") and cells[6].startswith("-0.01")
@@ -295,13 +300,7 @@ def test_the_lagrangian_experiment_judges_each_limit_by_the_execution_phase_depl
     for variant, penalty, d in (("concomm-d-0.001", 0.02, 0.001), ("concomm-d-0.0003", 0.04, 0.0003)):
         for seed in (0, 1):
             run = tmp_path / "lagrangian" / variant / str(seed)
-            run.mkdir(parents=True)
-            (run / "config.toml").write_text("[world]\ndepletion_penalty = 40.0\n")
-            rows = "step,avg_reward,sensing,penalty\n" + "".join(f"{k},20.0,20.02,{penalty}\n" for k in range(12))
-            (run / "metrics.csv").write_text(rows)
-            summary = {"steps": 50000, "avg_reward_per_vehicle_step": 20.0, "sensing_per_vehicle_step": 20.02,
-                       "penalty_per_vehicle_step": penalty, "cost_limit": d, "lagrange_multiplier": 50.0 + seed}  # fmt: skip
-            (run / "summary.json").write_text(json.dumps(summary))
+            write_lagrangian_run(run, penalty, d, 50.0 + seed)
             if variant == "concomm-d-0.001":
                 # The training fleet's cost: 0.01 per vehicle-step early on, 0.002
                 # and 0.0006 in the last 20% (steps above 40,000).
@@ -309,11 +308,7 @@ def test_the_lagrangian_experiment_judges_each_limit_by_the_execution_phase_depl
                 (run / "lagrangian.csv").write_text(
                     "step,multiplier,train_cost,eval_cost\n" + "".join(f"{k},50.0,{c},0.0005\n" for k, c in costs)
                 )
-    ctx = {
-        "results": tmp_path,
-        "figures": tmp_path / "figures",
-        "by_name": {e["name"]: e for e in experiments.values()},
-    }
+    ctx = report_context(tmp_path, experiments)
     body, verdict = report.section_lagrangian(ctx, exp)
     assert "| ConComm, d = 0.001 (default) | 0.001 | 0.00050 [0.00050, 0.00050] | 50.5 | 0.00130 |" in body
     assert "| ConComm, d = 0.0003 | 0.0003 | 0.00100 [0.00100, 0.00100] | 50.5 | - |" in body
@@ -323,11 +318,7 @@ def test_the_lagrangian_experiment_judges_each_limit_by_the_execution_phase_depl
     # Its figure: each policy evaluated as trained, experiment 6's c = 0 beside the limits.
     for folder, sensing, rate in (("concomm-d-0.001-free", 19.0, 400.0), ("c-0-free", 21.0, 90000.0)):
         for seed in (0, 1):
-            out = tmp_path / "lagrangian" / folder / str(seed)
-            out.mkdir(parents=True)
-            row = {"episodes": 100, "steps": 200, "avg_reward_per_vehicle_step": sensing - rate * 40 / 1e6,
-                   "sensing_per_vehicle_step": sensing + seed, "depletions_per_million_vehicle_steps": rate}  # fmt: skip
-            (out / "eval.jsonl").write_text(json.dumps(row) + "\n")
+            write_eval(tmp_path / "lagrangian" / folder / str(seed), sensing - rate * 40 / 1e6, sensing + seed, rate)
     points = {p["label"]: p for p in report.free_points(ctx, exp)}
     assert set(points) == {"ConComm, d = 0.001 (default)", "c = 0"}
     assert points["c = 0"]["sensing"] == [21.0, 22.0] and not points["c = 0"]["lagrangian"]
@@ -360,27 +351,10 @@ def test_the_constraints_on_the_procedural_map_train_and_judge_their_own_runs_bo
 
     # One seed of the Lagrangian ConComm: 0.0005 events per vehicle-step at
     # c = 40 (within d = 0.001), then none behind the shield.
-    run = tmp_path / "constraints_procedural" / "concomm-d-0.001" / "0"
-    run.mkdir(parents=True)
-    (run / "config.toml").write_text("[world]\ndepletion_penalty = 40.0\nnum_vehicles = 12\n")
-    (run / "metrics.csv").write_text(
-        "step,avg_reward,sensing,penalty\n" + "".join(f"{k},20.0,20.02,0.02\n" for k in range(12))
-    )
-    summary = {"steps": 50000, "avg_reward_per_vehicle_step": 20.0, "sensing_per_vehicle_step": 20.02,
-               "penalty_per_vehicle_step": 0.02, "cost_limit": 0.001, "lagrange_multiplier": 7.0}  # fmt: skip
-    (run / "summary.json").write_text(json.dumps(summary))
+    write_lagrangian_run(tmp_path / "constraints_procedural" / "concomm-d-0.001" / "0", 0.02, 0.001, 7.0)
     for tag, avg, sensing, rate in (("free", 20.0, 20.02, 500.0), ("shield", 20.1, 20.1, 0.0)):
-        out = tmp_path / "constraints_procedural" / f"concomm-d-0.001-{tag}" / "0"
-        out.mkdir(parents=True)
-        row = {"episodes": 100, "steps": 200, "avg_reward_per_vehicle_step": avg,
-               "sensing_per_vehicle_step": sensing, "depletions_per_million_vehicle_steps": rate}  # fmt: skip
-        (out / "eval.jsonl").write_text(json.dumps(row) + "\n")
-    ctx = {
-        "results": tmp_path,
-        "figures": tmp_path / "figures",
-        "by_name": {e["name"]: e for e in experiments.values()},
-    }
-    body, verdict = report.section_constraints(ctx, exp)
+        write_eval(tmp_path / "constraints_procedural" / f"concomm-d-0.001-{tag}" / "0", avg, sensing, rate)
+    body, verdict = report.section_constraints(report_context(tmp_path, experiments), exp)
     assert "| ConComm, d = 0.001 | 0.001 | 0.00050 [0.00050, 0.00050] | 7.0 |" in body
     assert "| constraints_procedural: ConComm, d = 0.001 | 1 |" in body
     assert "ConComm, d = 0.001: 0.00050 against d = 0.001 (within it)" in verdict
