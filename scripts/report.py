@@ -1173,7 +1173,7 @@ def write_report(
         out += [
             f"## {number}. {exp['title']}",
             "",
-            f"*Config:* `experiments/{exp['file']}`; map `{exp.get('map', '-')}`, scenario `{exp.get('scenario', '-')}`.",
+            config_line(exp, ctx["by_name"]),
             "",
             f"**Paper's claim:** {exp['claim']}",
             "",
@@ -1188,6 +1188,25 @@ def write_report(
     out_dir.mkdir(parents=True, exist_ok=True)
     write_atomically(path, "\n".join(out))
     return path
+
+
+def config_line(exp: dict, by_name: dict) -> str:
+    """The experiment's file and where its runs trained. An experiment that
+    trains nothing of its own (`from`, and its evaluations' `from`) names
+    the experiments whose runs it reads, with their maps and scenarios,
+    instead of a bare `-`."""
+    head = f"*Config:* `experiments/{exp['file']}`; "
+    if "map" in exp or "scenario" in exp:
+        return head + f"map `{exp.get('map', '-')}`, scenario `{exp.get('scenario', '-')}`."
+    names = [exp.get("from")] + [ev.get("from") for ev in exp.get("evals", [])]
+    sources = [by_name[n] for n in dict.fromkeys(n for n in names if n in by_name)]
+    if not sources:
+        return head + "trains nothing of its own."
+    places = [(s.get("map", "-"), s.get("scenario", "-")) for s in sources]
+    places += [(ev["map"], ev.get("scenario", "-")) for ev in exp.get("evals", []) if "map" in ev]
+    read = " and ".join(f"{s['number']} (`{s['name']}`)" for s in sources)
+    where = "; ".join(f"map `{m}`, scenario `{sc}`" for m, sc in dict.fromkeys(places))
+    return head + f"reads the runs of experiment{'s' if len(sources) > 1 else ''} {read}: {where}."
 
 
 def time_section(results: Path, trials: list[dict], budget: dict) -> list[str]:

@@ -149,7 +149,18 @@ class Estimate:
     runs: int
 
     def text(self, digits: int = 2) -> str:
-        return f"{self.value:.{digits}f} [{self.low:.{digits}f}, {self.high:.{digits}f}]"
+        """``value [low, high]``; a bound that is not 0 but rounds to it
+        gets the digits that show its sign, since a verdict reads whether
+        the interval excludes 0 (``[0.003, 0.75]`` holds, ``[0.00, 0.75]``
+        would look as if it did not)."""
+        return f"{self.value:.{digits}f} [{_bound(self.low, digits)}, {_bound(self.high, digits)}]"
+
+
+def _bound(value: float, digits: int) -> str:
+    shown = digits
+    while value != 0 and round(value, shown) == 0 and shown < 6:
+        shown += 1
+    return f"{value:.{shown}f}"
 
 
 def estimate_iqm(scores, *, reps: int = REPS, seed: int = 0) -> Estimate:

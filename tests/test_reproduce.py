@@ -726,6 +726,19 @@ def test_the_report_names_each_learner_that_had_not_levelled_off():
     assert report.levelling_verdict({"greedy": table["greedy"]}) == ""
 
 
+def test_an_experiment_that_reads_others_runs_names_their_map_and_scenario():
+    # Regression: experiments 2, 3, 5 and 10 read "map `-`, scenario `-`".
+    import report
+
+    experiments = reproduce.load_experiments()
+    by_name = {e["name"]: e for e in experiments.values()}
+    assert report.config_line(by_name["execution"], by_name).endswith(
+        "reads the runs of experiment 1 (`convergence`): map `vienna`, scenario `paper`."
+    )
+    assert "experiments 1 (`convergence`) and 6 (`penalty`)" in report.config_line(by_name["shield"], by_name)
+    assert report.config_line(by_name["scale"], by_name).endswith("map `vienna`, scenario `scale`.")
+
+
 def test_experiments_come_in_the_order_of_their_numbers():
     # Regression: the files sort as text, so the report began with 10 and 11.
     numbers = list(reproduce.load_experiments())

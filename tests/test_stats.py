@@ -114,3 +114,11 @@ def test_bad_tables_are_clear_errors():
         stats.flatness([0, 1, 2], [[1, 2]])
     with pytest.raises(ValueError, match="one curve per seed over 3 steps"):
         stats.dips([0, 1, 2], [[1, 2]])
+
+
+def test_an_interval_bound_that_rounds_to_zero_keeps_its_sign():
+    # A "holds" verdict whose lower bound is 0.003 read "[0.00, 0.75]".
+    assert stats.Estimate(0.49, 0.003, 0.75, 5).text() == "0.49 [0.003, 0.75]"
+    assert stats.Estimate(-0.2, -0.0004, 0.1, 5).text() == "-0.20 [-0.0004, 0.10]"
+    # An exact 0 (a probability of improvement) stays as it was.
+    assert stats.Estimate(0.12, 0.0, 0.4, 5).text() == "0.12 [0.00, 0.40]"
