@@ -1034,6 +1034,87 @@ DIFFERENCES = """\
 """
 
 
+#: The experiments whose tables make the report's headline, with the
+#: measure each one's verdict reads: (name, stats key, what it is).
+HEADLINE = (
+    ("convergence", "last", f"last {LAST} evaluations"),
+    ("scale", "last", f"last {LAST} evaluations"),
+    ("libraries", "final", "final execution phase"),
+)
+#: The markers around the headline table, in the report and in every doc
+#: that repeats it (README.md, docs/results.md: `scripts/sync_docs.py`).
+HEADLINE_BEGIN = "<!-- headline: written by scripts/report.py; scripts/sync_docs.py copies it -->"
+HEADLINE_END = "<!-- /headline -->"
+SCENARIO_VEHICLES = {"paper": 12, "scale": 128}
+
+
+def variant_identity(v: dict) -> tuple:
+    """What a run trains, whatever the experiment calls it: one headline row
+    per identity, so experiment 9's "ConComm (native, best settings)" is
+    experiment 1's "ConComm (best settings)"."""
+    return (v["kind"], v["algo"], v.get("config", ""), tuple(v.get("set", ())))
+
+
+def headline_section(ctx: dict, experiments: dict, complete: dict[str, bool]) -> list[str]:
+    """One table of every method on the experiments that compare them all
+    (`HEADLINE`): a row per method, a column per experiment, each cell the
+    IQM [95% CI] over seeds of the measure that experiment's verdict reads
+    (a reference fleet's one number). The README and docs/results.md carry
+    a copy of it (`scripts/sync_docs.py`), so their numbers are these."""
+    selected = {e["name"]: e for e in experiments.values()}
+    columns, rows = [], {}
+    for name, key, what in HEADLINE:
+        exp = selected.get(name)
+        if exp is None:
+            continue
+        _, table_stats = learner_table(ctx["results"], exp, exp["variants"])
+        steps = [st["steps"] for st in table_stats.values() if st["kind"] != "reference"]
+        place = f"{exp.get('map', '-')}, {SCENARIO_VEHICLES.get(exp.get('scenario', ''), '?')} vehicles"
+        header = (
+            place
+            + (f", {min(steps):,} steps" if steps else "")
+            + f" ([{exp['number']}](#{exp['number']}-{slug(exp['title'])}))"
+            + ("" if complete.get(name, False) else ", partial")
+        )
+        columns.append((name, header, f"{place}: the {what}"))
+        for v in exp["variants"]:
+            row = rows.setdefault(variant_identity(v), {"label": v["label"], "cells": {}})
+            st = table_stats.get(v["name"])
+            if st is None:
+                continue
+            values = st["final"] if v["kind"] == "reference" else st[key]
+            row["cells"][name] = (
+                f"{rstats.mean(values):.2f}" if v["kind"] == "reference" else rstats.estimate_iqm(values).text()
+            )
+    if not columns:
+        return []
+    lines = [
+        "## Headline",
+        "",
+        "Every method on the experiments that compare them all, IQM over seeds [95% CI] of the measure each "
+        "experiment's verdict reads: "
+        + "; ".join(what for _, _, what in columns)
+        + ". Reference fleets (no learning): their one evaluation. On-policy learners get more steps where they "
+        "need them (their section's env-steps column); the sections below have the intervals of the differences "
+        "and the verdicts.",
+        "",
+        HEADLINE_BEGIN,
+        "| method | " + " | ".join(header for _, header, _ in columns) + " |",
+        "|---|" + "---|" * len(columns),
+    ]
+    for row in rows.values():
+        lines.append(f"| {row['label']} | " + " | ".join(row["cells"].get(name, "-") for name, _, _ in columns) + " |")
+    lines += [HEADLINE_END, ""]
+    return lines
+
+
+def slug(title: str) -> str:
+    """GitHub's anchor of a heading's text (lower case, punctuation dropped,
+    spaces to hyphens)."""
+    kept = "".join(c for c in title.lower() if c.isalnum() or c in " -_")
+    return kept.replace(" ", "-")
+
+
 def planned_runs(results: Path, exp: dict, all_experiments: dict, budget: dict) -> list[dict]:
     """The runs an experiment's section reads, as reproduce plans them: its
     own variants', every run of an experiment it takes `from` (its own or an
@@ -1148,6 +1229,13 @@ def write_report(
         "(128 vehicles, 80 x 80, 16 random stations); `vienna` is the street graph, `procedural` the embedded city.",
         *campaign_lines(results, trials),
         "",
+    ]
+    complete = {
+        exp["name"]: all(is_complete(t) for t in planned_runs(results, exp, all_experiments, budget))
+        for exp in experiments.values()
+    }
+    out += headline_section(ctx, experiments, complete)
+    out += [
         "## Differences from the paper's setup",
         "",
         DIFFERENCES.rstrip("\n"),

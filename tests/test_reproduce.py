@@ -408,6 +408,32 @@ def test_smoke_sweep_writes_every_run_and_the_report(smoke):
     assert 'aggregation = "directional"' in config, "the best-settings rows train with configs/directional.toml"
 
 
+def test_the_headline_has_every_method_of_experiments_1_7_and_9_and_the_docs_can_copy_it(smoke, tmp_path):
+    import sync_docs
+    from report import HEADLINE_BEGIN
+
+    report = (smoke / "REPORT.md").read_text()
+    table = report.split(HEADLINE_BEGIN)[1].split("<!-- /headline -->")[0]
+    header = table.strip().splitlines()[0]
+    assert "vienna, 12 vehicles, 600 steps" in header and "vienna, 128 vehicles, 300 steps" in header
+    assert "procedural, 12 vehicles, 400 steps" in header and "partial" not in header
+    # Experiment 1's ConComm (best settings) and experiment 9's "ConComm (native,
+    # best settings)" train the same thing: one row, a cell in every column.
+    (best,) = [line for line in table.splitlines() if line.startswith("| ConComm (best settings) |")]
+    assert best.count("[") == 3 and "ConComm (native" not in table
+    (sb3,) = [line for line in table.splitlines() if line.startswith("| SB3 PPO")]
+    assert sb3.split(" | ")[1:3] == ["-", "-"]
+    # The headline's cell is section 1's: DDPG's last-10 IQM [CI].
+    (ddpg,) = [line for line in table.splitlines() if line.startswith("| DDPG |")]
+    section = report.split("## 1. ")[1].split("| DDPG | 1 | ")[1].split(" | ")[0]
+    assert ddpg.split(" | ")[1] == section
+    readme = tmp_path / "README.md"
+    readme.write_text(f"intro\n{HEADLINE_BEGIN}\n<!-- /headline -->\n")
+    assert sync_docs.main(["--report", str(smoke / "REPORT.md"), str(readme)]) == 0
+    copied = readme.read_text()
+    assert ddpg in copied and "REPORT.md#1-convergence-of-training-fig-5)" in copied
+
+
 def test_every_run_records_its_time_and_commit_and_the_report_sums_them(smoke):
     timing = json.loads((smoke / "convergence" / "concomm" / "0" / "timing.json").read_text())
     (sitting,) = timing["sittings"]
