@@ -208,12 +208,24 @@ def learner_table(results: Path, exp: dict, variants: list[dict]) -> tuple[str, 
             "dips": dips_of(runs) if v["kind"] != "reference" else None,
             "steps": max(int(r["summary"].get("steps", 0)) for r in runs),
         }
+        if v["kind"] == "reference" and len(set(st["final"])) == 1:
+            lines.append(
+                f"| {v['label']} | - | - | {rstats.mean(st['final']):.2f} | {rstats.mean(st['sensing']):.2f} | "
+                f"{rstats.mean(st['penalty']):.2f} | 0 | - | - |"
+            )
+            continue
         last = interval(st["last"]) if v["kind"] != "reference" else "-"
         lines.append(
             f"| {v['label']} | {len(runs)} | {last} | {interval(st['final'])} | {fmt(st['sensing'])} | "
             f"{fmt(st['penalty'])} | {st['steps']:,} | {flat_text(st['flat'])} | "
             f"{st['dips'].text() if st['dips'] else '-'} |"
         )
+    if any(st["kind"] == "reference" and len(set(st["final"])) == 1 for st in table_stats.values()):
+        lines += [
+            "",
+            "A reference fleet (no training) shown with one number moved the same on every training seed (its moves "
+            "depend only on the evaluation seeds): one execution-phase evaluation, no interval.",
+        ]
     return "\n".join(lines), table_stats
 
 

@@ -765,6 +765,29 @@ def test_an_experiment_that_reads_others_runs_names_their_map_and_scenario():
     assert report.config_line(by_name["scale"], by_name).endswith("map `vienna`, scenario `scale`.")
 
 
+def test_a_reference_fleet_that_moved_the_same_on_every_seed_gets_one_number_not_an_interval(tmp_path):
+    # Regression: "greedy heuristic | 5 | - | 16.64 [16.64, 16.64]" read as five runs' agreement.
+    import report
+
+    exp = {"name": "e", "variants": [{"name": "greedy", "label": "greedy heuristic", "kind": "reference"}]}
+
+    def reference_runs(values):
+        for seed, value in enumerate(values):
+            run = tmp_path / "e" / "greedy" / str(seed)
+            run.mkdir(parents=True, exist_ok=True)
+            summary = {"steps": 0, "avg_reward_per_vehicle_step": value, "sensing_per_vehicle_step": value,
+                       "penalty_per_vehicle_step": 0.0}  # fmt: skip
+            (run / "summary.json").write_text(json.dumps(summary))
+
+    reference_runs([16.64] * 3)
+    table, _ = report.learner_table(tmp_path, exp, exp["variants"])
+    assert "| greedy heuristic | - | - | 16.64 | 16.64 | 0.00 | 0 | - | - |" in table
+    assert "one execution-phase evaluation, no interval" in table
+    reference_runs([16.0, 17.0, 18.0])  # a fleet whose moves did depend on the seed keeps its interval
+    table, _ = report.learner_table(tmp_path, exp, exp["variants"])
+    assert "| greedy heuristic | 3 | - | 17.00 [" in table and "no interval" not in table
+
+
 def test_experiments_come_in_the_order_of_their_numbers():
     # Regression: the files sort as text, so the report began with 10 and 11.
     numbers = list(reproduce.load_experiments())
