@@ -122,3 +122,24 @@ def test_an_interval_bound_that_rounds_to_zero_keeps_its_sign():
     assert stats.Estimate(-0.2, -0.0004, 0.1, 5).text() == "-0.20 [-0.0004, 0.10]"
     # An exact 0 (a probability of improvement) stays as it was.
     assert stats.Estimate(0.12, 0.0, 0.4, 5).text() == "0.12 [0.00, 0.40]"
+
+
+def test_the_rliable_crosscheck_reads_last_10_means_and_says_what_it_lacks(tmp_path):
+    import crosscheck_rliable
+
+    for seed, level in enumerate([18.0, 19.0]):
+        run = tmp_path / "convergence" / "ddpg" / str(seed)
+        run.mkdir(parents=True)
+        (run / "summary.json").write_text("{}")
+        rows = "".join(f"{200 * (k + 1)},{level - 5.0 if k < 2 else level}\n" for k in range(12))
+        (run / "metrics.csv").write_text("step,avg_reward\n" + rows)
+    scores, subjects = crosscheck_rliable.learners(tmp_path, "convergence")
+    assert list(scores) == ["ddpg"] and scores["ddpg"].tolist() == [18.0, 19.0]  # the first 2 of 12 are cut
+    assert subjects == []  # ConComm, the subject, has no runs here
+    with pytest.raises(SystemExit, match="no experiments"):
+        crosscheck_rliable.learners(tmp_path, "no-such-experiment")
+    try:
+        import rliable  # noqa: F401
+    except ImportError:
+        with pytest.raises(SystemExit, match="rliable is not importable"):
+            crosscheck_rliable.main(["--results", str(tmp_path)])
