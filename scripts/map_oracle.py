@@ -3,6 +3,9 @@ that knows the event map.
 
     python scripts/map_oracle.py [--map procedural|vienna] [--reach 5]
 
+`scripts/reproduce` runs it as the reference fleet `oracle` of experiments 1
+and 9 (`evaluate`), so the report has the ceiling beside every learner.
+
 Unlike the greedy heuristic (env-core/src/policy.rs), which sees only what
 a vehicle observes, this fleet reads the map's mean event levels
 (``event_levels()``) before the episode. It picks one parking spot per
@@ -28,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 import mobile_sensing as ms
-from mobile_sensing.evaluation import execution_phase
+from mobile_sensing.evaluation import EVAL_SEEDS, EVAL_STEPS, execution_stats
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -95,6 +98,28 @@ def oracle_policy(config: dict, spots: np.ndarray):
     return policy
 
 
+def evaluate(env, reach: float = 5.0, eval_seeds: tuple[int, ...] = EVAL_SEEDS, eval_steps: int = EVAL_STEPS) -> dict:
+    """The oracle on ``env``'s world through the execution phase: every
+    statistic of ``execution_stats`` (depletions included). Raises
+    ValueError on a world whose actions or observation it cannot read."""
+    config = env.config
+    if config["action_mapping"] != "cartesian" or config["station_offset_cells"] <= 0:
+        raise ValueError(
+            "the oracle reads cartesian actions and a station offset in cells; got "
+            f"action_mapping = {config['action_mapping']!r}, station_offset_cells = {config['station_offset_cells']}"
+        )
+    if config.get("random_stations", 0) or not config["stations"]:
+        raise ValueError(
+            "the oracle parks near stations it knows before the episode; this world draws "
+            f"{config.get('random_stations', 0)} stations at random per episode (the `scale` scenario)"
+        )
+    mean_level = np.asarray(env.event_levels(), float).mean(axis=0) + config["noise_scale"] / 2.0
+    spots = parking_spots(
+        mean_level, np.asarray(config["stations"], float), config["num_vehicles"], reach, config["sensing_radius"]
+    )
+    return execution_stats(oracle_policy(config, spots), config, eval_seeds=eval_seeds, eval_steps=eval_steps)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--map", choices=("procedural", "vienna"), default="procedural")
@@ -108,16 +133,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: {path} not found (give --data-dir)", file=sys.stderr)
             return 2
         kw["map"] = {"source": "street_graph", "path": str(path)}
-    env = ms.parallel_env(**kw)
-    config = env.config
-    if config["action_mapping"] != "cartesian" or config["station_offset_cells"] <= 0:
-        print("error: the oracle reads cartesian actions and a station offset in cells", file=sys.stderr)
+    try:
+        result = evaluate(ms.parallel_env(**kw), args.reach)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
         return 2
-    mean_level = np.asarray(env.event_levels(), float).mean(axis=0) + config["noise_scale"] / 2.0
-    spots = parking_spots(
-        mean_level, np.asarray(config["stations"], float), config["num_vehicles"], args.reach, config["sensing_radius"]
-    )
-    result = execution_phase(oracle_policy(config, spots), config)
     keys = ("avg_reward", "sensing", "penalty", "coverage", "stations_used", "charging_share", "mean_speed")
     print(json.dumps({"map": args.map, "reach": args.reach, **{k: round(result[k], 3) for k in keys}}))
     return 0

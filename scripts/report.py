@@ -305,7 +305,25 @@ def ranking_verdict(table_stats: dict, key: str, what: str, subjects: list[str] 
             )
     greedy = table_stats.get("greedy", {}).get("final", [])
     tail = f" The greedy heuristic reaches {rstats.mean(greedy):.2f}." if greedy else ""
-    return " ".join(sentences) + tail, comparison_table(table_stats, found)
+    return " ".join(sentences) + tail + oracle_share(table_stats, key), comparison_table(table_stats, found)
+
+
+def oracle_share(table_stats: dict, key: str) -> str:
+    """The map oracle's level and the share of it the best learner and each
+    subject reach (IQMs on `key`): how far the learners are from what a
+    fleet that knows the map gets. Empty without the oracle."""
+    oracle = table_stats.get("oracle", {}).get("final", [])
+    learners = {n: s for n, s in table_stats.items() if s["kind"] != "reference" and s[key]}
+    if not oracle or not learners:
+        return ""
+    level = rstats.mean(oracle)
+    if level <= 0:
+        return f" The map oracle (privileged: it knows the map) reaches {level:.2f}."
+    best = max(learners, key=lambda n: rstats.iqm(learners[n][key]))
+    return (
+        f" The map oracle (privileged: it knows the map) reaches {level:.2f}; the best learner here, "
+        f"{learners[best]['label']}, {rstats.iqm(learners[best][key]) / level:.0%} of it."
+    )
 
 
 def levelling_verdict(table_stats: dict) -> str:
@@ -336,6 +354,10 @@ def mean_band(ys: np.ndarray, reps: int = 1000, seed: int = 0) -> tuple[np.ndarr
     return np.quantile(means, 0.025, axis=0), np.quantile(means, 0.975, axis=0)
 
 
+#: How each reference fleet's level is drawn across a curve figure.
+REFERENCE_LINES = {"greedy": ("--", "black"), "random": ("--", "grey"), "oracle": ("-.", "black")}
+
+
 def curve_figure(results: Path, exp: dict, variants: list[dict], figures: Path, key: str, ylabel: str, name: str):
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
     colours = plt.get_cmap("tab10")
@@ -345,9 +367,8 @@ def curve_figure(results: Path, exp: dict, variants: list[dict], figures: Path, 
             continue
         if v["kind"] == "reference":
             m = rstats.mean([final(r, "avg_reward") for r in runs])
-            ax.axhline(
-                m, ls="--", lw=1, color="grey" if v["algo"] == "random" else "black", label=f"{v['label']} ({m:.1f})"
-            )
+            ls, colour = REFERENCE_LINES.get(v["algo"], ("--", "black"))
+            ax.axhline(m, ls=ls, lw=1, color=colour, label=f"{v['label']} ({m:.1f})")
             continue
         curve = curve_of(runs, key)
         if curve is None:
@@ -976,7 +997,7 @@ def section_libraries(ctx: dict, exp: dict) -> tuple[str, str]:
     for i, e in enumerate(ests):
         # Beyond a positive bar's end; a negative bar's value right of 0, clear of the axis labels.
         a.text(max(e.value, 0.0), i, f" {e.value:.2f}", va="center", ha="left", fontsize=8)
-    for ref, style in (("greedy", "--"), ("random", ":")):
+    for ref, style in (("greedy", "--"), ("random", ":"), ("oracle", "-.")):
         if ref in table_stats:
             value = rstats.mean(table_stats[ref]["final"])
             a.axvline(value, ls=style, color="black", lw=1, label=f"{table_stats[ref]['label']} ({value:.1f})")

@@ -7,7 +7,7 @@
 Every experiment is a TOML file in ``experiments/`` (its number is the
 file's prefix); ``experiments/budgets.toml`` fixes the steps and seeds of
 each budget. Each training run (native ``concomm train``, MADDPG, MAPPO, an
-external library's trainer, the greedy and random reference fleets) is one
+external library's trainer, the greedy, random and map-oracle reference fleets) is one
 Tune trial using 1 CPU:
 
 * a native run is a trial that starts the ``concomm`` binary and reports
@@ -17,7 +17,8 @@ Tune trial using 1 CPU:
 * an external library's run is a trial that starts the integration's own
   command (``python -m concomm_integrations.LIB``) in that library's
   interpreter (``scripts/bench_external.py``'s venvs), on one thread;
-* a reference fleet is a trial that runs ``concomm reference``.
+* a reference fleet is a trial that runs ``concomm reference`` (greedy,
+  random) or, for the map oracle, ``scripts/map_oracle.py`` in-process.
 
 A local sweep starts its own Ray instance (``ray.init(address="local")``,
 ``--num-cpus`` caps it); ``--address`` runs the same sweep on an existing
@@ -303,15 +304,49 @@ def run_external(trial: dict, report) -> None:
     run_child(trial, cmd, dict(os.environ, **ONE_THREAD), report)
 
 
+def oracle_summary(trial: dict) -> dict:
+    """The map oracle (scripts/map_oracle.py, privileged: it reads the map)
+    through the execution phase of the trial's world, as `concomm
+    reference --json` writes a fleet's summary."""
+    if str(ROOT / "scripts") not in sys.path:
+        sys.path.insert(0, str(ROOT / "scripts"))  # a Ray worker starts without it
+    import map_oracle
+
+    import mobile_sensing as ms
+
+    # The execution phase's length is the budget's (`eval_steps` of native_set), as for `concomm reference`.
+    steps = [int(item.split("=", 1)[1]) for item in trial["native_set"] if item.startswith("eval_steps=")]
+    eval_steps = steps[-1] if steps else map_oracle.EVAL_STEPS
+    try:
+        stats = map_oracle.evaluate(ms.parallel_env(trial["scenario"], **baseline_world(trial)), eval_steps=eval_steps)
+    except ValueError as err:
+        raise RuntimeError(f"{trial['id']}: the map oracle cannot run here: {err}") from None
+    return {
+        "algo": "oracle",
+        "avg_reward_per_vehicle_step": stats["avg_reward"],
+        "sensing_per_vehicle_step": stats["sensing"],
+        "penalty_per_vehicle_step": stats["penalty"],
+        "coverage": stats["coverage"],
+        "depletions_per_million_vehicle_steps": stats["depletions_per_million"],
+        "episodes": len(map_oracle.EVAL_SEEDS),
+        "steps": eval_steps,
+    }
+
+
 def run_reference(trial: dict, report) -> None:
-    """``concomm reference``: its result is the run's summary.json."""
+    """``concomm reference`` (the greedy and random fleets) or the map oracle:
+    its result is the run's summary.json."""
     out = Path(trial["out"])
-    cmd = [concomm_binary(), "reference", "--fleet", trial["algo"], "--json", "--set", "threads=1"]
-    cmd += native_world_args(trial)
-    done = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, CONCOMM_DATA_DIR=trial["data_dir"]))
-    if done.returncode != 0:
-        raise RuntimeError(f"{trial['id']}: concomm reference failed: {done.stderr.strip()}")
-    summary = json.loads(done.stdout.splitlines()[-1])
+    if trial["algo"] == "oracle":
+        summary = oracle_summary(trial)
+    else:
+        cmd = [concomm_binary(), "reference", "--fleet", trial["algo"], "--json", "--set", "threads=1"]
+        cmd += native_world_args(trial)
+        env = dict(os.environ, CONCOMM_DATA_DIR=trial["data_dir"])
+        done = subprocess.run(cmd, capture_output=True, text=True, env=env)
+        if done.returncode != 0:
+            raise RuntimeError(f"{trial['id']}: concomm reference failed: {done.stderr.strip()}")
+        summary = json.loads(done.stdout.splitlines()[-1])
     summary.update(steps=0, seed=trial["seed"])
     out.mkdir(parents=True, exist_ok=True)
     write_atomically(out / "summary.json", json.dumps(summary, indent=2))

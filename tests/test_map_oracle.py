@@ -3,10 +3,12 @@ the learners are from what the world holds."""
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 import mobile_sensing as ms
 from mobile_sensing.evaluation import execution_phase
@@ -42,3 +44,26 @@ def test_the_oracle_parks_recharges_and_beats_a_fleet_that_stands_still():
     assert stay["penalty"] > 0.0, "standing still for 120 steps empties a 40-unit battery"
     assert oracle["sensing"] > stay["sensing"]
     assert oracle["mean_speed"] < 0.5, "it parks"
+
+
+def test_the_oracle_refuses_a_world_whose_stations_it_cannot_know():
+    # The `scale` scenario draws its stations at random per episode: parking
+    # spots picked before the episode would be near no station.
+    with pytest.raises(ValueError, match="16 stations at random"):
+        map_oracle.evaluate(ms.parallel_env("scale"))
+
+
+def test_the_campaigns_oracle_trial_writes_a_reference_summary(tmp_path):
+    import reproduce
+
+    trials = reproduce.plan_trials(reproduce.load_experiments(), reproduce.load_budget("smoke"), tmp_path, tmp_path)
+    (trial,) = [t for t in trials if t["id"] == "libraries/oracle/0"]  # the procedural map: no data files needed
+    rows = []
+    reproduce.run_reference(trial, rows.append)
+    summary = json.loads((tmp_path / "libraries" / "oracle" / "0" / "summary.json").read_text())
+    assert summary["algo"] == "oracle" and summary["steps"] == 0 and summary["seed"] == 0
+    assert summary["avg_reward_per_vehicle_step"] == pytest.approx(
+        summary["sensing_per_vehicle_step"] - summary["penalty_per_vehicle_step"]
+    )
+    assert rows == [{"avg_reward": summary["avg_reward_per_vehicle_step"], "step": 0.0}]
+    assert reproduce.is_complete(trial)

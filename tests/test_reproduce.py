@@ -25,9 +25,9 @@ import reproduce  # noqa: E402
 
 ALL = ",".join(str(n) for n in reproduce.load_experiments())
 # Experiment 1 at the smoke budget: ten learners (three at the best
-# settings, two with the attention aggregate) and two reference fleets, one
-# seed.
-SMOKE_RUNS = 12
+# settings, two with the attention aggregate) and three reference fleets
+# (greedy, random and the map oracle), one seed.
+SMOKE_RUNS = 13
 
 
 def command(results: Path, experiments: str, *extra: str) -> list[str]:
@@ -732,6 +732,25 @@ def test_the_verdict_says_when_the_subjects_curve_collapsed_and_recovered():
     table["concomm"]["dips"] = rstats.Dips(0, 3, 16.0)
     verdict, _ = report.ranking_verdict(table, "last", "over the last 10 evaluations")
     assert "collapses" not in verdict
+
+
+def test_the_verdict_gives_the_best_learners_share_of_the_map_oracle_which_is_no_rival():
+    import report
+    import stats as rstats
+
+    def fleet(label, scores, kind="native"):
+        return {"last": scores, "final": scores, "kind": kind, "label": label, "dips": rstats.Dips(0, 3, 0.0)}
+
+    table = {
+        "concomm": fleet("ConComm", [18.0, 18.5, 19.0]),
+        "ddpg": fleet("DDPG", [19.5, 20.0, 20.5]),
+        "oracle": fleet("map oracle", [25.0, 25.0, 25.0], kind="reference"),
+    }
+    verdict, against = report.ranking_verdict(table, "last", "over the last 10 evaluations")
+    assert verdict.endswith("reaches 25.00; the best learner here, DDPG, 80% of it.")
+    assert "map oracle" not in against, "a privileged fleet is not compared as a learner"
+    del table["oracle"]
+    assert "oracle" not in report.ranking_verdict(table, "last", "over the last 10 evaluations")[0]
 
 
 def test_the_report_names_each_learner_that_had_not_levelled_off():
