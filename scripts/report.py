@@ -304,7 +304,15 @@ def ranking_verdict(table_stats: dict, key: str, what: str, subjects: list[str] 
                 f"(an evaluation below half the final level after the first 20%, the lowest {dips.worst:.1f})."
             )
     greedy = table_stats.get("greedy", {}).get("final", [])
-    tail = f" The greedy heuristic reaches {rstats.mean(greedy):.2f}." if greedy else ""
+    tail = ""
+    if greedy:
+        level = rstats.mean(greedy)
+        ratios = [
+            f"{table_stats[s]['label']} {rstats.iqm(table_stats[s][key]) / level:.2f} x"
+            for s in found
+            if level > 0 and table_stats[s][key]
+        ]
+        tail = f" The greedy heuristic reaches {level:.2f}" + (f" ({'; '.join(ratios)} that)." if ratios else ".")
     return " ".join(sentences) + tail + oracle_share(table_stats, key), comparison_table(table_stats, found)
 
 

@@ -746,7 +746,9 @@ def test_the_verdict_gives_the_best_learners_share_of_the_map_oracle_which_is_no
         "ddpg": fleet("DDPG", [19.5, 20.0, 20.5]),
         "oracle": fleet("map oracle", [25.0, 25.0, 25.0], kind="reference"),
     }
+    table["greedy"] = fleet("greedy heuristic", [16.0, 16.0, 16.0], kind="reference")
     verdict, against = report.ranking_verdict(table, "last", "over the last 10 evaluations")
+    assert "The greedy heuristic reaches 16.00 (ConComm 1.16 x that)." in verdict
     assert verdict.endswith("reaches 25.00; the best learner here, DDPG, 80% of it.")
     assert "map oracle" not in against, "a privileged fleet is not compared as a learner"
     del table["oracle"]
