@@ -7,8 +7,8 @@
 Every experiment is a TOML file in ``experiments/`` (its number is the
 file's prefix); ``experiments/budgets.toml`` fixes the steps and seeds of
 each budget. Each training run (native ``concomm train``, MADDPG, MAPPO, an
-external library's trainer, the greedy, random and map-oracle reference fleets) is one
-Tune trial using 1 CPU:
+external library's trainer, the greedy, random and map-oracle reference
+fleets) is one Tune trial using 1 CPU:
 
 * a native run is a trial that starts the ``concomm`` binary and reports
   every new ``metrics.csv`` row to Tune as it appears;
