@@ -787,7 +787,7 @@ def section_shield(ctx: dict, exp: dict) -> tuple[str, str]:
         "| depletion events per 10^6 vehicle-steps: as trained / shield | vehicle-steps behind the shield |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    events, steps, within, worst, policies = 0.0, 0, 0, None, 0
+    events, steps, within, worst, best, policies = 0.0, 0, 0, None, None, 0
     for g in groups:
         free = [p["free"] for p in g["pairs"]]
         shield = [p["shield"] for p in g["pairs"]]
@@ -808,6 +808,7 @@ def section_shield(ctx: dict, exp: dict) -> tuple[str, str]:
             policies += 1
             within += sensing_iqm >= -5.0
             worst = sensing_iqm if worst is None else min(worst, sensing_iqm)
+            best = sensing_iqm if best is None else max(best, sensing_iqm)
         label = f"{g['source']['name']}: {g['variant']['label']}"
         lines.append(
             f"| {label} | {len(change)} | {interval(reward_free)} | {interval(reward_shield)} | {interval(change)} "
@@ -819,10 +820,12 @@ def section_shield(ctx: dict, exp: dict) -> tuple[str, str]:
     )
     verdict = f"Beyond the paper: behind the shield, {events:.0f} depletion events in {steps / 1e6:.2f} million vehicle-steps over {fleets}"
     if policies:
-        verdict += (
-            f"; the sensing of {within} of {policies} policies stays within 5% of their own as trained "
-            f"(the largest change {worst:+.1f}%)"
+        # A shield can raise a policy's sensing (one that runs dry as trained keeps moving behind it):
+        # the 5% bound is on what it costs, so the verdict names the largest loss and, apart, any gain.
+        verdict += f"; {within} of {policies} policies lose at most 5% of the sensing they have as trained " + (
+            f"(the largest loss {worst:+.1f}%" if worst < 0 else "(none loses any"
         )
+        verdict += f"; the largest gain {best:+.1f}%)" if best > 5.0 else ")"
     return "\n".join(lines), verdict + "."
 
 

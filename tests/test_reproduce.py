@@ -216,7 +216,7 @@ def test_the_shield_experiment_pairs_each_policy_with_itself_behind_the_shield(t
     assert cells[5:] == ["-4.0", "1,000 / 0", "480,000"]
     assert verdict == (
         "Beyond the paper: behind the shield, 0 depletion events in 0.48 million vehicle-steps over 1 policies; "
-        "the sensing of 1 of 1 policies stays within 5% of their own as trained (the largest change -4.0%)."
+        "1 of 1 policies lose at most 5% of the sensing they have as trained (the largest loss -4.0%)."
     )
 
     # The random fleet: one evaluation each way, over more than 10^6 vehicle-steps.
@@ -232,7 +232,7 @@ def test_the_shield_experiment_pairs_each_policy_with_itself_behind_the_shield(t
     assert "| reference: random moves (vienna) | 1 |" in body and "| 839,538 / 0 | 1,008,000 |" in body
     assert verdict.startswith(
         "Beyond the paper: behind the shield, 0 depletion events in 1.49 million vehicle-steps over 1 policies "
-        "and 1 reference fleet; the sensing of 1 of 1 policies stays within 5%"
+        "and 1 reference fleet; 1 of 1 policies lose at most 5%"
     )
 
 
@@ -360,7 +360,7 @@ def test_the_constraints_on_the_procedural_map_train_and_judge_their_own_runs_bo
     assert "ConComm, d = 0.001: 0.00050 against d = 0.001 (within it)" in verdict
     assert verdict.endswith(
         "Behind the shield, 0 depletion events in 0.24 million vehicle-steps over 1 policies; "
-        "the sensing of 1 of 1 policies stays within 5% of their own as trained (the largest change +0.4%)."
+        "1 of 1 policies lose at most 5% of the sensing they have as trained (none loses any)."
     )
 
 
