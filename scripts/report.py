@@ -208,7 +208,9 @@ def learner_table(results: Path, exp: dict, variants: list[dict]) -> tuple[str, 
             "dips": dips_of(runs) if v["kind"] != "reference" else None,
             "steps": max(int(r["summary"].get("steps", 0)) for r in runs),
         }
-        if v["kind"] == "reference" and len(set(st["final"])) == 1:
+        # A reference fleet that moved the same on every seed has one evaluation, not an interval.
+        st["one_number"] = v["kind"] == "reference" and len(set(st["final"])) == 1
+        if st["one_number"]:
             lines.append(
                 f"| {v['label']} | - | - | {rstats.mean(st['final']):.2f} | {rstats.mean(st['sensing']):.2f} | "
                 f"{rstats.mean(st['penalty']):.2f} | 0 | - | - |"
@@ -220,7 +222,7 @@ def learner_table(results: Path, exp: dict, variants: list[dict]) -> tuple[str, 
             f"{fmt(st['penalty'])} | {st['steps']:,} | {flat_text(st['flat'])} | "
             f"{st['dips'].text() if st['dips'] else '-'} |"
         )
-    if any(st["kind"] == "reference" and len(set(st["final"])) == 1 for st in table_stats.values()):
+    if any(st["one_number"] for st in table_stats.values()):
         lines += [
             "",
             "A reference fleet (no training) shown with one number moved the same on every training seed (its moves "
@@ -362,8 +364,8 @@ def mean_band(ys: np.ndarray, reps: int = 1000, seed: int = 0) -> tuple[np.ndarr
     return np.quantile(means, 0.025, axis=0), np.quantile(means, 0.975, axis=0)
 
 
-#: How each reference fleet's level is drawn across a curve figure.
-REFERENCE_LINES = {"greedy": ("--", "black"), "random": ("--", "grey"), "oracle": ("-.", "black")}
+#: How each reference fleet's level is drawn across a figure (curves and the libraries' bars).
+REFERENCE_LINES = {"greedy": ("--", "black"), "random": (":", "grey"), "oracle": ("-.", "black")}
 
 
 def curve_figure(results: Path, exp: dict, variants: list[dict], figures: Path, key: str, ylabel: str, name: str):
@@ -1008,10 +1010,10 @@ def section_libraries(ctx: dict, exp: dict) -> tuple[str, str]:
     for i, e in enumerate(ests):
         # Beyond a positive bar's end; a negative bar's value right of 0, clear of the axis labels.
         a.text(max(e.value, 0.0), i, f" {e.value:.2f}", va="center", ha="left", fontsize=8)
-    for ref, style in (("greedy", "--"), ("random", ":"), ("oracle", "-.")):
+    for ref, (style, colour) in REFERENCE_LINES.items():
         if ref in table_stats:
             value = rstats.mean(table_stats[ref]["final"])
-            a.axvline(value, ls=style, color="black", lw=1, label=f"{table_stats[ref]['label']} ({value:.1f})")
+            a.axvline(value, ls=style, color=colour, lw=1, label=f"{table_stats[ref]['label']} ({value:.1f})")
     a.axvline(0, color="grey", lw=0.5)
     a.set_yticks(y, labels, fontsize=8)
     a.set_xlabel("execution-phase avg reward per vehicle and step (IQM over seeds)")
@@ -1127,9 +1129,7 @@ def headline_section(ctx: dict, experiments: dict, complete: dict[str, bool]) ->
             if st is None:
                 continue
             values = st["final"] if v["kind"] == "reference" else st[key]
-            row["cells"][name] = (
-                f"{rstats.mean(values):.2f}" if v["kind"] == "reference" else rstats.estimate_iqm(values).text()
-            )
+            row["cells"][name] = f"{rstats.mean(values):.2f}" if st["one_number"] else interval(values)
     if not columns:
         return []
     lines = [

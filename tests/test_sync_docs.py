@@ -38,8 +38,17 @@ def layout(tmp_path: Path, doc_table: list[str], partial: bool = False) -> tuple
 
 
 def test_the_committed_docs_carry_the_reports_headline():
-    # Passes vacuously only while no doc carries the markers (before the first
-    # `full` report); once one does, it must equal the committed report's.
+    # Once the committed report is a finished one with a headline, both docs
+    # must carry it (markers included); every doc that carries it must carry
+    # the committed report's numbers.
+    try:
+        sync_docs.headline(sync_docs.REPORT.read_text(), str(sync_docs.REPORT))
+        finished = True
+    except sync_docs.SyncError:
+        finished = False  # the stale `quick` report, before the first `full` one
+    for doc in sync_docs.DOCS:
+        marked = sync_docs.block(doc.read_text(), str(doc)) is not None
+        assert marked or not finished, f"{doc.name} lacks the headline markers of the finished report"
     assert sync_docs.main(["--check"]) == 0
 
 
