@@ -135,9 +135,13 @@ def last_mean(run: dict, key: str = "avg_reward") -> float:
 
 
 def save(fig, figures: Path, name: str) -> str:
+    """The figure as PNG and SVG, byte for byte the same for the same runs:
+    no date in the metadata and fixed SVG element ids (matplotlib draws
+    them at random), so a rewritten report changes only where a run did."""
     figures.mkdir(parents=True, exist_ok=True)
-    for ext in ("png", "svg"):
-        fig.savefig(figures / f"{name}.{ext}", dpi=110, bbox_inches="tight")
+    with plt.rc_context({"svg.hashsalt": "concomm-report"}):
+        fig.savefig(figures / f"{name}.png", dpi=110, bbox_inches="tight", metadata={"Software": None})
+        fig.savefig(figures / f"{name}.svg", dpi=110, bbox_inches="tight", metadata={"Date": None})
     plt.close(fig)
     return f"figures/{name}.png"
 
@@ -229,6 +233,17 @@ def learner_table(results: Path, exp: dict, variants: list[dict]) -> tuple[str, 
             "depend only on the evaluation seeds): one execution-phase evaluation, no interval.",
         ]
     return "\n".join(lines), table_stats
+
+
+def table_of(ctx: dict, exp: dict, variants: list[dict]) -> tuple[str, dict]:
+    """`learner_table` of an experiment's variants, computed once per report:
+    experiment 1's table is also experiment 2's and a headline column, and
+    each computation reads every run and draws the bootstrap again."""
+    key = (exp["name"], tuple(v["name"] for v in variants))
+    tables = ctx.setdefault("tables", {})
+    if key not in tables:
+        tables[key] = learner_table(ctx["results"], exp, variants)
+    return tables[key]
 
 
 def subjects_of(variants: list[dict]) -> list[str]:
@@ -401,7 +416,7 @@ def curve_figure(results: Path, exp: dict, variants: list[dict], figures: Path, 
 
 def section_convergence(ctx: dict, exp: dict) -> tuple[str, str]:
     variants = exp["variants"]
-    table, stats = learner_table(ctx["results"], exp, variants)
+    table, stats = table_of(ctx, exp, variants)
     fig = curve_figure(
         ctx["results"],
         exp,
@@ -420,7 +435,7 @@ def section_convergence(ctx: dict, exp: dict) -> tuple[str, str]:
 def section_execution(ctx: dict, exp: dict) -> tuple[str, str]:
     source = ctx["by_name"][exp["from"]]
     variants = source["variants"]
-    table, stats = learner_table(ctx["results"], source, variants)
+    table, stats = table_of(ctx, source, variants)
     names = [v["name"] for v in variants if v["name"] in stats]
     if not names:
         return table, "No finished runs: nothing to judge."
@@ -523,7 +538,7 @@ def section_bars(ctx: dict, exp: dict, table_stats: dict, names: list[str], xlab
 
 
 def section_mi_weight(ctx: dict, exp: dict) -> tuple[str, str]:
-    table, table_stats = learner_table(ctx["results"], exp, exp["variants"])
+    table, table_stats = table_of(ctx, exp, exp["variants"])
     names = [v["name"] for v in exp["variants"] if v["name"] in table_stats]
     if not names:
         return table, "No finished runs: nothing to judge."
@@ -713,7 +728,7 @@ def section_messages(ctx: dict, exp: dict) -> tuple[str, str]:
         verdicts.append(probe_verdict)
     trained = exp.get("variants", [])
     if trained:
-        table, table_stats = learner_table(ctx["results"], exp, trained)
+        table, table_stats = table_of(ctx, exp, trained)
         names = [v["name"] for v in trained if v["name"] in table_stats]
         if names:
             path = section_bars(ctx, exp, table_stats, names, "communication setting (training and execution)")
@@ -857,7 +872,7 @@ def training_cost(run: dict) -> float:
 def section_lagrangian(ctx: dict, exp: dict) -> tuple[str, str]:
     """The Lagrangian learner against its limit d: rewards priced at the
     world's c, and the execution phase's depletion rate against d."""
-    table, table_stats = learner_table(ctx["results"], exp, exp["variants"])
+    table, table_stats = table_of(ctx, exp, exp["variants"])
     if not table_stats:
         return table, "No runs finished: nothing to judge."
     lines = [
@@ -971,7 +986,7 @@ def section_libraries(ctx: dict, exp: dict) -> tuple[str, str]:
     speed (env steps per second of the whole run, evaluations included) and
     wall time, and a figure with linear axes and the values on the bars."""
     variants = exp["variants"]
-    table, table_stats = learner_table(ctx["results"], exp, variants)
+    table, table_stats = table_of(ctx, exp, variants)
     lines = [
         "| method | seeds | final execution phase: IQM [95% CI] | penalty | recharges (penalty < 1) "
         "| env steps | env steps/s | wall per run | CPU per run |",
@@ -1113,7 +1128,7 @@ def headline_section(ctx: dict, experiments: dict, complete: dict[str, bool]) ->
         exp = selected.get(name)
         if exp is None:
             continue
-        _, table_stats = learner_table(ctx["results"], exp, exp["variants"])
+        _, table_stats = table_of(ctx, exp, exp["variants"])
         steps = [st["steps"] for st in table_stats.values() if st["kind"] != "reference"]
         place = f"{exp.get('map', '-')}, {SCENARIO_VEHICLES.get(exp.get('scenario', ''), '?')} vehicles"
         header = (

@@ -549,6 +549,23 @@ def test_report_changes_when_a_run_changes(smoke, tmp_path):
     assert "Holds for ConComm (77.00 [77.00, 77.00] over the last 10 evaluations)" in report
 
 
+def test_a_figure_saved_twice_from_the_same_numbers_is_byte_for_byte_the_same(tmp_path):
+    # Regression: matplotlib stamps SVGs with the date and random element ids, so
+    # every rewrite of a committed campaign's report changed all its figures.
+    import report
+
+    files = {}
+    for attempt in ("first", "second"):
+        fig, ax = report.plt.subplots()
+        ax.fill_between([0, 1, 2], [0, 1, 0], [1, 2, 1])
+        ax.plot([0, 1, 2], [0.5, 1.5, 0.5], label="mean")
+        ax.legend()
+        assert report.save(fig, tmp_path / attempt, "curve") == "figures/curve.png"
+        files[attempt] = {p.name: p.read_bytes() for p in (tmp_path / attempt).iterdir()}
+    assert sorted(files["first"]) == ["curve.png", "curve.svg"]
+    assert files["first"] == files["second"]
+
+
 def test_a_missing_run_makes_the_report_partial_without_verdicts(smoke, tmp_path):
     copy = copy_of(smoke, tmp_path)
     subprocess.run(["rm", "-r", str(copy / "convergence" / "mappo" / "0")], check=True)
