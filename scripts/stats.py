@@ -158,8 +158,12 @@ class Estimate:
 
 def _bound(value: float, digits: int) -> str:
     shown = digits
-    while value != 0 and round(value, shown) == 0 and shown < 6:
+    while value != 0 and round(value, shown) == 0 and shown < digits + 3:
         shown += 1
+    if value != 0 and round(value, shown) == 0:
+        # Below a thousandth of the last digit shown: powers of ten read
+        # better than a row of zeros ("-0.000000" for -3e-8).
+        return f"{value:.0e}"
     return f"{value:.{shown}f}"
 
 

@@ -120,6 +120,10 @@ def test_an_interval_bound_that_rounds_to_zero_keeps_its_sign():
     # A "holds" verdict whose lower bound is 0.003 read "[0.00, 0.75]".
     assert stats.Estimate(0.49, 0.003, 0.75, 5).text() == "0.49 [0.003, 0.75]"
     assert stats.Estimate(-0.2, -0.0004, 0.1, 5).text() == "-0.20 [-0.0004, 0.10]"
+    # A bound far below the last digit (a probe's R² gain from a feature the
+    # observation already holds) read "-0.000000".
+    assert stats.Estimate(-0.0, -1.2e-6, -3e-8, 5).text() == "-0.00 [-1e-06, -3e-08]"
+    assert stats.Estimate(0.5, 0.00004, 0.9, 5).text() == "0.50 [0.00004, 0.90]"
     # An exact 0 (a probability of improvement) stays as it was.
     assert stats.Estimate(0.12, 0.0, 0.4, 5).text() == "0.12 [0.00, 0.40]"
 
