@@ -150,10 +150,13 @@ def save(fig, figures: Path, name: str) -> str:
 
 
 def interval(values: list[float]) -> str:
-    """IQM over seeds with its 95% stratified-bootstrap interval, or "-"."""
+    """IQM over seeds with its 95% stratified-bootstrap interval; one seed's
+    number alone (a bootstrap of one value is no interval); or "-"."""
     values = [v for v in values if v == v]
     if not values:
         return "-"
+    if len(values) == 1:
+        return f"{values[0]:.2f}"
     return rstats.estimate_iqm(values).text()
 
 

@@ -420,7 +420,8 @@ def test_the_headline_has_every_method_of_experiments_1_7_and_9_and_the_docs_can
     # Experiment 1's ConComm (best settings) and experiment 9's "ConComm (native,
     # best settings)" train the same thing: one row, a cell in every column.
     (best,) = [line for line in table.splitlines() if line.startswith("| ConComm (best settings) |")]
-    assert best.count("[") == 3 and "ConComm (native" not in table
+    cells = [c.strip() for c in best.split("|")[2:-1]]
+    assert len(cells) == 3 and "-" not in cells and "ConComm (native" not in table
     (sb3,) = [line for line in table.splitlines() if line.startswith("| SB3 PPO")]
     assert sb3.split(" | ")[1:3] == ["-", "-"]
     # The headline's cell is section 1's: DDPG's last-10 IQM [CI].
@@ -545,7 +546,7 @@ def test_report_changes_when_a_run_changes(smoke, tmp_path):
     done = sweep(copy, "--report-only")
     assert done.returncode == 0, done.stderr
     report = (copy / "REPORT.md").read_text()
-    assert "| ConComm | 1 | 77.00 [77.00, 77.00] | 123.46 [123.46, 123.46] |" in report
+    assert "| ConComm | 1 | 77.00 | 123.46 |" in report  # one seed: its number, no interval
     assert "Holds for ConComm (77.00 [77.00, 77.00] over the last 10 evaluations)" in report
 
 
@@ -824,6 +825,16 @@ def test_a_reference_fleet_that_moved_the_same_on_every_seed_gets_one_number_not
     reference_runs([16.0, 17.0, 18.0])  # a fleet whose moves did depend on the seed keeps its interval
     table, _ = report.learner_table(tmp_path, exp, exp["variants"])
     assert "| greedy heuristic | 3 | - | 17.00 [" in table and "no interval" not in table
+
+
+def test_one_seed_gets_its_number_and_no_interval():
+    # Regression: the shield table's random fleet (one evaluation) read "-16.79 [-16.79, -16.79]".
+    import report
+
+    assert report.interval([-16.79]) == "-16.79"
+    assert report.interval([float("nan"), 3.0]) == "3.00"
+    assert report.interval([]) == "-"
+    assert report.interval([1.0, 2.0, 3.0]).startswith("2.00 [")
 
 
 def test_experiments_come_in_the_order_of_their_numbers():
