@@ -14,8 +14,6 @@ import subprocess
 import tomllib
 from pathlib import Path
 
-from mobile_sensing.files import write_atomically as write_bytes_atomically
-
 ROOT = Path(__file__).resolve().parent.parent
 EXPERIMENTS = ROOT / "experiments"
 KINDS = ("native", "baseline", "external", "reference")
@@ -333,6 +331,10 @@ def trial_progress(trial: dict) -> tuple[int, float, float]:
 def write_atomically(path: Path, text: str) -> None:
     """A text file written atomically (mobile_sensing.files: temp file in the
     folder, fsync, rename), so a killed sweep leaves the old file or the new."""
+    # Imported here, not at the top: scripts/crosscheck_rliable.py reads runs
+    # through this module from a venv of its own, which has no mobile_sensing.
+    from mobile_sensing.files import write_atomically as write_bytes_atomically
+
     write_bytes_atomically(Path(path), text.encode())
 
 

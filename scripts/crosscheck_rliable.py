@@ -18,60 +18,49 @@ pandas and a numpy): run this from a venv of its own, for example
     python -m venv /tmp/rliable && /tmp/rliable/bin/pip install rliable "arch>=7,<8" "pandas<2.3"
     /tmp/rliable/bin/python scripts/crosscheck_rliable.py --results campaigns/full
 
-It reads only metrics.csv files (a run's last 10 evaluations, as the report)
-and needs numpy and rliable, nothing else of the project.
+It reads the runs through the report's own code (scripts/report.py: the
+same folders, the same last-10 means, the same subjects), so the two can
+only differ in the statistics; that needs numpy, matplotlib and rliable,
+nothing compiled of the project.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
-import tomllib
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+import campaign  # noqa: E402
+import report  # noqa: E402
 import stats  # noqa: E402
 
-ROOT = Path(__file__).resolve().parent.parent
-LAST = 10
 #: Largest difference between our interval bounds and rliable's that is
 #: still bootstrap noise at 5 seeds (a few hundredths of a reward unit).
 TOLERANCE = 0.1
 
 
-def last_mean(run: Path) -> float | None:
-    with (run / "metrics.csv").open() as f:
-        rows = [float(r["avg_reward"]) for r in csv.DictReader(f) if r.get("avg_reward")]
-    return float(np.mean(rows[-LAST:])) if rows else None
-
-
 def learners(results: Path, experiment: str) -> tuple[dict[str, np.ndarray], list[str]]:
-    """Per trained variant of ``experiment``, its seeds' last-10 means; and
-    the variants marked ``subject``."""
-    files = [
-        p for p in (ROOT / "experiments").glob("*_*.toml") if tomllib.loads(p.read_text()).get("name") == experiment
-    ]
-    if not files:
-        raise SystemExit(f"error: no experiments/*.toml has name = {experiment!r}")
-    exp = tomllib.loads(files[0].read_text())
-    scores, subjects = {}, []
+    """Per trained variant of ``experiment``, its seeds' last-10 means (the
+    report's numbers); and the subjects among them (the report's rule)."""
+    by_name = {e["name"]: e for e in campaign.load_experiments().values()}
+    if experiment not in by_name:
+        raise SystemExit(f"error: no experiments/*.toml has name = {experiment!r}; expected one of {sorted(by_name)}")
+    exp = by_name[experiment]
+    scores = {}
     for v in exp.get("variants", []):
         if v["kind"] == "reference":
             continue
-        folder = results / v["same_as"] if "same_as" in v else results / experiment / v["name"]
-        runs = sorted(p for p in folder.glob("*") if (p / "summary.json").exists() and (p / "metrics.csv").exists())
-        values = [m for m in (last_mean(r) for r in runs) if m is not None]
+        values = [report.last_mean(run) for run in report.variant_runs(results, exp, v)]
+        values = [x for x in values if x == x]
         if values:
             scores[v["name"]] = np.array(values)
-            if v.get("subject"):
-                subjects.append(v["name"])
     if not scores:
         raise SystemExit(f"error: no finished runs of {experiment!r} under {results}")
-    return scores, subjects
+    return scores, [s for s in report.subjects_of(exp.get("variants", [])) if s in scores]
 
 
 def main(argv: list[str] | None = None) -> int:
