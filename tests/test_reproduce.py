@@ -837,6 +837,27 @@ def test_one_seed_gets_its_number_and_no_interval():
     assert report.interval([1.0, 2.0, 3.0]).startswith("2.00 [")
 
 
+def test_the_docs_budget_table_is_the_budgets_own():
+    # Regression: docs/reproduce.md said 205 runs for `full` after experiments
+    # 11 and 12 had made it 215.
+    def short(n: int) -> str:
+        return f"{n // 1000}k" if n >= 1000 else str(n)
+
+    experiments = reproduce.load_experiments()
+    text = (ROOT / "docs" / "reproduce.md").read_text()
+    for name in ("smoke", "quick", "full", "paper"):
+        budget = reproduce.load_budget(name)
+        (row,) = [line for line in text.splitlines() if line.startswith(f"| `{name}` |")]
+        runs = len(reproduce.plan_trials(experiments, budget, Path("/r"), Path("/d")))
+        mappo = budget["algo_steps"].get("mappo", budget["steps"])
+        expected = (
+            f"| `{name}` | {len(budget['seeds'])} | {len(budget['sweep_seeds'])} | "
+            f"{short(budget['steps'])} / {short(budget['scale_steps'])} | {short(mappo)} | "
+            f"{short(budget.get('library_steps', budget['steps']))} | {runs} |"
+        )
+        assert row == expected
+
+
 def test_experiments_come_in_the_order_of_their_numbers():
     # Regression: the files sort as text, so the report began with 10 and 11.
     numbers = list(reproduce.load_experiments())
