@@ -25,12 +25,27 @@ ONE_THREAD = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THRE
 #: What a run computes with: a change anywhere else (docs, experiments'
 #: texts, the report) leaves runs of two commits comparable.
 TRAINING_CODE = ("env-core", "learners", "py-env", "baselines-py", "integrations-py", "Cargo.toml", "Cargo.lock")
-#: The same as a git pathspec, less the crates' integration tests and benches,
-#: which no run executes.
-TRAINING_CODE_PATHSPEC = (
-    *TRAINING_CODE,
-    *(f":(exclude){crate}/{part}" for crate in ("env-core", "learners", "py-env") for part in ("tests", "benches")),
-)
+#: The part of ``TRAINING_CODE`` each kind of run computes with: a fix to one
+#: library's integration changes no native run. Native runs and the reference
+#: fleets train and evaluate through the `concomm` binary (the map oracle
+#: through the Python env); the Python trainers through the env's extension.
+CODE_OF_KIND = {
+    "native": ("env-core", "learners", "Cargo.toml", "Cargo.lock"),
+    "baseline": ("env-core", "py-env", "baselines-py", "Cargo.toml", "Cargo.lock"),
+    "external": ("env-core", "py-env", "integrations-py", "Cargo.toml", "Cargo.lock"),
+    "reference": ("env-core", "learners", "py-env", "Cargo.toml", "Cargo.lock"),
+}
+
+
+def pathspec(paths: tuple[str, ...]) -> tuple[str, ...]:
+    """``paths`` as a git pathspec, less the crates' integration tests and
+    benches, which no run executes."""
+    crates = [c for c in ("env-core", "learners", "py-env") if c in paths]
+    return (*paths, *(f":(exclude){crate}/{part}" for crate in crates for part in ("tests", "benches")))
+
+
+#: All of the training code as a git pathspec.
+TRAINING_CODE_PATHSPEC = pathspec(TRAINING_CODE)
 
 
 def load_experiments(folder: Path = EXPERIMENTS) -> dict[int, dict]:
@@ -338,18 +353,18 @@ def write_atomically(path: Path, text: str) -> None:
     write_bytes_atomically(Path(path), text.encode())
 
 
-def code_differs(commits: list[str], root: Path = ROOT) -> bool | None:
-    """Whether the training code (``TRAINING_CODE_PATHSPEC``) differs between the first
-    of ``commits`` and any other: False when git shows no change there, None
-    when it cannot tell (a ``-dirty`` or ``unknown`` commit, one this clone
-    does not have, or no git)."""
+def code_differs(commits: list[str], root: Path = ROOT, paths: tuple[str, ...] = TRAINING_CODE) -> bool | None:
+    """Whether the training code (``paths``, all of ``TRAINING_CODE`` unless
+    given) differs between the first of ``commits`` and any other: False when
+    git shows no change there, None when it cannot tell (a ``-dirty`` or
+    ``unknown`` commit, one this clone does not have, or no git)."""
     if any(c.endswith("-dirty") or c == "unknown" for c in commits):
         return None
     first, *others = commits
     for other in others:
         try:
             done = subprocess.run(
-                ["git", "diff", "--quiet", first, other, "--", *TRAINING_CODE_PATHSPEC], cwd=root, capture_output=True
+                ["git", "diff", "--quiet", first, other, "--", *pathspec(paths)], cwd=root, capture_output=True
             )
         except OSError:
             return None

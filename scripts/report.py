@@ -35,8 +35,8 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import stats as rstats  # noqa: E402
 from campaign import (  # noqa: E402
+    CODE_OF_KIND,
     ROOT,
-    TRAINING_CODE,
     code_differs,
     eval_variants,
     is_complete,
@@ -1199,12 +1199,38 @@ def planned_runs(results: Path, exp: dict, all_experiments: dict, budget: dict) 
     return list(unique.values())
 
 
+def code_warning(by_kind: dict[str, set[str]]) -> str:
+    """Whether the runs of each kind come from one code: the part of the
+    training code that kind computes with (`CODE_OF_KIND`) compared across
+    the commits that trained it."""
+    found = {
+        kind: code_differs(sorted(commits), paths=CODE_OF_KIND[kind]) if len(commits) > 1 else False
+        for kind, commits in sorted(by_kind.items())
+    }
+    differ = [kind for kind, d in found.items() if d is True]
+    if differ:
+        return f" **More than one commit trained the {', '.join(differ)} runs: they are not from one code.**"
+    unknown = [kind for kind, d in found.items() if d is None]
+    if unknown:
+        return (
+            f" **More than one commit trained the {', '.join(unknown)} runs, and whether their code differs is "
+            "unknown.**"
+        )
+    parts = "; ".join(f"{kind} runs: {', '.join(CODE_OF_KIND[kind])}" for kind in found)
+    return (
+        f" The training code of each kind of run ({parts}; less the crates' tests and benches) is the same at all "
+        "of them."
+    )
+
+
 def campaign_lines(results: Path, trials: list[dict]) -> list[str]:
     """Commit, machine, wall time and CPU time of the runs the report reads."""
-    commits, cpu, hosts = {}, 0.0, {}
+    commits, by_kind, cpu, hosts = {}, {}, 0.0, {}
     for t in trials:
         for x in read_sittings(Path(t["out"]) / "timing.json"):
-            commits[x.get("commit", "unknown")] = commits.get(x.get("commit", "unknown"), 0) + 1
+            commit = x.get("commit", "unknown")
+            commits[commit] = commits.get(commit, 0) + 1
+            by_kind.setdefault(t["kind"], set()).add(commit)
             hosts[x.get("host", "?")] = hosts.get(x.get("host", "?"), 0) + 1
         cpu += trial_progress(t)[2]
     sittings = read_sittings(results / "campaign.json")
@@ -1217,12 +1243,7 @@ def campaign_lines(results: Path, trials: list[dict]) -> list[str]:
         )
         warn = ""
         if len(commits) > 1:
-            warn = {
-                None: " **More than one commit trained these runs, and whether their code differs is unknown.**",
-                True: " **More than one commit trained these runs: they are not from one code.**",
-                False: f" The training code ({', '.join(TRAINING_CODE)}, less the crates' tests and benches) "
-                "is the same at all of them.",
-            }[code_differs(list(commits))]
+            warn = code_warning(by_kind)
         lines.append(f"- **Code:** trained at commit {shown}.{warn}")
     if len(hosts) > 1:
         lines.append("- **Hosts:** " + ", ".join(f"{h} ({n} sittings)" for h, n in sorted(hosts.items())) + ".")

@@ -53,9 +53,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from campaign import (  # noqa: E402 (the plan and the run folders' files)
+    CODE_OF_KIND,
     ONE_THREAD,
     ROOT,
-    TRAINING_CODE_PATHSPEC,
+    TRAINING_CODE,
     eval_variants,
     flatten,
     is_complete,
@@ -65,6 +66,7 @@ from campaign import (  # noqa: E402 (the plan and the run folders' files)
     load_tuned,
     metrics_rows,
     only_seeds,
+    pathspec,
     plan_trials,
     read_sittings,
     run_folder,
@@ -82,14 +84,14 @@ def concomm_binary() -> str:
     return os.environ.get("CONCOMM_BIN", str(ROOT / "target" / "release" / "concomm"))
 
 
-def git_commit(root: Path = ROOT) -> str:
+def git_commit(root: Path = ROOT, paths: tuple[str, ...] = TRAINING_CODE) -> str:
     """The commit the code runs at, with ``-dirty`` when tracked files of the
-    training code (``TRAINING_CODE_PATHSPEC``) differ from it (an edit to the docs or
-    the report while a sweep runs changes no run), or ``unknown`` outside a
-    git checkout."""
+    training code (``paths``, all of ``TRAINING_CODE`` unless given) differ
+    from it (an edit to the docs or the report while a sweep runs changes no
+    run), or ``unknown`` outside a git checkout."""
     try:
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", *TRAINING_CODE_PATHSPEC],
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", *pathspec(paths)],
                                cwd=root, capture_output=True, text=True, check=True)  # fmt: skip
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
@@ -798,9 +800,11 @@ def main(argv: list[str] | None = None) -> int:
     if any(t["map"] == "vienna" for t in trials) and not (data_dir / "vienna_street_edges.csv").exists():
         print(f"error: {data_dir / 'vienna_street_edges.csv'} not found (give --data-dir)", file=sys.stderr)
         return 2
-    commit = git_commit()
+    # Each run records the commit of the code its kind computes with, so an edit
+    # of one library's integration while native runs train leaves them clean.
+    commits = {kind: git_commit(paths=paths) for kind, paths in CODE_OF_KIND.items()}
     for t in trials:
-        t["commit"] = commit
+        t["commit"] = commits[t["kind"]]
     failed: list[str] = []
     interrupted = False
     if not a.report_only:

@@ -904,3 +904,38 @@ def test_runs_of_commits_that_differ_only_outside_the_training_code_count_as_one
     assert reproduce.git_commit(tmp_path) == test
     (tmp_path / "learners" / "a.rs").write_text("3")
     assert reproduce.git_commit(tmp_path) == test + "-dirty"
+
+
+def test_a_fix_to_one_librarys_integration_leaves_the_native_runs_one_code(tmp_path):
+    """The AgileRL fix (integrations-py) came after every native run of the
+    `full` campaign and before any library's run: the report must not call the
+    native runs "not from one code" for it, and must for the library runs."""
+    import report
+    from campaign import CODE_OF_KIND, code_differs
+
+    def git(*args):
+        return subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True, text=True).stdout.strip()
+
+    git("init", "-q")
+    git("config", "user.email", "t@example.com")
+    git("config", "user.name", "t")
+    for path in ("learners/a.rs", "integrations-py/agilerl.py"):
+        (tmp_path / path).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / path).write_text("1")
+    git("add", "-A")
+    git("commit", "-q", "-m", "a")
+    before = git("rev-parse", "HEAD")
+    (tmp_path / "integrations-py" / "agilerl.py").write_text("2")
+    git("commit", "-q", "-am", "the fix")
+    after = git("rev-parse", "HEAD")
+    assert code_differs([before, after], tmp_path, paths=CODE_OF_KIND["native"]) is False
+    assert code_differs([before, after], tmp_path, paths=CODE_OF_KIND["external"]) is True
+    assert code_differs([before, after], tmp_path) is True  # all of the training code
+    (tmp_path / "integrations-py" / "agilerl.py").write_text("an edit while native runs train")
+    assert reproduce.git_commit(tmp_path, paths=CODE_OF_KIND["native"]) == after
+    assert reproduce.git_commit(tmp_path, paths=CODE_OF_KIND["external"]) == after + "-dirty"
+    # The report's line on the commits, where git can tell (the project's own history):
+    # native runs at two commits that differ only in the docs are one code.
+    assert "is the same at all of them" in report.code_warning({"native": {"eecd20fd71b1"}})
+    assert "not from one code" not in report.code_warning({"native": {"unknown", "eecd20fd71b1"}})
+    assert "whether their code differs is unknown" in report.code_warning({"native": {"unknown", "eecd20fd71b1"}})
