@@ -52,6 +52,53 @@ def test_same_seed_same_run():
     assert np.isfinite(first[-1]["critic_loss"]) and np.isfinite(first[-1]["actor_loss"])
 
 
+def _tagged_rollout(agents: list[str], steps: int) -> tuple:
+    """A rollout whose every entry of vehicle a at step t holds 10 a + t, in
+    the layout of ``_collect`` (per agent, a list over steps of (1, ...))."""
+
+    def tag(a: int, t: int, *shape: int) -> np.ndarray:
+        return np.full((1, *shape), 10.0 * a + t, np.float32)
+
+    per_step = lambda *shape: {n: [tag(a, t, *shape) for t in range(steps)] for a, n in enumerate(agents)}  # noqa: E731
+    states, actions, log_probs = per_step(3), per_step(2), per_step()
+    rewards, dones, values = per_step(), {n: [np.zeros(1)] * steps for n in agents}, per_step()
+    next_obs = {n: tag(a, steps, 3) for a, n in enumerate(agents)}
+    return states, actions, log_probs, rewards, dones, values, next_obs, {n: np.zeros(1) for n in agents}
+
+
+def _batches_of(cls, agents: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """The flat observations and old log-probabilities that ``cls``'s update
+    batches from a tagged rollout (read where it moves them to its device)."""
+    from gymnasium import spaces
+
+    seen = {}
+
+    class Spy(cls):
+        def to_device(self, *tensors):
+            seen["obs"], seen["log_probs"] = tensors[0], tensors[2]
+            return super().to_device(*tensors)
+
+    box = lambda n: spaces.Box(-100.0, 100.0, (n,), np.float32)  # noqa: E731
+    agent = Spy(observation_spaces=[box(3)] * len(agents), action_spaces=[box(2)] * len(agents), agent_ids=agents,
+                batch_size=4, learn_step=5, update_epochs=1, device="cpu")  # fmt: skip
+    agent.learn(_tagged_rollout(agents, steps=5))
+    return np.asarray(seen["obs"])[:, 0], np.asarray(seen["log_probs"]).reshape(-1)
+
+
+def test_agilerl_batches_a_shared_groups_observations_and_advantages_in_different_orders():
+    # Regression: AgileRL IPPO stayed below random moves at every setting
+    # (-23.6 to -36.3) because its update paired each vehicle's step with
+    # another's advantage. If a release fixes this, SharedIPPO is not needed.
+    obs, log_probs = _batches_of(ms_agilerl.IPPO, ["vehicle_0", "vehicle_1", "vehicle_2"])
+    assert obs[:6].tolist() == [0, 1, 2, 3, 4, 10]  # vehicle by vehicle
+    assert log_probs[:6].tolist() == [0, 10, 20, 1, 11, 21]  # step by step
+
+
+def test_shared_ippo_pairs_every_observation_with_its_own_advantage():
+    obs, log_probs = _batches_of(ms_agilerl.SharedIPPO, ["vehicle_0", "vehicle_1", "vehicle_2"])
+    assert obs.tolist() == log_probs.tolist() and len(obs) == 15
+
+
 def test_a_hard_depletion_world_is_refused_by_name():
     with pytest.raises(ValueError, match="depletion"):
         ms_agilerl.train_ippo(100, depletion="hard", **TINY)

@@ -59,6 +59,32 @@ from ._run import RunLog, env_config, require_relaxed
 GROUP = "vehicle"
 
 
+class SharedIPPO(IPPO):
+    """AgileRL's IPPO with the group's rollout batched in one order.
+
+    AgileRL 2.58's ``IPPO._learn_individual``, for a group of agents that
+    share one actor and critic, flattens the observations and actions agent
+    by agent (all of ``vehicle_0``'s steps, then ``vehicle_1``'s, ...) but
+    the log-probabilities, advantages, returns and values step by step (every
+    vehicle's step 0, then step 1, ...), so each sample's advantage and old
+    log-probability belong to another vehicle's step and the update learns
+    from noise (measured: below random moves at every setting tried). This
+    subclass hands it the group's observations and actions as one array in
+    step order, the order of the rest; the algorithm is otherwise AgileRL's.
+    ``tests/test_integrations_agilerl.py`` checks the orders AgileRL uses, so
+    a release that changes them fails there rather than here in silence.
+    """
+
+    def _learn_individual(self, agent_id: str, experiences: tuple, **kwargs: Any) -> float:
+        obs, actions, *rest = experiences
+        if len(obs) > 1:
+            # Per agent (steps, envs, ...): side by side along the env axis is
+            # (steps, agents x envs, ...), which flattens in step order.
+            obs = {agent_id: np.concatenate([np.asarray(obs[a]) for a in obs], axis=1)}
+            actions = {agent_id: np.concatenate([np.asarray(actions[a]) for a in actions], axis=1)}
+        return super()._learn_individual(agent_id, (obs, actions, *rest), **kwargs)
+
+
 def make_vec_env(env_kwargs: dict | None = None) -> PzDummyVecEnv:
     """The env in AgileRL's single-env vectoriser (``env_kwargs`` go to
     :func:`mobile_sensing.parallel_env`); it resets itself when an episode
@@ -155,7 +181,7 @@ def train_ippo(
     torch.manual_seed(seed)
     # IPPO shuffles its minibatches with NumPy's global generator.
     np.random.seed(seed)  # noqa: NPY002 - the global generator is the one IPPO reads
-    agent = IPPO(
+    agent = SharedIPPO(
         observation_spaces=[env.single_observation_space(a) for a in env.agents],
         action_spaces=[env.single_action_space(a) for a in env.agents],
         agent_ids=list(env.agents),
