@@ -402,7 +402,8 @@ def test_smoke_sweep_writes_every_run_and_the_report(smoke):
         assert (smoke / "figures" / f"convergence.{ext}").stat().st_size > 1000
     native = json.loads((smoke / "convergence" / "ddpg" / "0" / "summary.json").read_text())
     value = native["avg_reward_per_vehicle_step"]
-    assert f"| {value:.2f} [{value:.2f}, {value:.2f}] |" in report.split("| DDPG | 1 |")[1].splitlines()[0] + "|"
+    # One seed: its number, no interval (the final execution phase column).
+    assert f"| {value:.2f} |" in report.split("| DDPG | 1 |")[1].splitlines()[0] + "|"
     assert "| method | against | IQM difference [95% CI] | P(method > other) [95% CI] | verdict |" in report
     config = (smoke / "convergence" / "concomm-best" / "0" / "config.toml").read_text()
     assert 'aggregation = "directional"' in config, "the best-settings rows train with configs/directional.toml"
