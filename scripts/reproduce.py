@@ -98,6 +98,15 @@ def git_commit(root: Path = ROOT, paths: tuple[str, ...] = TRAINING_CODE) -> str
     return head.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
 
 
+def stamp_commits(trials: list[dict]) -> None:
+    """Gives each trial the commit its ``timing.json`` records: that of the
+    code its kind computes with (``CODE_OF_KIND``), so an edit of one
+    library's integration while native runs train leaves them clean."""
+    commits = {kind: git_commit(paths=paths) for kind, paths in CODE_OF_KIND.items()}
+    for t in trials:
+        t["commit"] = commits[t["kind"]]
+
+
 def machine() -> dict:
     """What ran it: CPU model, logical cores, memory and OS, from /proc where
     there is one."""
@@ -800,11 +809,7 @@ def main(argv: list[str] | None = None) -> int:
     if any(t["map"] == "vienna" for t in trials) and not (data_dir / "vienna_street_edges.csv").exists():
         print(f"error: {data_dir / 'vienna_street_edges.csv'} not found (give --data-dir)", file=sys.stderr)
         return 2
-    # Each run records the commit of the code its kind computes with, so an edit
-    # of one library's integration while native runs train leaves them clean.
-    commits = {kind: git_commit(paths=paths) for kind, paths in CODE_OF_KIND.items()}
-    for t in trials:
-        t["commit"] = commits[t["kind"]]
+    stamp_commits(trials)
     failed: list[str] = []
     interrupted = False
     if not a.report_only:

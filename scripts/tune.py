@@ -191,6 +191,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{len(trials)} runs, {len(trials) - len(todo)} already complete (skipped), {len(todo)} to run")
     failed = []
     if todo:
+        reproduce.stamp_commits(todo)
         storage = a.storage or str(results / "_tune")
         failed = reproduce.run_sweep(todo, f"tune-{a.budget}", a.address, a.num_cpus, storage)
     chosen = write_choice(Path(a.out), trials, space, budget)

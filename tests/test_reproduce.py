@@ -730,6 +730,10 @@ def test_tuning_gives_every_algorithm_the_same_budget_and_writes_the_choice(tmp_
     chosen = reproduce.load_tuned(out)
     assert set(chosen) == {"ddpg"} and set(chosen["ddpg"]) == {"actor_lr", "critic_lr", "exploration_std"}
     assert "trial-0" in out.read_text() and "trial-1" in out.read_text(), "every trial's score is recorded"
+    # Regression: tuning runs recorded their commit as "unknown".
+    run = tmp_path / "runs" / "ddpg" / "trial-0" / str(space["tuning_seeds"][0])
+    (sitting,) = json.loads((run / "timing.json").read_text())["sittings"]
+    assert sitting["commit"] == reproduce.git_commit(paths=reproduce.CODE_OF_KIND["native"])
 
 
 def test_the_verdict_says_when_the_subjects_curve_collapsed_and_recovered():
