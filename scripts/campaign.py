@@ -44,10 +44,6 @@ def pathspec(paths: tuple[str, ...]) -> tuple[str, ...]:
     return (*paths, *(f":(exclude){crate}/{part}" for crate in crates for part in ("tests", "benches")))
 
 
-#: All of the training code as a git pathspec.
-TRAINING_CODE_PATHSPEC = pathspec(TRAINING_CODE)
-
-
 def load_experiments(folder: Path = EXPERIMENTS) -> dict[int, dict]:
     """Every ``N_name.toml`` in ``folder``, keyed by N, validated."""
     experiments = {}

@@ -869,17 +869,25 @@ def test_experiments_come_in_the_order_of_their_numbers():
     assert numbers == sorted(numbers) and numbers[:2] == [1, 2]
 
 
+def git_repo(folder: Path):
+    """A fresh git repository in ``folder`` and a function that runs git there
+    (returning its stripped output)."""
+
+    def git(*args):
+        return subprocess.run(["git", *args], cwd=folder, check=True, capture_output=True, text=True).stdout.strip()
+
+    git("init", "-q")
+    git("config", "user.email", "t@example.com")
+    git("config", "user.name", "t")
+    return git
+
+
 def test_runs_of_commits_that_differ_only_outside_the_training_code_count_as_one_code(tmp_path):
     """Regression: a docs-only commit between two sittings made the report say
     the runs were "not from one code"."""
     from campaign import code_differs
 
-    def git(*args):
-        return subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True, text=True).stdout.strip()
-
-    git("init", "-q")
-    git("config", "user.email", "t@example.com")
-    git("config", "user.name", "t")
+    git = git_repo(tmp_path)
     (tmp_path / "learners").mkdir()
     (tmp_path / "docs").mkdir()
     (tmp_path / "learners" / "a.rs").write_text("1")
@@ -918,12 +926,7 @@ def test_a_fix_to_one_librarys_integration_leaves_the_native_runs_one_code(tmp_p
     import report
     from campaign import CODE_OF_KIND, code_differs
 
-    def git(*args):
-        return subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True, text=True).stdout.strip()
-
-    git("init", "-q")
-    git("config", "user.email", "t@example.com")
-    git("config", "user.name", "t")
+    git = git_repo(tmp_path)
     for path in ("learners/a.rs", "integrations-py/agilerl.py"):
         (tmp_path / path).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / path).write_text("1")
@@ -939,8 +942,8 @@ def test_a_fix_to_one_librarys_integration_leaves_the_native_runs_one_code(tmp_p
     (tmp_path / "integrations-py" / "agilerl.py").write_text("an edit while native runs train")
     assert reproduce.git_commit(tmp_path, paths=CODE_OF_KIND["native"]) == after
     assert reproduce.git_commit(tmp_path, paths=CODE_OF_KIND["external"]) == after + "-dirty"
-    # The report's line on the commits, where git can tell (the project's own history):
-    # native runs at two commits that differ only in the docs are one code.
+    # The report's line on the commits: a kind trained at one commit is one code;
+    # one whose commits include an unknown one is unknown, never "different".
     assert "is the same at all of them" in report.code_warning({"native": {"eecd20fd71b1"}})
     assert "not from one code" not in report.code_warning({"native": {"unknown", "eecd20fd71b1"}})
     assert "whether their code differs is unknown" in report.code_warning({"native": {"unknown", "eecd20fd71b1"}})
