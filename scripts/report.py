@@ -61,6 +61,7 @@ RUN_RECORDS = (
     "eval.jsonl",
     "visits.csv",
     "lagrangian.csv",
+    "versions.json",
 )
 LAST = 10  # metrics rows averaged for "last 10 evaluations"
 FLAT_SHARE = 0.2  # the share of the budget over which a curve must be flat
@@ -983,6 +984,41 @@ def run_timing(run: dict) -> tuple[float, float]:
     return sum(float(x.get("wall_s", 0)) for x in sittings), sum(float(x.get("cpu_s", 0)) for x in sittings)
 
 
+def versions_line(ctx: dict, exp: dict) -> str:
+    """The package versions each library's runs trained with (their
+    `versions.json`), flagged where the runs of one library differ: a
+    library's release is as much its code as its integration is."""
+    parts, mixed = [], []
+    for v in exp["variants"]:
+        if v["kind"] != "external":
+            continue
+        found = set()
+        for run in variant_runs(ctx["results"], exp, v):
+            try:
+                found.add(json.dumps(json.loads((run["path"] / "versions.json").read_text()), sort_keys=True))
+            except (OSError, ValueError):
+                found.add("unknown")
+        if not found:
+            continue
+        if len(found) > 1:
+            mixed.append(v["label"])
+        shown = []
+        for text in sorted(found):
+            if text == "unknown":
+                shown.append("not recorded")
+                continue
+            record = json.loads(text)
+            packages = ", ".join(f"{name} {ver or 'absent'}" for name, ver in record.get("packages", {}).items())
+            shown.append(f"Python {record.get('python', '?')}, {packages}")
+        parts.append(f"{v['label']}: {'; or '.join(shown)}")
+    if not parts:
+        return ""
+    line = "**Versions** (each run's `versions.json`): " + ". ".join(parts) + "."
+    if mixed:
+        line += f" **The runs of {', '.join(mixed)} trained with more than one set of versions.**"
+    return line
+
+
 def section_libraries(ctx: dict, exp: dict) -> tuple[str, str]:
     """The external libraries beside the native learners at one env-step
     budget: the execution phase, whether they learned to recharge, their
@@ -1068,7 +1104,9 @@ def section_libraries(ctx: dict, exp: dict) -> tuple[str, str]:
             )
         verdict += "."
     verdict = f"{verdict} {levelling_verdict(table_stats)}".strip()
-    return f"![{exp['title']}]({path})\n\n" + "\n".join(lines) + f"\n\n{table}", verdict
+    versions = versions_line(ctx, exp)
+    versions = f"\n\n{versions}" if versions else ""
+    return f"![{exp['title']}]({path})\n\n" + "\n".join(lines) + f"{versions}\n\n{table}", verdict
 
 
 SECTIONS = {

@@ -281,6 +281,31 @@ def test_the_random_fleet_is_evaluated_each_way_without_a_run_to_read(tmp_path):
     assert {c["out"]: (c["out"] / "eval.jsonl").stat().st_mtime_ns for c in calls} == before, "done once"
 
 
+def test_the_library_section_lists_each_librarys_versions_and_flags_runs_that_differ(tmp_path):
+    import report
+
+    experiments = reproduce.load_experiments()
+    (number,) = [n for n, e in experiments.items() if e["name"] == "libraries"]
+    exp = experiments[number]
+    ctx = report_context(tmp_path, experiments)
+    assert report.versions_line(ctx, exp) == "", "no runs, no line"
+    versions = {"sb3": ["2.9.2", "2.9.2"], "tianshou": ["2.1.0", "2.2.0"]}
+    for algo, releases in versions.items():
+        for seed, release in enumerate(releases):
+            run = tmp_path / "libraries" / algo / str(seed)
+            run.mkdir(parents=True)
+            (run / "summary.json").write_text("{}")
+            record = {"python": "3.11.7", "packages": {algo: release, "torch": "2.16.0"}}
+            (run / "versions.json").write_text(json.dumps(record))
+    (tmp_path / "libraries" / "agilerl" / "0").mkdir(parents=True)
+    (tmp_path / "libraries" / "agilerl" / "0" / "summary.json").write_text("{}")  # a run from before the record
+    line = report.versions_line(ctx, exp)
+    assert "SB3 PPO (SuperSuit, shared policy): Python 3.11.7, sb3 2.9.2, torch 2.16.0." in line
+    assert "tianshou 2.1.0, torch 2.16.0; or Python 3.11.7, tianshou 2.2.0" in line
+    assert "AgileRL IPPO (shared policy): not recorded" in line
+    assert line.endswith("**The runs of Tianshou PPO (shared policy) trained with more than one set of versions.**")
+
+
 def test_the_lagrangian_experiment_judges_each_limit_by_the_execution_phase_depletion_rate(tmp_path):
     import report
 

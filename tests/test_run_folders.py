@@ -150,3 +150,21 @@ def test_a_run_log_holding_its_lock_can_be_pickled_and_copied(tmp_path):
         claim(tmp_path / "run")  # the original still holds the folder
     log.lock.release()
     claim(tmp_path / "run").release()
+
+
+def test_a_library_run_records_the_versions_it_trained_with(tmp_path):
+    import json
+    from importlib import metadata
+
+    log = RunLog(tmp_path / "run", algo="sb3-ppo", seed=0, total_steps=1, hyper={}, world_config=ms.VectorEnv(1).config)
+    log.lock.release()
+    record = json.loads((tmp_path / "run" / "versions.json").read_text())
+    assert record["packages"]["stable-baselines3"] == metadata.version("stable-baselines3")
+    assert record["packages"]["torch"] == metadata.version("torch")
+    assert set(record["packages"]) >= {"supersuit", "numpy", "pettingzoo"} and record["python"].count(".") == 2
+    # A library this venv lacks is recorded as absent, not guessed.
+    other = RunLog(tmp_path / "other", algo="benchmarl-mappo", seed=0, total_steps=1, hyper={},
+                   world_config=ms.VectorEnv(1).config)  # fmt: skip
+    other.lock.release()
+    packages = json.loads((tmp_path / "other" / "versions.json").read_text())["packages"]
+    assert "benchmarl" in packages and packages["torchrl"] == metadata.version("torchrl")

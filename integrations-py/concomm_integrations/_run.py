@@ -1,14 +1,17 @@
 """The run folder every integration writes (docs/metrics.md), in one place:
-``config.toml`` when training starts, one ``metrics.csv`` row per
+``config.toml`` and ``versions.json`` when training starts, one ``metrics.csv`` row per
 evaluation (with a progress line on stderr) and the same row in a
 TensorBoard event file (``tensorboard --logdir results/``, written by the
 Rust writer ``concomm train`` uses), ``summary.json`` at the end."""
 
 from __future__ import annotations
 
+import json
 import os
+import platform
 import sys
 import time
+from importlib import metadata
 from pathlib import Path
 
 from mobile_sensing import _core
@@ -16,6 +19,34 @@ from mobile_sensing.evaluation import METRICS_COLUMNS, world_toml, write_atomica
 from mobile_sensing.mobile_sensing_v1 import parallel_env
 from mobile_sensing.run_folder import claim
 from mobile_sensing.wandb_log import log_row
+
+#: The packages whose versions decide an integration's results, by the first
+#: part of its ``algo`` name: the library, the ones it trains with, and the
+#: env's own (``versions.json``; the report compares them across runs).
+LIBRARY_PACKAGES = {
+    "sb3": ("stable-baselines3", "supersuit"),
+    "torchrl": ("torchrl", "tensordict"),
+    "rllib": ("ray", "gymnasium"),
+    "agilerl": ("agilerl", "tensordict"),
+    "benchmarl": ("benchmarl", "torchrl", "tensordict"),
+    "tianshou": ("tianshou",),
+}
+COMMON_PACKAGES = ("torch", "numpy", "pettingzoo")
+
+
+def library_versions(algo: str) -> dict:
+    """The Python version and the installed version of each package that
+    decides ``algo``'s results (None for one not installed)."""
+
+    def version(name: str) -> str | None:
+        try:
+            return metadata.version(name)
+        except metadata.PackageNotFoundError:
+            return None
+
+    names = LIBRARY_PACKAGES.get(algo.split("-")[0], ()) + COMMON_PACKAGES
+    return {"python": platform.python_version(), "packages": {n: version(n) for n in names}}
+
 
 #: The wandb run every RunLog of this process logs to (``--wandb``; see
 #: :func:`concomm_integrations._cli.run`), or None.
@@ -69,6 +100,8 @@ class RunLog:
             lines += [f"# {prefix}.{k} = {v!r}" for k, v in hyper.items()]
             text = "\n".join(lines) + "\n\n" + world_toml(world_config)
             write_atomically(self.out / "config.toml", text.encode())
+            versions = json.dumps(library_versions(algo), indent=2, sort_keys=True) + "\n"
+            write_atomically(self.out / "versions.json", versions.encode())
 
     def __getstate__(self) -> dict:
         # A pickled or copied log (BenchMARL pickles its callbacks, and logs
