@@ -992,22 +992,22 @@ def versions_line(ctx: dict, exp: dict) -> str:
     for v in exp["variants"]:
         if v["kind"] != "external":
             continue
-        found = set()
+        found: dict[str, dict | None] = {}  # each distinct record (None: a run without one), by its JSON
         for run in variant_runs(ctx["results"], exp, v):
             try:
-                found.add(json.dumps(json.loads((run["path"] / "versions.json").read_text()), sort_keys=True))
+                record = json.loads((run["path"] / "versions.json").read_text())
             except (OSError, ValueError):
-                found.add("unknown")
+                record = None
+            found[json.dumps(record, sort_keys=True)] = record
         if not found:
             continue
         if len(found) > 1:
             mixed.append(v["label"])
         shown = []
-        for text in sorted(found):
-            if text == "unknown":
+        for _, record in sorted(found.items()):
+            if record is None:
                 shown.append("not recorded")
                 continue
-            record = json.loads(text)
             packages = ", ".join(f"{name} {ver or 'absent'}" for name, ver in record.get("packages", {}).items())
             shown.append(f"Python {record.get('python', '?')}, {packages}")
         parts.append(f"{v['label']}: {'; or '.join(shown)}")

@@ -167,4 +167,9 @@ def test_a_library_run_records_the_versions_it_trained_with(tmp_path):
                    world_config=ms.VectorEnv(1).config)  # fmt: skip
     other.lock.release()
     packages = json.loads((tmp_path / "other" / "versions.json").read_text())["packages"]
-    assert "benchmarl" in packages and packages["torchrl"] == metadata.version("torchrl")
+    try:
+        installed = metadata.version("benchmarl")
+    except metadata.PackageNotFoundError:
+        installed = None  # the test venv's case: BenchMARL lives in a venv of its own
+    assert "benchmarl" in packages and packages["benchmarl"] == installed
+    assert packages["torchrl"] == metadata.version("torchrl")
