@@ -44,7 +44,7 @@ def test_a_killed_and_resumed_run_opens_in_tensorboard_with_every_column_once(co
     # tbparse reads every file (each on its own: it does not apply TensorBoard's restart purge).
     scalars = tbparse.SummaryReader(str(run)).scalars
     tags = {c: next(t for t in scalars["tag"].unique() if t.split("/", 1)[1] == c) for c in columns}
-    assert len(set(tags.values())) == len(columns) == 20
+    assert len(set(tags.values())) == len(columns) == 21
     # TensorBoard's own reader over the folder, as `tensorboard --logdir` shows it: the
     # resumed sitting's START drops the killed sitting's step 90, so each step is there once.
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator

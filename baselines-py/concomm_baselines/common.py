@@ -392,7 +392,7 @@ class BaseAlgorithm(abc.ABC):
             self._recent[k] = (s + float(v), c + 1)
 
     def _pop_recent(self) -> dict:
-        row = {k: 0.0 for k in ("train_reward", "critic_loss", "actor_loss")}
+        row = {k: 0.0 for k in ("train_reward", "critic_loss", "actor_loss", "train_cost")}
         row.update({k: s / max(c, 1) for k, (s, c) in self._recent.items()})
         row.update(variation_loss=0.0, cross_entropy=0.0, mutual_information=0.0)
         self._recent = {}
@@ -445,7 +445,9 @@ class BaseAlgorithm(abc.ABC):
             model._load_state_dict(blob["state"])
         except (KeyError, RuntimeError, ValueError, TypeError) as e:
             raise ValueError(f"checkpoint {os.fspath(path)!r}: its weights do not fit a {cls.__name__}: {e}") from None
-        model.num_timesteps, model.updates, model.rows = blob["num_timesteps"], blob["updates"], blob["rows"]
+        # Rows saved before the `train_cost` column existed hold no such sum.
+        rows = [{"train_cost": math.nan, **row} for row in blob["rows"]]
+        model.num_timesteps, model.updates, model.rows = blob["num_timesteps"], blob["updates"], rows
         model._last_checkpoint = model.num_timesteps
         return model, blob
 

@@ -130,7 +130,7 @@ class MADDPG(BaseAlgorithm):
             obs2, rew, term, trunc, info = self.env.step(act)
             done = (~info["alive"]).astype(np.float32)  # a stopped vehicle (hard mode) gets no bootstrap
             self._store(act, rew, info["final_observation"], done, ha_next, hc_next)
-            self._add_recent(train_reward=float(rew.mean()))
+            self._add_recent(train_reward=float(rew.mean()), train_cost=float(info["cost"].mean()))
             ended = term | trunc
             ha_next[ended] = 0.0
             hc_next[ended] = 0.0

@@ -125,7 +125,7 @@ class MAPPO(BaseAlgorithm):
             val_b[t] = denormalise(self.norm, v.numpy().reshape(m, n))
             obs2, rew, term, trunc, info = self.env.step(np.clip(act_b[t], -1.0, 1.0))
             rew_b[t] = rew * self.hp["reward_scale"]
-            self._add_recent(train_reward=float(rew.mean()))
+            self._add_recent(train_reward=float(rew.mean()), train_cost=float(info["cost"].mean()))
             ha2, hv2 = ha2.numpy().reshape(m, n, -1), hv2.numpy().reshape(m, n, -1)
             ended = term | trunc
             # Continue the advantage only for running vehicles of unfinished episodes.

@@ -7,6 +7,7 @@ Rust writer ``concomm train`` uses), ``summary.json`` at the end."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import platform
 import sys
@@ -116,7 +117,9 @@ class RunLog:
     ) -> dict:
         """Adds the metrics row of an evaluation at env step ``step``
         (``result`` from the execution phase), writes ``metrics.csv`` and
-        prints a progress line. The ConComm-only columns are 0."""
+        prints a progress line. The ConComm-only columns are 0; ``train_cost``
+        is NaN: the library's own loop steps the training worlds, and its
+        infos' ``cost`` is not summed here."""
         row = {"step": step, "wall_time_s": time.perf_counter() - self.started, **result}
         row.update(
             train_reward=train_reward,
@@ -126,6 +129,7 @@ class RunLog:
             cross_entropy=0.0,
             mutual_information=0.0,
             updates=updates,
+            train_cost=math.nan,
         )
         self.rows.append(row)
         if self.out is not None:

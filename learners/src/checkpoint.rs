@@ -256,6 +256,7 @@ impl From<RecentFile> for Recent {
                 cross_entropy,
                 mutual_information,
                 updates,
+                cost: 0.0,
             },
         }
     }
@@ -264,7 +265,7 @@ impl From<RecentFile> for Recent {
 /// Config fields added after checkpoint format 2, with their defaults (as
 /// TOML lines). At its default such a field is left out of the checksum, so
 /// a checkpoint written before the field existed still resumes.
-const FIELDS_ADDED_SINCE_V2: [&str; 18] = [
+const FIELDS_ADDED_SINCE_V2: [&str; 21] = [
     "n_step = 1",
     "position_features = 0",
     "agent_id = false",
@@ -283,6 +284,9 @@ const FIELDS_ADDED_SINCE_V2: [&str; 18] = [
     "cost_limit = 0.001",
     "multiplier_lr = 0.05",
     "multiplier_init = 0.0",
+    "multiplier_signal = \"training\"",
+    "multiplier_log_lr = 0.05",
+    "constraint_seeds = [2000, 2001, 2002]",
 ];
 
 /// CRC-32 of a config's TOML text (all but `total_steps`, which `--resume
@@ -835,6 +839,7 @@ mod tests {
             cross_entropy: 4.0,
             mutual_information: 0.125,
             updates: 5,
+            cost: 0.0,
         };
         let written = json(&recent);
         assert!(written.contains("\"critic_loss\":0.25"), "{written}");
@@ -843,6 +848,14 @@ mod tests {
         let positional: RecentFile =
             serde_json::from_str("[[1.5,0.25,-2.0,3.0,4.0,0.125],[7,5]]").unwrap();
         assert_eq!(Recent::from(positional), recent);
+        let before_cost = written.replace(",\"cost\":0.0", "");
+        assert!(!before_cost.contains("cost"), "{before_cost}");
+        let named: RecentFile = serde_json::from_str(&before_cost).unwrap();
+        assert_eq!(
+            Recent::from(named),
+            recent,
+            "a checkpoint from before the cost sum"
+        );
     }
 
     /// Regression: adding `n_step` (and two world fields) changed every

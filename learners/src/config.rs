@@ -53,6 +53,22 @@ pub enum MessageGradient {
     Receivers,
 }
 
+/// What the Lagrangian learner's multiplier reads (`crate::lagrangian`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MultiplierSignal {
+    /// The training fleet's cost, one dual-ascent step per environment
+    /// step: the exploring policy's, which stays above small limits
+    /// whatever the price (its noise drives vehicles dry), so the
+    /// multiplier keeps rising.
+    Training,
+    /// The deterministic policy's cost on the `constraint_seeds` episodes
+    /// (held out from the evaluation's), one multiplicative step per
+    /// evaluation (`multiplier_log_lr`): the policy the constraint is
+    /// stated for, so the multiplier can settle.
+    Execution,
+}
+
 /// Every training parameter. Defaults follow the paper (section 6.1) where
 /// it gives a value; `docs/choices.md` lists the others with their reasons.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -201,6 +217,22 @@ pub struct TrainConfig {
     pub multiplier_lr: f64,
     /// The multiplier at step 0 (0: no price until costs are seen).
     pub multiplier_init: f64,
+    /// Which cost the multiplier's dual ascent reads. Default `training`,
+    /// the textbook per-step update (the `full` campaign's runs);
+    /// `execution` reads the deterministic policy at each evaluation.
+    pub multiplier_signal: MultiplierSignal,
+    /// Step of `log lambda` per evaluation under `multiplier_signal =
+    /// "execution"`, times the relative error (cost - d) / d clipped to
+    /// [-1, 1]: 0.05 changes the price by at most 5% per evaluation, a
+    /// factor of 2 in 14 evaluations (2,800 steps at `eval_every = 200`),
+    /// slow beside the noise of one evaluation's cost (about 7 events at
+    /// d = 0.001 on 3 x 200 steps of 12 vehicles).
+    pub multiplier_log_lr: f64,
+    /// Seeds of the episodes (`eval_steps` long) whose cost the multiplier
+    /// reads under `multiplier_signal = "execution"`: apart from
+    /// `eval_seeds`, so the reported execution phase is not the one the
+    /// multiplier was fitted to.
+    pub constraint_seeds: Vec<u64>,
     /// The world.
     pub world: WorldConfig,
 }
@@ -245,12 +277,21 @@ impl Default for TrainConfig {
             cost_limit: 0.001,
             multiplier_lr: 0.05,
             multiplier_init: 0.0,
+            multiplier_signal: MultiplierSignal::Training,
+            multiplier_log_lr: 0.05,
+            constraint_seeds: vec![2000, 2001, 2002],
             world: WorldConfig::paper(),
         }
     }
 }
 
 impl TrainConfig {
+    /// Whether training plays the `constraint_seeds` episodes: only the
+    /// Lagrangian learner's execution signal reads them.
+    pub fn plays_constraint_seeds(&self) -> bool {
+        self.lagrangian && self.multiplier_signal == MultiplierSignal::Execution
+    }
+
     /// Parses TOML text: every key overrides the defaults; `[world]` may
     /// name a `scenario`.
     pub fn from_toml_str(text: &str) -> Result<Self> {
@@ -527,6 +568,50 @@ impl TrainConfig {
         int_in("threads", self.threads as u64, 1, 256)?;
         in_range("cost_limit", self.cost_limit, 0.0, 1.0, false)?;
         in_range("multiplier_lr", self.multiplier_lr, 0.0, 1e3, true)?;
+        in_range("multiplier_log_lr", self.multiplier_log_lr, 0.0, 10.0, true)?;
+        if self.plays_constraint_seeds() {
+            if self.multiplier_init <= 0.0 {
+                return bad(
+                    "multiplier_init",
+                    format!(
+                        "expected a price above 0 with multiplier_signal = \"execution\", whose steps multiply it \
+                         (e.g. the world's depletion_penalty), got {}",
+                        self.multiplier_init
+                    ),
+                );
+            }
+            if self.cost_limit <= 0.0 {
+                return bad(
+                    "cost_limit",
+                    "expected a limit above 0 with multiplier_signal = \"execution\", whose steps read the \
+                     error relative to it, got 0"
+                        .into(),
+                );
+            }
+        }
+        if self.constraint_seeds.is_empty() || self.constraint_seeds.len() > 1000 {
+            return bad(
+                "constraint_seeds",
+                format!(
+                    "expected 1 to 1000 seeds, got {}",
+                    self.constraint_seeds.len()
+                ),
+            );
+        }
+        // A config that never plays these episodes (a tuning run scored on
+        // seeds 2000-2002) may share them.
+        if let Some(s) = self
+            .constraint_seeds
+            .iter()
+            .find(|s| self.plays_constraint_seeds() && self.eval_seeds.contains(s))
+        {
+            return bad(
+                "constraint_seeds",
+                format!(
+                    "seed {s} is also an eval seed: the multiplier would be fitted to the episodes it is judged on"
+                ),
+            );
+        }
         in_range(
             "multiplier_init",
             self.multiplier_init,
@@ -694,10 +779,37 @@ mod tests {
                 "unknown config key `world.comm.rnage`; did you mean `world.comm.range`?; world keys are typed with `world.`: ",
             ),
             ("algo", "\"ppo\"", "unknown variant `ppo`"),
+            ("constraint_seeds", "[]", "constraint_seeds"),
+            ("multiplier_log_lr", "0", "multiplier_log_lr"),
+            ("multiplier_signal", "\"eval\"", "unknown variant `eval`"),
         ] {
             let err = c.set(key, value).unwrap_err().to_string();
             assert!(err.contains(want), "{key}={value}: {err}");
         }
+        // The execution signal multiplies the price by a step relative to d.
+        let mut lag = TrainConfig::default();
+        lag.set("lagrangian", "true").unwrap();
+        let err = lag
+            .set("multiplier_signal", "\"execution\"")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("multiplier_init") && err.contains("got 0"),
+            "{err}"
+        );
+        lag.set("multiplier_init", "40").unwrap();
+        lag.set("multiplier_signal", "\"execution\"").unwrap();
+        let err = lag.set("cost_limit", "0").unwrap_err().to_string();
+        assert!(err.contains("cost_limit"), "{err}");
+        let err = lag
+            .set("constraint_seeds", "[7, 1001]")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("seed 1001 is also an eval seed"), "{err}");
+        // Without the execution signal the seeds are never played, so a
+        // tuning run's eval seeds may equal the defaults.
+        let mut tuning = TrainConfig::default();
+        tuning.set("eval_seeds", "[2000, 2001, 2002]").unwrap();
         let err = TrainConfig::from_toml_str("gama = 0.9")
             .unwrap_err()
             .to_string();

@@ -14,7 +14,24 @@
 //! - the multiplier takes one projected dual-ascent step per environment
 //!   step on the training fleet's mean cost, from the end of the warm-up
 //!   (whose uniform moves are not the policy the constraint is on):
-//!   `lambda <- clamp(lambda + multiplier_lr * (cost - d), 0, MAX_MULTIPLIER)`.
+//!   `lambda <- clamp(lambda + multiplier_lr * (cost - d), 0, MAX_MULTIPLIER)`;
+//! - or, with `multiplier_signal = "execution"`, one multiplicative step
+//!   per evaluation on the deterministic policy's cost over the
+//!   `constraint_seeds` episodes, by its error relative to d:
+//!   `lambda <- clamp(lambda * exp(multiplier_log_lr * clamp((cost - d) / d, -1, 1)), 0, MAX_MULTIPLIER)`,
+//!   from `multiplier_init` (> 0).
+//!   Why: the exploring policy's noise drives vehicles dry at a rate no
+//!   price brings below small limits (0.0024 to 0.0039 per vehicle-step in
+//!   the `full` campaign whatever d), so under the training signal the
+//!   multiplier only rises, and its level is set by the first thousands of
+//!   steps, when the young fleet runs dry on most vehicle-steps; an
+//!   additive step on the deployed policy's cost either barely moves near
+//!   d (errors of 10^-3) or, large enough to move, shoots to thousands in
+//!   those first steps (to 8,000 in one try, whose fleet then ran dry more
+//!   often, not less).
+//!   A relative, bounded step moves the price by at most a factor
+//!   `exp(multiplier_log_lr)` per evaluation whatever d, and settles where
+//!   the deployed policy's cost meets d.
 //!
 //! Evaluations still price depletions at the world's `depletion_penalty`,
 //! so a Lagrangian run's rewards compare with every other run's; each
@@ -33,7 +50,13 @@ use crate::error::Result;
 pub const MAX_MULTIPLIER: f64 = 1e4;
 
 /// Columns of `lagrangian.csv`.
-pub const COLUMNS: [&str; 4] = ["step", "multiplier", "train_cost", "eval_cost"];
+pub const COLUMNS: [&str; 5] = [
+    "step",
+    "multiplier",
+    "train_cost",
+    "eval_cost",
+    "constraint_cost",
+];
 
 /// One row of `lagrangian.csv`, written beside each metrics row.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -47,6 +70,11 @@ pub struct MultiplierRow {
     pub train_cost: f64,
     /// The execution phase's depletion events per vehicle-step.
     pub eval_cost: f64,
+    /// The cost the multiplier read at this evaluation under
+    /// `multiplier_signal = "execution"` (the `constraint_seeds`
+    /// episodes); empty under the training signal.
+    #[serde(default)]
+    pub constraint_cost: Option<f64>,
 }
 
 /// The multiplier and what its rows sum (part of a checkpoint, so that a
@@ -86,8 +114,33 @@ impl Multiplier {
         self.value
     }
 
+    /// Sums one environment step's costs for the next row without moving
+    /// the multiplier (the execution signal moves it at evaluations).
+    pub fn observe_only(&mut self, costs: &[f32]) {
+        if !costs.is_empty() {
+            self.cost_sum += costs.iter().map(|&c| c as f64).sum::<f64>() / costs.len() as f64;
+        }
+        self.steps += 1;
+    }
+
+    /// One multiplicative step on the deterministic policy's `cost` against
+    /// `cost_limit` (> 0), if any step was observed since the last row (the
+    /// warm-up's evaluations leave it alone); returns the new value.
+    pub fn step_on_execution(&mut self, cost: f64, cost_limit: f64, log_lr: f64) -> f64 {
+        if self.steps > 0 {
+            let error = ((cost - cost_limit) / cost_limit).clamp(-1.0, 1.0);
+            self.value = (self.value * (log_lr * error).exp()).clamp(0.0, MAX_MULTIPLIER);
+        }
+        self.value
+    }
+
     /// Adds the row of an evaluation at `step` and starts the next sums.
     pub fn record(&mut self, step: u64, eval_cost: f64) {
+        self.record_with(step, eval_cost, None);
+    }
+
+    /// [`Multiplier::record`], with the cost the execution signal read.
+    pub fn record_with(&mut self, step: u64, eval_cost: f64, constraint_cost: Option<f64>) {
         let train_cost = if self.steps == 0 {
             0.0
         } else {
@@ -98,6 +151,7 @@ impl Multiplier {
             multiplier: self.value,
             train_cost,
             eval_cost,
+            constraint_cost,
         });
         self.cost_sum = 0.0;
         self.steps = 0;
@@ -107,8 +161,9 @@ impl Multiplier {
     pub fn write_csv(&self, dir: &Path) -> Result<()> {
         let mut text = COLUMNS.join(",") + "\n";
         for r in &self.rows {
+            let constraint = r.constraint_cost.map(|c| c.to_string()).unwrap_or_default();
             text.push_str(&format!(
-                "{},{},{},{}\n",
+                "{},{},{},{},{constraint}\n",
                 r.step, r.multiplier, r.train_cost, r.eval_cost
             ));
         }
@@ -140,6 +195,34 @@ mod tests {
     }
 
     #[test]
+    fn the_execution_signal_moves_by_a_bounded_factor_once_per_row_and_keeps_the_training_cost() {
+        let mut m = Multiplier::new(10.0);
+        assert_eq!(
+            m.step_on_execution(1.0, 0.25, 0.5),
+            10.0,
+            "no step observed yet"
+        );
+        for _ in 0..4 {
+            m.observe_only(&[1.0, 0.0]);
+        }
+        assert_eq!(m.value, 10.0, "the training cost alone does not move it");
+        // Cost 0.375 against 0.25: a relative error of 0.5, times 0.5.
+        let v = m.step_on_execution(0.375, 0.25, 0.5);
+        assert!((v - 10.0 * 0.25f64.exp()).abs() < 1e-12);
+        m.record_with(4, 0.1, Some(0.375));
+        assert_eq!(m.rows[0].train_cost, 0.5);
+        assert_eq!(m.rows[0].constraint_cost, Some(0.375));
+        // Far above the limit: at most a factor exp(log_lr); at 0, exp(-log_lr).
+        m.observe_only(&[0.0, 0.0]);
+        assert!((m.step_on_execution(100.0, 0.25, 0.5) - v * 0.5f64.exp()).abs() < 1e-12);
+        m.record(5, 0.0);
+        m.observe_only(&[0.0, 0.0]);
+        assert!((m.step_on_execution(0.0, 0.25, 0.5) - v).abs() < 1e-12);
+        m.observe_only(&[0.0, 0.0]);
+        assert_eq!(m.step_on_execution(1.0, 1e-9, 1e3), MAX_MULTIPLIER);
+    }
+
+    #[test]
     fn a_row_holds_the_mean_training_cost_since_the_last_row() {
         let mut m = Multiplier::new(0.0);
         m.observe(&[1.0, 0.0], 0.0, 0.1);
@@ -151,7 +234,8 @@ mod tests {
                 step: 2,
                 multiplier: m.value,
                 train_cost: 0.25,
-                eval_cost: 0.125
+                eval_cost: 0.125,
+                constraint_cost: None,
             }
         );
         m.record(3, 0.0);
@@ -162,9 +246,10 @@ mod tests {
         let text = std::fs::read_to_string(dir.join("lagrangian.csv")).unwrap();
         assert_eq!(
             text.lines().next(),
-            Some("step,multiplier,train_cost,eval_cost")
+            Some("step,multiplier,train_cost,eval_cost,constraint_cost")
         );
         assert_eq!(text.lines().count(), 3);
+        assert!(text.lines().nth(1).unwrap().ends_with(",0.125,"));
         std::fs::remove_dir_all(&dir).ok();
     }
 }

@@ -3,7 +3,7 @@
 //! in step when it changes.
 
 /// Column names, in order.
-pub const COLUMNS: [&str; 20] = [
+pub const COLUMNS: [&str; 21] = [
     "step",
     "wall_time_s",
     "sensing",
@@ -24,6 +24,7 @@ pub const COLUMNS: [&str; 20] = [
     "q_mean",
     "return_mean",
     "message_std",
+    "train_cost",
 ];
 
 /// One evaluation row.
@@ -70,6 +71,21 @@ pub struct MetricsRow {
     pub return_mean: f64,
     /// Evaluation standard deviation of messages across vehicles.
     pub message_std: f64,
+    /// Depletion events per vehicle-step during training since the last
+    /// row (the world's cost, as the exploring fleet met it; NaN in rows
+    /// of checkpoints written before the column existed).
+    #[serde(default = "f64_nan", deserialize_with = "nan_if_null")]
+    pub train_cost: f64,
+}
+
+fn f64_nan() -> f64 {
+    f64::NAN
+}
+
+/// JSON has no NaN: serde_json writes it as `null`, read back here as NaN,
+/// so a row that lacked the column survives a second checkpoint.
+fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(<Option<f64> as serde::Deserialize>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 impl MetricsRow {
@@ -92,7 +108,7 @@ impl MetricsRow {
     /// The row as a CSV line (with newline).
     pub fn to_csv(&self) -> String {
         format!(
-            "{},{:.3},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+            "{},{:.3},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
             self.step,
             self.wall_time_s,
             self.sensing,
@@ -113,6 +129,7 @@ impl MetricsRow {
             self.q_mean,
             self.return_mean,
             self.message_std,
+            self.train_cost,
         )
     }
 }
@@ -120,6 +137,31 @@ impl MetricsRow {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_row_without_train_cost_reads_as_nan_and_survives_a_second_round_trip() {
+        let mut old = serde_json::to_value(MetricsRow::default()).unwrap();
+        old.as_object_mut().unwrap().remove("train_cost");
+        let row: MetricsRow = serde_json::from_value(old).unwrap();
+        assert!(row.train_cost.is_nan());
+        let again: MetricsRow =
+            serde_json::from_str(&serde_json::to_string(&row).unwrap()).unwrap();
+        assert!(again.train_cost.is_nan());
+    }
+
+    /// The schema is fixed in docs/metrics.md, which the Python writers are
+    /// tested against too (tests/test_baselines.py).
+    #[test]
+    fn the_columns_are_the_documented_ones_in_order() {
+        let doc = include_str!("../../docs/metrics.md");
+        let section = doc.split("## metrics.csv").nth(1).unwrap();
+        let section = section.split("\n## ").next().unwrap();
+        let documented: Vec<&str> = section
+            .lines()
+            .filter_map(|l| l.strip_prefix("| `")?.split('`').next())
+            .collect();
+        assert_eq!(documented, COLUMNS);
+    }
 
     #[test]
     fn row_has_one_value_per_column() {

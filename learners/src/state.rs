@@ -19,6 +19,7 @@ use crate::replay::{Dims, Replay};
 
 /// Sums since the last metrics row (stored in checkpoints by field name).
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct Recent {
     /// Sum of per-vehicle rewards per step.
     pub reward: f64,
@@ -36,6 +37,9 @@ pub struct Recent {
     pub mutual_information: f64,
     /// Updates summed.
     pub updates: u64,
+    /// Sum over steps of the training fleet's depletion events per vehicle
+    /// (the world's cost; absent from checkpoints before it was kept).
+    pub cost: f64,
 }
 
 impl Recent {

@@ -10,7 +10,7 @@ use std::time::Instant;
 use ndarray::Array2;
 
 use crate::agent::UpdateStats;
-use crate::config::TrainConfig;
+use crate::config::{MultiplierSignal, TrainConfig};
 use crate::error::{LearnError, Result};
 use crate::eval::{evaluate, evaluate_reference, EvalResult, EvalSetup, ReferenceFleet};
 use crate::metrics::MetricsRow;
@@ -149,6 +149,8 @@ impl Trainer {
         let info = st.world.step(&sc.physical, &mut sc.rewards)?;
         st.recent.reward += sc.rewards.iter().map(|&r| r as f64).sum::<f64>() / n as f64;
         st.recent.steps += 1;
+        let cost = st.world.last_cost();
+        st.recent.cost += cost.iter().map(|&c| c as f64).sum::<f64>() / n as f64;
         // next messages, from the observation after the step
         sc.messages.copy_from_slice(&st.acting.messages);
         sc.received.copy_from_slice(&st.acting.received);
@@ -205,11 +207,16 @@ impl Trainer {
             .as_mut()
             .filter(|_| st.step >= st.cfg.warmup_steps)
         {
-            m.observe(
-                st.world.last_cost(),
-                st.cfg.cost_limit,
-                st.cfg.multiplier_lr,
-            );
+            match st.cfg.multiplier_signal {
+                MultiplierSignal::Training => {
+                    m.observe(
+                        st.world.last_cost(),
+                        st.cfg.cost_limit,
+                        st.cfg.multiplier_lr,
+                    );
+                }
+                MultiplierSignal::Execution => m.observe_only(st.world.last_cost()),
+            }
         }
         st.step += 1;
         if info.truncated || info.terminated {
@@ -246,6 +253,22 @@ impl Trainer {
     /// Evaluates the current policy on the fixed seeds.
     pub fn evaluate(&self) -> Result<EvalResult> {
         evaluate(&self.state.agent.nets, &self.eval_setup, &self.pool)
+    }
+
+    /// The deterministic policy's depletion events per vehicle-step on the
+    /// `constraint_seeds` episodes, where the multiplier reads them
+    /// (`multiplier_signal = "execution"`), else `None`.
+    fn constraint_cost(&self) -> Result<Option<f64>> {
+        let cfg = &self.state.cfg;
+        if self.state.multiplier.is_none() || !cfg.plays_constraint_seeds() {
+            return Ok(None);
+        }
+        let setup = EvalSetup {
+            seeds: cfg.constraint_seeds.clone(),
+            ..self.eval_setup.clone()
+        };
+        let r = evaluate(&self.state.agent.nets, &setup, &self.pool)?;
+        Ok(Some(r.depletions_per_million / 1e6))
     }
 
     /// The greedy heuristic's and random moves' rewards under this run's
@@ -299,6 +322,7 @@ impl Trainer {
             avg_reward: eval.avg_reward,
             coverage: eval.coverage,
             train_reward: per(r.reward, r.steps),
+            train_cost: per(r.cost, r.steps),
             critic_loss: per(r.critic_loss, r.updates),
             actor_loss: per(r.actor_loss, r.updates),
             variation_loss: per(r.variation_loss, r.updates),
@@ -351,8 +375,20 @@ impl Trainer {
                 if let Some(dir) = out {
                     write_metrics(dir, &self.state.rows)?;
                 }
+                let constraint_cost = self.constraint_cost()?;
                 if let Some(m) = self.state.multiplier.as_mut() {
-                    m.record(self.state.step, eval.depletions_per_million / 1e6);
+                    if let Some(cost) = constraint_cost {
+                        m.step_on_execution(
+                            cost,
+                            self.state.cfg.cost_limit,
+                            self.state.cfg.multiplier_log_lr,
+                        );
+                    }
+                    m.record_with(
+                        self.state.step,
+                        eval.depletions_per_million / 1e6,
+                        constraint_cost,
+                    );
                     if let Some(dir) = out {
                         m.write_csv(dir)?;
                     }

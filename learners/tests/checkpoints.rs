@@ -4,6 +4,7 @@
 mod common;
 
 use learners::checkpoint::{self, CHECKPOINT_FILE};
+use learners::config::MultiplierSignal;
 use learners::nn::Params;
 use learners::train::Trainer;
 use learners::{Algo, LearnError, TrainConfig};
@@ -363,9 +364,13 @@ fn the_lagrangian_learner_resumes_bit_for_bit_and_prices_depletion_by_its_multip
     let csv = std::fs::read_to_string(dir.join("part").join("lagrangian.csv")).unwrap();
     assert_eq!(
         csv.lines().next(),
-        Some("step,multiplier,train_cost,eval_cost")
+        Some("step,multiplier,train_cost,eval_cost,constraint_cost")
     );
     assert_eq!(csv.lines().count(), 1 + m.rows.len());
+    // The training fleet's rate is in every run's metrics too, the same sums.
+    let last = (full.state.rows.last().unwrap(), m.rows.last().unwrap());
+    assert_eq!(last.0.train_cost, last.1.train_cost);
+    assert!(full.state.rows.iter().any(|r| r.train_cost > 0.0));
     // Without it the same config trains otherwise (the world's penalty in
     // the replay's rewards, no costs kept).
     let mut plain = Trainer::new(TrainConfig {
@@ -376,5 +381,50 @@ fn the_lagrangian_learner_resumes_bit_for_bit_and_prices_depletion_by_its_multip
     plain.run(None, false).unwrap();
     assert!(plain.state.multiplier.is_none() && plain.state.replay.costs.is_empty());
     assert_ne!(common::weight_bits(&full), common::weight_bits(&plain));
+    assert!(
+        plain.state.rows.iter().any(|r| r.train_cost > 0.0),
+        "a penalty run's rate too"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn the_execution_signal_moves_the_multiplier_only_at_evaluations_and_resumes_bit_for_bit() {
+    let dir = common::temp_dir("resume-lagrangian-execution");
+    let execution = |steps| {
+        let mut c = TrainConfig {
+            lagrangian: true,
+            cost_limit: 0.01,
+            multiplier_signal: MultiplierSignal::Execution,
+            multiplier_init: 40.0,
+            multiplier_log_lr: 0.5,
+            ..small(&dir, Algo::Ddpg, steps, 1)
+        };
+        c.world.battery_capacity = 3.0;
+        c
+    };
+    let (full, resumed) = common::full_and_resumed(&dir, execution);
+    assert_eq!(common::weight_bits(&full), common::weight_bits(&resumed));
+    assert_eq!(full.state.multiplier, resumed.state.multiplier);
+    let m = full.state.multiplier.as_ref().unwrap();
+    // The warm-up's evaluation (step 40) leaves the price alone; each later
+    // one moves it by the factor its cost on the held-out seeds gives.
+    assert_eq!(m.rows[0].multiplier, 40.0);
+    let mut price = 40.0;
+    for row in &m.rows[1..] {
+        let cost = row
+            .constraint_cost
+            .expect("each row records what the multiplier read");
+        let error = ((cost - 0.01) / 0.01_f64).clamp(-1.0, 1.0);
+        price *= (0.5 * error).exp();
+        assert!((row.multiplier - price).abs() < 1e-9 * price, "{row:?}");
+    }
+    assert!(
+        m.rows
+            .iter()
+            .skip(1)
+            .any(|r| r.constraint_cost != Some(r.eval_cost)),
+        "the held-out seeds are other episodes than the evaluation's"
+    );
     std::fs::remove_dir_all(&dir).ok();
 }

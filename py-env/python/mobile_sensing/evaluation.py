@@ -46,6 +46,7 @@ METRICS_COLUMNS = (
     "step", "wall_time_s", "sensing", "penalty", "avg_reward", "coverage", "train_reward",
     "critic_loss", "actor_loss", "variation_loss", "cross_entropy", "mutual_information", "updates",
     "charging_share", "stations_used", "mean_speed", "reward_spread", "q_mean", "return_mean", "message_std",
+    "train_cost",
 )  # fmt: skip
 
 Policy = Callable[[np.ndarray, Any], tuple[np.ndarray, Any]]
