@@ -8,8 +8,10 @@ the two imports the other for these.
 
 from __future__ import annotations
 
+import ast
 import csv
 import json
+import re
 import subprocess
 import tomllib
 from pathlib import Path
@@ -296,6 +298,83 @@ def is_complete(trial: dict) -> bool:
     except (OSError, json.JSONDecodeError):
         return False
     return trial["kind"] == "reference" or summary.get("steps", 0) >= trial["steps"]
+
+
+def _setting_value(text: str):
+    """A ``--set`` value as TOML reads it (a bare word is a string)."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def _same(trained, asked) -> bool:
+    numbers = (int, float)
+    if isinstance(trained, numbers) and isinstance(asked, numbers) and not isinstance(trained, bool):
+        return float(trained) == float(asked)
+    if isinstance(trained, list) and isinstance(asked, list):
+        return len(trained) == len(asked) and all(_same(a, b) for a, b in zip(trained, asked, strict=True))
+    return trained == asked
+
+
+def _dotted(tree: dict, prefix: str = "") -> dict:
+    """``{"world": {"comm": {"range": 4}}}`` -> ``{"world.comm.range": 4}``."""
+    out = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            out.update(_dotted(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def asked_settings(trial: dict) -> dict:
+    """The settings a trial names, by dotted key: a native run's config
+    file, then the budget's, tuned and variant's ``--set`` items and its
+    world; a Python trainer's hyperparameters."""
+    if trial["kind"] != "native":
+        return dict(trial["hp"])
+    asked = {}
+    if trial.get("config"):
+        with open(trial["config"], "rb") as f:
+            asked.update(_dotted(tomllib.load(f)))
+    for item in trial["native_set"] + flatten("world.", trial["world"]):
+        key, _, value = item.partition("=")
+        asked[key.strip()] = _setting_value(value.strip())
+    return asked
+
+
+def settings_mismatch(trial: dict) -> list[str]:
+    """Where the run folder's ``config.toml`` says the run trained with
+    other settings than the trial now names (an experiment's ``set`` edited
+    after its runs, another ``--tuned`` file): one ``key: trained X, now Y``
+    per setting; a key the run's config lacks counts (it predates the key).
+    Empty for a folder that has not started and for the reference fleets."""
+    path = Path(trial["out"]) / "config.toml"
+    if trial["kind"] == "reference" or not path.exists():
+        return []
+    text = path.read_text()
+    if trial["kind"] == "external":
+        # The library's settings are comments, `# PREFIX.KEY = repr(value)`.
+        trained = {}
+        for line in text.splitlines():
+            found = re.match(r"# [\w-]+\.(\w+) = (.*)$", line)
+            if found:
+                try:
+                    trained[found.group(1)] = ast.literal_eval(found.group(2))
+                except (ValueError, SyntaxError):
+                    trained[found.group(1)] = found.group(2)
+    else:
+        try:
+            trained = _dotted(tomllib.loads(text))
+        except tomllib.TOMLDecodeError as err:
+            return [f"config.toml: not TOML ({err})"]
+    missing = object()
+    return [
+        f"{key}: trained {'without it' if trained.get(key, missing) is missing else repr(trained[key])}, now {value!r}"
+        for key, value in asked_settings(trial).items()
+        if not _same(trained.get(key, missing), value)
+    ]
 
 
 def metrics_rows(path: Path) -> list[dict]:

@@ -72,6 +72,7 @@ from campaign import (  # noqa: E402 (the plan and the run folders' files)
     run_folder,
     seeds_for,
     select,
+    settings_mismatch,
     status,
     toml_literal,
     write_atomically,
@@ -710,7 +711,7 @@ def parse_args(argv: list[str] | None):
         "--tuned",
         default=None,
         help="settings chosen by scripts/tune (e.g. experiments/tuned.toml); default: each learner's defaults. "
-        "Use a fresh --results: finished runs of another setting would be skipped",
+        "Runs already in --results that trained with other settings stop the driver: use a fresh --results",
     )
     a = p.parse_args(argv)
     if a.experiments is not None:
@@ -802,10 +803,24 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     trials = plan_trials(experiments, budget, results, data_dir, tuned)
     parallel = a.num_cpus or os.cpu_count() or 1
+    # A finished run is skipped, so one trained with other settings than its
+    # experiment now names would stand in the report for a run never made.
+    stale = {t["id"]: found for t in trials if (found := settings_mismatch(t))}
+    stale_lines = [f"  {results / tid}: {'; '.join(found)}" for tid, found in stale.items()]
     if a.status:
         print(f"budget {a.budget}, results {results}")
         print(status(trials, parallel, budget.get("prior_cpu_s_per_1k", {}))[0])
+        if stale:
+            print(f"{len(stale)} runs trained with other settings than their experiment now names:")
+            print("\n".join(stale_lines))
         return 0
+    if stale:
+        print(
+            f"error: {len(stale)} run folders hold runs trained with other settings than their experiment now "
+            "names (delete them to train them again, or give a fresh --results):\n" + "\n".join(stale_lines),
+            file=sys.stderr,
+        )
+        return 2
     if any(t["map"] == "vienna" for t in trials) and not (data_dir / "vienna_street_edges.csv").exists():
         print(f"error: {data_dir / 'vienna_street_edges.csv'} not found (give --data-dir)", file=sys.stderr)
         return 2

@@ -186,6 +186,15 @@ def main(argv: list[str] | None = None) -> int:
     results = Path(a.results).resolve()
     data_dir = Path(a.data_dir or os.environ.get("CONCOMM_DATA_DIR") or ROOT.parent / "shared" / "data").resolve()
     trials = plan(space, budget, algos, results, data_dir)
+    stale = {t["id"]: found for t in trials if (found := campaign.settings_mismatch(t))}
+    if stale:
+        lines = "\n".join(f"  {t}: {'; '.join(found)}" for t, found in stale.items())
+        print(
+            f"error: {len(stale)} tuning runs in {results} trained with other settings than the search space now "
+            f"gives them (delete them to train them again, or give a fresh --results):\n{lines}",
+            file=sys.stderr,
+        )
+        return 2
     todo = [t for t in trials if not campaign.is_complete(t)]
     print(f"tuning {', '.join(algos)}: {budget['tune_trials']} settings x {len(space['tuning_seeds'])} seeds each")
     print(f"{len(trials)} runs, {len(trials) - len(todo)} already complete (skipped), {len(todo)} to run")

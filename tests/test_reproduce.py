@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import signal
 import subprocess
@@ -138,6 +139,7 @@ def test_a_campaign_folder_keeps_in_git_what_the_report_reads_and_nothing_heavy(
     for name in report.RUN_RECORDS:
         assert not ignored(f"{run}/{name}"), f"{name}: the report reads it, so the campaign must keep it"
     assert not ignored("campaigns/full/campaign.json")
+    assert not ignored("campaigns/full/equivalent.json"), "the code checks the report reads"
     heavy = ["checkpoint.safetensors", "replay-50000.safetensors", "learning_curve.png", "visits.png",
              "events.out.tfevents.1766000000.0000000000000.42.concomm", "checkpoint.pt"]  # fmt: skip
     for name in heavy:
@@ -304,6 +306,22 @@ def test_the_library_section_lists_each_librarys_versions_and_flags_runs_that_di
     assert "tianshou 2.1.0, torch 2.16.0; or Python 3.11.7, tianshou 2.2.0" in line
     assert "AgileRL IPPO (shared policy): not recorded" in line
     assert line.endswith("**The runs of Tianshou PPO (shared policy) trained with more than one set of versions.**")
+
+
+def test_the_training_depletion_rate_reads_the_metrics_column_of_a_run_without_a_multiplier(tmp_path):
+    import report
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "metrics.csv").write_text("step,avg_reward,train_cost\n" + "".join(
+        f"{k},19.0,{c}\n" for k, c in ((10000, 0.05), (40000, 0.05), (45000, 0.003), (50000, 0.001))
+    ))  # fmt: skip
+    assert report.training_cost({"path": run}) == pytest.approx(0.002), "the rows past 80% of the run"
+    # A run from before the column (and an external library's, whose rows hold NaN).
+    (run / "metrics.csv").write_text("step,avg_reward\n40000,19.0\n50000,19.0\n")
+    assert math.isnan(report.training_cost({"path": run}))
+    (run / "metrics.csv").write_text("step,avg_reward,train_cost\n40000,19.0,nan\n50000,19.0,nan\n")
+    assert math.isnan(report.training_cost({"path": run}))
 
 
 def test_the_lagrangian_experiment_judges_each_limit_by_the_execution_phase_depletion_rate(tmp_path):
@@ -736,6 +754,21 @@ def test_an_interrupted_tuning_chooses_nothing_for_an_algorithm_with_unfinished_
     assert "# sb3: not chosen, 3 of 4 tuning runs complete" in text and "[algo.sb3]" not in text
 
 
+def test_a_tuning_run_of_settings_the_space_no_longer_gives_stops_the_tuning(tmp_path, capsys):
+    import tune
+
+    space = tune.load_space()
+    budget = reproduce.load_budget("smoke")
+    first = tune.plan(space, budget, ["sb3"], tmp_path, Path("/d"))[0]
+    Path(first["out"]).mkdir(parents=True)
+    (Path(first["out"]) / "config.toml").write_text('algo = "sb3-ppo"\n# ppo.learning_rate = 123.0\n')
+    argv = ["--budget", "smoke", "--algos", "sb3", "--results", str(tmp_path), "--out", str(tmp_path / "t.toml")]
+    assert tune.main(argv) == 2
+    err = capsys.readouterr().err
+    assert "1 tuning runs" in err and f"learning_rate: trained 123.0, now {first['hp']['learning_rate']!r}" in err
+    assert not (tmp_path / "t.toml").exists()
+
+
 def test_tuning_gives_every_algorithm_the_same_budget_and_writes_the_choice(tmp_path):
     import tune
 
@@ -814,11 +847,39 @@ def test_the_report_names_each_learner_that_had_not_levelled_off():
     table["greedy"] = {"label": "greedy heuristic", "flat": None}
     assert report.levelling_verdict(table) == (
         "Not levelled off within the budget (1 of 2), their mean curve still moving over the last 20% by more than "
-        "the spread over seeds: ConComm (best settings) (+0.22 against a seed sd of 0.19)."
+        "the spread over seeds: ConComm (best settings) (+0.22 against a seed sd of 0.19). Each stands where its "
+        "env steps (the env-steps column, fixed per method before the runs) left it, still improving: a verdict "
+        "that names it may change with a longer budget."
     )
     table["b"] = learner("ConComm (best settings)", -0.1, 0.19)
     assert report.levelling_verdict(table).startswith("Every learner here (2) had levelled off")
     assert report.levelling_verdict({"greedy": table["greedy"]}) == ""
+    table["a"] = learner("ConComm", -0.9, 0.42)
+    assert "a curve still falling at its end" in report.levelling_verdict(table)
+
+
+def test_the_libraries_finding_compares_the_natives_with_the_best_library_and_with_each_other():
+    import report
+
+    def row(label, kind, final, penalty=0.2):
+        return {"label": label, "kind": kind, "final": final, "penalty": [penalty] * len(final)}
+
+    table = {
+        "concomm": row("ConComm", "native", [21.5, 21.6, 21.7, 21.4, 21.5]),
+        "ddpg": row("DDPG", "native", [20.4, 20.5, 20.6, 20.3, 20.5]),
+        "sb3": row("SB3 PPO", "external", [18.9, 19.0, 18.8, 19.1, 18.9]),
+        "agilerl": row("AgileRL IPPO", "external", [16.0, 16.2, 16.4, 16.1, 16.3], penalty=1.5),
+        "tianshou": row("Tianshou PPO", "external", []),  # none finished: not judged
+        "greedy": row("greedy heuristic", "reference", [15.0] * 5, penalty=0.0),
+    }
+    verdict = report.libraries_verdict(table)
+    # IQMs of five: the middle three, 21.533, 20.467 and 18.933
+    assert verdict.startswith("The best external library here is SB3 PPO at 18.93 [")
+    assert "AgileRL IPPO did not learn to recharge (penalty >= 1)" in verdict
+    assert "ConComm against it: 2.60 [" in verdict and "DDPG against it: 1.53 [" in verdict
+    assert "; ConComm against DDPG: 1.07 [" in verdict and "P(ConComm > DDPG) = 1.00" in verdict
+    assert verdict.endswith("The greedy heuristic reaches 15.00 (ConComm 1.44 x; DDPG 1.36 x that).")
+    assert report.libraries_verdict({"ddpg": table["ddpg"]}) == "No external library finished: nothing to judge."
 
 
 def test_an_experiment_that_reads_others_runs_names_their_map_and_scenario():
@@ -972,3 +1033,135 @@ def test_a_fix_to_one_librarys_integration_leaves_the_native_runs_one_code(tmp_p
     assert "is the same at all of them" in report.code_warning({"native": {"eecd20fd71b1"}})
     assert "not from one code" not in report.code_warning({"native": {"unknown", "eecd20fd71b1"}})
     assert "whether their code differs is unknown" in report.code_warning({"native": {"unknown", "eecd20fd71b1"}})
+
+
+def test_a_rerun_of_whole_experiments_at_new_code_is_named_where_a_comparison_spans_two_codes(tmp_path, monkeypatch):
+    """Experiments 11 and 12 rerun after a change to the Lagrangian learner:
+    12's runs are all new, while 11 compares its new runs with experiment 1's
+    ConComm (`same_as`), trained before the change."""
+    import report
+
+    experiments = reproduce.load_experiments()
+    budget = reproduce.load_budget("smoke")
+    by_name = {e["name"]: n for n, e in experiments.items()}
+    chosen = {
+        by_name[name]: experiments[by_name[name]] for name in ("convergence", "lagrangian", "constraints_procedural")
+    }
+    trials = reproduce.plan_trials(chosen, budget, tmp_path, Path("."))
+    for t in trials:
+        commit = "old" if t["id"].startswith("convergence/") else "new"
+        Path(t["out"]).mkdir(parents=True)
+        (Path(t["out"]) / "timing.json").write_text(json.dumps({"sittings": [{"commit": commit}]}))
+    monkeypatch.setattr(report, "code_differs", lambda commits, paths=(): set(commits) == {"new", "old"})
+    assert report.experiments_of_mixed_code(tmp_path, chosen, experiments, budget) == [
+        f"{by_name['lagrangian']} (lagrangian)"
+    ]
+    (line,) = [x for x in report.campaign_lines(tmp_path, trials, chosen, experiments, budget) if "**Code:**" in x]
+    assert "not from one code.** Experiments 11 (lagrangian) hold runs of more than one code" in line
+    # Rerunning experiment 1's ConComm too moves the mix into experiment 1.
+    for t in trials:
+        if t["id"].startswith("convergence/concomm/"):
+            (Path(t["out"]) / "timing.json").write_text(json.dumps({"sittings": [{"commit": "new"}]}))
+    assert report.experiments_of_mixed_code(tmp_path, chosen, experiments, budget) == [
+        f"{by_name['convergence']} (convergence)"
+    ]
+    # Experiment 12 reads no other experiment's runs: two codes in the campaign, one in each experiment.
+    apart = {n: e for n, e in chosen.items() if e["name"] != "lagrangian"}
+    for t in trials:
+        if t["id"].startswith("convergence/"):
+            (Path(t["out"]) / "timing.json").write_text(json.dumps({"sittings": [{"commit": "old"}]}))
+    kept = reproduce.plan_trials(apart, budget, tmp_path, Path("."))
+    assert report.experiments_of_mixed_code(tmp_path, apart, experiments, budget) == []
+    (line,) = [x for x in report.campaign_lines(tmp_path, kept, apart, experiments, budget) if "**Code:**" in x]
+    assert "not from one code.** Within each experiment" in line and "every comparison below is within one code" in line
+
+
+def test_a_finished_run_of_other_settings_than_its_experiment_names_stops_the_driver(tmp_path, capsys):
+    """Regression guard: a finished run is skipped, so after an edit of an
+    experiment's `set` its old runs would have stood in the report for the
+    new ones (the Lagrangian rows of experiments 11 and 12, rerun with the
+    multiplier's execution signal)."""
+    from campaign import settings_mismatch
+
+    run = tmp_path / "lagrangian" / "concomm-d-0.003" / "0"
+    run.mkdir(parents=True)
+    (run / "config.toml").write_text("lagrangian = true\ncost_limit = 0.001\nreplay_capacity = 600000\n[world]\n")
+    (run / "summary.json").write_text('{"steps": 50000}')
+    argv = ["--budget", "full", "--experiments", "11", "--results", str(tmp_path)]
+    assert reproduce.main(argv) == 2
+    err = capsys.readouterr().err
+    assert "1 run folders hold runs trained with other settings" in err
+    assert f"{run}: cost_limit: trained 0.001, now 0.003" in err
+    assert reproduce.main([*argv, "--status"]) == 0
+    assert "cost_limit: trained 0.001, now 0.003" in capsys.readouterr().out
+    # The settings it names, as the run recorded them: no mismatch.
+    (run / "config.toml").write_text("lagrangian = true\ncost_limit = 0.003\nreplay_capacity = 600000\n[world]\n")
+    (trial,) = [
+        t
+        for t in reproduce.plan_trials(reproduce.load_experiments(), reproduce.load_budget("full"), tmp_path, Path("."))
+        if Path(t["out"]) == run
+    ]
+    assert settings_mismatch(trial) == []
+    # A key the run's config lacks predates it; a library's settings are read from its comments.
+    (run / "config.toml").write_text("cost_limit = 0.003\nreplay_capacity = 600000\n")
+    assert settings_mismatch(trial) == ["lagrangian: trained without it, now True"]
+    lib = tmp_path / "lib"
+    lib.mkdir()
+    (lib / "config.toml").write_text('algo = "benchmarl-mappo"\n# mappo.lr = 0.0001\n# mappo.epochs = 2\n')
+    assert settings_mismatch({"kind": "external", "out": str(lib), "hp": {"lr": 1e-4, "epochs": 2}}) == []
+    assert settings_mismatch({"kind": "external", "out": str(lib), "hp": {"lr": 1e-3}}) == [
+        "lr: trained 0.0001, now 0.001"
+    ]
+
+
+def test_a_run_trained_again_at_head_that_matches_is_recorded_and_joins_its_commit_to_heads(smoke, tmp_path):
+    """scripts/verify_code.py on the smoke sweep's experiment 1, its runs made
+    to look older: they train again the same, and the report then counts the
+    two commits as one code."""
+    import report
+    import verify_code
+
+    copy = copy_of(smoke, tmp_path)
+    old = "0" * 40  # a commit this clone lacks: whether its code differs is unknown
+    for timing in copy.glob("convergence/*/*/timing.json"):
+        record = json.loads(timing.read_text())
+        for sitting in record["sittings"]:
+            sitting["commit"] = old
+        timing.write_text(json.dumps(record))
+    argv = ["--results", str(copy), "--budget", "smoke", "--steps", "400"]  # 2 of its 3 evaluations
+    assert verify_code.main([*argv, "--kinds", "native"]) == 0
+    (check,) = json.loads((copy / "equivalent.json").read_text())["checks"]
+    head = reproduce.git_commit(paths=reproduce.CODE_OF_KIND["native"])
+    assert check["kind"] == "native" and check["from"] == old and check["to"] == head and check["steps"] == 400
+    assert {"convergence/concomm/0", "convergence/ddpg/0"} <= set(check["runs"])
+    by_kind = {"native": {old, head}}
+    assert "whether their code differs is unknown" in report.code_warning(by_kind)
+    line = report.code_warning(by_kind, report.read_equivalent(copy))
+    assert "is the same at all of them, or, where the code changed, gives the same runs: native" in line
+    # A run whose recorded numbers no longer come out is named, and nothing is recorded.
+    metrics = copy / "convergence" / "ddpg" / "0" / "metrics.csv"
+    rows = metrics.read_text().splitlines()
+    cells = rows[1].split(",")
+    cells[4] = "123.0"  # avg_reward at step 200
+    metrics.write_text("\n".join([rows[0], ",".join(cells), *rows[2:]]) + "\n")
+    (copy / "equivalent.json").unlink()
+    assert verify_code.main([*argv, "--kinds", "native"]) == 1
+    assert not (copy / "equivalent.json").exists()
+
+
+def test_two_metrics_files_are_the_same_only_value_for_value_over_the_new_ones_rows():
+    from verify_code import same_rows, same_summary
+
+    old = [{"step": "200", "avg_reward": "1.5", "wall_time_s": "3.0"}, {"step": "400", "avg_reward": "2.0"}]
+    assert same_rows(old, [{"step": "200", "avg_reward": "1.5", "wall_time_s": "9.9", "train_cost": "0.1"}]) == []
+    assert same_rows(old, [{"step": "200", "avg_reward": "1.50000001"}]) == [
+        "step 200, avg_reward: recorded 1.5, again 1.50000001"
+    ]
+    # The shorter run's last evaluation (step 300) falls between the recorded ones.
+    assert same_rows(old, [{"step": "200", "avg_reward": "1.5"}, {"step": "300", "avg_reward": "7.0"}]) == []
+    assert same_rows(old, []) == ["no evaluation step in common with the recorded run"]
+    assert same_rows(old, [{"step": "300", "avg_reward": "7.0"}]) == [
+        "no evaluation step in common with the recorded run"
+    ]
+    assert same_summary({"a": 1.0, "q": math.nan}, {"a": 1.0, "q": math.nan, "new": 2}) == []
+    assert same_summary({"a": 1.0}, {"a": 1.1}) == ["a: recorded 1.0, again 1.1"]
