@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 import statistics
 import sys
 import tempfile
@@ -369,10 +370,60 @@ def levelling_verdict(table_stats: dict) -> str:
     ]
     if not moving:
         return f"Every learner here ({len(judged)}) had levelled off: flat over the last 20% of its budget."
+    rising = sum(1 for s in judged.values() if not s["flat"].flat and s["flat"].change > 0)
+    why = (
+        " Each stands where its env steps (the env-steps column, fixed per method before the runs) left it, still "
+        "improving: a verdict that names it may change with a longer budget."
+        if rising == len(moving)
+        else " Each method's env steps are fixed before the runs (the env-steps column); a curve still falling at its "
+        "end was losing what it had learned, and a rising one would gain from more steps."
+    )
     return (
         f"Not levelled off within the budget ({len(moving)} of {len(judged)}), their mean curve still moving over the "
-        f"last 20% by more than the spread over seeds: {'; '.join(moving)}."
+        f"last 20% by more than the spread over seeds: {'; '.join(moving)}.{why}"
     )
+
+
+def libraries_verdict(table_stats: dict) -> str:
+    """Experiment 9's finding: the best external library and which did not
+    learn to recharge, each native learner against that library and
+    against the other natives (intervals of the IQM difference of the final
+    execution phase), and the reference fleets' levels."""
+    libraries = [n for n, s in table_stats.items() if s["kind"] == "external" and s["final"]]
+    if not libraries:
+        return "No external library finished: nothing to judge."
+    best = max(libraries, key=lambda n: rstats.iqm(table_stats[n]["final"]))
+    dry = [table_stats[n]["label"] for n in libraries if statistics.fmean(table_stats[n]["penalty"]) >= 1]
+    verdict = (
+        f"The best external library here is {table_stats[best]['label']} at "
+        f"{rstats.estimate_iqm(table_stats[best]['final']).text()}; "
+        + (
+            f"{', '.join(dry)} did not learn to recharge (penalty >= 1)"
+            if dry
+            else "every library learned to recharge (penalty < 1)"
+        )
+    )
+    natives = [n for n, s in table_stats.items() if s["kind"] == "native" and s["final"]]
+    for n in natives:
+        c = rstats.compare(table_stats[n]["final"], table_stats[best]["final"])
+        verdict += (
+            f"; {table_stats[n]['label']} against it: {c.difference.text()} (IQM difference), "
+            f"P(native > library) = {c.improvement.text()}, {c.verdict}"
+        )
+    for i, n in enumerate(natives):
+        for m in natives[i + 1 :]:
+            c = rstats.compare(table_stats[n]["final"], table_stats[m]["final"])
+            verdict += (
+                f"; {table_stats[n]['label']} against {table_stats[m]['label']}: {c.difference.text()}, "
+                f"P({table_stats[n]['label']} > {table_stats[m]['label']}) = {c.improvement.text()}, {c.verdict}"
+            )
+    verdict += "."
+    greedy = table_stats.get("greedy", {}).get("final", [])
+    if greedy and rstats.mean(greedy) > 0:
+        level = rstats.mean(greedy)
+        ratios = [f"{table_stats[n]['label']} {rstats.iqm(table_stats[n]['final']) / level:.2f} x" for n in natives]
+        verdict += f" The greedy heuristic reaches {level:.2f}" + (f" ({'; '.join(ratios)} that)." if ratios else ".")
+    return verdict + oracle_share(table_stats, "final")
 
 
 def mean_band(ys: np.ndarray, reps: int = 1000, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -863,14 +914,17 @@ def depletion_rate(run: dict) -> float:
 
 def training_cost(run: dict) -> float:
     """The training fleet's depletion events per vehicle-step over the last
-    20% of a Lagrangian run (its `lagrangian.csv` rows there, each the mean
-    since the row before: exploration noise included), or NaN for a run
-    without that file."""
-    rows = read_rows(run["path"] / "lagrangian.csv")
+    20% of a run, exploration noise included: a Lagrangian run's
+    `lagrangian.csv` rows there, any other run's `train_cost` column of
+    `metrics.csv` (each row the mean since the row before); NaN for a run
+    with neither (the column is newer than some runs, and the external
+    libraries do not sum it)."""
+    rows = read_rows(run["path"] / "lagrangian.csv") or read_rows(run["path"] / "metrics.csv")
     if not rows:
         return float("nan")
     start = 0.8 * rows[-1]["step"]
-    return statistics.fmean(r["train_cost"] for r in rows if r["step"] > start)
+    costs = [r.get("train_cost", math.nan) for r in rows if r["step"] > start]
+    return statistics.fmean(costs) if costs and all(c == c for c in costs) else float("nan")
 
 
 def section_lagrangian(ctx: dict, exp: dict) -> tuple[str, str]:
@@ -1072,7 +1126,8 @@ def section_libraries(ctx: dict, exp: dict) -> tuple[str, str]:
     a.set_yticks(y, labels, fontsize=8)
     a.set_xlabel("execution-phase avg reward per vehicle and step (IQM over seeds)")
     a.set_title("reward at equal env steps; error bars: 95% bootstrap interval", fontsize=9)
-    a.legend(fontsize=7, loc="lower right")
+    if a.get_legend_handles_labels()[0]:  # no reference fleet finished: nothing to name
+        a.legend(fontsize=7, loc="lower right")
     rates = [speed[n] for n in names]
     b.barh(y, rates, color=colours)
     for i, r in enumerate(rates):
@@ -1081,28 +1136,7 @@ def section_libraries(ctx: dict, exp: dict) -> tuple[str, str]:
     b.set_xlabel("env steps / s through each library, evaluations included (linear)")
     b.set_title("speed, one thread per run", fontsize=9)
     path = save(fig, ctx["figures"], exp["name"])
-    libraries = [n for n in names if table_stats[n]["kind"] == "external"]
-    verdict = "No external library finished: nothing to judge."
-    if libraries:
-        best = max(libraries, key=lambda n: rstats.iqm(table_stats[n]["final"]))
-        dry = [table_stats[n]["label"] for n in libraries if statistics.fmean(table_stats[n]["penalty"]) >= 1]
-        verdict = (
-            f"The best external library here is {table_stats[best]['label']} at "
-            f"{rstats.estimate_iqm(table_stats[best]['final']).text()}; "
-            + (
-                f"{', '.join(dry)} did not learn to recharge (penalty >= 1)"
-                if dry
-                else "every library learned to recharge (penalty < 1)"
-            )
-        )
-        natives = [n for n in names if table_stats[n]["kind"] == "native"]
-        for n in natives:
-            c = rstats.compare(table_stats[n]["final"], table_stats[best]["final"])
-            verdict += (
-                f"; {table_stats[n]['label']} against it: {c.difference.text()} (IQM difference), "
-                f"P(native > library) = {c.improvement.text()}, {c.verdict}"
-            )
-        verdict += "."
+    verdict = libraries_verdict(table_stats)
     verdict = f"{verdict} {levelling_verdict(table_stats)}".strip()
     versions = versions_line(ctx, exp)
     versions = f"\n\n{versions}" if versions else ""
@@ -1237,14 +1271,36 @@ def planned_runs(results: Path, exp: dict, all_experiments: dict, budget: dict) 
     return list(unique.values())
 
 
-def code_warning(by_kind: dict[str, set[str]]) -> str:
+def read_equivalent(results: Path) -> list[dict]:
+    """The checks of `scripts/verify_code.py` (`RESULTS/equivalent.json`):
+    commits whose code of a kind differs but whose runs came out the same."""
+    path = Path(results) / "equivalent.json"
+    try:
+        return json.loads(path.read_text())["checks"] if path.exists() else []
+    except (OSError, ValueError, KeyError, TypeError):
+        return []
+
+
+def kind_differs(kind: str, commits: set[str], equivalent: list[dict] | None = None) -> bool | None:
+    """Whether the code of ``kind`` differs among ``commits`` (None: unknown),
+    after joining the commits a recorded check found to give the same runs."""
+    groups = {c: {c} for c in commits}
+    for check in equivalent or []:
+        a, b = check.get("from"), check.get("to")
+        if check.get("kind") == kind and a in groups and b in groups and groups[a] is not groups[b]:
+            joined = groups[a] | groups[b]
+            for c in joined:
+                groups[c] = joined
+    heads = sorted({min(g) for g in groups.values()})
+    return code_differs(heads, paths=CODE_OF_KIND[kind]) if len(heads) > 1 else False
+
+
+def code_warning(by_kind: dict[str, set[str]], equivalent: list[dict] | None = None) -> str:
     """Whether the runs of each kind come from one code: the part of the
     training code that kind computes with (`CODE_OF_KIND`) compared across
-    the commits that trained it."""
-    found = {
-        kind: code_differs(sorted(commits), paths=CODE_OF_KIND[kind]) if len(commits) > 1 else False
-        for kind, commits in sorted(by_kind.items())
-    }
+    the commits that trained it, commits that `scripts/verify_code.py`
+    found to give the same runs counted as one."""
+    found = {kind: kind_differs(kind, commits, equivalent) for kind, commits in sorted(by_kind.items())}
     differ = [kind for kind, d in found.items() if d is True]
     if differ:
         return f" **More than one commit trained the {', '.join(differ)} runs: they are not from one code.**"
@@ -1255,20 +1311,68 @@ def code_warning(by_kind: dict[str, set[str]]) -> str:
             "unknown.**"
         )
     parts = "; ".join(f"{kind} runs: {', '.join(CODE_OF_KIND[kind])}" for kind in found)
-    return (
+    text = (
         f" The training code of each kind of run ({parts}; less the crates' tests and benches) is the same at all "
-        "of them."
+        "of them"
+    )
+    used = [
+        c for c in equivalent or [] if c.get("kind") in by_kind and {c.get("from"), c.get("to")} <= by_kind[c["kind"]]
+    ]
+    if not used:
+        return text + "."
+    shown = "; ".join(
+        f"{c['kind']} `{str(c['from'])[:12]}` and `{str(c['to'])[:12]}`: {len(c.get('runs', []))} runs "
+        + (f"trained again for {c['steps']:,} steps" if c.get("steps") else "run again")
+        + f" at the later gave the same files ({c.get('checked', '?')})"
+        for c in used
+    )
+    return (
+        text + ", or, where the code changed, gives the same runs: " + shown + " (`equivalent.json`, "
+        "`scripts/verify_code.py`)."
     )
 
 
-def campaign_lines(results: Path, trials: list[dict]) -> list[str]:
-    """Commit, machine, wall time and CPU time of the runs the report reads."""
-    commits, by_kind, cpu, hosts = {}, {}, 0.0, {}
+def commits_by_kind(trials: list[dict]) -> dict[str, set[str]]:
+    """The commits that trained each kind of run among ``trials`` (their
+    sittings' `timing.json`)."""
+    by_kind: dict[str, set[str]] = {}
+    for t in trials:
+        for x in read_sittings(Path(t["out"]) / "timing.json"):
+            by_kind.setdefault(t["kind"], set()).add(x.get("commit", "unknown"))
+    return by_kind
+
+
+def experiments_of_mixed_code(results: Path, experiments: dict, all_experiments: dict, budget: dict) -> list[str]:
+    """The experiments whose runs (their own and those their sections read)
+    of some kind come from more than one code, or from commits whose code
+    cannot be compared: where a comparison inside one experiment is not
+    within one code."""
+    mixed = []
+    equivalent = read_equivalent(results)
+    for n, exp in experiments.items():
+        by_kind = commits_by_kind(planned_runs(results, exp, all_experiments, budget))
+        found = [kind_differs(kind, commits, equivalent) for kind, commits in by_kind.items() if len(commits) > 1]
+        if any(d is not False for d in found):
+            mixed.append(f"{n} ({exp['name']})")
+    return mixed
+
+
+def campaign_lines(
+    results: Path,
+    trials: list[dict],
+    experiments: dict | None = None,
+    all_experiments: dict | None = None,
+    budget: dict | None = None,
+) -> list[str]:
+    """Commit, machine, wall time and CPU time of the runs the report reads;
+    with the experiments, where the code of a kind differs across commits,
+    which experiments hold runs of more than one code."""
+    commits, cpu, hosts = {}, 0.0, {}
+    by_kind = commits_by_kind(trials)
     for t in trials:
         for x in read_sittings(Path(t["out"]) / "timing.json"):
             commit = x.get("commit", "unknown")
             commits[commit] = commits.get(commit, 0) + 1
-            by_kind.setdefault(t["kind"], set()).add(commit)
             hosts[x.get("host", "?")] = hosts.get(x.get("host", "?"), 0) + 1
         cpu += trial_progress(t)[2]
     sittings = read_sittings(results / "campaign.json")
@@ -1281,7 +1385,16 @@ def campaign_lines(results: Path, trials: list[dict]) -> list[str]:
         )
         warn = ""
         if len(commits) > 1:
-            warn = code_warning(by_kind)
+            warn = code_warning(by_kind, read_equivalent(results))
+            if "not from one code" in warn and experiments is not None and budget is not None:
+                mixed = experiments_of_mixed_code(results, experiments, all_experiments or experiments, budget)
+                warn += (
+                    f" Experiments {', '.join(mixed)} hold runs of more than one code: their comparisons are not "
+                    "within one code."
+                    if mixed
+                    else " Within each experiment (its own runs and those it reads) each kind's runs are from one "
+                    "code, so every comparison below is within one code."
+                )
         lines.append(f"- **Code:** trained at commit {shown}.{warn}")
     if len(hosts) > 1:
         lines.append("- **Hosts:** " + ", ".join(f"{h} ({n} sittings)" for h, n in sorted(hosts.items())) + ".")
@@ -1348,7 +1461,7 @@ def write_report(
         "and gives the lowest such evaluation.",
         "- **Map:** as each experiment says: `paper` scenario (12 vehicles, 40 x 40, 5 stations) or `scale` "
         "(128 vehicles, 80 x 80, 16 random stations); `vienna` is the street graph, `procedural` the embedded city.",
-        *campaign_lines(results, trials),
+        *campaign_lines(results, trials, experiments, all_experiments, budget),
         "",
     ]
     complete = {
