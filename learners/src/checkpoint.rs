@@ -265,7 +265,7 @@ impl From<RecentFile> for Recent {
 /// Config fields added after checkpoint format 2, with their defaults (as
 /// TOML lines). At its default such a field is left out of the checksum, so
 /// a checkpoint written before the field existed still resumes.
-const FIELDS_ADDED_SINCE_V2: [&str; 21] = [
+const FIELDS_ADDED_SINCE_V2: [&str; 22] = [
     "n_step = 1",
     "position_features = 0",
     "agent_id = false",
@@ -282,6 +282,7 @@ const FIELDS_ADDED_SINCE_V2: [&str; 21] = [
     "attention_dim = 2",
     "lagrangian = false",
     "cost_limit = 0.001",
+    "cost_aim = 1.0",
     "multiplier_lr = 0.05",
     "multiplier_init = 0.0",
     "multiplier_signal = \"training\"",

@@ -210,6 +210,12 @@ pub struct TrainConfig {
     /// the rate of the best penalty-trained policies at execution,
     /// docs/ablations.md).
     pub cost_limit: f64,
+    /// The share of `cost_limit` the multiplier steers the cost to: its
+    /// updates read `cost - cost_aim * d`. 1 (the default) aims at the limit
+    /// itself, where a controller that works leaves about half of unseen
+    /// episodes' costs above d; below 1 keeps a margin, for a bound that
+    /// must hold on episodes the price was not fitted to (docs/choices.md).
+    pub cost_aim: f64,
     /// Step size of the multiplier's dual ascent, per environment step:
     /// `lambda += multiplier_lr * (fleet cost - cost_limit)`. 0.05 lifts it
     /// from 0 to about the default penalty (40) within the warm-up, when
@@ -275,6 +281,7 @@ impl Default for TrainConfig {
             threads: 2,
             lagrangian: false,
             cost_limit: 0.001,
+            cost_aim: 1.0,
             multiplier_lr: 0.05,
             multiplier_init: 0.0,
             multiplier_signal: MultiplierSignal::Training,
@@ -567,6 +574,15 @@ impl TrainConfig {
         int_in("eval_steps", self.eval_steps as u64, 1, 1 << 24)?;
         int_in("threads", self.threads as u64, 1, 256)?;
         in_range("cost_limit", self.cost_limit, 0.0, 1.0, false)?;
+        if !(self.cost_aim > 0.0 && self.cost_aim <= 1.0) {
+            return bad(
+                "cost_aim",
+                format!(
+                    "expected a share of cost_limit in (0, 1] (1: aim at the limit), got {}",
+                    self.cost_aim
+                ),
+            );
+        }
         in_range("multiplier_lr", self.multiplier_lr, 0.0, 1e3, true)?;
         in_range("multiplier_log_lr", self.multiplier_log_lr, 0.0, 10.0, true)?;
         if self.plays_constraint_seeds() {
@@ -781,6 +797,8 @@ mod tests {
             ("algo", "\"ppo\"", "unknown variant `ppo`"),
             ("constraint_seeds", "[]", "constraint_seeds"),
             ("multiplier_log_lr", "0", "multiplier_log_lr"),
+            ("cost_aim", "0", "cost_aim"),
+            ("cost_aim", "1.5", "cost_aim"),
             ("multiplier_signal", "\"eval\"", "unknown variant `eval`"),
         ] {
             let err = c.set(key, value).unwrap_err().to_string();

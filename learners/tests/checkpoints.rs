@@ -390,41 +390,56 @@ fn the_lagrangian_learner_resumes_bit_for_bit_and_prices_depletion_by_its_multip
 
 #[test]
 fn the_execution_signal_moves_the_multiplier_only_at_evaluations_and_resumes_bit_for_bit() {
-    let dir = common::temp_dir("resume-lagrangian-execution");
-    let execution = |steps| {
-        let mut c = TrainConfig {
-            lagrangian: true,
-            cost_limit: 0.01,
-            multiplier_signal: MultiplierSignal::Execution,
-            multiplier_init: 40.0,
-            multiplier_log_lr: 0.5,
-            ..small(&dir, Algo::Ddpg, steps, 1)
+    // At the limit itself and with a margin (`cost_aim`): the price reads the
+    // error relative to the aim, cost_aim x d.
+    // A limit near the tiny run's cost (about 0.99 with a 3-unit battery),
+    // so the errors at the two aims fall on either side of the clip.
+    const LIMIT: f64 = 0.9;
+    let mut paths = Vec::new();
+    for aim in [1.0, 0.5] {
+        let dir = common::temp_dir(&format!("resume-lagrangian-execution-{aim}"));
+        let execution = |steps| {
+            let mut c = TrainConfig {
+                lagrangian: true,
+                cost_limit: LIMIT,
+                cost_aim: aim,
+                multiplier_signal: MultiplierSignal::Execution,
+                multiplier_init: 40.0,
+                multiplier_log_lr: 0.5,
+                ..small(&dir, Algo::Ddpg, steps, 1)
+            };
+            c.world.battery_capacity = 3.0;
+            c
         };
-        c.world.battery_capacity = 3.0;
-        c
-    };
-    let (full, resumed) = common::full_and_resumed(&dir, execution);
-    assert_eq!(common::weight_bits(&full), common::weight_bits(&resumed));
-    assert_eq!(full.state.multiplier, resumed.state.multiplier);
-    let m = full.state.multiplier.as_ref().unwrap();
-    // The warm-up's evaluation (step 40) leaves the price alone; each later
-    // one moves it by the factor its cost on the held-out seeds gives.
-    assert_eq!(m.rows[0].multiplier, 40.0);
-    let mut price = 40.0;
-    for row in &m.rows[1..] {
-        let cost = row
-            .constraint_cost
-            .expect("each row records what the multiplier read");
-        let error = ((cost - 0.01) / 0.01_f64).clamp(-1.0, 1.0);
-        price *= (0.5 * error).exp();
-        assert!((row.multiplier - price).abs() < 1e-9 * price, "{row:?}");
+        let (full, resumed) = common::full_and_resumed(&dir, execution);
+        assert_eq!(common::weight_bits(&full), common::weight_bits(&resumed));
+        assert_eq!(full.state.multiplier, resumed.state.multiplier);
+        let m = full.state.multiplier.as_ref().unwrap();
+        // The warm-up's evaluation (step 40) leaves the price alone; each later
+        // one moves it by the factor its cost on the held-out seeds gives.
+        assert_eq!(m.rows[0].multiplier, 40.0);
+        let target = aim * LIMIT;
+        let mut price = 40.0;
+        for row in &m.rows[1..] {
+            let cost = row
+                .constraint_cost
+                .expect("each row records what the multiplier read");
+            let error = ((cost - target) / target).clamp(-1.0, 1.0);
+            price *= (0.5 * error).exp();
+            assert!(
+                (row.multiplier - price).abs() < 1e-9 * price,
+                "aim {aim}: {row:?}"
+            );
+        }
+        assert!(
+            m.rows
+                .iter()
+                .skip(1)
+                .any(|r| r.constraint_cost != Some(r.eval_cost)),
+            "the held-out seeds are other episodes than the evaluation's"
+        );
+        paths.push(m.rows.iter().map(|r| r.multiplier).collect::<Vec<_>>());
+        std::fs::remove_dir_all(&dir).ok();
     }
-    assert!(
-        m.rows
-            .iter()
-            .skip(1)
-            .any(|r| r.constraint_cost != Some(r.eval_cost)),
-        "the held-out seeds are other episodes than the evaluation's"
-    );
-    std::fs::remove_dir_all(&dir).ok();
+    assert_ne!(paths[0], paths[1], "the margin moves the price");
 }
