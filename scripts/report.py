@@ -927,6 +927,21 @@ def training_cost(run: dict) -> float:
     return statistics.fmean(costs) if costs and all(c == c for c in costs) else float("nan")
 
 
+def price_fitted_to(run: dict) -> str:
+    """What a Lagrangian run's multiplier read and where it aimed (its
+    `config.toml`): "training fleet, d" for the per-step ascent at the
+    limit itself, "deployed policy, 0.8 d" for the execution signal aimed
+    below it; "-" for a config that cannot be read."""
+    try:
+        with (run["path"] / "config.toml").open("rb") as f:
+            cfg = tomllib.load(f)
+    except (OSError, tomllib.TOMLDecodeError):
+        return "-"
+    reads = "deployed policy" if cfg.get("multiplier_signal", "training") == "execution" else "training fleet"
+    aim = float(cfg.get("cost_aim", 1.0))
+    return f"{reads}, {'d' if aim == 1.0 else f'{aim:g} d'}"
+
+
 def section_lagrangian(ctx: dict, exp: dict) -> tuple[str, str]:
     """The Lagrangian learner against its limit d: rewards priced at the
     world's c, and the execution phase's depletion rate against d."""
@@ -934,9 +949,9 @@ def section_lagrangian(ctx: dict, exp: dict) -> tuple[str, str]:
     if not table_stats:
         return table, "No runs finished: nothing to judge."
     lines = [
-        "| method | limit d | depletion events per vehicle-step, last 10 evals: IQM [95% CI] "
-        "| multiplier at the end (mean over seeds) | during training, last 20% (mean over seeds) |",
-        "|---|---|---|---|---|",
+        "| method | limit d | price fitted to, aimed at | depletion events per vehicle-step, last 10 evals: "
+        "IQM [95% CI] | multiplier at the end (mean over seeds) | during training, last 20% (mean over seeds) |",
+        "|---|---|---|---|---|---|",
     ]
     verdicts = []
     for v in exp["variants"]:
@@ -954,7 +969,11 @@ def section_lagrangian(ctx: dict, exp: dict) -> tuple[str, str]:
         training = [c for c in map(training_cost, runs) if c == c]
         during = f"{statistics.fmean(training):.5f}" if training else "-"
         limit = d if d is not None else "-"
-        lines.append(f"| {v['label']} | {limit} | {est.text(5) if est else '-'} | {multiplier} | {during} |")
+        fitted = {price_fitted_to(r) for r in runs}
+        fitted_text = fitted.pop() if len(fitted) == 1 else "mixed"
+        lines.append(
+            f"| {v['label']} | {limit} | {fitted_text} | {est.text(5) if est else '-'} | {multiplier} | {during} |"
+        )
         if d is not None and est is not None:
             kept = "within it" if est.high <= d else ("above it" if est.low > d else "not resolved")
             verdicts.append(f"{v['label']}: {est.value:.5f} against d = {d} ({kept})")

@@ -74,10 +74,11 @@ def write_eval(out: Path, avg: float, sensing: float, rate: float, episodes: int
     (out / "eval.jsonl").write_text(json.dumps(row) + "\n")
 
 
-def write_lagrangian_run(run: Path, penalty: float, cost_limit: float, multiplier: float) -> None:
-    """A finished 50,000-step Lagrangian run: 12 evaluations at `penalty` (priced at c = 40)."""
+def write_lagrangian_run(run: Path, penalty: float, cost_limit: float, multiplier: float, signal: str = "") -> None:
+    """A finished 50,000-step Lagrangian run: 12 evaluations at `penalty` (priced at c = 40);
+    `signal`, top-level config lines (the multiplier's signal and aim; the defaults without)."""
     run.mkdir(parents=True)
-    (run / "config.toml").write_text("[world]\ndepletion_penalty = 40.0\nnum_vehicles = 12\n")
+    (run / "config.toml").write_text(f"{signal}[world]\ndepletion_penalty = 40.0\nnum_vehicles = 12\n")
     rows = "step,avg_reward,sensing,penalty\n" + "".join(f"{k},20.0,20.02,{penalty}\n" for k in range(12))
     (run / "metrics.csv").write_text(rows)
     summary = {"steps": 50000, "avg_reward_per_vehicle_step": 20.0, "sensing_per_vehicle_step": 20.02,
@@ -334,8 +335,10 @@ def test_the_lagrangian_experiment_judges_each_limit_by_the_execution_phase_depl
     # The variant's own settings, after the budget's (its replay holds the whole run).
     budget_set = reproduce.load_budget("full")["native_set"]
     sets = {t["id"]: t["native_set"][len(budget_set) :] for t in trials}
-    assert sets["lagrangian/concomm-d-0.003/2"] == ["lagrangian=true", "cost_limit=0.003"]
-    assert sets["lagrangian/ddpg-d-0.001/0"] == ["lagrangian=true"]
+    # The multiplier reads the deployed policy, from the world's price, aimed at 0.8 d.
+    signal = ['multiplier_signal="execution"', "multiplier_init=40", "cost_aim=0.8"]
+    assert sets["lagrangian/concomm-d-0.003/2"] == ["lagrangian=true", "cost_limit=0.003", *signal]
+    assert sets["lagrangian/ddpg-d-0.001/0"] == ["lagrangian=true", *signal]
     assert all(t["native_set"][: len(budget_set)] == budget_set for t in trials)
     assert not any(t["id"].startswith("lagrangian/concomm-c-40") for t in trials), "experiment 1's runs"
 
@@ -343,7 +346,8 @@ def test_the_lagrangian_experiment_judges_each_limit_by_the_execution_phase_depl
     for variant, penalty, d in (("concomm-d-0.001", 0.02, 0.001), ("concomm-d-0.0003", 0.04, 0.0003)):
         for seed in (0, 1):
             run = tmp_path / "lagrangian" / variant / str(seed)
-            write_lagrangian_run(run, penalty, d, 50.0 + seed)
+            signal = 'multiplier_signal = "execution"\ncost_aim = 0.8\n' if variant == "concomm-d-0.001" else ""
+            write_lagrangian_run(run, penalty, d, 50.0 + seed, signal)
             if variant == "concomm-d-0.001":
                 # The training fleet's cost: 0.01 per vehicle-step early on, 0.002
                 # and 0.0006 in the last 20% (steps above 40,000).
@@ -353,8 +357,9 @@ def test_the_lagrangian_experiment_judges_each_limit_by_the_execution_phase_depl
                 )
     ctx = report_context(tmp_path, experiments)
     body, verdict = report.section_lagrangian(ctx, exp)
-    assert "| ConComm, d = 0.001 (default) | 0.001 | 0.00050 [0.00050, 0.00050] | 50.5 | 0.00130 |" in body
-    assert "| ConComm, d = 0.0003 | 0.0003 | 0.00100 [0.00100, 0.00100] | 50.5 | - |" in body
+    fitted = "deployed policy, 0.8 d"
+    assert f"| ConComm, d = 0.001 (default) | 0.001 | {fitted} | 0.00050 [0.00050, 0.00050] | 50.5 | 0.00130 |" in body
+    assert "| ConComm, d = 0.0003 | 0.0003 | training fleet, d | 0.00100 [0.00100, 0.00100] | 50.5 | - |" in body
     assert "ConComm, d = 0.001 (default): 0.00050 against d = 0.001 (within it)" in verdict
     assert "ConComm, d = 0.0003: 0.00100 against d = 0.0003 (above it)" in verdict
 
@@ -383,7 +388,7 @@ def test_the_constraints_on_the_procedural_map_train_and_judge_their_own_runs_bo
     trials = reproduce.plan_trials({number: exp}, full, tmp_path, Path("/d"))
     assert {t["map"] for t in trials} == {"procedural"} and len(trials) == 4 * len(full["sweep_seeds"])
     by_id = {t["id"]: t for t in trials}
-    assert by_id["constraints_procedural/ddpg-d-0.001/2"]["native_set"][-1] == "lagrangian=true"
+    assert "lagrangian=true" in by_id["constraints_procedural/ddpg-d-0.001/2"]["native_set"]
     assert "lagrangian=true" not in by_id["constraints_procedural/concomm/0"]["native_set"]
     calls = reproduce.plan_evals({number: exp}, experiments, full, tmp_path)
     by_out = {c["out"].relative_to(tmp_path).as_posix(): c for c in calls}
@@ -398,7 +403,7 @@ def test_the_constraints_on_the_procedural_map_train_and_judge_their_own_runs_bo
     for tag, avg, sensing, rate in (("free", 20.0, 20.02, 500.0), ("shield", 20.1, 20.1, 0.0)):
         write_eval(tmp_path / "constraints_procedural" / f"concomm-d-0.001-{tag}" / "0", avg, sensing, rate)
     body, verdict = report.section_constraints(report_context(tmp_path, experiments), exp)
-    assert "| ConComm, d = 0.001 | 0.001 | 0.00050 [0.00050, 0.00050] | 7.0 |" in body
+    assert "| ConComm, d = 0.001 | 0.001 | training fleet, d | 0.00050 [0.00050, 0.00050] | 7.0 |" in body
     assert "| constraints_procedural: ConComm, d = 0.001 | 1 |" in body
     assert "ConComm, d = 0.001: 0.00050 against d = 0.001 (within it)" in verdict
     assert verdict.endswith(
