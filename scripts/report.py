@@ -1341,7 +1341,7 @@ def code_warning(by_kind: dict[str, set[str]], equivalent: list[dict] | None = N
         return text + "."
     shown = "; ".join(
         f"{c['kind']} `{str(c['from'])[:12]}` and `{str(c['to'])[:12]}`: {len(c.get('runs', []))} runs "
-        + (f"trained again for {c['steps']:,} steps" if c.get("steps") else "run again")
+        + (f"trained again for {c['steps']:,} env steps or more" if c.get("steps") else "run again")
         + f" at the later gave the same files ({c.get('checked', '?')})"
         for c in used
     )

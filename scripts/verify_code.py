@@ -10,8 +10,9 @@ two commits whose code differs are "not from one code", even where the
 change leaves every number of them as it was. This command checks that
 claim instead of assuming it: for each variant with finished runs from an
 older commit of a kind's code, it trains the first seed again at HEAD (a
-native run for its first ``--steps`` env steps, which do not depend on the
-run's length; a reference fleet whole) into a temporary folder and compares
+native run for its first ``--steps`` env steps, or on to its first
+evaluation where that comes later, steps which do not depend on the run's
+length; a reference fleet whole) into a temporary folder and compares
 its files with the recorded ones, every value, bit for bit as written (the
 columns in both files; wall time aside). Only when every one matches does
 it append the check to ``RESULTS/equivalent.json``, which the report reads:
@@ -103,22 +104,34 @@ def same_summary(recorded: dict, again: dict) -> list[str]:
     return found
 
 
-def retrain(trial: dict, steps: int, folder: Path) -> list[str]:
-    """Trains ``trial`` again at HEAD into ``folder`` and returns where it
-    differs from its recorded run (empty: the same)."""
+def steps_again(recorded: list[dict[str, str]], steps: int, total: int) -> int:
+    """How far a native run is trained again: ``steps``, or on to its first
+    recorded evaluation where that comes later (experiment 9's runs evaluate
+    every 5,000 steps: at 4,000 there is nothing to compare), never past the
+    run's own length."""
+    first = min((int(float(r["step"])) for r in recorded if r.get("step")), default=steps)
+    return min(total, max(steps, first))
+
+
+def retrain(trial: dict, steps: int, folder: Path) -> tuple[list[str], int | None]:
+    """Trains ``trial`` again at HEAD into ``folder``; returns where it
+    differs from its recorded run (empty: the same) and the env steps it
+    trained (None for a reference fleet, run whole)."""
     import reproduce
 
     again = dict(trial, out=str(folder / "run"))
     recorded = Path(trial["out"])
     if trial["kind"] == "native":
-        again["steps"] = min(steps, trial["steps"])
+        rows = rows_of(recorded / "metrics.csv")
+        again["steps"] = steps_again(rows, steps, trial["steps"])
         reproduce.run_native(again, report=lambda row: None)
-        return same_rows(rows_of(recorded / "metrics.csv"), rows_of(Path(again["out"]) / "metrics.csv"))
+        return same_rows(rows, rows_of(Path(again["out"]) / "metrics.csv")), again["steps"]
     reproduce.run_reference(again, report=lambda row: None)
-    return same_summary(
+    found = same_summary(
         json.loads((recorded / "summary.json").read_text()),
         json.loads((Path(again["out"]) / "summary.json").read_text()),
     )
+    return found, None
 
 
 def candidates(trials: list[dict], kind: str, head: str) -> list[dict]:
@@ -151,7 +164,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--tuned", default=None, help="the campaign's --tuned file")
     p.add_argument("--data-dir", default=None, help="folder of vienna_street_edges.csv (default ../shared/data)")
     p.add_argument(
-        "--steps", type=int, default=4000, help="env steps each native run is trained again for (default 4000)"
+        "--steps",
+        type=int,
+        default=4000,
+        help="env steps each native run is trained again for, or to its first evaluation if later (default 4000)",
     )
     p.add_argument("--kinds", default=",".join(KINDS), help=f"comma-separated, some of {','.join(KINDS)}")
     a = p.parse_args(argv)
@@ -188,7 +204,8 @@ def main(argv: list[str] | None = None) -> int:
         for i, t in enumerate(todo, 1):
             started = time.time()
             with tempfile.TemporaryDirectory(prefix="verify-") as folder:
-                found = retrain(t, a.steps, Path(folder))
+                found, trained = retrain(t, a.steps, Path(folder))
+            t["steps_again"] = trained
             print(f"[{i}/{len(todo)}] {t['id']} (trained at {t['recorded_commit'][:12]}): "
                   f"{'the same' if not found else f'{len(found)} differences'} ({time.time() - started:.0f} s)",
                   flush=True)  # fmt: skip
@@ -202,9 +219,11 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{tid}: " + "; ".join(found[:5]), file=sys.stderr)
             continue
         for commit in sorted({t["recorded_commit"] for t in matched}):
-            runs = [t["id"] for t in matched if t["recorded_commit"] == commit]
+            same = [t for t in matched if t["recorded_commit"] == commit]
+            runs = [t["id"] for t in same]
+            # The fewest env steps any of them was trained again for.
             record(results, {"kind": kind, "from": commit, "to": head, "runs": runs,
-                             "steps": a.steps if kind == "native" else None,
+                             "steps": min(t["steps_again"] for t in same) if kind == "native" else None,
                              "checked": time.strftime("%Y-%m-%d")})  # fmt: skip
         print(f"{kind}: {len(matched)} runs the same at {head[:12]}; recorded in {results / EQUIVALENT_FILE}")
     return 1 if failed else 0

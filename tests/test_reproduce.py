@@ -1154,6 +1154,18 @@ def test_a_run_trained_again_at_head_that_matches_is_recorded_and_joins_its_comm
     assert not (copy / "equivalent.json").exists()
 
 
+def test_a_run_that_evaluates_later_than_the_check_s_length_is_trained_again_to_its_first_evaluation():
+    """Regression: experiment 9's native runs evaluate every 5,000 steps, and
+    trained again for the default 4,000 they had no step to compare."""
+    from verify_code import steps_again
+
+    every_5000 = [{"step": "5000"}, {"step": "10000"}]
+    assert steps_again(every_5000, 4000, 100_000) == 5000
+    assert steps_again(every_5000, 12_000, 100_000) == 12_000
+    assert steps_again([{"step": "200"}, {"step": "400"}], 4000, 100_000) == 4000
+    assert steps_again(every_5000, 4000, 3000) == 3000, "never past the run's own length"
+
+
 def test_two_metrics_files_are_the_same_only_value_for_value_over_the_new_ones_rows():
     from verify_code import same_rows, same_summary
 
