@@ -931,12 +931,15 @@ def price_fitted_to(run: dict) -> str:
     """What a Lagrangian run's multiplier read and where it aimed (its
     `config.toml`): "training fleet, d" for the per-step ascent at the
     limit itself, "deployed policy, 0.8 d" for the execution signal aimed
-    below it; "-" for a config that cannot be read."""
+    below it; "-" for a run priced by the penalty or a config that cannot
+    be read."""
     try:
         with (run["path"] / "config.toml").open("rb") as f:
             cfg = tomllib.load(f)
     except (OSError, tomllib.TOMLDecodeError):
         return "-"
+    if not cfg.get("lagrangian", False):
+        return "-"  # priced by the penalty: no multiplier
     reads = "deployed policy" if cfg.get("multiplier_signal", "training") == "execution" else "training fleet"
     aim = float(cfg.get("cost_aim", 1.0))
     return f"{reads}, {'d' if aim == 1.0 else f'{aim:g} d'}"

@@ -78,7 +78,9 @@ def write_lagrangian_run(run: Path, penalty: float, cost_limit: float, multiplie
     """A finished 50,000-step Lagrangian run: 12 evaluations at `penalty` (priced at c = 40);
     `signal`, top-level config lines (the multiplier's signal and aim; the defaults without)."""
     run.mkdir(parents=True)
-    (run / "config.toml").write_text(f"{signal}[world]\ndepletion_penalty = 40.0\nnum_vehicles = 12\n")
+    (run / "config.toml").write_text(
+        f"lagrangian = true\n{signal}[world]\ndepletion_penalty = 40.0\nnum_vehicles = 12\n"
+    )
     rows = "step,avg_reward,sensing,penalty\n" + "".join(f"{k},20.0,20.02,{penalty}\n" for k in range(12))
     (run / "metrics.csv").write_text(rows)
     summary = {"steps": 50000, "avg_reward_per_vehicle_step": 20.0, "sensing_per_vehicle_step": 20.02,
@@ -361,6 +363,10 @@ def test_the_lagrangian_experiment_judges_each_limit_by_the_execution_phase_depl
     assert f"| ConComm, d = 0.001 (default) | 0.001 | {fitted} | 0.00050 [0.00050, 0.00050] | 50.5 | 0.00130 |" in body
     assert "| ConComm, d = 0.0003 | 0.0003 | training fleet, d | 0.00100 [0.00100, 0.00100] | 50.5 | - |" in body
     assert "ConComm, d = 0.001 (default): 0.00050 against d = 0.001 (within it)" in verdict
+    penalty_run = tmp_path / "penalty-run"
+    penalty_run.mkdir()
+    (penalty_run / "config.toml").write_text('multiplier_signal = "execution"\n[world]\ndepletion_penalty = 40.0\n')
+    assert report.price_fitted_to({"path": penalty_run}) == "-", "no multiplier without lagrangian = true"
     assert "ConComm, d = 0.0003: 0.00100 against d = 0.0003 (above it)" in verdict
 
     # Its figure: each policy evaluated as trained, experiment 6's c = 0 beside the limits.
@@ -386,7 +392,7 @@ def test_the_constraints_on_the_procedural_map_train_and_judge_their_own_runs_bo
     exp = experiments[number]
     full = reproduce.load_budget("full")
     trials = reproduce.plan_trials({number: exp}, full, tmp_path, Path("/d"))
-    assert {t["map"] for t in trials} == {"procedural"} and len(trials) == 4 * len(full["sweep_seeds"])
+    assert {t["map"] for t in trials} == {"procedural"} and len(trials) == 6 * len(full["sweep_seeds"])
     by_id = {t["id"]: t for t in trials}
     assert "lagrangian=true" in by_id["constraints_procedural/ddpg-d-0.001/2"]["native_set"]
     assert "lagrangian=true" not in by_id["constraints_procedural/concomm/0"]["native_set"]
@@ -396,6 +402,12 @@ def test_the_constraints_on_the_procedural_map_train_and_judge_their_own_runs_bo
     shielded = by_out["constraints_procedural/concomm-d-0.001-shield/1"]
     assert shielded["run"] == tmp_path / "constraints_procedural" / "concomm-d-0.001" / "1"
     assert shielded["args"] == ["--json", "--episodes", "100", "--shield", "reserve"]
+    # A policy trained behind the shield is evaluated without it "as trained", and behind it.
+    assert by_id["constraints_procedural/ddpg-shielded/0"]["native_set"][-1] == 'world.shield="reserve"'
+    unshielded = by_out["constraints_procedural/ddpg-shielded-free/0"]
+    assert unshielded["run"] == tmp_path / "constraints_procedural" / "ddpg-shielded" / "0"
+    assert unshielded["args"] == ["--json", "--episodes", "100", "--shield", "none"]
+    assert by_out["constraints_procedural/ddpg-shielded-shield/0"]["args"][-2:] == ["--shield", "reserve"]
 
     # One seed of the Lagrangian ConComm: 0.0005 events per vehicle-step at
     # c = 40 (within d = 0.001), then none behind the shield.
