@@ -860,6 +860,7 @@ def section_shield(ctx: dict, exp: dict) -> tuple[str, str]:
         "|---|---|---|---|---|---|---|---|",
     ]
     events, steps, within, worst, best, policies = 0.0, 0, 0, None, None, 0
+    behind = []  # policies trained behind the shield: their "as trained" runs without it
     for g in groups:
         free = [p["free"] for p in g["pairs"]]
         shield = [p["shield"] for p in g["pairs"]]
@@ -876,18 +877,21 @@ def section_shield(ctx: dict, exp: dict) -> tuple[str, str]:
                       for r, p in zip(shield, g["pairs"], strict=True))  # fmt: skip
         steps += covered
         sensing_iqm = rstats.iqm(sensing)
-        if g["source"]["name"] != "reference":  # the 5% bound is on what trained policies sense
+        trained_behind = 'world.shield="reserve"' in g["variant"].get("set", [])
+        if trained_behind:
+            behind.append((rate(free), rstats.iqm(reward_shield)))
+        elif g["source"]["name"] != "reference":  # the 5% bound is on what trained policies sense
             policies += 1
             within += sensing_iqm >= -5.0
             worst = sensing_iqm if worst is None else min(worst, sensing_iqm)
             best = sensing_iqm if best is None else max(best, sensing_iqm)
-        label = f"{g['source']['name']}: {g['variant']['label']}"
+        label = f"{g['source']['name']}: {g['variant']['label']}" + (" (as trained: without it)" * trained_behind)
         lines.append(
             f"| {label} | {len(change)} | {interval(reward_free)} | {interval(reward_shield)} | {interval(change)} "
             f"| {sensing_iqm:+.1f} | {rate(free):,.0f} / {rate(shield):,.0f} | {covered:,} |"
         )
-    references = len(groups) - policies
-    fleets = f"{policies} policies" + (
+    references = len(groups) - policies - len(behind)
+    fleets = f"{policies + len(behind)} policies" + (
         f" and {references} reference fleet{'s' * (references > 1)}" if references else ""
     )
     verdict = f"Beyond the paper: behind the shield, {events:.0f} depletion events in {steps / 1e6:.2f} million vehicle-steps over {fleets}"
@@ -898,6 +902,16 @@ def section_shield(ctx: dict, exp: dict) -> tuple[str, str]:
             f"(the largest loss {worst:+.1f}%" if worst < 0 else "(none loses any"
         )
         verdict += f"; the largest gain {best:+.1f}%)" if best > 5.0 else ")"
+    if behind:
+        # Trained behind the shield, a policy never pays for a flat battery: run without it, it shows
+        # what it learned of recharging (the 5% bound does not apply: the shield is how it trained).
+        verdict += (
+            f"; the {len(behind)} trained behind the shield run dry on "
+            + " and ".join(f"{r / 1e4:.0f}%" for r, _ in behind)
+            + " of their vehicle-steps without it and reach "
+            + " and ".join(f"{x:.2f}" for _, x in behind)
+            + " behind it"
+        )
     return "\n".join(lines), verdict + "."
 
 
@@ -1304,17 +1318,37 @@ def read_equivalent(results: Path) -> list[dict]:
 
 
 def kind_differs(kind: str, commits: set[str], equivalent: list[dict] | None = None) -> bool | None:
-    """Whether the code of ``kind`` differs among ``commits`` (None: unknown),
-    after joining the commits a recorded check found to give the same runs."""
+    """Whether the code of ``kind`` differs among ``commits`` (None: unknown).
+    Commits are one code where git shows no change of that kind's code
+    between them, or where a recorded check found them to give the same runs
+    (`equivalent.json`); both join, so an older commit checked against a
+    later one is one code with every commit of the later's code."""
     groups = {c: {c} for c in commits}
-    for check in equivalent or []:
-        a, b = check.get("from"), check.get("to")
-        if check.get("kind") == kind and a in groups and b in groups and groups[a] is not groups[b]:
+
+    def join(a: str, b: str) -> None:
+        if groups[a] is not groups[b]:
             joined = groups[a] | groups[b]
             for c in joined:
                 groups[c] = joined
-    heads = sorted({min(g) for g in groups.values()})
-    return code_differs(heads, paths=CODE_OF_KIND[kind]) if len(heads) > 1 else False
+
+    for check in equivalent or []:
+        a, b = check.get("from"), check.get("to")
+        if check.get("kind") == kind and a in groups and b in groups:
+            join(a, b)
+    unknown = False
+    ordered = sorted(commits)
+    for i, a in enumerate(ordered):
+        for b in ordered[i + 1 :]:
+            if groups[a] is groups[b]:
+                continue
+            found = code_differs([a, b], paths=CODE_OF_KIND[kind])
+            if found is False:
+                join(a, b)
+            elif found is None:
+                unknown = True
+    if len({id(g) for g in groups.values()}) <= 1:
+        return False
+    return None if unknown else True
 
 
 def code_warning(by_kind: dict[str, set[str]], equivalent: list[dict] | None = None) -> str:

@@ -414,13 +414,24 @@ def test_the_constraints_on_the_procedural_map_train_and_judge_their_own_runs_bo
     write_lagrangian_run(tmp_path / "constraints_procedural" / "concomm-d-0.001" / "0", 0.02, 0.001, 7.0)
     for tag, avg, sensing, rate in (("free", 20.0, 20.02, 500.0), ("shield", 20.1, 20.1, 0.0)):
         write_eval(tmp_path / "constraints_procedural" / f"concomm-d-0.001-{tag}" / "0", avg, sensing, rate)
+    # DDPG trained behind the shield: without it (its "as trained") it runs dry on 90% of its steps.
+    shielded = tmp_path / "constraints_procedural" / "ddpg-shielded" / "0"
+    shielded.mkdir(parents=True)
+    (shielded / "config.toml").write_text('[world]\nshield = "reserve"\nnum_vehicles = 12\n')
+    write_eval(tmp_path / "constraints_procedural" / "ddpg-shielded-free" / "0", -20.0, 16.0, 900_000.0)
+    write_eval(tmp_path / "constraints_procedural" / "ddpg-shielded-shield" / "0", 20.5, 20.5, 0.0)
     body, verdict = report.section_constraints(report_context(tmp_path, experiments), exp)
+    assert (
+        "| constraints_procedural: DDPG, penalty c = 40, trained behind the shield (as trained: without it) |" in body
+    )
     assert "| ConComm, d = 0.001 | 0.001 | training fleet, d | 0.00050 [0.00050, 0.00050] | 7.0 |" in body
     assert "| constraints_procedural: ConComm, d = 0.001 | 1 |" in body
     assert "ConComm, d = 0.001: 0.00050 against d = 0.001 (within it)" in verdict
+    # The 5% bound counts the policies trained without the shield; the other is named apart.
     assert verdict.endswith(
-        "Behind the shield, 0 depletion events in 0.24 million vehicle-steps over 1 policies; "
-        "1 of 1 policies lose at most 5% of the sensing they have as trained (none loses any)."
+        "Behind the shield, 0 depletion events in 0.48 million vehicle-steps over 2 policies; "
+        "1 of 1 policies lose at most 5% of the sensing they have as trained (none loses any); "
+        "the 1 trained behind the shield run dry on 90% of their vehicle-steps without it and reach 20.50 behind it."
     )
 
 
@@ -1091,6 +1102,23 @@ def test_a_rerun_of_whole_experiments_at_new_code_is_named_where_a_comparison_sp
     assert report.experiments_of_mixed_code(tmp_path, apart, experiments, budget) == []
     (line,) = [x for x in report.campaign_lines(tmp_path, kept, apart, experiments, budget) if "**Code:**" in x]
     assert "not from one code.** Within each experiment" in line and "every comparison below is within one code" in line
+
+
+def test_a_commit_checked_equivalent_to_a_later_one_is_one_code_with_every_commit_of_the_later_s_code(monkeypatch):
+    """Regression: the report joined the commits of a recorded check, then
+    compared each group by its smallest hash, so an older commit checked
+    against HEAD ("a" to "c") was compared with a sitting at HEAD's code but
+    another commit ("b") by the older one's code, and the native runs of the
+    campaign read "not from one code" after every check passed."""
+    import report
+
+    code = {"a": 1, "b": 2, "c": 2, "d": 3}  # the native code at each commit
+    monkeypatch.setattr(report, "code_differs", lambda commits, paths=(): len({code[c] for c in commits}) > 1)
+    check = [{"kind": "native", "from": "a", "to": "c"}]
+    assert report.kind_differs("native", {"a", "b", "c"}, check) is False
+    assert report.kind_differs("native", {"a", "b", "c"}) is True, "without the check, two codes"
+    assert report.kind_differs("native", {"a", "b", "c", "d"}, check) is True, "d's code was never checked"
+    assert report.kind_differs("reference", {"a", "b", "c"}, check) is True, "a check holds for its own kind"
 
 
 def test_a_finished_run_of_other_settings_than_its_experiment_names_stops_the_driver(tmp_path, capsys):
