@@ -337,8 +337,9 @@ def test_the_lagrangian_experiment_judges_each_limit_by_the_execution_phase_depl
     # The variant's own settings, after the budget's (its replay holds the whole run).
     budget_set = reproduce.load_budget("full")["native_set"]
     sets = {t["id"]: t["native_set"][len(budget_set) :] for t in trials}
-    # The multiplier reads the deployed policy, from the world's price, aimed at 0.8 d.
-    signal = ['multiplier_signal="execution"', "multiplier_init=40", "cost_aim=0.8"]
+    # The multiplier reads the deployed policy on 10 episodes, from the world's price, aimed at 0.8 d.
+    seeds = "constraint_seeds=[2000, 2001, 2002, 2003, 2004, 2005, 2006, 2007, 2008, 2009]"
+    signal = ['multiplier_signal="execution"', "multiplier_init=40", "cost_aim=0.8", seeds]
     assert sets["lagrangian/concomm-d-0.003/2"] == ["lagrangian=true", "cost_limit=0.003", *signal]
     assert sets["lagrangian/ddpg-d-0.001/0"] == ["lagrangian=true", *signal]
     assert all(t["native_set"][: len(budget_set)] == budget_set for t in trials)
@@ -1140,7 +1141,11 @@ def test_a_finished_run_of_other_settings_than_its_experiment_names_stops_the_dr
     assert reproduce.main([*argv, "--status"]) == 0
     assert "cost_limit: trained 0.001, now 0.003" in capsys.readouterr().out
     # The settings it names, as the run recorded them: no mismatch.
-    (run / "config.toml").write_text("lagrangian = true\ncost_limit = 0.003\nreplay_capacity = 600000\n[world]\n")
+    signal = 'multiplier_signal = "execution"\nmultiplier_init = 40.0\ncost_aim = 0.8\n'
+    signal += f"constraint_seeds = {list(range(2000, 2010))}\n"
+    (run / "config.toml").write_text(
+        f"lagrangian = true\ncost_limit = 0.003\n{signal}replay_capacity = 600000\n[world]\n"
+    )
     (trial,) = [
         t
         for t in reproduce.plan_trials(reproduce.load_experiments(), reproduce.load_budget("full"), tmp_path, Path("."))
@@ -1148,7 +1153,7 @@ def test_a_finished_run_of_other_settings_than_its_experiment_names_stops_the_dr
     ]
     assert settings_mismatch(trial) == []
     # A key the run's config lacks predates it; a library's settings are read from its comments.
-    (run / "config.toml").write_text("cost_limit = 0.003\nreplay_capacity = 600000\n")
+    (run / "config.toml").write_text(f"cost_limit = 0.003\n{signal}replay_capacity = 600000\n")
     assert settings_mismatch(trial) == ["lagrangian: trained without it, now True"]
     lib = tmp_path / "lib"
     lib.mkdir()
