@@ -1457,8 +1457,11 @@ def campaign_lines(
     for m in sorted(machines):
         m = json.loads(m)
         if m:
+            # The vector extension, where the sitting recorded it: one CPU model name covers instances
+            # whose timings differ by 2 x.
+            simd = f" ({m['simd']})" if m.get("simd") else ""
             lines.append(
-                f"- **Machine:** {m.get('cpu')}, {m.get('cores')} logical cores, {m.get('memory')}, {m.get('os')}."
+                f"- **Machine:** {m.get('cpu')}{simd}, {m.get('cores')} logical cores, {m.get('memory')}, {m.get('os')}."
             )
     if sittings:
         outcomes = ", ".join(x.get("outcome", "?") for x in sittings)

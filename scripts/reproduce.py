@@ -108,17 +108,31 @@ def stamp_commits(trials: list[dict]) -> None:
         t["commit"] = commits[t["kind"]]
 
 
+def simd_level(flags: set[str]) -> str:
+    """The widest vector extension among a CPU's ``flags`` (/proc/cpuinfo):
+    two instances of one model name can differ here, and with it every
+    timing (the `full` campaign's last sittings ran 2 x faster on an
+    "AMD EPYC" with AVX-512 than its first on one with AVX2 only)."""
+    for flag, level in (("avx512f", "avx512"), ("avx2", "avx2"), ("sse4_2", "sse4.2")):
+        if flag in flags:
+            return level
+    return "unknown"
+
+
 def machine() -> dict:
-    """What ran it: CPU model, logical cores, memory and OS, from /proc where
-    there is one."""
+    """What ran it: CPU model and vector extension, logical cores, memory
+    and OS, from /proc where there is one."""
     model = platform.processor() or platform.machine()
+    flags: set[str] = set()
     try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
     except OSError:
-        pass
+        lines = []
+    # The first core's lines stand for all: every core of a VM reports the same.
+    models = [x.split(":", 1)[1].strip() for x in lines if x.startswith("model name")]
+    model = models[0] if models else model
+    flag_lines = [x.split(":", 1)[1].split() for x in lines if x.startswith("flags")]
+    flags = set(flag_lines[0]) if flag_lines else flags
     try:
         mem_kb = next(
             int(x.split()[1]) for x in Path("/proc/meminfo").read_text().splitlines() if x.startswith("MemTotal")
@@ -126,8 +140,8 @@ def machine() -> dict:
         memory = f"{mem_kb / 2**20:.0f} GiB"
     except (OSError, StopIteration, ValueError):
         memory = "unknown"
-    return {"cpu": model, "cores": os.cpu_count(), "memory": memory, "os": f"{platform.system()} {platform.release()}",
-            "host": platform.node()}  # fmt: skip
+    return {"cpu": model, "simd": simd_level(flags), "cores": os.cpu_count(), "memory": memory,
+            "os": f"{platform.system()} {platform.release()}", "host": platform.node()}  # fmt: skip
 
 
 def cpu_seconds() -> float:

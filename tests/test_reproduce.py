@@ -436,6 +436,27 @@ def test_the_constraints_on_the_procedural_map_train_and_judge_their_own_runs_bo
     )
 
 
+def test_a_sitting_records_the_cpu_s_vector_extension_and_the_report_shows_it(tmp_path):
+    """Regression: the `full` campaign's last sittings ran on an "AMD EPYC"
+    with AVX-512, 2 x faster than the "AMD EPYC" with AVX2 of its first, and
+    the record could not tell the two apart."""
+    import report
+
+    assert reproduce.simd_level({"fpu", "sse4_2", "avx2", "avx512f", "avx512bw"}) == "avx512"
+    assert reproduce.simd_level({"fpu", "sse4_2", "avx2"}) == "avx2"
+    assert reproduce.simd_level({"fpu", "sse4_2"}) == "sse4.2"
+    assert reproduce.simd_level(set()) == "unknown"
+    assert reproduce.machine()["simd"] in {"avx512", "avx2", "sse4.2", "unknown"}
+    old = {"cpu": "AMD EPYC", "cores": 2, "memory": "24 GiB", "os": "Linux"}
+    sittings = [{"wall_s": 60.0, "outcome": "finished", "machine": m} for m in (old, dict(old, simd="avx512"))]
+    (tmp_path / "campaign.json").write_text(json.dumps({"sittings": sittings}))
+    lines = [x for x in report.campaign_lines(tmp_path, []) if x.startswith("- **Machine:**")]
+    assert sorted(lines) == [
+        "- **Machine:** AMD EPYC (avx512), 2 logical cores, 24 GiB, Linux.",
+        "- **Machine:** AMD EPYC, 2 logical cores, 24 GiB, Linux.",
+    ], "a record from before the field shows none"
+
+
 def test_world_overrides_become_set_arguments():
     assert reproduce.flatten("world.", {"comm": {"receivers": "range", "range": 4.0}}) == [
         'world.comm.receivers="range"',
