@@ -377,6 +377,13 @@ def settings_mismatch(trial: dict) -> list[str]:
     ]
 
 
+def stale_runs(trials: list[dict]) -> dict[str, list[str]]:
+    """Per trial id, the `settings_mismatch` of each run folder that holds a
+    run trained with other settings than its trial names (the driver and
+    `scripts/tune` refuse to go on past them)."""
+    return {t["id"]: found for t in trials if (found := settings_mismatch(t))}
+
+
 def metrics_rows(path: Path) -> list[dict]:
     if not path.exists():
         return []

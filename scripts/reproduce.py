@@ -72,7 +72,7 @@ from campaign import (  # noqa: E402 (the plan and the run folders' files)
     run_folder,
     seeds_for,
     select,
-    settings_mismatch,
+    stale_runs,
     status,
     toml_literal,
     write_atomically,
@@ -122,17 +122,14 @@ def simd_level(flags: set[str]) -> str:
 def machine() -> dict:
     """What ran it: CPU model and vector extension, logical cores, memory
     and OS, from /proc where there is one."""
-    model = platform.processor() or platform.machine()
-    flags: set[str] = set()
     try:
         lines = Path("/proc/cpuinfo").read_text().splitlines()
     except OSError:
         lines = []
     # The first core's lines stand for all: every core of a VM reports the same.
-    models = [x.split(":", 1)[1].strip() for x in lines if x.startswith("model name")]
-    model = models[0] if models else model
-    flag_lines = [x.split(":", 1)[1].split() for x in lines if x.startswith("flags")]
-    flags = set(flag_lines[0]) if flag_lines else flags
+    field = lambda name: next((x.split(":", 1)[1] for x in lines if x.startswith(name)), None)  # noqa: E731
+    model = (field("model name") or platform.processor() or platform.machine()).strip()
+    flags = set((field("flags") or "").split())
     try:
         mem_kb = next(
             int(x.split()[1]) for x in Path("/proc/meminfo").read_text().splitlines() if x.startswith("MemTotal")
@@ -819,7 +816,7 @@ def main(argv: list[str] | None = None) -> int:
     parallel = a.num_cpus or os.cpu_count() or 1
     # A finished run is skipped, so one trained with other settings than its
     # experiment now names would stand in the report for a run never made.
-    stale = {t["id"]: found for t in trials if (found := settings_mismatch(t))}
+    stale = stale_runs(trials)
     stale_lines = [f"  {results / tid}: {'; '.join(found)}" for tid, found in stale.items()]
     if a.status:
         print(f"budget {a.budget}, results {results}")

@@ -186,7 +186,7 @@ def main(argv: list[str] | None = None) -> int:
     results = Path(a.results).resolve()
     data_dir = Path(a.data_dir or os.environ.get("CONCOMM_DATA_DIR") or ROOT.parent / "shared" / "data").resolve()
     trials = plan(space, budget, algos, results, data_dir)
-    stale = {t["id"]: found for t in trials if (found := campaign.settings_mismatch(t))}
+    stale = campaign.stale_runs(trials)
     if stale:
         lines = "\n".join(f"  {t}: {'; '.join(found)}" for t, found in stale.items())
         print(

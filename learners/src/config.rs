@@ -299,6 +299,12 @@ impl TrainConfig {
         self.lagrangian && self.multiplier_signal == MultiplierSignal::Execution
     }
 
+    /// The cost the multiplier steers to, `cost_aim * cost_limit` (both
+    /// signals read their error against it).
+    pub fn cost_target(&self) -> f64 {
+        self.cost_aim * self.cost_limit
+    }
+
     /// Parses TOML text: every key overrides the defaults; `[world]` may
     /// name a `scenario`.
     pub fn from_toml_str(text: &str) -> Result<Self> {

@@ -211,7 +211,7 @@ impl Trainer {
                 MultiplierSignal::Training => {
                     m.observe(
                         st.world.last_cost(),
-                        st.cfg.cost_aim * st.cfg.cost_limit,
+                        st.cfg.cost_target(),
                         st.cfg.multiplier_lr,
                     );
                 }
@@ -380,7 +380,7 @@ impl Trainer {
                     if let Some(cost) = constraint_cost {
                         m.step_on_execution(
                             cost,
-                            self.state.cfg.cost_aim * self.state.cfg.cost_limit,
+                            self.state.cfg.cost_target(),
                             self.state.cfg.multiplier_log_lr,
                         );
                     }
