@@ -6,12 +6,13 @@
 //! n = tanh(W_in x + b_in + r * (W_hn h + b_hn))
 //! h' = (1 - z) * n + z * h
 
-use ndarray::linalg::general_mat_mul;
-use ndarray::{s, Array1, Array2, ArrayView2, ArrayViewMut2, Zip};
+use ndarray::{Array1, Array2, ArrayView2, ArrayViewMut2, Zip};
 
 use super::activation::{sigmoid, tanh};
+use super::gemm::{matmul, Output};
 use super::real::Real;
-use super::Init;
+use super::simd::vectorised;
+use super::{bias, flat, flat_mut, Init};
 
 /// A GRU cell.
 #[derive(Clone, Debug, PartialEq)]
@@ -114,49 +115,30 @@ impl<T: Real> GruCell<T> {
     /// One step for a batch: reads `x: [B, in]` and `h_prev`, fills `cache`
     /// (its `h` is the new hidden state).
     pub fn forward(&self, x: ArrayView2<T>, h_prev: ArrayView2<T>, cache: &mut GruCache<T>) {
-        let hs = self.hidden();
         cache.h_prev.assign(&h_prev);
-        general_mat_mul(T::one(), &x, &self.weight_ih.t(), T::zero(), &mut cache.gi);
-        cache.gi += &self.bias_ih;
-        general_mat_mul(
-            T::one(),
-            &h_prev,
-            &self.weight_hh.t(),
-            T::zero(),
-            &mut cache.gh,
+        matmul(
+            x,
+            self.weight_ih.t(),
+            cache.gi.view_mut(),
+            Output::Overwrite,
         );
-        cache.gh += &self.bias_hh;
-        // Row by row over contiguous slices, so the gates vectorise (the
-        // same arithmetic per element as a Zip over column slices).
-        let rows = cache
-            .gi
-            .rows()
-            .into_iter()
-            .zip(cache.gh.rows())
-            .zip(cache.h_prev.rows())
-            .zip(cache.r.rows_mut())
-            .zip(cache.z.rows_mut())
-            .zip(cache.n.rows_mut())
-            .zip(cache.h.rows_mut());
-        for ((((((gi, gh), hp), mut r), mut z), mut n), mut h) in rows {
-            let (gi, gh, hp) = (contiguous(&gi), contiguous(&gh), contiguous(&hp));
-            let (r, z) = (contiguous_mut(&mut r), contiguous_mut(&mut z));
-            let (n, h) = (contiguous_mut(&mut n), contiguous_mut(&mut h));
-            let (gi_r, gi_z, gi_n) = (&gi[..hs], &gi[hs..2 * hs], &gi[2 * hs..]);
-            let (gh_r, gh_z, gh_n) = (&gh[..hs], &gh[hs..2 * hs], &gh[2 * hs..]);
-            for j in 0..hs {
-                r[j] = sigmoid(gi_r[j] + gh_r[j]);
-            }
-            for j in 0..hs {
-                z[j] = sigmoid(gi_z[j] + gh_z[j]);
-            }
-            for j in 0..hs {
-                n[j] = tanh(gi_n[j] + r[j] * gh_n[j]);
-            }
-            for j in 0..hs {
-                h[j] = (T::one() - z[j]) * n[j] + z[j] * hp[j];
-            }
-        }
+        matmul(
+            h_prev,
+            self.weight_hh.t(),
+            cache.gh.view_mut(),
+            Output::Overwrite,
+        );
+        gates_forward(
+            flat_mut(&mut cache.gi),
+            flat_mut(&mut cache.gh),
+            flat(&self.bias_ih),
+            flat(&self.bias_hh),
+            flat(&cache.h_prev),
+            flat_mut(&mut cache.r),
+            flat_mut(&mut cache.z),
+            flat_mut(&mut cache.n),
+            flat_mut(&mut cache.h),
+        );
     }
 
     /// Backward of one step: given dL/dh' in `dh`, accumulates parameter
@@ -176,58 +158,34 @@ impl<T: Real> GruCell<T> {
         scratch: &mut GruScratch<T>,
         want_dh_prev: bool,
     ) {
-        let hs = self.hidden();
-        let one = T::one();
-        {
-            let (mut dgi_r, mut rest) = scratch.dgi.view_mut().split_at(ndarray::Axis(1), hs);
-            let (mut dgi_z, mut dgi_n) = rest.view_mut().split_at(ndarray::Axis(1), hs);
-            let (mut dgh_r, mut rest_h) = scratch.dgh.view_mut().split_at(ndarray::Axis(1), hs);
-            let (mut dgh_z, mut dgh_n) = rest_h.view_mut().split_at(ndarray::Axis(1), hs);
-            let gh_n = cache.gh.slice(s![.., 2 * hs..]);
-            // Candidate: d(pre-tanh) into dgi_n, then its parts.
-            Zip::from(&mut dgi_n)
-                .and(&*dh)
-                .and(&cache.z)
-                .and(&cache.n)
-                .for_each(|dan, &dh, &z, &n| *dan = dh * (one - z) * (one - n * n));
-            Zip::from(&mut dgh_n)
-                .and(&dgi_n)
-                .and(&cache.r)
-                .for_each(|dghn, &dan, &r| *dghn = dan * r);
-            // Reset gate (pre-sigmoid).
-            Zip::from(&mut dgi_r)
-                .and(&dgi_n)
-                .and(&cache.r)
-                .and(gh_n)
-                .for_each(|dar, &dan, &r, &ghn| *dar = dan * ghn * r * (one - r));
-            // Update gate (pre-sigmoid).
-            Zip::from(&mut dgi_z)
-                .and(&*dh)
-                .and(&cache.z)
-                .and(&cache.n)
-                .and(&cache.h_prev)
-                .for_each(|daz, &dh, &z, &n, &hp| *daz = dh * (hp - n) * z * (one - z));
-            dgh_r.assign(&dgi_r);
-            dgh_z.assign(&dgi_z);
-        }
+        gates_backward(
+            self.hidden(),
+            flat(dh),
+            [flat(&cache.r), flat(&cache.z), flat(&cache.n)],
+            flat(&cache.h_prev),
+            flat(&cache.gh),
+            flat_mut(&mut scratch.dgi),
+            flat_mut(&mut scratch.dgh),
+        );
         if let Some(grad) = grad {
-            general_mat_mul(one, &scratch.dgi.t(), &x, one, &mut grad.weight_ih);
-            general_mat_mul(
-                one,
-                &scratch.dgh.t(),
-                &cache.h_prev,
-                one,
-                &mut grad.weight_hh,
+            let (dgi, dgh) = (scratch.dgi.t(), scratch.dgh.t());
+            matmul(dgi, x, grad.weight_ih.view_mut(), Output::Accumulate);
+            matmul(
+                dgh,
+                cache.h_prev.view(),
+                grad.weight_hh.view_mut(),
+                Output::Accumulate,
             );
-            for row in scratch.dgi.rows() {
-                grad.bias_ih += &row;
-            }
-            for row in scratch.dgh.rows() {
-                grad.bias_hh += &row;
-            }
+            bias::backward(flat(&scratch.dgi), flat_mut(&mut grad.bias_ih));
+            bias::backward(flat(&scratch.dgh), flat_mut(&mut grad.bias_hh));
         }
         if let Some(mut dx) = dx {
-            general_mat_mul(one, &scratch.dgi, &self.weight_ih, T::zero(), &mut dx);
+            matmul(
+                scratch.dgi.view(),
+                self.weight_ih.view(),
+                dx.view_mut(),
+                Output::Overwrite,
+            );
         }
         if !want_dh_prev {
             return;
@@ -236,7 +194,12 @@ impl<T: Real> GruCell<T> {
         Zip::from(&mut *dh)
             .and(&cache.z)
             .for_each(|d, &z| *d = *d * z);
-        general_mat_mul(one, &scratch.dgh, &self.weight_hh, one, dh);
+        matmul(
+            scratch.dgh.view(),
+            self.weight_hh.view(),
+            dh.view_mut(),
+            Output::Accumulate,
+        );
     }
 
     /// Naive per-element forward, the reference the fast path is tested against.
@@ -269,14 +232,107 @@ impl<T: Real> GruCell<T> {
     }
 }
 
-/// A row of a standard-layout array as a slice.
-fn contiguous<'a, T>(row: &'a ndarray::ArrayView1<'_, T>) -> &'a [T] {
-    row.as_slice()
-        .expect("rows of the GRU's buffers are contiguous")
+vectorised! {
+    /// The backward step's elementwise part, over the batch's rows of `hs`
+    /// hidden units: from dL/dh' (`dh`) and the forward's gates (`gates`: r, z, n), h_prev and
+    /// `gh`, writes the gradients of the gates' pre-activations: `dgi`
+    /// (input side, rows r, z, n) and `dgh` (hidden side, whose n part is
+    /// scaled by r).
+    fn gates_backward<T: Real>(
+        hs: usize,
+        dh: &[T],
+        gates: [&[T]; 3],
+        h_prev: &[T],
+        gh: &[T],
+        dgi: &mut [T],
+        dgh: &mut [T],
+    ) {
+        let [r, z, n] = gates;
+        let one = T::one();
+        let rows = dgi
+            .chunks_exact_mut(3 * hs)
+            .zip(dgh.chunks_exact_mut(3 * hs))
+            .zip(gh.chunks_exact(3 * hs))
+            .zip(dh.chunks_exact(hs))
+            .zip(r.chunks_exact(hs))
+            .zip(z.chunks_exact(hs))
+            .zip(n.chunks_exact(hs))
+            .zip(h_prev.chunks_exact(hs));
+        for (((((((dgi, dgh), gh), dh), r), z), n), hp) in rows {
+            let (dgi_r, rest) = dgi.split_at_mut(hs);
+            let (dgi_z, dgi_n) = rest.split_at_mut(hs);
+            let (dgh_r, rest) = dgh.split_at_mut(hs);
+            let (dgh_z, dgh_n) = rest.split_at_mut(hs);
+            let gh_n = &gh[2 * hs..];
+            // Candidate: d(pre-tanh), then its hidden-side part.
+            for (((dan, &dh), &z), &n) in dgi_n.iter_mut().zip(dh).zip(z).zip(n) {
+                *dan = dh * (one - z) * (one - n * n);
+            }
+            for ((dghn, &dan), &r) in dgh_n.iter_mut().zip(&*dgi_n).zip(r) {
+                *dghn = dan * r;
+            }
+            // Reset gate (pre-sigmoid).
+            for (((dar, &dan), &r), &ghn) in dgi_r.iter_mut().zip(&*dgi_n).zip(r).zip(gh_n) {
+                *dar = dan * ghn * r * (one - r);
+            }
+            // Update gate (pre-sigmoid).
+            for ((((daz, &dh), &z), &n), &hp) in dgi_z.iter_mut().zip(dh).zip(z).zip(n).zip(hp) {
+                *daz = dh * (hp - n) * z * (one - z);
+            }
+            dgh_r.copy_from_slice(dgi_r);
+            dgh_z.copy_from_slice(dgi_z);
+        }
+    }
 }
 
-/// A mutable row of a standard-layout array as a slice.
-fn contiguous_mut<'a, T>(row: &'a mut ndarray::ArrayViewMut1<'_, T>) -> &'a mut [T] {
-    row.as_slice_mut()
-        .expect("rows of the GRU's buffers are contiguous")
+vectorised! {
+    /// The forward step after its two products, over the batch's rows:
+    /// adds the biases to `gi` and `gh` (both kept for the backward step)
+    /// and writes the gates r, z, n and the new hidden state h. Slices as arguments, so the compiler knows that they do
+    /// not overlap and vectorises each loop; the arithmetic per element is
+    /// the equations'.
+    #[allow(clippy::too_many_arguments)]
+    fn gates_forward<T: Real>(
+        gi: &mut [T],
+        gh: &mut [T],
+        b_ih: &[T],
+        b_hh: &[T],
+        h_prev: &[T],
+        r: &mut [T],
+        z: &mut [T],
+        n: &mut [T],
+        h: &mut [T],
+    ) {
+        let hs = b_ih.len() / 3;
+        let rows = gi
+            .chunks_exact_mut(3 * hs)
+            .zip(gh.chunks_exact_mut(3 * hs))
+            .zip(h_prev.chunks_exact(hs))
+            .zip(r.chunks_exact_mut(hs))
+            .zip(z.chunks_exact_mut(hs))
+            .zip(n.chunks_exact_mut(hs))
+            .zip(h.chunks_exact_mut(hs));
+        for ((((((gi, gh), hp), r), z), n), h) in rows {
+            for (g, &b) in gi.iter_mut().zip(b_ih) {
+                *g += b;
+            }
+            for (g, &b) in gh.iter_mut().zip(b_hh) {
+                *g += b;
+            }
+            let (gi_r, gi_z, gi_n) = (&gi[..hs], &gi[hs..2 * hs], &gi[2 * hs..]);
+            let (gh_r, gh_z, gh_n) = (&gh[..hs], &gh[hs..2 * hs], &gh[2 * hs..]);
+            for ((r, &i), &h) in r.iter_mut().zip(gi_r).zip(gh_r) {
+                *r = sigmoid(i + h);
+            }
+            for ((z, &i), &h) in z.iter_mut().zip(gi_z).zip(gh_z) {
+                *z = sigmoid(i + h);
+            }
+            for (((n, &i), &h), &r) in n.iter_mut().zip(gi_n).zip(gh_n).zip(&*r) {
+                *n = tanh(i + r * h);
+            }
+            for (((h, &z), &n), &hp) in h.iter_mut().zip(&*z).zip(&*n).zip(hp) {
+                *h = (T::one() - z) * n + z * hp;
+            }
+        }
+    }
 }

@@ -1,11 +1,11 @@
 //! Fully connected layer y = x W^T + b, with PyTorch's layout (W is
 //! `[out, in]`) and initialisation U(-1/sqrt(in), 1/sqrt(in)).
 
-use ndarray::linalg::general_mat_mul;
 use ndarray::{Array1, Array2, ArrayView2, ArrayViewMut2};
 
+use super::gemm::{matmul, Output};
 use super::real::Real;
-use super::Init;
+use super::{bias, flat, flat_mut, Init};
 
 /// A fully connected layer.
 #[derive(Clone, Debug, PartialEq)]
@@ -46,8 +46,11 @@ impl<T: Real> Linear<T> {
 
     /// y = x W^T + b for a batch `x: [B, in]` into `y: [B, out]`.
     pub fn forward(&self, x: ArrayView2<T>, mut y: ArrayViewMut2<T>) {
-        general_mat_mul(T::one(), &x, &self.weight.t(), T::zero(), &mut y);
-        y += &self.bias;
+        matmul(x, self.weight.t(), y.view_mut(), Output::Overwrite);
+        match y.as_slice_mut() {
+            Some(y) => bias::forward(y, flat(&self.bias)),
+            None => y += &self.bias,
+        }
     }
 
     /// Accumulates dW += dy^T x and db += sum(dy) into `grad` when it is
@@ -62,13 +65,14 @@ impl<T: Real> Linear<T> {
         dx: Option<ArrayViewMut2<T>>,
     ) {
         if let Some(grad) = grad {
-            general_mat_mul(T::one(), &dy.t(), &x, T::one(), &mut grad.weight);
-            for row in dy.rows() {
-                grad.bias += &row;
+            matmul(dy.t(), x, grad.weight.view_mut(), Output::Accumulate);
+            match dy.as_slice() {
+                Some(dy) => bias::backward(dy, flat_mut(&mut grad.bias)),
+                None => dy.rows().into_iter().for_each(|row| grad.bias += &row),
             }
         }
         if let Some(mut dx) = dx {
-            general_mat_mul(T::one(), &dy, &self.weight, T::zero(), &mut dx);
+            matmul(dy, self.weight.view(), dx.view_mut(), Output::Overwrite);
         }
     }
 

@@ -4,11 +4,14 @@
 
 pub mod activation;
 pub mod adam;
+pub mod bias;
+pub mod gemm;
 pub mod gru;
 pub mod linear;
 pub mod mlp;
 pub mod real;
 pub mod recurrent;
+pub mod simd;
 
 pub use activation::Activation;
 pub use adam::Adam;
