@@ -1,5 +1,6 @@
 //! Adam (Kingma and Ba 2015) with PyTorch's defaults and update order.
 
+use super::simd::vectorised;
 use super::{Params, Real};
 
 /// Adam's state for one parameter set.
@@ -47,20 +48,24 @@ impl<T: Real> Adam<T> {
         let bc1 = one - self.beta1.powi(t);
         let bc2_sqrt = (one - self.beta2.powi(t)).sqrt();
         let step_size = self.lr / bc1;
+        let rates = [self.beta1, self.beta2, step_size, bc2_sqrt, self.eps];
         for k in 0..params.tensor_count() {
-            let g = grads.tensor(k);
             let (m, v) = (&mut self.m[k], &mut self.v[k]);
-            for (((p, &g), m), v) in params
-                .tensor_mut(k)
-                .iter_mut()
-                .zip(g)
-                .zip(m.iter_mut())
-                .zip(v.iter_mut())
-            {
-                *m = self.beta1 * *m + (one - self.beta1) * g;
-                *v = self.beta2 * *v + (one - self.beta2) * g * g;
-                *p = *p - step_size * *m / (v.sqrt() / bc2_sqrt + self.eps);
-            }
+            adam_step(params.tensor_mut(k), grads.tensor(k), m, v, rates);
+        }
+    }
+}
+
+vectorised! {
+    /// One tensor's step; `rates` are beta1, beta2, lr / (1 - b1^t),
+    /// sqrt(1 - b2^t) and eps.
+    fn adam_step<T: Real>(p: &mut [T], g: &[T], m: &mut [T], v: &mut [T], rates: [T; 5]) {
+        let [beta1, beta2, step_size, bc2_sqrt, eps] = rates;
+        let one = T::one();
+        for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
+            *m = beta1 * *m + (one - beta1) * g;
+            *v = beta2 * *v + (one - beta2) * g * g;
+            *p = *p - step_size * *m / (v.sqrt() / bc2_sqrt + eps);
         }
     }
 }

@@ -29,7 +29,7 @@ use ndarray::linalg::general_mat_mul;
 use ndarray::{ArrayView2, ArrayViewMut2};
 
 use super::real::Real;
-use super::simd::{self, Path};
+use super::simd::{self, vectorised, Path};
 
 /// matrixmultiply's k blocking for f32 (`S_KC`): the sums are split at the
 /// same places so that the rounding is the same.
@@ -174,16 +174,43 @@ impl Plan {
         // B is a transposed matrix (W^T in x W^T): copy it row-major.
         TRANSPOSED.with(|t| {
             let mut t = t.borrow_mut();
-            t.clear();
             t.resize(k * n, 0.0);
-            for j in 0..n {
-                let column = b.add(j * self.ldb);
-                for kk in 0..k {
-                    t[kk * n + j] = *column.add(kk);
-                }
-            }
+            // B's column j is row j of the matrix it transposes.
+            let source = std::slice::from_raw_parts(b, (n - 1) * self.ldb + k);
+            transpose(source, self.ldb, &mut t[..k * n], n);
             kernel(t.as_ptr(), n);
         });
+    }
+}
+
+vectorised! {
+    /// dst[kk * n + j] = src[j * ld + kk]: the `n` rows of `src` (each `ld`
+    /// apart, `dst.len() / n` long) become the columns of the row-major
+    /// `dst`. In tiles of 8 x 8 held in registers, so that both sides are
+    /// read and written a vector at a time.
+    fn transpose<T: Real>(src: &[T], ld: usize, dst: &mut [T], n: usize) {
+        let k = dst.len() / n;
+        let (n8, k8) = (n - n % 8, k - k % 8);
+        for j0 in (0..n8).step_by(8) {
+            for k0 in (0..k8).step_by(8) {
+                let mut tile = [[T::zero(); 8]; 8];
+                for (r, row) in tile.iter_mut().enumerate() {
+                    row.copy_from_slice(&src[(j0 + r) * ld + k0..][..8]);
+                }
+                for c in 0..8 {
+                    let out = &mut dst[(k0 + c) * n + j0..][..8];
+                    for r in 0..8 {
+                        out[r] = tile[r][c];
+                    }
+                }
+            }
+        }
+        for j in 0..n {
+            let from = if j < n8 { k8 } else { 0 };
+            for kk in from..k {
+                dst[kk * n + j] = src[j * ld + kk];
+            }
+        }
     }
 }
 
@@ -509,6 +536,20 @@ mod tests {
             all
         });
         assert!(!runs.is_empty());
+    }
+
+    #[test]
+    fn transpose_turns_rows_into_columns_around_the_tiles_edges() {
+        for (n, k, ld) in [(16, 16, 16), (19, 11, 13), (3, 20, 25), (8, 9, 9)] {
+            let src: Vec<f32> = (0..(n - 1) * ld + k).map(|v| v as f32).collect();
+            let mut dst = vec![f32::NAN; k * n];
+            transpose(&src, ld, &mut dst, n);
+            for kk in 0..k {
+                for j in 0..n {
+                    assert_eq!(dst[kk * n + j], src[j * ld + kk], "({n}, {k}, {ld})");
+                }
+            }
+        }
     }
 
     #[test]
