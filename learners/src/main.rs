@@ -195,6 +195,24 @@ struct BenchArgs {
     /// Threads for the parts and the evaluations (the config's `threads`).
     #[arg(long, default_value_t = 2)]
     threads: usize,
+    /// Vector extension for the networks' loops and products: the widest
+    /// the CPU has, or a narrower one to measure what a machine without
+    /// AVX-512 gets (results are the same on every path).
+    #[arg(long, value_enum, default_value = "best")]
+    vector_path: VectorPathArg,
+}
+
+/// `--vector-path`.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum VectorPathArg {
+    /// The widest the CPU has.
+    Best,
+    /// AVX-512 (F, BW, DQ, VL).
+    Avx512,
+    /// AVX2 with FMA.
+    Avx2,
+    /// The build's baseline (SSE2), with ndarray's matrixmultiply products.
+    Baseline,
 }
 
 /// `--map` as world-layer flags (`map.source` and `map.path`; the names
@@ -751,6 +769,21 @@ fn bench(a: BenchArgs) -> Result<(), LearnError> {
         ..TrainConfig::default()
     };
     cfg.validate()?;
+    use learners::nn::simd::{self, Path};
+    let path = match a.vector_path {
+        VectorPathArg::Best => Path::best(),
+        VectorPathArg::Avx512 => Path::Avx512,
+        VectorPathArg::Avx2 => Path::Avx2,
+        VectorPathArg::Baseline => Path::Baseline,
+    };
+    if !path.available() {
+        return Err(LearnError::Usage(format!(
+            "--vector-path {}: this CPU lacks it (its widest is {})",
+            path.name(),
+            Path::best().name()
+        )));
+    }
+    simd::force(Some(path));
     let mut t = Trainer::new(cfg)?;
     for _ in 0..300 {
         t.step_once()?;
@@ -809,6 +842,7 @@ fn bench(a: BenchArgs) -> Result<(), LearnError> {
             "algo": Algo::from(a.algo).name(),
             "batch": t.state.cfg.batch_size,
             "update_shards": t.state.cfg.update_shards,
+            "vector_path": simd::current().name(),
             "threads": t.state.cfg.threads,
             "update_ms": update_s * 1e3,
             "update_mflop": flop / 1e6,

@@ -257,11 +257,13 @@ mod x86 {
                         masks: (m0, m1),
                         add,
                     };
-                    match (mr, nr > 16) {
-                        (12, true) => t.run::<12, 2>(),
-                        (12, false) => t.run::<12, 1>(),
-                        (r, true) => t.run_rows::<2>(r),
-                        (r, false) => t.run_rows::<1>(r),
+                    match (mr, nr) {
+                        (12, 32) => t.run::<12, 2, true>(),
+                        (12, 17..) => t.run::<12, 2, false>(),
+                        (12, _) => t.run::<12, 1, false>(),
+                        (r, 32) => t.run_rows::<2, true>(r),
+                        (r, 17..) => t.run_rows::<2, false>(r),
+                        (r, _) => t.run_rows::<1, false>(r),
                     }
                     i0 += mr;
                 }
@@ -288,34 +290,42 @@ mod x86 {
     impl Tile512 {
         /// A tile of fewer than 12 rows.
         #[inline(always)]
-        unsafe fn run_rows<const V: usize>(&self, rows: usize) {
+        unsafe fn run_rows<const V: usize, const FULL: bool>(&self, rows: usize) {
             match rows {
-                1 => self.run::<1, V>(),
-                2 => self.run::<2, V>(),
-                3 => self.run::<3, V>(),
-                4 => self.run::<4, V>(),
-                5 => self.run::<5, V>(),
-                6 => self.run::<6, V>(),
-                7 => self.run::<7, V>(),
-                8 => self.run::<8, V>(),
-                9 => self.run::<9, V>(),
-                10 => self.run::<10, V>(),
-                _ => self.run::<11, V>(),
+                1 => self.run::<1, V, FULL>(),
+                2 => self.run::<2, V, FULL>(),
+                3 => self.run::<3, V, FULL>(),
+                4 => self.run::<4, V, FULL>(),
+                5 => self.run::<5, V, FULL>(),
+                6 => self.run::<6, V, FULL>(),
+                7 => self.run::<7, V, FULL>(),
+                8 => self.run::<8, V, FULL>(),
+                9 => self.run::<9, V, FULL>(),
+                10 => self.run::<10, V, FULL>(),
+                _ => self.run::<11, V, FULL>(),
             }
         }
 
         /// R rows x V vectors of 16 columns: acc = fma(A[i, k], B[k, :],
-        /// acc) for k in order, then C = acc or C = C + acc.
+        /// acc) for k in order, then C = acc or C = C + acc. FULL: all 32
+        /// columns are C's (plain loads and stores).
         #[inline(always)]
-        unsafe fn run<const R: usize, const V: usize>(&self) {
+        unsafe fn run<const R: usize, const V: usize, const FULL: bool>(&self) {
             let (m0, m1) = self.masks;
+            let load = |p: *const f32, mask| {
+                if FULL {
+                    _mm512_loadu_ps(p)
+                } else {
+                    _mm512_maskz_loadu_ps(mask, p)
+                }
+            };
             let mut acc = [[_mm512_setzero_ps(); V]; R];
             for kk in 0..self.kc {
                 let bp = self.b.add(kk * self.ldb);
                 let mut bv = [_mm512_setzero_ps(); V];
-                bv[0] = _mm512_maskz_loadu_ps(m0, bp);
+                bv[0] = load(bp, m0);
                 if V == 2 {
-                    bv[V - 1] = _mm512_maskz_loadu_ps(m1, bp.add(16));
+                    bv[V - 1] = load(bp.add(16), m1);
                 }
                 let ap = self.a.add(kk * self.csa);
                 for (r, acc) in acc.iter_mut().enumerate() {
@@ -330,11 +340,15 @@ mod x86 {
                 for (v, &sum) in acc.iter().enumerate() {
                     let (mask, p) = if v == 0 { (m0, cp) } else { (m1, cp.add(16)) };
                     let value = if self.add {
-                        _mm512_add_ps(_mm512_maskz_loadu_ps(mask, p), sum)
+                        _mm512_add_ps(load(p, mask), sum)
                     } else {
                         sum
                     };
-                    _mm512_mask_storeu_ps(p, mask, value);
+                    if FULL {
+                        _mm512_storeu_ps(p, value);
+                    } else {
+                        _mm512_mask_storeu_ps(p, mask, value);
+                    }
                 }
             }
         }
@@ -388,11 +402,13 @@ mod x86 {
                         masks,
                         add,
                     };
-                    match (mr, nr > 8) {
-                        (6, true) => t.run::<6, 2>(),
-                        (6, false) => t.run::<6, 1>(),
-                        (r, true) => t.run_rows::<2>(r),
-                        (r, false) => t.run_rows::<1>(r),
+                    match (mr, nr) {
+                        (6, 16) => t.run::<6, 2, true>(),
+                        (6, 9..) => t.run::<6, 2, false>(),
+                        (6, _) => t.run::<6, 1, false>(),
+                        (r, 16) => t.run_rows::<2, true>(r),
+                        (r, 9..) => t.run_rows::<2, false>(r),
+                        (r, _) => t.run_rows::<1, false>(r),
                     }
                     i0 += mr;
                 }
@@ -426,26 +442,36 @@ mod x86 {
 
     impl Tile256 {
         #[inline(always)]
-        unsafe fn run_rows<const V: usize>(&self, rows: usize) {
+        unsafe fn run_rows<const V: usize, const FULL: bool>(&self, rows: usize) {
             match rows {
-                1 => self.run::<1, V>(),
-                2 => self.run::<2, V>(),
-                3 => self.run::<3, V>(),
-                4 => self.run::<4, V>(),
-                _ => self.run::<5, V>(),
+                1 => self.run::<1, V, FULL>(),
+                2 => self.run::<2, V, FULL>(),
+                3 => self.run::<3, V, FULL>(),
+                4 => self.run::<4, V, FULL>(),
+                _ => self.run::<5, V, FULL>(),
             }
         }
 
+        /// R rows x V vectors of 8 columns; FULL: all 16 columns are C's
+        /// (plain loads and stores; masked ones are slow on some CPUs, a
+        /// masked store microcoded on AMD's).
         #[inline(always)]
-        unsafe fn run<const R: usize, const V: usize>(&self) {
+        unsafe fn run<const R: usize, const V: usize, const FULL: bool>(&self) {
             let (m0, m1) = self.masks;
+            let load = |p: *const f32, mask| {
+                if FULL {
+                    _mm256_loadu_ps(p)
+                } else {
+                    _mm256_maskload_ps(p, mask)
+                }
+            };
             let mut acc = [[_mm256_setzero_ps(); V]; R];
             for kk in 0..self.kc {
                 let bp = self.b.add(kk * self.ldb);
                 let mut bv = [_mm256_setzero_ps(); V];
-                bv[0] = _mm256_maskload_ps(bp, m0);
+                bv[0] = load(bp, m0);
                 if V == 2 {
-                    bv[V - 1] = _mm256_maskload_ps(bp.add(8), m1);
+                    bv[V - 1] = load(bp.add(8), m1);
                 }
                 let ap = self.a.add(kk * self.csa);
                 for (r, acc) in acc.iter_mut().enumerate() {
@@ -460,11 +486,15 @@ mod x86 {
                 for (v, &sum) in acc.iter().enumerate() {
                     let (mask, p) = if v == 0 { (m0, cp) } else { (m1, cp.add(8)) };
                     let value = if self.add {
-                        _mm256_add_ps(_mm256_maskload_ps(p, mask), sum)
+                        _mm256_add_ps(load(p, mask), sum)
                     } else {
                         sum
                     };
-                    _mm256_maskstore_ps(p, mask, value);
+                    if FULL {
+                        _mm256_storeu_ps(p, value);
+                    } else {
+                        _mm256_maskstore_ps(p, mask, value);
+                    }
                 }
             }
         }
