@@ -34,6 +34,7 @@ import time
 
 import numpy as np
 import torch
+from reproduce import machine  # the CPU and its widest vector extension
 
 B, D, K, H, N = 256, 33, 6, 64, 12
 
@@ -246,7 +247,12 @@ def main() -> None:
     l1 = with_threads(1, lambda: loop_rate(a.loop_steps))
     ld = with_threads(None, lambda: loop_rate(a.loop_steps))
     best, best_loop = min(t1, td), max(l1, ld)
+    cpu = machine()
     print(f"ConComm, batch {B}, seq_len 1 (torch {torch.__version__}, default threads {default_threads})")
+    print(
+        f"CPU: {cpu['cpu']}, {cpu['cores']} logical cores, widest vector extension {cpu['simd']}; "
+        f"the Rust networks ran on their {runs[1][0]['vector_path']} path"
+    )
     print(f"\n{'update':<34} {'ms / update':>12} {'x Rust':>8}")
     print(f"{'Rust (learners, 1 thread)':<34} {rust['update_ms']:>12.3f} {1.0:>8.2f}")
     print(
