@@ -4,7 +4,7 @@
 //! on every machine. matrixmultiply picks its AVX2 or AVX-512 kernel at run
 //! time, but our own loops (the GRU's gates, bias adds, Adam) ran at four
 //! lanes, and on an AVX-512 machine they took as long as the products. A
-//! function declared through [`vectorised!`] is compiled three times, for
+//! function declared through `vectorised!` is compiled three times, for
 //! AVX-512, for AVX2 and for the baseline, and each call runs the widest
 //! variant the CPU has.
 //!
@@ -18,7 +18,7 @@
 use std::sync::atomic::{AtomicU8, Ordering};
 use std::sync::OnceLock;
 
-/// Which compiled variant of a [`vectorised!`] function runs.
+/// Which compiled variant of a `vectorised!` function runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Path {
     /// The crate's baseline build (SSE2 on x86-64).
@@ -80,7 +80,7 @@ fn detect() -> Path {
 /// 0: no override; otherwise 1 + the forced path's discriminant.
 static FORCED: AtomicU8 = AtomicU8::new(0);
 
-/// The variant that [`vectorised!`] functions run now: the forced one (see
+/// The variant that `vectorised!` functions run now: the forced one (see
 /// [`force`]) where this CPU has it, else the best.
 #[inline]
 pub fn current() -> Path {
