@@ -760,6 +760,7 @@ fn keys() {
 }
 
 fn bench(a: BenchArgs) -> Result<(), LearnError> {
+    use learners::nn::simd::{self, Path};
     let cfg = TrainConfig {
         algo: a.algo.into(),
         warmup_steps: 300,
@@ -769,7 +770,6 @@ fn bench(a: BenchArgs) -> Result<(), LearnError> {
         ..TrainConfig::default()
     };
     cfg.validate()?;
-    use learners::nn::simd::{self, Path};
     let path = match a.vector_path {
         VectorPathArg::Best => Path::best(),
         VectorPathArg::Avx512 => Path::Avx512,

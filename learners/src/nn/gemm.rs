@@ -22,13 +22,14 @@
 //! result; the tests compare the bits for every layout the layers use and
 //! for ragged shapes.
 
-use std::any::TypeId;
-use std::cell::RefCell;
+#[cfg(target_arch = "x86_64")]
+use std::{any::TypeId, cell::RefCell};
 
 use ndarray::linalg::general_mat_mul;
 use ndarray::{ArrayView2, ArrayViewMut2};
 
 use super::real::Real;
+#[cfg(target_arch = "x86_64")]
 use super::simd::{self, vectorised, Path};
 
 /// matrixmultiply's k blocking for f32 (`S_KC`): the sums are split at the
@@ -144,7 +145,6 @@ impl Plan {
     /// # Safety
     /// The pointers must be to views of the shapes and strides the plan
     /// was made from; the CPU must have `path`'s features.
-    #[cfg(target_arch = "x86_64")]
     unsafe fn run(&self, path: Path, a: *const f32, b: *const f32, c: *mut f32, out: Output) {
         let (m, k, n) = (self.m, self.k, self.n);
         if m == 0 || n == 0 {
@@ -183,6 +183,7 @@ impl Plan {
     }
 }
 
+#[cfg(target_arch = "x86_64")]
 vectorised! {
     /// dst[kk * n + j] = src[j * ld + kk]: the `n` rows of `src` (each `ld`
     /// apart, `dst.len() / n` long) become the columns of the row-major
@@ -220,32 +221,171 @@ mod x86 {
 
     use super::KC;
 
-    /// Rows of A per tile: 12 rows x 2 vectors of accumulators, 24 of the
-    /// 32 zmm registers.
-    const MR_512: usize = 12;
-
     /// C (+)= A B on AVX-512, in tiles of up to 12 rows x 32 columns.
     #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl,avx2,fma")]
     pub(super) unsafe fn gemm_avx512(
+        mkn: [usize; 3],
+        a: (*const f32, usize, usize),
+        b: (*const f32, usize),
+        c: (*mut f32, usize),
+        accumulate: bool,
+    ) {
+        gemm::<Avx512>(mkn, a, b, c, accumulate)
+    }
+
+    /// C (+)= A B on AVX2 with FMA, in tiles of up to 6 rows x 16 columns.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn gemm_avx2(
+        mkn: [usize; 3],
+        a: (*const f32, usize, usize),
+        b: (*const f32, usize),
+        c: (*mut f32, usize),
+        accumulate: bool,
+    ) {
+        gemm::<Avx2>(mkn, a, b, c, accumulate)
+    }
+
+    /// One vector extension's registers and the instructions the kernel
+    /// uses. Every method is inlined into the `#[target_feature]` entry
+    /// points above, which is where the instructions are allowed.
+    trait Lanes {
+        /// A register of `WIDTH` f32.
+        type V: Copy;
+        /// Which lanes of a register belong to C.
+        type Mask: Copy;
+        const WIDTH: usize;
+        /// Rows of A per tile: 2 ROWS accumulators leave registers for B
+        /// and the broadcast (24 of AVX-512's 32, 12 of AVX2's 16).
+        const ROWS: usize;
+        unsafe fn zero() -> Self::V;
+        unsafe fn splat(x: f32) -> Self::V;
+        /// a b + c, rounded once.
+        unsafe fn fma(a: Self::V, b: Self::V, c: Self::V) -> Self::V;
+        unsafe fn add(a: Self::V, b: Self::V) -> Self::V;
+        /// The first `lanes` lanes.
+        unsafe fn mask(lanes: usize) -> Self::Mask;
+        /// A whole register when `full`, else the mask's lanes (zero in
+        /// the others): masked moves are slow on some CPUs, the AVX2
+        /// masked store microcoded on AMD's.
+        unsafe fn load(p: *const f32, mask: Self::Mask, full: bool) -> Self::V;
+        unsafe fn store(p: *mut f32, v: Self::V, mask: Self::Mask, full: bool);
+    }
+
+    struct Avx512;
+
+    impl Lanes for Avx512 {
+        type V = __m512;
+        type Mask = u16;
+        const WIDTH: usize = 16;
+        const ROWS: usize = 12;
+        #[inline(always)]
+        unsafe fn zero() -> __m512 {
+            _mm512_setzero_ps()
+        }
+        #[inline(always)]
+        unsafe fn splat(x: f32) -> __m512 {
+            _mm512_set1_ps(x)
+        }
+        #[inline(always)]
+        unsafe fn fma(a: __m512, b: __m512, c: __m512) -> __m512 {
+            _mm512_fmadd_ps(a, b, c)
+        }
+        #[inline(always)]
+        unsafe fn add(a: __m512, b: __m512) -> __m512 {
+            _mm512_add_ps(a, b)
+        }
+        #[inline(always)]
+        unsafe fn mask(lanes: usize) -> u16 {
+            ((1u32 << lanes.min(16)) - 1) as u16
+        }
+        #[inline(always)]
+        unsafe fn load(p: *const f32, mask: u16, full: bool) -> __m512 {
+            if full {
+                _mm512_loadu_ps(p)
+            } else {
+                _mm512_maskz_loadu_ps(mask, p)
+            }
+        }
+        #[inline(always)]
+        unsafe fn store(p: *mut f32, v: __m512, mask: u16, full: bool) {
+            if full {
+                _mm512_storeu_ps(p, v)
+            } else {
+                _mm512_mask_storeu_ps(p, mask, v)
+            }
+        }
+    }
+
+    struct Avx2;
+
+    impl Lanes for Avx2 {
+        type V = __m256;
+        type Mask = __m256i;
+        const WIDTH: usize = 8;
+        const ROWS: usize = 6;
+        #[inline(always)]
+        unsafe fn zero() -> __m256 {
+            _mm256_setzero_ps()
+        }
+        #[inline(always)]
+        unsafe fn splat(x: f32) -> __m256 {
+            _mm256_set1_ps(x)
+        }
+        #[inline(always)]
+        unsafe fn fma(a: __m256, b: __m256, c: __m256) -> __m256 {
+            _mm256_fmadd_ps(a, b, c)
+        }
+        #[inline(always)]
+        unsafe fn add(a: __m256, b: __m256) -> __m256 {
+            _mm256_add_ps(a, b)
+        }
+        #[inline(always)]
+        unsafe fn mask(lanes: usize) -> __m256i {
+            // -1 (lane on) in the first `lanes` of eight.
+            let on = |i: i32| -((i < lanes as i32) as i32);
+            _mm256_setr_epi32(on(0), on(1), on(2), on(3), on(4), on(5), on(6), on(7))
+        }
+        #[inline(always)]
+        unsafe fn load(p: *const f32, mask: __m256i, full: bool) -> __m256 {
+            if full {
+                _mm256_loadu_ps(p)
+            } else {
+                _mm256_maskload_ps(p, mask)
+            }
+        }
+        #[inline(always)]
+        unsafe fn store(p: *mut f32, v: __m256, mask: __m256i, full: bool) {
+            if full {
+                _mm256_storeu_ps(p, v)
+            } else {
+                _mm256_maskstore_ps(p, mask, v)
+            }
+        }
+    }
+
+    /// The tiles of C in turn: k in blocks of `KC`, then columns in tiles
+    /// of two registers, then rows in tiles of `L::ROWS`.
+    #[inline(always)]
+    unsafe fn gemm<L: Lanes>(
         [m, k, n]: [usize; 3],
         (a, rsa, csa): (*const f32, usize, usize),
         (b, ldb): (*const f32, usize),
         (c, ldc): (*mut f32, usize),
         accumulate: bool,
     ) {
+        let w = L::WIDTH;
         let mut k0 = 0;
         while k0 < k {
             let kc = KC.min(k - k0);
             let add = accumulate || k0 > 0;
             let mut j0 = 0;
             while j0 < n {
-                let nr = 32.min(n - j0);
-                let mask = |lanes: usize| ((1u32 << lanes.min(16)) - 1) as u16;
-                let (m0, m1) = (mask(nr), mask(nr.saturating_sub(16)));
+                let nr = (2 * w).min(n - j0);
+                let masks = (L::mask(nr.min(w)), L::mask(nr.saturating_sub(w)));
                 let mut i0 = 0;
                 while i0 < m {
-                    let mr = MR_512.min(m - i0);
-                    let t = Tile512 {
+                    let mr = L::ROWS.min(m - i0);
+                    let t = Tile::<L> {
                         kc,
                         a: a.add(i0 * rsa + k0 * csa),
                         rsa,
@@ -254,16 +394,15 @@ mod x86 {
                         ldb,
                         c: c.add(i0 * ldc + j0),
                         ldc,
-                        masks: (m0, m1),
+                        masks,
                         add,
                     };
-                    match (mr, nr) {
-                        (12, 32) => t.run::<12, 2, true>(),
-                        (12, 17..) => t.run::<12, 2, false>(),
-                        (12, _) => t.run::<12, 1, false>(),
-                        (r, 32) => t.run_rows::<2, true>(r),
-                        (r, 17..) => t.run_rows::<2, false>(r),
-                        (r, _) => t.run_rows::<1, false>(r),
+                    if nr == 2 * w {
+                        t.run_rows::<2, true>(mr)
+                    } else if nr > w {
+                        t.run_rows::<2, false>(mr)
+                    } else {
+                        t.run_rows::<1, false>(mr)
                     }
                     i0 += mr;
                 }
@@ -274,7 +413,7 @@ mod x86 {
     }
 
     /// One tile of C and where its operands lie.
-    struct Tile512 {
+    struct Tile<L: Lanes> {
         kc: usize,
         a: *const f32,
         rsa: usize,
@@ -283,12 +422,12 @@ mod x86 {
         ldb: usize,
         c: *mut f32,
         ldc: usize,
-        masks: (u16, u16),
+        masks: (L::Mask, L::Mask),
         add: bool,
     }
 
-    impl Tile512 {
-        /// A tile of fewer than 12 rows.
+    impl<L: Lanes> Tile<L> {
+        /// A tile of `rows` rows (at most `L::ROWS`, 12).
         #[inline(always)]
         unsafe fn run_rows<const V: usize, const FULL: bool>(&self, rows: usize) {
             match rows {
@@ -302,199 +441,45 @@ mod x86 {
                 8 => self.run::<8, V, FULL>(),
                 9 => self.run::<9, V, FULL>(),
                 10 => self.run::<10, V, FULL>(),
-                _ => self.run::<11, V, FULL>(),
+                11 => self.run::<11, V, FULL>(),
+                _ => self.run::<12, V, FULL>(),
             }
         }
 
-        /// R rows x V vectors of 16 columns: acc = fma(A[i, k], B[k, :],
-        /// acc) for k in order, then C = acc or C = C + acc. FULL: all 32
-        /// columns are C's (plain loads and stores).
+        /// R rows x V registers of columns: acc = fma(A[i, k], B[k, :],
+        /// acc) for k in order, then C = acc or C = C + acc. FULL: every
+        /// lane is C's.
         #[inline(always)]
         unsafe fn run<const R: usize, const V: usize, const FULL: bool>(&self) {
             let (m0, m1) = self.masks;
-            let load = |p: *const f32, mask| {
-                if FULL {
-                    _mm512_loadu_ps(p)
-                } else {
-                    _mm512_maskz_loadu_ps(mask, p)
-                }
-            };
-            let mut acc = [[_mm512_setzero_ps(); V]; R];
+            let lanes = |v: usize| if v == 0 { (m0, 0) } else { (m1, L::WIDTH) };
+            let mut acc = [[L::zero(); V]; R];
             for kk in 0..self.kc {
                 let bp = self.b.add(kk * self.ldb);
-                let mut bv = [_mm512_setzero_ps(); V];
-                bv[0] = load(bp, m0);
-                if V == 2 {
-                    bv[V - 1] = load(bp.add(16), m1);
+                let mut bv = [L::zero(); V];
+                for (v, b) in bv.iter_mut().enumerate() {
+                    let (mask, offset) = lanes(v);
+                    *b = L::load(bp.add(offset), mask, FULL);
                 }
                 let ap = self.a.add(kk * self.csa);
                 for (r, acc) in acc.iter_mut().enumerate() {
-                    let av = _mm512_set1_ps(*ap.add(r * self.rsa));
+                    let av = L::splat(*ap.add(r * self.rsa));
                     for v in 0..V {
-                        acc[v] = _mm512_fmadd_ps(av, bv[v], acc[v]);
+                        acc[v] = L::fma(av, bv[v], acc[v]);
                     }
                 }
             }
             for (r, acc) in acc.iter().enumerate() {
                 let cp = self.c.add(r * self.ldc);
                 for (v, &sum) in acc.iter().enumerate() {
-                    let (mask, p) = if v == 0 { (m0, cp) } else { (m1, cp.add(16)) };
+                    let (mask, offset) = lanes(v);
+                    let p = cp.add(offset);
                     let value = if self.add {
-                        _mm512_add_ps(load(p, mask), sum)
+                        L::add(L::load(p, mask, FULL), sum)
                     } else {
                         sum
                     };
-                    if FULL {
-                        _mm512_storeu_ps(p, value);
-                    } else {
-                        _mm512_mask_storeu_ps(p, mask, value);
-                    }
-                }
-            }
-        }
-    }
-
-    /// Rows of A per tile on AVX2: 6 rows x 2 vectors, 12 of the 16 ymm
-    /// registers.
-    const MR_256: usize = 6;
-
-    /// C (+)= A B on AVX2 with FMA, in tiles of up to 6 rows x 16 columns.
-    #[target_feature(enable = "avx2,fma")]
-    pub(super) unsafe fn gemm_avx2(
-        [m, k, n]: [usize; 3],
-        (a, rsa, csa): (*const f32, usize, usize),
-        (b, ldb): (*const f32, usize),
-        (c, ldc): (*mut f32, usize),
-        accumulate: bool,
-    ) {
-        let mut k0 = 0;
-        while k0 < k {
-            let kc = KC.min(k - k0);
-            let add = accumulate || k0 > 0;
-            let mut j0 = 0;
-            while j0 < n {
-                let nr = 16.min(n - j0);
-                let lane = |l: usize| {
-                    _mm256_setr_epi32(
-                        mask_bit(l, 0),
-                        mask_bit(l, 1),
-                        mask_bit(l, 2),
-                        mask_bit(l, 3),
-                        mask_bit(l, 4),
-                        mask_bit(l, 5),
-                        mask_bit(l, 6),
-                        mask_bit(l, 7),
-                    )
-                };
-                let masks = (lane(nr.min(8)), lane(nr.saturating_sub(8)));
-                let mut i0 = 0;
-                while i0 < m {
-                    let mr = MR_256.min(m - i0);
-                    let t = Tile256 {
-                        kc,
-                        a: a.add(i0 * rsa + k0 * csa),
-                        rsa,
-                        csa,
-                        b: b.add(k0 * ldb + j0),
-                        ldb,
-                        c: c.add(i0 * ldc + j0),
-                        ldc,
-                        masks,
-                        add,
-                    };
-                    match (mr, nr) {
-                        (6, 16) => t.run::<6, 2, true>(),
-                        (6, 9..) => t.run::<6, 2, false>(),
-                        (6, _) => t.run::<6, 1, false>(),
-                        (r, 16) => t.run_rows::<2, true>(r),
-                        (r, 9..) => t.run_rows::<2, false>(r),
-                        (r, _) => t.run_rows::<1, false>(r),
-                    }
-                    i0 += mr;
-                }
-                j0 += nr;
-            }
-            k0 += kc;
-        }
-    }
-
-    /// -1 (lane on) where lane `i` is below `lanes`.
-    fn mask_bit(lanes: usize, i: usize) -> i32 {
-        if i < lanes {
-            -1
-        } else {
-            0
-        }
-    }
-
-    struct Tile256 {
-        kc: usize,
-        a: *const f32,
-        rsa: usize,
-        csa: usize,
-        b: *const f32,
-        ldb: usize,
-        c: *mut f32,
-        ldc: usize,
-        masks: (__m256i, __m256i),
-        add: bool,
-    }
-
-    impl Tile256 {
-        #[inline(always)]
-        unsafe fn run_rows<const V: usize, const FULL: bool>(&self, rows: usize) {
-            match rows {
-                1 => self.run::<1, V, FULL>(),
-                2 => self.run::<2, V, FULL>(),
-                3 => self.run::<3, V, FULL>(),
-                4 => self.run::<4, V, FULL>(),
-                _ => self.run::<5, V, FULL>(),
-            }
-        }
-
-        /// R rows x V vectors of 8 columns; FULL: all 16 columns are C's
-        /// (plain loads and stores; masked ones are slow on some CPUs, a
-        /// masked store microcoded on AMD's).
-        #[inline(always)]
-        unsafe fn run<const R: usize, const V: usize, const FULL: bool>(&self) {
-            let (m0, m1) = self.masks;
-            let load = |p: *const f32, mask| {
-                if FULL {
-                    _mm256_loadu_ps(p)
-                } else {
-                    _mm256_maskload_ps(p, mask)
-                }
-            };
-            let mut acc = [[_mm256_setzero_ps(); V]; R];
-            for kk in 0..self.kc {
-                let bp = self.b.add(kk * self.ldb);
-                let mut bv = [_mm256_setzero_ps(); V];
-                bv[0] = load(bp, m0);
-                if V == 2 {
-                    bv[V - 1] = load(bp.add(8), m1);
-                }
-                let ap = self.a.add(kk * self.csa);
-                for (r, acc) in acc.iter_mut().enumerate() {
-                    let av = _mm256_set1_ps(*ap.add(r * self.rsa));
-                    for v in 0..V {
-                        acc[v] = _mm256_fmadd_ps(av, bv[v], acc[v]);
-                    }
-                }
-            }
-            for (r, acc) in acc.iter().enumerate() {
-                let cp = self.c.add(r * self.ldc);
-                for (v, &sum) in acc.iter().enumerate() {
-                    let (mask, p) = if v == 0 { (m0, cp) } else { (m1, cp.add(8)) };
-                    let value = if self.add {
-                        _mm256_add_ps(load(p, mask), sum)
-                    } else {
-                        sum
-                    };
-                    if FULL {
-                        _mm256_storeu_ps(p, value);
-                    } else {
-                        _mm256_maskstore_ps(p, mask, value);
-                    }
+                    L::store(p, value, mask, FULL);
                 }
             }
         }
@@ -541,8 +526,7 @@ mod tests {
             (12, 600, 40),
             (7, 1, 9),
         ];
-        let runs = simd::on_every_path(|| {
-            let mut all = Vec::new();
+        simd::on_every_path(|| {
             for (s, &(m, k, n)) in shapes.iter().enumerate() {
                 for layout in 0..3 {
                     let seed = 10 * s as u64 + layout;
@@ -559,13 +543,10 @@ mod tests {
                         let want = reference(&a.view(), &b.view(), &c0, out);
                         let same = c.iter().zip(&want).all(|(x, y)| x.to_bits() == y.to_bits());
                         assert!(same, "({m}, {k}, {n}), layout {layout}, {out:?}");
-                        all.push(c);
                     }
                 }
             }
-            all
         });
-        assert!(!runs.is_empty());
     }
 
     #[test]

@@ -128,12 +128,11 @@ impl<T: Real> GruCell<T> {
             cache.gh.view_mut(),
             Output::Overwrite,
         );
+        bias::forward(flat_mut(&mut cache.gi), flat(&self.bias_ih));
+        bias::forward(flat_mut(&mut cache.gh), flat(&self.bias_hh));
         gates_forward(
-            flat_mut(&mut cache.gi),
-            flat_mut(&mut cache.gh),
-            flat(&self.bias_ih),
-            flat(&self.bias_hh),
-            flat(&cache.h_prev),
+            self.hidden(),
+            [flat(&cache.gi), flat(&cache.gh), flat(&cache.h_prev)],
             flat_mut(&mut cache.r),
             flat_mut(&mut cache.z),
             flat_mut(&mut cache.n),
@@ -234,10 +233,10 @@ impl<T: Real> GruCell<T> {
 
 vectorised! {
     /// The backward step's elementwise part, over the batch's rows of `hs`
-    /// hidden units: from dL/dh' (`dh`) and the forward's gates (`gates`: r, z, n), h_prev and
-    /// `gh`, writes the gradients of the gates' pre-activations: `dgi`
-    /// (input side, rows r, z, n) and `dgh` (hidden side, whose n part is
-    /// scaled by r).
+    /// hidden units: from dL/dh' (`dh`), the forward's gates (`gates`: r,
+    /// z, n), h_prev and `gh`, writes the gradients of the gates'
+    /// pre-activations: `dgi` (input side, rows r, z, n) and `dgh` (hidden
+    /// side, whose n part is scaled by r).
     fn gates_backward<T: Real>(
         hs: usize,
         dh: &[T],
@@ -286,39 +285,30 @@ vectorised! {
 }
 
 vectorised! {
-    /// The forward step after its two products, over the batch's rows:
-    /// adds the biases to `gi` and `gh` (both kept for the backward step)
-    /// and writes the gates r, z, n and the new hidden state h. Slices as arguments, so the compiler knows that they do
-    /// not overlap and vectorises each loop; the arithmetic per element is
-    /// the equations'.
-    #[allow(clippy::too_many_arguments)]
+    /// The forward step after its two products and biases, over the
+    /// batch's rows of `hs` hidden units: the gates r, z, n and the new
+    /// hidden state h from `inputs` (`gi`, `gh`, `h_prev`). The outputs are
+    /// separate slice arguments, so that the compiler knows they do not
+    /// overlap and vectorises each loop; the arithmetic per element is the
+    /// equations'.
     fn gates_forward<T: Real>(
-        gi: &mut [T],
-        gh: &mut [T],
-        b_ih: &[T],
-        b_hh: &[T],
-        h_prev: &[T],
+        hs: usize,
+        inputs: [&[T]; 3],
         r: &mut [T],
         z: &mut [T],
         n: &mut [T],
         h: &mut [T],
     ) {
-        let hs = b_ih.len() / 3;
+        let [gi, gh, h_prev] = inputs;
         let rows = gi
-            .chunks_exact_mut(3 * hs)
-            .zip(gh.chunks_exact_mut(3 * hs))
+            .chunks_exact(3 * hs)
+            .zip(gh.chunks_exact(3 * hs))
             .zip(h_prev.chunks_exact(hs))
             .zip(r.chunks_exact_mut(hs))
             .zip(z.chunks_exact_mut(hs))
             .zip(n.chunks_exact_mut(hs))
             .zip(h.chunks_exact_mut(hs));
         for ((((((gi, gh), hp), r), z), n), h) in rows {
-            for (g, &b) in gi.iter_mut().zip(b_ih) {
-                *g += b;
-            }
-            for (g, &b) in gh.iter_mut().zip(b_hh) {
-                *g += b;
-            }
             let (gi_r, gi_z, gi_n) = (&gi[..hs], &gi[hs..2 * hs], &gi[2 * hs..]);
             let (gh_r, gh_z, gh_n) = (&gh[..hs], &gh[hs..2 * hs], &gh[2 * hs..]);
             for ((r, &i), &h) in r.iter_mut().zip(gi_r).zip(gh_r) {

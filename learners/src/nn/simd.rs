@@ -18,8 +18,9 @@
 use std::sync::atomic::{AtomicU8, Ordering};
 use std::sync::OnceLock;
 
-/// Which compiled variant of a `vectorised!` function runs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// Which compiled variant of a `vectorised!` function runs, narrowest
+/// first (the order `available` compares in).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
 pub enum Path {
     /// The crate's baseline build (SSE2 on x86-64).
     Baseline,
@@ -48,18 +49,6 @@ impl Path {
             Path::Avx2 => "avx2",
             Path::Avx512 => "avx512",
         }
-    }
-}
-
-impl PartialOrd for Path {
-    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
-        Some(self.cmp(other))
-    }
-}
-
-impl Ord for Path {
-    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
-        (*self as u8).cmp(&(*other as u8))
     }
 }
 
