@@ -234,6 +234,19 @@ pub struct TrainConfig {
     /// slow beside the noise of one evaluation's cost (about 7 events at
     /// d = 0.001 on 3 x 200 steps of 12 vehicles).
     pub multiplier_log_lr: f64,
+    /// Evaluations whose constraint-episode costs the execution signal
+    /// averages before it steps: the error relative to d of the mean cost
+    /// over the last `multiplier_window` evaluations, clipped to [-1, 1].
+    /// 1 (the default, the `full` campaign's first runs) steps on each
+    /// evaluation's cost alone; the clip then makes the multiplier settle
+    /// where the *median* evaluation meets the aim, and a policy's cost is
+    /// skewed (most evaluations a few events, some ten times more), so its
+    /// mean stayed 1.2 to 1.8 x the aim at d = 0.0003 (docs/choices.md).
+    /// The mean over a window rarely reaches the clip, so the price settles
+    /// where the mean cost meets the aim; a window forgets the young
+    /// fleet's costs after `multiplier_window` evaluations, where a moving
+    /// average took 50 to forget costs 200 times the aim.
+    pub multiplier_window: usize,
     /// Seeds of the episodes (`eval_steps` long) whose cost the multiplier
     /// reads under `multiplier_signal = "execution"`: apart from
     /// `eval_seeds`, so the reported execution phase is not the one the
@@ -286,6 +299,7 @@ impl Default for TrainConfig {
             multiplier_init: 0.0,
             multiplier_signal: MultiplierSignal::Training,
             multiplier_log_lr: 0.05,
+            multiplier_window: 1,
             constraint_seeds: vec![2000, 2001, 2002],
             world: WorldConfig::paper(),
         }
@@ -591,6 +605,7 @@ impl TrainConfig {
         }
         in_range("multiplier_lr", self.multiplier_lr, 0.0, 1e3, true)?;
         in_range("multiplier_log_lr", self.multiplier_log_lr, 0.0, 10.0, true)?;
+        int_in("multiplier_window", self.multiplier_window as u64, 1, 1000)?;
         if self.plays_constraint_seeds() {
             if self.multiplier_init <= 0.0 {
                 return bad(
@@ -803,6 +818,8 @@ mod tests {
             ("algo", "\"ppo\"", "unknown variant `ppo`"),
             ("constraint_seeds", "[]", "constraint_seeds"),
             ("multiplier_log_lr", "0", "multiplier_log_lr"),
+            ("multiplier_window", "0", "multiplier_window"),
+            ("multiplier_window", "1001", "multiplier_window"),
             ("cost_aim", "0", "cost_aim"),
             ("cost_aim", "1.5", "cost_aim"),
             ("multiplier_signal", "\"eval\"", "unknown variant `eval`"),

@@ -18,8 +18,10 @@
 //! - or, with `multiplier_signal = "execution"`, one multiplicative step
 //!   per evaluation on the deterministic policy's cost over the
 //!   `constraint_seeds` episodes, by its error relative to d:
-//!   `lambda <- clamp(lambda * exp(multiplier_log_lr * clamp((cost - d) / d, -1, 1)), 0, MAX_MULTIPLIER)`,
-//!   from `multiplier_init` (> 0).
+//!   `lambda <- clamp(lambda * exp(multiplier_log_lr * clamp((a - d) / d, -1, 1)), 0, MAX_MULTIPLIER)`,
+//!   from `multiplier_init` (> 0), where `a` is the mean of that cost over
+//!   the last `multiplier_window` evaluations (at 1, the default, the cost
+//!   itself).
 //!   Why: the exploring policy's noise drives vehicles dry at a rate no
 //!   price brings below small limits (0.0024 to 0.0039 per vehicle-step in
 //!   the `full` campaign whatever d), so under the training signal the
@@ -31,7 +33,11 @@
 //!   often, not less).
 //!   A relative, bounded step moves the price by at most a factor
 //!   `exp(multiplier_log_lr)` per evaluation whatever d, and settles where
-//!   the deployed policy's cost meets d.
+//!   the deployed policy's cost meets d. On one evaluation's cost it
+//!   settles where the clipped error averages 0, the *median* cost when
+//!   costs are skewed (a few events most evaluations, ten times more in
+//!   some); a window's mean rarely reaches the clip, so with a window the
+//!   price settles where the mean cost meets d.
 //!
 //! Evaluations still price depletions at the world's `depletion_penalty`,
 //! so a Lagrangian run's rewards compare with every other run's; each
@@ -89,6 +95,11 @@ pub struct Multiplier {
     pub steps: u64,
     /// Rows written so far.
     pub rows: Vec<MultiplierRow>,
+    /// The execution signal's last constraint-episode costs, newest last,
+    /// at most `multiplier_window` of them (empty in checkpoints written
+    /// before the window existed, whose window was 1).
+    #[serde(default)]
+    pub recent_costs: Vec<f64>,
 }
 
 impl Multiplier {
@@ -126,9 +137,27 @@ impl Multiplier {
     /// One multiplicative step on the deterministic policy's `cost` against
     /// `cost_limit` (> 0), if any step was observed since the last row (the
     /// warm-up's evaluations leave it alone); returns the new value.
-    pub fn step_on_execution(&mut self, cost: f64, cost_limit: f64, log_lr: f64) -> f64 {
+    ///
+    /// The step reads the mean of this `cost` and the costs of the
+    /// `window - 1` evaluations before it (1: this `cost` alone, exactly),
+    /// by its error relative to `cost_limit`, clipped to [-1, 1].
+    pub fn step_on_execution(
+        &mut self,
+        cost: f64,
+        cost_limit: f64,
+        log_lr: f64,
+        window: usize,
+    ) -> f64 {
         if self.steps > 0 {
-            let error = ((cost - cost_limit) / cost_limit).clamp(-1.0, 1.0);
+            self.recent_costs.push(cost);
+            let excess = self.recent_costs.len().saturating_sub(window.max(1));
+            self.recent_costs.drain(..excess);
+            let mean = if self.recent_costs.len() == 1 {
+                cost
+            } else {
+                self.recent_costs.iter().sum::<f64>() / self.recent_costs.len() as f64
+            };
+            let error = ((mean - cost_limit) / cost_limit).clamp(-1.0, 1.0);
             self.value = (self.value * (log_lr * error).exp()).clamp(0.0, MAX_MULTIPLIER);
         }
         self.value
@@ -198,7 +227,7 @@ mod tests {
     fn the_execution_signal_moves_by_a_bounded_factor_once_per_row_and_keeps_the_training_cost() {
         let mut m = Multiplier::new(10.0);
         assert_eq!(
-            m.step_on_execution(1.0, 0.25, 0.5),
+            m.step_on_execution(1.0, 0.25, 0.5, 1),
             10.0,
             "no step observed yet"
         );
@@ -207,19 +236,75 @@ mod tests {
         }
         assert_eq!(m.value, 10.0, "the training cost alone does not move it");
         // Cost 0.375 against 0.25: a relative error of 0.5, times 0.5.
-        let v = m.step_on_execution(0.375, 0.25, 0.5);
+        let v = m.step_on_execution(0.375, 0.25, 0.5, 1);
         assert!((v - 10.0 * 0.25f64.exp()).abs() < 1e-12);
         m.record_with(4, 0.1, Some(0.375));
         assert_eq!(m.rows[0].train_cost, 0.5);
         assert_eq!(m.rows[0].constraint_cost, Some(0.375));
         // Far above the limit: at most a factor exp(log_lr); at 0, exp(-log_lr).
         m.observe_only(&[0.0, 0.0]);
-        assert!((m.step_on_execution(100.0, 0.25, 0.5) - v * 0.5f64.exp()).abs() < 1e-12);
+        assert!((m.step_on_execution(100.0, 0.25, 0.5, 1) - v * 0.5f64.exp()).abs() < 1e-12);
         m.record(5, 0.0);
         m.observe_only(&[0.0, 0.0]);
-        assert!((m.step_on_execution(0.0, 0.25, 0.5) - v).abs() < 1e-12);
+        assert!((m.step_on_execution(0.0, 0.25, 0.5, 1) - v).abs() < 1e-12);
         m.observe_only(&[0.0, 0.0]);
-        assert_eq!(m.step_on_execution(1.0, 1e-9, 1e3), MAX_MULTIPLIER);
+        assert_eq!(m.step_on_execution(1.0, 1e-9, 1e3, 1), MAX_MULTIPLIER);
+    }
+
+    /// The `full` campaign's execution signal, one evaluation's cost at a
+    /// time, held the mean cost of skewed evaluations above the aim: the
+    /// clip weighs an evaluation ten times the aim like one twice the aim.
+    #[test]
+    fn clipping_each_evaluation_settles_at_the_median_cost_and_a_window_at_the_mean() {
+        // Four evaluations at half the aim and one at five times it: the
+        // median is below the aim, the mean (1.4) above it.
+        let costs = [0.5, 0.5, 0.5, 0.5, 5.0];
+        let run = |window: usize| {
+            let mut m = Multiplier::new(10.0);
+            for _ in 0..50 {
+                for &cost in &costs {
+                    m.observe_only(&[0.0]);
+                    m.step_on_execution(cost, 1.0, 0.05, window);
+                    m.record(0, 0.0);
+                }
+            }
+            m
+        };
+        let each = run(1);
+        assert!(
+            each.value < 10.0 * 0.5,
+            "one cost at a time: the price falls to {}",
+            each.value
+        );
+        assert_eq!(
+            each.recent_costs,
+            vec![5.0],
+            "a window of 1 keeps the newest cost"
+        );
+        let windowed = run(10);
+        assert!(
+            windowed.value > 10.0 * 2.0,
+            "the mean above the aim: the price rises to {}",
+            windowed.value
+        );
+        assert_eq!(
+            windowed.recent_costs.len(),
+            10,
+            "the window holds its last 10 costs"
+        );
+        // A young fleet's cost (1000 x the aim) raises the price for as
+        // long as it is in the window, 10 evaluations, and no longer.
+        let mut m = windowed.clone();
+        for (i, cost) in [1000.0].into_iter().chain([0.0; 10]).enumerate() {
+            let before = m.value;
+            m.observe_only(&[0.0]);
+            let after = m.step_on_execution(cost, 1.0, 0.05, 10);
+            assert_eq!(
+                after > before,
+                i < 10,
+                "evaluation {i}: {before} -> {after}"
+            );
+        }
     }
 
     #[test]

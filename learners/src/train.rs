@@ -382,6 +382,7 @@ impl Trainer {
                             cost,
                             self.state.cfg.cost_target(),
                             self.state.cfg.multiplier_log_lr,
+                            self.state.cfg.multiplier_window,
                         );
                     }
                     m.record_with(

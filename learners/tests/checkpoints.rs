@@ -391,13 +391,14 @@ fn the_lagrangian_learner_resumes_bit_for_bit_and_prices_depletion_by_its_multip
 #[test]
 fn the_execution_signal_moves_the_multiplier_only_at_evaluations_and_resumes_bit_for_bit() {
     // At the limit itself and with a margin (`cost_aim`): the price reads the
-    // error relative to the aim, cost_aim x d.
+    // error relative to the aim, cost_aim x d; with a window, of the mean of
+    // the last costs read, which a resumed run must carry on with.
     // A limit near the tiny run's cost (about 0.99 with a 3-unit battery),
     // so the errors at the two aims fall on either side of the clip.
     const LIMIT: f64 = 0.9;
     let mut paths = Vec::new();
-    for aim in [1.0, 0.5] {
-        let dir = common::temp_dir(&format!("resume-lagrangian-execution-{aim}"));
+    for (aim, window) in [(1.0, 1), (0.5, 1), (1.0, 3)] {
+        let dir = common::temp_dir(&format!("resume-lagrangian-execution-{aim}-{window}"));
         let execution = |steps| {
             let mut c = TrainConfig {
                 lagrangian: true,
@@ -406,6 +407,7 @@ fn the_execution_signal_moves_the_multiplier_only_at_evaluations_and_resumes_bit
                 multiplier_signal: MultiplierSignal::Execution,
                 multiplier_init: 40.0,
                 multiplier_log_lr: 0.5,
+                multiplier_window: window,
                 ..small(&dir, Algo::Ddpg, steps, 1)
             };
             c.world.battery_capacity = 3.0;
@@ -420,10 +422,16 @@ fn the_execution_signal_moves_the_multiplier_only_at_evaluations_and_resumes_bit
         assert_eq!(m.rows[0].multiplier, 40.0);
         let target = aim * LIMIT;
         let mut price = 40.0;
-        for row in &m.rows[1..] {
-            let cost = row
-                .constraint_cost
-                .expect("each row records what the multiplier read");
+        let costs: Vec<f64> = m.rows[1..]
+            .iter()
+            .map(|row| {
+                row.constraint_cost
+                    .expect("each row records what the multiplier read")
+            })
+            .collect();
+        for (i, row) in m.rows[1..].iter().enumerate() {
+            let read = &costs[(i + 1).saturating_sub(window)..=i];
+            let cost = read.iter().sum::<f64>() / read.len() as f64;
             let error = ((cost - target) / target).clamp(-1.0, 1.0);
             price *= (0.5 * error).exp();
             assert!(
@@ -442,4 +450,5 @@ fn the_execution_signal_moves_the_multiplier_only_at_evaluations_and_resumes_bit
         std::fs::remove_dir_all(&dir).ok();
     }
     assert_ne!(paths[0], paths[1], "the margin moves the price");
+    assert_ne!(paths[0], paths[2], "the window moves the price");
 }
