@@ -1322,8 +1322,12 @@ def kind_differs(kind: str, commits: set[str], equivalent: list[dict] | None = N
     Commits are one code where git shows no change of that kind's code
     between them, or where a recorded check found them to give the same runs
     (`equivalent.json`); both join, so an older commit checked against a
-    later one is one code with every commit of the later's code."""
-    groups = {c: {c} for c in commits}
+    later one is one code with every commit of the later's code, whether or
+    not any run was trained at the later commit itself (a check names the
+    HEAD it ran at, which later sittings move past)."""
+    checks = [c for c in equivalent or [] if c.get("kind") == kind and c.get("from") and c.get("to")]
+    ends = {c[e] for c in checks for e in ("from", "to")} - set(commits)
+    groups = {c: {c} for c in set(commits) | ends}
 
     def join(a: str, b: str) -> None:
         if groups[a] is not groups[b]:
@@ -1331,12 +1335,10 @@ def kind_differs(kind: str, commits: set[str], equivalent: list[dict] | None = N
             for c in joined:
                 groups[c] = joined
 
-    for check in equivalent or []:
-        a, b = check.get("from"), check.get("to")
-        if check.get("kind") == kind and a in groups and b in groups:
-            join(a, b)
+    for check in checks:
+        join(check["from"], check["to"])
     unknown = False
-    ordered = sorted(commits)
+    ordered = sorted(groups)
     for i, a in enumerate(ordered):
         for b in ordered[i + 1 :]:
             if groups[a] is groups[b]:
@@ -1344,9 +1346,9 @@ def kind_differs(kind: str, commits: set[str], equivalent: list[dict] | None = N
             found = code_differs([a, b], paths=CODE_OF_KIND[kind])
             if found is False:
                 join(a, b)
-            elif found is None:
+            elif found is None and a in commits and b in commits:
                 unknown = True
-    if len({id(g) for g in groups.values()}) <= 1:
+    if len({id(groups[c]) for c in commits}) <= 1:
         return False
     return None if unknown else True
 
@@ -1371,9 +1373,9 @@ def code_warning(by_kind: dict[str, set[str]], equivalent: list[dict] | None = N
         f" The training code of each kind of run ({parts}; less the crates' tests and benches) is the same at all "
         "of them"
     )
-    used = [
-        c for c in equivalent or [] if c.get("kind") in by_kind and {c.get("from"), c.get("to")} <= by_kind[c["kind"]]
-    ]
+    # A check's later commit may have no runs of its own (a later sitting of
+    # its code trained them again); its older one is a run commit.
+    used = [c for c in equivalent or [] if c.get("kind") in by_kind and c.get("from") in by_kind[c["kind"]]]
     if not used:
         return text + "."
     shown = "; ".join(

@@ -1143,6 +1143,29 @@ def test_a_commit_checked_equivalent_to_a_later_one_is_one_code_with_every_commi
     assert report.kind_differs("reference", {"a", "b", "c"}, check) is True, "a check holds for its own kind"
 
 
+def test_a_check_whose_later_commit_trained_no_run_still_joins_the_commits_of_that_code(monkeypatch):
+    """Regression: a check names the HEAD it ran at ("c"); once the runs
+    trained there were trained again at a later commit of the same code
+    ("e"), no run's commit was "c", the check joined nothing, and the
+    campaign's native runs read "not from one code" (experiments 11 and 12
+    trained again after verify_code at 24e3fae)."""
+    import report
+
+    code = {"a": 1, "c": 2, "e": 2, "f": 3, "x": 4}
+    monkeypatch.setattr(
+        report,
+        "code_differs",
+        lambda commits, paths=(): None if "x" in commits else len({code[c] for c in commits}) > 1,
+    )
+    check = [{"kind": "native", "from": "a", "to": "c"}]
+    assert report.kind_differs("native", {"a", "e"}, check) is False
+    assert report.kind_differs("native", {"a", "e"}) is True, "without the check, two codes"
+    assert report.kind_differs("native", {"a", "e", "f"}, check) is True, "f's code was never checked"
+    # A check's commit this clone cannot read says nothing, and does not make the runs' code unknown.
+    unreadable = check + [{"kind": "native", "from": "a", "to": "x"}]
+    assert report.kind_differs("native", {"a", "e"}, unreadable) is False
+
+
 def test_a_finished_run_of_other_settings_than_its_experiment_names_stops_the_driver(tmp_path, capsys):
     """Regression guard: a finished run is skipped, so after an edit of an
     experiment's `set` its old runs would have stood in the report for the
@@ -1162,8 +1185,8 @@ def test_a_finished_run_of_other_settings_than_its_experiment_names_stops_the_dr
     assert reproduce.main([*argv, "--status"]) == 0
     assert "cost_limit: trained 0.001, now 0.003" in capsys.readouterr().out
     # The settings it names, as the run recorded them: no mismatch.
-    signal = 'multiplier_signal = "execution"\nmultiplier_init = 40.0\ncost_aim = 0.8\n'
-    signal += f"constraint_seeds = {list(range(2000, 2010))}\n"
+    signal = 'multiplier_signal = "execution"\nmultiplier_init = 40.0\ncost_aim = 0.6\n'
+    signal += f"constraint_seeds = {list(range(2000, 2010))}\nmultiplier_window = 10\n"
     (run / "config.toml").write_text(
         f"lagrangian = true\ncost_limit = 0.003\n{signal}replay_capacity = 600000\n[world]\n"
     )
