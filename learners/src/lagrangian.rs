@@ -152,11 +152,9 @@ impl Multiplier {
             self.recent_costs.push(cost);
             let excess = self.recent_costs.len().saturating_sub(window.max(1));
             self.recent_costs.drain(..excess);
-            let mean = if self.recent_costs.len() == 1 {
-                cost
-            } else {
-                self.recent_costs.iter().sum::<f64>() / self.recent_costs.len() as f64
-            };
+            // The mean of one cost is that cost exactly (x / 1), so a
+            // window of 1 is the rule before the window existed, bit for bit.
+            let mean = self.recent_costs.iter().sum::<f64>() / self.recent_costs.len() as f64;
             let error = ((mean - cost_limit) / cost_limit).clamp(-1.0, 1.0);
             self.value = (self.value * (log_lr * error).exp()).clamp(0.0, MAX_MULTIPLIER);
         }
