@@ -338,9 +338,16 @@ def test_the_lagrangian_experiment_judges_each_limit_by_the_execution_phase_depl
     budget_set = reproduce.load_budget("full")["native_set"]
     sets = {t["id"]: t["native_set"][len(budget_set) :] for t in trials}
     # The multiplier reads the deployed policy on 10 episodes, from the world's price, aimed at 0.6 d,
-    # by the mean over the last 10 evaluations.
+    # by the mean over the last 10 evaluations, and deploys the last evaluation's policy that met the aim.
     seeds = "constraint_seeds=[2000, 2001, 2002, 2003, 2004, 2005, 2006, 2007, 2008, 2009]"
-    signal = ['multiplier_signal="execution"', "multiplier_init=40", "cost_aim=0.6", seeds, "multiplier_window=10"]
+    signal = [
+        'multiplier_signal="execution"',
+        "multiplier_init=40",
+        "cost_aim=0.6",
+        seeds,
+        "multiplier_window=10",
+        'deploy="last-within-aim"',
+    ]
     assert sets["lagrangian/concomm-d-0.003/2"] == ["lagrangian=true", "cost_limit=0.003", *signal]
     assert sets["lagrangian/ddpg-d-0.001/0"] == ["lagrangian=true", *signal]
     assert all(t["native_set"][: len(budget_set)] == budget_set for t in trials)

@@ -36,7 +36,7 @@ use crate::networks::{Networks, Optimizers};
 use crate::replay::{Dims, Replay};
 use crate::safetensors_file::ck;
 pub use crate::safetensors_file::{write_safetensors, Data, SafeTensors};
-use crate::state::{Recent, TrainState};
+use crate::state::{DeployedSnapshot, Recent, TrainState};
 
 /// Version of the checkpoint layout; bump when it changes. Version 2 added
 /// the step-stamped replay file, run ids and data checksums; version 3
@@ -44,6 +44,9 @@ use crate::state::{Recent, TrainState};
 pub const FORMAT_VERSION: u32 = 3;
 /// The oldest format this build still reads (and resumes).
 pub const OLDEST_READABLE_VERSION: u32 = 2;
+/// Prefix of the deployed snapshot's tensors (`deploy = "last-within-aim"`),
+/// beside the last networks' own.
+const DEPLOYED: &str = "deployed";
 /// File name of the checkpoint inside a run folder.
 pub const CHECKPOINT_FILE: &str = "checkpoint.safetensors";
 
@@ -81,6 +84,17 @@ pub fn save(t: &TrainState, dir: &Path, wall_time: f64) -> Result<()> {
         }
     }
     let mut meta = BTreeMap::new();
+    if let Some(d) = &t.deployed {
+        for (prefix, net) in d.nets.named() {
+            for k in 0..net.tensor_count() {
+                tensors.push(f32_tensor(
+                    format!("{DEPLOYED}.{prefix}.{}", net.tensor_name(k)),
+                    net.tensor(k),
+                ));
+            }
+        }
+        meta.insert("deployed_step".into(), d.step.to_string());
+    }
     for (prefix, adam) in t.agent.opt.named() {
         for k in 0..adam.m.len() {
             tensors.push(f32_tensor(format!("adam.{prefix}.m.{k}"), &adam.m[k]));
@@ -265,7 +279,7 @@ impl From<RecentFile> for Recent {
 /// Config fields added after checkpoint format 2, with their defaults (as
 /// TOML lines). At its default such a field is left out of the checksum, so
 /// a checkpoint written before the field existed still resumes.
-const FIELDS_ADDED_SINCE_V2: [&str; 23] = [
+const FIELDS_ADDED_SINCE_V2: [&str; 24] = [
     "n_step = 1",
     "position_features = 0",
     "agent_id = false",
@@ -289,6 +303,7 @@ const FIELDS_ADDED_SINCE_V2: [&str; 23] = [
     "multiplier_log_lr = 0.05",
     "constraint_seeds = [2000, 2001, 2002]",
     "multiplier_window = 1",
+    "deploy = \"last\"",
 ];
 
 /// CRC-32 of a config's TOML text (all but `total_steps`, which `--resume
@@ -521,15 +536,52 @@ pub fn load_networks(path: &Path) -> Result<(TrainConfig, Networks, SafeTensors)
     if cfg.twin_critics {
         nets.add_twin_critic(0); // every weight is then read from the file
     }
+    read_networks(&st, "", &mut nets)?;
+    Ok((cfg, nets, st))
+}
+
+/// Reads every tensor of `nets` from `st`, each under `root` (empty: the
+/// last networks; [`DEPLOYED`]: the deployed snapshot's).
+fn read_networks(st: &SafeTensors, root: &str, nets: &mut Networks) -> Result<()> {
     for (prefix, net) in nets.named_mut() {
         for k in 0..net.tensor_count() {
             let len = net.tensor(k).len();
-            let name = format!("{prefix}.{}", net.tensor_name(k));
+            let name = if root.is_empty() {
+                format!("{prefix}.{}", net.tensor_name(k))
+            } else {
+                format!("{root}.{prefix}.{}", net.tensor_name(k))
+            };
             let values = st.f32s(&name, len)?;
-            check_finite(path, &name, &values)?;
+            check_finite(&st.path, &name, &values)?;
             net.tensor_mut(k).copy_from_slice(&values);
         }
     }
+    Ok(())
+}
+
+/// The deployed snapshot a checkpoint carries (`deploy =
+/// "last-within-aim"`, once an evaluation met the aim), shaped like `nets`.
+fn read_deployed(st: &SafeTensors, nets: &Networks) -> Result<Option<DeployedSnapshot>> {
+    if !st.metadata.contains_key("deployed_step") {
+        return Ok(None);
+    }
+    let mut deployed = nets.clone();
+    read_networks(st, DEPLOYED, &mut deployed)?;
+    Ok(Some(DeployedSnapshot {
+        step: st.meta_parse("deployed_step")?,
+        nets: deployed,
+    }))
+}
+
+/// The config and the networks a checkpoint deploys (its deployed snapshot
+/// where it carries one, else its last networks): what `concomm eval`
+/// plays.
+pub fn load_deployed_networks(path: &Path) -> Result<(TrainConfig, Networks, SafeTensors)> {
+    let (cfg, nets, st) = load_networks(path)?;
+    let nets = match read_deployed(&st, &nets)? {
+        Some(d) => d.nets,
+        None => nets,
+    };
     Ok((cfg, nets, st))
 }
 
@@ -606,6 +658,7 @@ pub fn load(dir: &Path) -> Result<TrainState> {
         None
     };
     let updates: u64 = st.meta_parse("updates")?;
+    let deployed = read_deployed(&st, &nets)?;
     let agent = Agent::from_parts(&cfg, nets, opt, mi, updates);
     let map = checked_map(&cfg, &st)?;
     let mut world = World::with_map(cfg.world.clone(), map.clone())?;
@@ -691,6 +744,7 @@ pub fn load(dir: &Path) -> Result<TrainState> {
         rows,
         run_id,
         multiplier,
+        deployed,
     })
 }
 

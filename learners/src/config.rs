@@ -69,6 +69,23 @@ pub enum MultiplierSignal {
     Execution,
 }
 
+/// Which snapshot of the policy a run deploys: the one its summary, its
+/// checkpoint's `concomm eval` and every policy read of the checkpoint use.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Deploy {
+    /// The networks as training left them (every run before this option).
+    Last,
+    /// The networks at the latest evaluation whose constraint-episode cost
+    /// met the aim (`cost_aim * cost_limit`), under the Lagrangian
+    /// learner's execution signal; the last networks where none did. A
+    /// primal-dual learner's last policy oscillates about the aim: the run
+    /// of experiment 11 at d = 0.001 whose cost stayed under it from 41,000
+    /// to 48,000 steps, and whose price fell meanwhile, ended on a policy
+    /// at 2.7 x the aim (docs/choices.md).
+    LastWithinAim,
+}
+
 /// Every training parameter. Defaults follow the paper (section 6.1) where
 /// it gives a value; `docs/choices.md` lists the others with their reasons.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -252,6 +269,10 @@ pub struct TrainConfig {
     /// `eval_seeds`, so the reported execution phase is not the one the
     /// multiplier was fitted to.
     pub constraint_seeds: Vec<u64>,
+    /// Which snapshot the run deploys ([`Deploy`]). Default `last`;
+    /// `last-within-aim` needs `lagrangian = true` and `multiplier_signal =
+    /// "execution"`, whose constraint episodes it reads.
+    pub deploy: Deploy,
     /// The world.
     pub world: WorldConfig,
 }
@@ -301,6 +322,7 @@ impl Default for TrainConfig {
             multiplier_log_lr: 0.05,
             multiplier_window: 1,
             constraint_seeds: vec![2000, 2001, 2002],
+            deploy: Deploy::Last,
             world: WorldConfig::paper(),
         }
     }
@@ -626,6 +648,14 @@ impl TrainConfig {
                 );
             }
         }
+        if self.deploy == Deploy::LastWithinAim && !self.plays_constraint_seeds() {
+            return bad(
+                "deploy",
+                "expected \"last\" unless lagrangian = true and multiplier_signal = \"execution\": \
+                 \"last-within-aim\" reads the cost of the constraint episodes, which only that signal plays"
+                    .into(),
+            );
+        }
         if self.constraint_seeds.is_empty() || self.constraint_seeds.len() > 1000 {
             return bad(
                 "constraint_seeds",
@@ -823,6 +853,10 @@ mod tests {
             ("cost_aim", "0", "cost_aim"),
             ("cost_aim", "1.5", "cost_aim"),
             ("multiplier_signal", "\"eval\"", "unknown variant `eval`"),
+            ("deploy", "\"best\"", "unknown variant `best`"),
+            // It reads the constraint episodes, which only the execution
+            // signal plays.
+            ("deploy", "\"last-within-aim\"", "deploy"),
         ] {
             let err = c.set(key, value).unwrap_err().to_string();
             assert!(err.contains(want), "{key}={value}: {err}");
@@ -840,6 +874,7 @@ mod tests {
         );
         lag.set("multiplier_init", "40").unwrap();
         lag.set("multiplier_signal", "\"execution\"").unwrap();
+        lag.set("deploy", "\"last-within-aim\"").unwrap();
         let err = lag.set("cost_limit", "0").unwrap_err().to_string();
         assert!(err.contains("cost_limit"), "{err}");
         let err = lag

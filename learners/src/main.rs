@@ -586,7 +586,7 @@ fn eval(a: EvalArgs) -> Result<(), LearnError> {
         refuse_run_file(path, &a.checkpoint)?;
         refuse_run_file(&path.with_extension("png"), &a.checkpoint)?;
     }
-    let (mut cfg, nets, st) = checkpoint::load_networks(&a.checkpoint)?;
+    let (mut cfg, nets, st) = checkpoint::load_deployed_networks(&a.checkpoint)?;
     let map = checkpoint::checked_map(&cfg, &st)?;
     if let Some(c) = a.penalty {
         if !c.is_finite() || c < 0.0 {

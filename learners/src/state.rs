@@ -15,6 +15,7 @@ use crate::config::TrainConfig;
 use crate::error::Result;
 use crate::lagrangian::Multiplier;
 use crate::metrics::MetricsRow;
+use crate::networks::Networks;
 use crate::replay::{Dims, Replay};
 
 /// Sums since the last metrics row (stored in checkpoints by field name).
@@ -87,9 +88,33 @@ pub struct TrainState {
     pub run_id: String,
     /// The Lagrangian learner's multiplier (`lagrangian = true`), else `None`.
     pub multiplier: Option<Multiplier>,
+    /// The snapshot the run deploys under `deploy = "last-within-aim"`,
+    /// once an evaluation met the aim; `None`: the last networks.
+    pub deployed: Option<DeployedSnapshot>,
+}
+
+/// The networks of one evaluation, kept as the policy a run deploys
+/// ([`crate::config::Deploy::LastWithinAim`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct DeployedSnapshot {
+    /// The step of the evaluation they played.
+    pub step: u64,
+    /// The networks as they were then.
+    pub nets: Networks,
 }
 
 impl TrainState {
+    /// The networks the run deploys: its kept snapshot if it has one, else
+    /// the last.
+    pub fn deployed_nets(&self) -> &Networks {
+        self.deployed.as_ref().map_or(&self.agent.nets, |d| &d.nets)
+    }
+
+    /// The step of the policy the run deploys.
+    pub fn deployed_step(&self) -> u64 {
+        self.deployed.as_ref().map_or(self.step, |d| d.step)
+    }
+
     /// The state of a fresh run at step 0: the world reset to the first
     /// training episode, fresh networks, an empty replay, and the messages
     /// for the first observation.
@@ -132,6 +157,7 @@ impl TrainState {
             rows: Vec::new(),
             run_id: new_run_id(cfg.seed),
             multiplier: cfg.lagrangian.then(|| Multiplier::new(cfg.multiplier_init)),
+            deployed: None,
             cfg,
         })
     }

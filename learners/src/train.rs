@@ -10,14 +10,14 @@ use std::time::Instant;
 use ndarray::Array2;
 
 use crate::agent::UpdateStats;
-use crate::config::{MultiplierSignal, TrainConfig};
+use crate::config::{Deploy, MultiplierSignal, TrainConfig};
 use crate::error::{LearnError, Result};
 use crate::eval::{evaluate, evaluate_reference, EvalResult, EvalSetup, ReferenceFleet};
 use crate::metrics::MetricsRow;
 use crate::networks::{ACTOR, COMM, CRITIC, NETS};
 use crate::plot::Reference;
 use crate::replay::StepRecord;
-use crate::state::{episode_seed, Recent, TrainState};
+use crate::state::{episode_seed, DeployedSnapshot, Recent, TrainState};
 
 /// Per-step buffers of [`Trainer::step_once`], allocated once (no state:
 /// every step overwrites them, so checkpoints need not save them).
@@ -394,6 +394,14 @@ impl Trainer {
                         m.write_csv(dir)?;
                     }
                 }
+                if self.state.cfg.deploy == Deploy::LastWithinAim
+                    && constraint_cost.is_some_and(|c| c <= self.state.cfg.cost_target())
+                {
+                    self.state.deployed = Some(DeployedSnapshot {
+                        step: self.state.step,
+                        nets: self.state.agent.nets.clone(),
+                    });
+                }
                 if let (Some(w), Some(row)) = (events.as_mut(), self.state.rows.last()) {
                     w.write_scalars(row.step, &row.scalars())?;
                 }
@@ -416,7 +424,7 @@ impl Trainer {
     /// Final evaluation summary (written as `summary.json`) and the
     /// evaluation it came from (its visit counts make `visits.png`).
     pub fn summary(&self) -> Result<(serde_json::Value, EvalResult)> {
-        let eval = self.evaluate()?;
+        let eval = evaluate(self.state.deployed_nets(), &self.eval_setup, &self.pool)?;
         let mut json = serde_json::json!({
             "algo": self.state.cfg.algo.name(),
             "steps": self.state.step,
@@ -433,6 +441,9 @@ impl Trainer {
             json["lagrange_multiplier"] = m.value.into();
             json["cost_limit"] = self.state.cfg.cost_limit.into();
             json["depletions_per_million_vehicle_steps"] = eval.depletions_per_million.into();
+        }
+        if self.state.cfg.deploy != Deploy::Last {
+            json["deployed_step"] = self.state.deployed_step().into();
         }
         Ok((json, eval))
     }

@@ -4,7 +4,8 @@
 mod common;
 
 use learners::checkpoint::{self, CHECKPOINT_FILE};
-use learners::config::MultiplierSignal;
+use learners::config::{Deploy, MultiplierSignal};
+use learners::eval::{evaluate, EvalSetup};
 use learners::nn::Params;
 use learners::train::Trainer;
 use learners::{Algo, LearnError, TrainConfig};
@@ -451,4 +452,80 @@ fn the_execution_signal_moves_the_multiplier_only_at_evaluations_and_resumes_bit
     }
     assert_ne!(paths[0], paths[1], "the margin moves the price");
     assert_ne!(paths[0], paths[2], "the window moves the price");
+}
+
+#[test]
+fn the_deployed_policy_is_the_last_evaluation_within_the_aim_and_resumes_bit_for_bit() {
+    // With a 22-unit battery the tiny run's constraint costs are about 0.08
+    // (the warm-up's evaluation), 0.84, then 0.93 to the end: at a limit of
+    // 0.88 the second evaluation is the last that meets it.
+    const LIMIT: f64 = 0.88;
+    let dir = common::temp_dir("deploy-last-within-aim");
+    let config = |steps| {
+        let mut c = TrainConfig {
+            lagrangian: true,
+            cost_limit: LIMIT,
+            multiplier_signal: MultiplierSignal::Execution,
+            multiplier_init: 40.0,
+            multiplier_log_lr: 0.5,
+            deploy: Deploy::LastWithinAim,
+            ..small(&dir, Algo::Ddpg, steps, 1)
+        };
+        c.world.battery_capacity = 22.0;
+        c
+    };
+    let (full, resumed) = common::full_and_resumed(&dir, config);
+    assert_eq!(full.state.deployed, resumed.state.deployed);
+    assert_eq!(common::weight_bits(&full), common::weight_bits(&resumed));
+    let rows = &full.state.multiplier.as_ref().unwrap().rows;
+    let within: Vec<u64> = rows
+        .iter()
+        .filter(|r| r.constraint_cost.unwrap() <= LIMIT)
+        .map(|r| r.step)
+        .collect();
+    let deployed = full
+        .state
+        .deployed
+        .as_ref()
+        .expect("an evaluation met the aim");
+    assert_eq!(Some(&deployed.step), within.last(), "{rows:?}");
+    assert!(
+        within.len() > 1 && deployed.step < full.state.step,
+        "the case tells the last evaluation within the aim from the first and from the end: {rows:?}"
+    );
+    assert_ne!(deployed.nets, full.state.agent.nets);
+    // The snapshot is the policy that evaluation played: it meets the aim
+    // again on the same episodes, to the bit.
+    let mut setup = EvalSetup::from_config(&full.state.cfg, full.state.map.clone()).unwrap();
+    setup.seeds = full.state.cfg.constraint_seeds.clone();
+    let pool = Trainer::pool_for(1).unwrap();
+    let replayed = evaluate(&deployed.nets, &setup, &pool).unwrap();
+    let recorded = rows.iter().find(|r| r.step == deployed.step).unwrap();
+    assert_eq!(
+        Some(replayed.depletions_per_million / 1e6),
+        recorded.constraint_cost
+    );
+    // What `concomm eval` plays is the snapshot; resuming keeps training the
+    // last networks.
+    let file = dir.join("full").join(CHECKPOINT_FILE);
+    let (_, played, _) = checkpoint::load_deployed_networks(&file).unwrap();
+    assert_eq!(played, deployed.nets);
+    let (_, last, _) = checkpoint::load_networks(&file).unwrap();
+    assert_eq!(last, full.state.agent.nets);
+    let (summary, _) = full.summary().unwrap();
+    assert_eq!(summary["deployed_step"], deployed.step);
+
+    // No evaluation within the aim: the run deploys its last networks.
+    let none_dir = dir.join("none");
+    let mut c = config(100);
+    c.cost_limit = 0.01;
+    let mut none = Trainer::new(c).unwrap();
+    none.run(Some(&none_dir), false).unwrap();
+    assert_eq!(none.state.deployed, None);
+    let (summary, _) = none.summary().unwrap();
+    assert_eq!(summary["deployed_step"], 100);
+    let (_, played, _) =
+        checkpoint::load_deployed_networks(&none_dir.join(CHECKPOINT_FILE)).unwrap();
+    assert_eq!(played, none.state.agent.nets);
+    std::fs::remove_dir_all(&dir).ok();
 }
