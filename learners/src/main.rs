@@ -120,7 +120,9 @@ struct TrainArgs {
 
 #[derive(clap::Args)]
 struct EvalArgs {
-    /// A checkpoint.safetensors written by `concomm train`.
+    /// A checkpoint.safetensors written by `concomm train`. Its deployed
+    /// policy plays: the last networks, or under `deploy =
+    /// "last-within-aim"` those of the last evaluation that met the aim.
     #[arg(long)]
     checkpoint: PathBuf,
     /// Evaluation episodes (the run's eval seeds first, then further fixed seeds).
