@@ -959,22 +959,53 @@ def price_fitted_to(run: dict) -> str:
     return f"{reads}, {'d' if aim == 1.0 else f'{aim:g} d'}"
 
 
+def deployed_rates(ctx: dict, exp: dict, variant: dict) -> list[float]:
+    """Each seed's depletion events per vehicle-step of its deployed policy
+    on the experiment's 100-episode evaluation as trained (tagged `free`);
+    empty where the experiment has none for this variant."""
+    evaluated = [
+        ev for ev in exp.get("evals", [])
+        if ev.get("tag") == "free" and "from" not in ev and ev.get("variant") in ("*", variant["name"])
+    ]  # fmt: skip
+    if not evaluated:
+        return []
+    rows = [
+        read_json_lines(run / "eval.jsonl")
+        for run in seeds_of(ctx["results"] / exp["name"] / f"{variant['name']}-free")
+    ]
+    return [r[-1]["depletions_per_million_vehicle_steps"] / 1e6 for r in rows if r]
+
+
+def deployed_step(runs: list[dict]) -> str:
+    """The mean step of the policies a variant's runs deploy (`summary.json`'s
+    `deployed_step`, written under `deploy = "last-within-aim"`), or "last"."""
+    steps = [r["summary"]["deployed_step"] for r in runs if "deployed_step" in r["summary"]]
+    return f"{statistics.fmean(steps):,.0f}" if steps else "last"
+
+
 def section_lagrangian(ctx: dict, exp: dict) -> tuple[str, str]:
     """The Lagrangian learner against its limit d: rewards priced at the
-    world's c, and the execution phase's depletion rate against d."""
+    world's c, and the execution phase's depletion rate against d, of the
+    deployed policies on 100 episodes where the experiment played them."""
     table, table_stats = table_of(ctx, exp, exp["variants"])
     if not table_stats:
         return table, "No runs finished: nothing to judge."
     lines = [
-        "| method | limit d | price fitted to, aimed at | depletion events per vehicle-step, last 10 evals: "
-        "IQM [95% CI] | multiplier at the end (mean over seeds) | during training, last 20% (mean over seeds) |",
-        "|---|---|---|---|---|---|",
+        "| method | limit d | price fitted to, aimed at | policy deployed: step (mean over seeds) "
+        "| depletion events per vehicle-step, deployed policy on 100 episodes: IQM [95% CI] "
+        "| the same, last 10 evals: IQM [95% CI] | multiplier at the end (mean over seeds) "
+        "| during training, last 20% (mean over seeds) |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     verdicts = []
+    played = any(deployed_rates(ctx, exp, v) for v in exp["variants"])
+    reads = "the deployed policy on 100 execution episodes" if played else "the last 10 evaluations"
     for v in exp["variants"]:
         runs = variant_runs(ctx["results"], exp, v)
         if not runs:
             continue
+        deployed = deployed_rates(ctx, exp, v)
+        deployed_est = rstats.estimate_iqm(deployed) if deployed else None
         rates = [depletion_rate(r) for r in runs]
         limits = {float(r["summary"]["cost_limit"]) for r in runs if "cost_limit" in r["summary"]}
         multipliers = [
@@ -989,13 +1020,22 @@ def section_lagrangian(ctx: dict, exp: dict) -> tuple[str, str]:
         fitted = {price_fitted_to(r) for r in runs}
         fitted_text = fitted.pop() if len(fitted) == 1 else "mixed"
         lines.append(
-            f"| {v['label']} | {limit} | {fitted_text} | {est.text(5) if est else '-'} | {multiplier} | {during} |"
+            f"| {v['label']} | {limit} | {fitted_text} | {deployed_step(runs)} "
+            f"| {deployed_est.text(5) if deployed_est else '-'} | {est.text(5) if est else '-'} "
+            f"| {multiplier} | {during} |"
         )
-        if d is not None and est is not None:
-            kept = "within it" if est.high <= d else ("above it" if est.low > d else "not resolved")
-            verdicts.append(f"{v['label']}: {est.value:.5f} against d = {d} ({kept})")
+        # The deployed policy on the 100 execution episodes where the experiment played them (the
+        # policy a user runs, on episodes no choice of price or snapshot read); else the training
+        # curve's last 10 evaluations.
+        judged = deployed_est or est
+        if d is not None and judged is not None:
+            kept = "within it" if judged.high <= d else ("above it" if judged.low > d else "not resolved")
+            verdicts.append(f"{v['label']}: {judged.value:.5f} against d = {d} ({kept})")
+            read = "the deployed policy on 100 execution episodes" if deployed_est else "the last 10 evaluations"
+            verdicts[-1] += "" if read == reads else f" ({read})"
     verdict = (
-        "Beyond the paper: the execution phase's depletion rate of each Lagrangian learner against its limit: "
+        "Beyond the paper: the execution phase's depletion rate of each Lagrangian learner against its limit, "
+        + f"{reads}: "
         + "; ".join(verdicts)
         + "."
         if verdicts

@@ -369,8 +369,15 @@ def test_the_lagrangian_experiment_judges_each_limit_by_the_execution_phase_depl
     ctx = report_context(tmp_path, experiments)
     body, verdict = report.section_lagrangian(ctx, exp)
     fitted = "deployed policy, 0.8 d"
-    assert f"| ConComm, d = 0.001 (default) | 0.001 | {fitted} | 0.00050 [0.00050, 0.00050] | 50.5 | 0.00130 |" in body
-    assert "| ConComm, d = 0.0003 | 0.0003 | training fleet, d | 0.00100 [0.00100, 0.00100] | 50.5 | - |" in body
+    # No 100-episode evaluation yet: the training curve's last 10 evaluations judge.
+    last10 = "0.00050 [0.00050, 0.00050]"
+    assert f"| ConComm, d = 0.001 (default) | 0.001 | {fitted} | last | - | {last10} | 50.5 | 0.00130 |" in body
+    assert (
+        "| ConComm, d = 0.0003 | 0.0003 | training fleet, d | last | - | 0.00100 [0.00100, 0.00100] | 50.5 | - |"
+        in body
+    )
+    assert verdict.startswith("Beyond the paper: the execution phase's depletion rate of each Lagrangian learner")
+    assert "against its limit, the last 10 evaluations: " in verdict
     assert "ConComm, d = 0.001 (default): 0.00050 against d = 0.001 (within it)" in verdict
     penalty_run = tmp_path / "penalty-run"
     penalty_run.mkdir()
@@ -378,17 +385,30 @@ def test_the_lagrangian_experiment_judges_each_limit_by_the_execution_phase_depl
     assert report.price_fitted_to({"path": penalty_run}) == "-", "no multiplier without lagrangian = true"
     assert "ConComm, d = 0.0003: 0.00100 against d = 0.0003 (above it)" in verdict
 
-    # Its figure: each policy evaluated as trained, experiment 6's c = 0 beside the limits.
-    for folder, sensing, rate in (("concomm-d-0.001-free", 19.0, 400.0), ("c-0-free", 21.0, 90000.0)):
-        for seed in (0, 1):
+    # Its figure: each policy evaluated as trained, experiment 6's c = 0 beside the limits. The
+    # deployed policies of d = 0.001 run dry 400 and 1,200 times per million on 100 episodes.
+    for folder, sensing, rates in (("concomm-d-0.001-free", 19.0, (400.0, 1200.0)), ("c-0-free", 21.0, (9e4, 9e4))):
+        for seed, rate in enumerate(rates):
             write_eval(tmp_path / "lagrangian" / folder / str(seed), sensing - rate * 40 / 1e6, sensing + seed, rate)
     points = {p["label"]: p for p in report.free_points(ctx, exp)}
     assert set(points) == {"ConComm, d = 0.001 (default)", "c = 0"}
     assert points["c = 0"]["sensing"] == [21.0, 22.0] and not points["c = 0"]["lagrangian"]
     assert points["ConComm, d = 0.001 (default)"]["lagrangian"]
-    body, verdict = report.section_constraints(ctx, exp)
+    # Each run of d = 0.001 deployed an earlier snapshot (`deploy = "last-within-aim"`).
+    for seed, step in ((0, 46000), (1, 48000)):
+        summary_file = tmp_path / "lagrangian" / "concomm-d-0.001" / str(seed) / "summary.json"
+        summary = json.loads(summary_file.read_text())
+        summary_file.write_text(json.dumps({**summary, "deployed_step": step}))
+    body, verdict = report.section_constraints(report_context(tmp_path, experiments), exp)
     assert "(figures/lagrangian_tradeoff.png)" in body and (tmp_path / "figures" / "lagrangian_tradeoff.png").exists()
-    assert verdict.startswith("Beyond the paper: the execution phase's depletion rate")
+    # Where the experiment played the deployed policies on 100 episodes, they judge: the last 10
+    # evaluations sat at half of d, the deployed policies at 0.8 d on average, an interval that holds d.
+    deployed = "0.00080 [0.00040, 0.00120]"
+    assert f"| ConComm, d = 0.001 (default) | 0.001 | {fitted} | 47,000 | {deployed} | {last10} | 50.5 |" in body
+    assert "against its limit, the deployed policy on 100 execution episodes: " in verdict
+    assert "ConComm, d = 0.001 (default): 0.00080 against d = 0.001 (not resolved)" in verdict
+    # d = 0.0003 has no such evaluation here: its verdict says what it read instead.
+    assert "ConComm, d = 0.0003: 0.00100 against d = 0.0003 (above it) (the last 10 evaluations)" in verdict
 
 
 def test_the_constraints_on_the_procedural_map_train_and_judge_their_own_runs_both_ways(tmp_path):
@@ -433,7 +453,8 @@ def test_the_constraints_on_the_procedural_map_train_and_judge_their_own_runs_bo
     assert (
         "| constraints_procedural: DDPG, penalty c = 40, trained behind the shield (as trained: without it) |" in body
     )
-    assert "| ConComm, d = 0.001 | 0.001 | training fleet, d | 0.00050 [0.00050, 0.00050] | 7.0 |" in body
+    rate = "0.00050 [0.00050, 0.00050]"
+    assert f"| ConComm, d = 0.001 | 0.001 | training fleet, d | last | {rate} | {rate} | 7.0 |" in body
     assert "| constraints_procedural: ConComm, d = 0.001 | 1 |" in body
     assert "ConComm, d = 0.001: 0.00050 against d = 0.001 (within it)" in verdict
     # The 5% bound counts the policies trained without the shield; the other is named apart.
