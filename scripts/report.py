@@ -1006,6 +1006,8 @@ def section_lagrangian(ctx: dict, exp: dict) -> tuple[str, str]:
             continue
         deployed = deployed_rates(ctx, exp, v)
         deployed_est = rstats.estimate_iqm(deployed) if deployed else None
+        # Trained behind the shield, a policy's 100 episodes "as trained" run without it.
+        without = " (without the shield)" * ('world.shield="reserve"' in v.get("set", []))
         rates = [depletion_rate(r) for r in runs]
         limits = {float(r["summary"]["cost_limit"]) for r in runs if "cost_limit" in r["summary"]}
         multipliers = [
@@ -1021,7 +1023,7 @@ def section_lagrangian(ctx: dict, exp: dict) -> tuple[str, str]:
         fitted_text = fitted.pop() if len(fitted) == 1 else "mixed"
         lines.append(
             f"| {v['label']} | {limit} | {fitted_text} | {deployed_step(runs)} "
-            f"| {deployed_est.text(5) if deployed_est else '-'} | {est.text(5) if est else '-'} "
+            f"| {deployed_est.text(5) + without if deployed_est else '-'} | {est.text(5) if est else '-'} "
             f"| {multiplier} | {during} |"
         )
         # The deployed policy on the 100 execution episodes where the experiment played them (the

@@ -524,6 +524,12 @@ fn print_summary(s: &serde_json::Value) {
         f("avg_reward_per_vehicle_step"),
         100.0 * f("coverage")
     );
+    if let Some(step) = s["deployed_step"].as_u64() {
+        // Under deploy = "last-within-aim" these are not the last networks'.
+        println!(
+            "  the deployed policy: the networks of step {step} (deploy = \"last-within-aim\")"
+        );
+    }
     println!("  (our world and maps: not the paper's numbers)");
 }
 
