@@ -125,6 +125,11 @@ struct EvalArgs {
     /// "last-within-aim"` those of the last evaluation that met the aim.
     #[arg(long)]
     checkpoint: PathBuf,
+    /// Play the networks as training left them, not the deployed snapshot
+    /// (the same networks unless the run trained with `deploy =
+    /// "last-within-aim"`).
+    #[arg(long)]
+    last_networks: bool,
     /// Evaluation episodes (the run's eval seeds first, then further fixed seeds).
     #[arg(long, default_value_t = 3)]
     episodes: usize,
@@ -594,7 +599,11 @@ fn eval(a: EvalArgs) -> Result<(), LearnError> {
         refuse_run_file(path, &a.checkpoint)?;
         refuse_run_file(&path.with_extension("png"), &a.checkpoint)?;
     }
-    let (mut cfg, nets, st) = checkpoint::load_deployed_networks(&a.checkpoint)?;
+    let (mut cfg, nets, st) = if a.last_networks {
+        checkpoint::load_networks(&a.checkpoint)?
+    } else {
+        checkpoint::load_deployed_networks(&a.checkpoint)?
+    };
     let map = checkpoint::checked_map(&cfg, &st)?;
     if let Some(c) = a.penalty {
         if !c.is_finite() || c < 0.0 {

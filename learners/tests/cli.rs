@@ -259,6 +259,55 @@ fn train_eval_and_resume_write_the_promised_files() {
 /// and dropped its other world keys; the order is now the same as in every
 /// front end: scenario, then file, then flags, then --set.
 #[test]
+fn eval_plays_the_deployed_snapshot_and_last_networks_the_last() {
+    // With a 20-unit battery the tiny run's constraint costs are about 0.70,
+    // 0.84 and 0.87 at steps 30, 60 and 90: at a limit of 0.8 only the
+    // first evaluation meets it.
+    let dir = common::temp_dir("cli-deploy");
+    let run = dir.join("run");
+    let mut args = vec!["train", "--steps", "90", "--out", run.to_str().unwrap()];
+    args.extend(TINY);
+    args.extend([
+        "--set",
+        "lagrangian=true",
+        "--set",
+        "multiplier_signal=\"execution\"",
+        "--set",
+        "multiplier_init=40",
+        "--set",
+        "cost_limit=0.8",
+        "--set",
+        "deploy=\"last-within-aim\"",
+        "--set",
+        "world.battery_capacity=20",
+    ]);
+    let (code, stdout, stderr) = concomm(&args);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(
+        stdout.contains("the deployed policy: the networks of step 30"),
+        "{stdout}"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["deployed_step"], 30);
+    let ckpt = run.join("checkpoint.safetensors");
+    let eval = |extra: &[&str]| -> serde_json::Value {
+        let mut args = vec!["eval", "--checkpoint", ckpt.to_str().unwrap(), "--json"];
+        args.extend_from_slice(extra);
+        let (code, stdout, stderr) = concomm(&args);
+        assert_eq!(code, 0, "{stderr}");
+        serde_json::from_str(stdout.trim()).unwrap()
+    };
+    // The summary and `concomm eval` play the same policy on the same
+    // episodes (the run's 3 eval seeds); --last-networks another.
+    let (deployed, last) = (eval(&[]), eval(&["--last-networks"]));
+    let reward = "avg_reward_per_vehicle_step";
+    assert_eq!(deployed[reward], summary[reward]);
+    assert_ne!(last[reward], deployed[reward]);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
 fn scenario_then_file_then_set_in_one_order() {
     let dir = common::temp_dir("layers");
     let file = dir.join("run.toml");
