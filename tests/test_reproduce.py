@@ -1215,7 +1215,7 @@ def test_a_finished_run_of_other_settings_than_its_experiment_names_stops_the_dr
     assert "cost_limit: trained 0.001, now 0.003" in capsys.readouterr().out
     # The settings it names, as the run recorded them: no mismatch.
     signal = 'multiplier_signal = "execution"\nmultiplier_init = 40.0\ncost_aim = 0.6\n'
-    signal += f"constraint_seeds = {list(range(2000, 2010))}\nmultiplier_window = 10\n"
+    signal += f'constraint_seeds = {list(range(2000, 2010))}\nmultiplier_window = 10\ndeploy = "last-within-aim"\n'
     (run / "config.toml").write_text(
         f"lagrangian = true\ncost_limit = 0.003\n{signal}replay_capacity = 600000\n[world]\n"
     )
