@@ -877,7 +877,7 @@ def section_shield(ctx: dict, exp: dict) -> tuple[str, str]:
                       for r, p in zip(shield, g["pairs"], strict=True))  # fmt: skip
         steps += covered
         sensing_iqm = rstats.iqm(sensing)
-        trained_behind = 'world.shield="reserve"' in g["variant"].get("set", [])
+        trained_behind = trained_behind_shield(g["variant"])
         if trained_behind:
             behind.append((rate(free), rstats.iqm(reward_shield)))
         elif g["source"]["name"] != "reference":  # the 5% bound is on what trained policies sense
@@ -959,21 +959,10 @@ def price_fitted_to(run: dict) -> str:
     return f"{reads}, {'d' if aim == 1.0 else f'{aim:g} d'}"
 
 
-def deployed_rates(ctx: dict, exp: dict, variant: dict) -> list[float]:
-    """Each seed's depletion events per vehicle-step of its deployed policy
-    on the experiment's 100-episode evaluation as trained (tagged `free`);
-    empty where the experiment has none for this variant."""
-    evaluated = [
-        ev for ev in exp.get("evals", [])
-        if ev.get("tag") == "free" and "from" not in ev and ev.get("variant") in ("*", variant["name"])
-    ]  # fmt: skip
-    if not evaluated:
-        return []
-    rows = [
-        read_json_lines(run / "eval.jsonl")
-        for run in seeds_of(ctx["results"] / exp["name"] / f"{variant['name']}-free")
-    ]
-    return [r[-1]["depletions_per_million_vehicle_steps"] / 1e6 for r in rows if r]
+def trained_behind_shield(variant: dict) -> bool:
+    """Whether a variant trains with `world.shield = "reserve"` (its
+    evaluations "as trained" then run without the shield)."""
+    return 'world.shield="reserve"' in variant.get("set", [])
 
 
 def deployed_step(runs: list[dict]) -> str:
@@ -998,16 +987,18 @@ def section_lagrangian(ctx: dict, exp: dict) -> tuple[str, str]:
         "|---|---|---|---|---|---|---|---|",
     ]
     verdicts = []
-    played = any(deployed_rates(ctx, exp, v) for v in exp["variants"])
-    reads = "the deployed policy on 100 execution episodes" if played else "the last 10 evaluations"
+    # Each variant's deployed policies on the 100 episodes as trained, per vehicle-step.
+    deployed_rates = {p["label"]: [x / 1e6 for x in p["depletions"]] for p in free_points(ctx, exp)}
+    on_100, on_last_10 = "the deployed policy on 100 execution episodes", "the last 10 evaluations"
+    reads = on_100 if any(deployed_rates.get(v["label"]) for v in exp["variants"]) else on_last_10
     for v in exp["variants"]:
         runs = variant_runs(ctx["results"], exp, v)
         if not runs:
             continue
-        deployed = deployed_rates(ctx, exp, v)
+        deployed = deployed_rates.get(v["label"])
         deployed_est = rstats.estimate_iqm(deployed) if deployed else None
         # Trained behind the shield, a policy's 100 episodes "as trained" run without it.
-        without = " (without the shield)" * ('world.shield="reserve"' in v.get("set", []))
+        without = " (without the shield)" * trained_behind_shield(v)
         rates = [depletion_rate(r) for r in runs]
         limits = {float(r["summary"]["cost_limit"]) for r in runs if "cost_limit" in r["summary"]}
         multipliers = [
@@ -1033,7 +1024,7 @@ def section_lagrangian(ctx: dict, exp: dict) -> tuple[str, str]:
         if d is not None and judged is not None:
             kept = "within it" if judged.high <= d else ("above it" if judged.low > d else "not resolved")
             verdicts.append(f"{v['label']}: {judged.value:.5f} against d = {d} ({kept})")
-            read = "the deployed policy on 100 execution episodes" if deployed_est else "the last 10 evaluations"
+            read = on_100 if deployed_est else on_last_10
             verdicts[-1] += "" if read == reads else f" ({read})"
     verdict = (
         "Beyond the paper: the execution phase's depletion rate of each Lagrangian learner against its limit, "

@@ -75,24 +75,10 @@ fn f32_tensor<'a>(name: impl Into<String>, data: &'a [f32]) -> (String, Vec<usiz
 /// Saves a run's state into `dir` (checkpoint and replay), atomically.
 pub fn save(t: &TrainState, dir: &Path, wall_time: f64) -> Result<()> {
     let mut tensors = Vec::new();
-    for (prefix, net) in t.agent.nets.named() {
-        for k in 0..net.tensor_count() {
-            tensors.push(f32_tensor(
-                format!("{prefix}.{}", net.tensor_name(k)),
-                net.tensor(k),
-            ));
-        }
-    }
+    push_networks(&mut tensors, "", &t.agent.nets);
     let mut meta = BTreeMap::new();
     if let Some(d) = &t.deployed {
-        for (prefix, net) in d.nets.named() {
-            for k in 0..net.tensor_count() {
-                tensors.push(f32_tensor(
-                    format!("{DEPLOYED}.{prefix}.{}", net.tensor_name(k)),
-                    net.tensor(k),
-                ));
-            }
-        }
+        push_networks(&mut tensors, DEPLOYED, &d.nets);
         meta.insert("deployed_step".into(), d.step.to_string());
     }
     for (prefix, adam) in t.agent.opt.named() {
@@ -540,17 +526,39 @@ pub fn load_networks(path: &Path) -> Result<(TrainConfig, Networks, SafeTensors)
     Ok((cfg, nets, st))
 }
 
-/// Reads every tensor of `nets` from `st`, each under `root` (empty: the
-/// last networks; [`DEPLOYED`]: the deployed snapshot's).
+/// The file's name of tensor `name` of network `prefix` under `root` (empty:
+/// the last networks; [`DEPLOYED`]: the deployed snapshot's).
+fn network_tensor_name(root: &str, prefix: &str, name: &str) -> String {
+    if root.is_empty() {
+        format!("{prefix}.{name}")
+    } else {
+        format!("{root}.{prefix}.{name}")
+    }
+}
+
+/// Adds every tensor of `nets` to `tensors`, each under `root`.
+fn push_networks<'a>(
+    tensors: &mut Vec<(String, Vec<usize>, Data<'a>)>,
+    root: &str,
+    nets: &'a Networks,
+) {
+    for (prefix, net) in nets.named() {
+        for k in 0..net.tensor_count() {
+            tensors.push(f32_tensor(
+                network_tensor_name(root, prefix, net.tensor_name(k)),
+                net.tensor(k),
+            ));
+        }
+    }
+}
+
+/// Reads every tensor of `nets` from `st`, each under `root` (the names
+/// [`push_networks`] wrote).
 fn read_networks(st: &SafeTensors, root: &str, nets: &mut Networks) -> Result<()> {
     for (prefix, net) in nets.named_mut() {
         for k in 0..net.tensor_count() {
             let len = net.tensor(k).len();
-            let name = if root.is_empty() {
-                format!("{prefix}.{}", net.tensor_name(k))
-            } else {
-                format!("{root}.{prefix}.{}", net.tensor_name(k))
-            };
+            let name = network_tensor_name(root, prefix, net.tensor_name(k));
             let values = st.f32s(&name, len)?;
             check_finite(&st.path, &name, &values)?;
             net.tensor_mut(k).copy_from_slice(&values);
