@@ -387,6 +387,10 @@ fn the_main_jobs_config_file_trains_with_its_settings() {
     );
     assert!((cfg.rho - 0.1667).abs() < 1e-12, "{}", cfg.rho);
     assert_eq!(cfg.update_shards, 2);
+    assert!(
+        cfg.twin_critics,
+        "the best settings train with clipped double Q"
+    );
     // Everything else is the paper's (the library defaults).
     assert_eq!(cfg.message_gradient, paper.message_gradient);
     assert_eq!(cfg.gamma, paper.gamma);
