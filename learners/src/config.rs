@@ -141,7 +141,10 @@ pub struct TrainConfig {
     /// Clipped double Q (TD3): train a second critic and bootstrap from the
     /// smaller of the two target values, against the over-estimation the
     /// evaluation diagnostics measure (Q about 1.3 to 1.45 times the
-    /// return). Not in the paper; default off until measured to help.
+    /// return). Not in the paper. Off by default (at the paper's settings
+    /// it cost reward); on in `configs/directional.toml`, where it helped
+    /// every learner (docs/ablations.md, "Clipped double Q at the best
+    /// settings").
     pub twin_critics: bool,
     /// Whose Q trains a message: `own` (the paper's eq. 10) or
     /// `receivers` (see [`MessageGradient`]). Default `own`: with the
