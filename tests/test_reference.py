@@ -23,6 +23,8 @@ CASES = {
     "position_features": dict(scenario="paper", position_features=3, agent_id=True),
     # Episodes of 300 steps cross 30 hours (10 steps an hour).
     "hour_features": dict(scenario="paper", agent_id=True, hour_features=True),
+    "battery_slack": dict(scenario="paper", hour_features=True, battery_slack=True),
+    "battery_slack_scale": dict(scenario="scale", battery_slack=True),
     # Uniform actions in [-1.3, 1.3]^2 fall inside a 0.4 zone about 1 time in 10.
     "action_deadzone": dict(scenario="paper", action_deadzone=0.4),
     "action_deadzone_polar": dict(scenario="paper", action_deadzone=0.4, action_mapping="polar"),

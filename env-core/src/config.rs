@@ -428,6 +428,14 @@ pub struct WorldConfig {
     /// a vehicle can only infer the hour from the levels in its patch. Not
     /// in the paper; default off (v1).
     pub hour_features: bool,
+    /// Append the battery's slack (1 value): (b - reserve(d)) / b_max,
+    /// clipped to [-1, 1], where reserve(d) is the battery the battery
+    /// shield requires at distance d from the nearest station
+    /// ([`crate::shield::reserve`]). The observation holds the battery and
+    /// a clipped offset to the station, from which a policy must learn a
+    /// nonlinear budget; with 128 vehicles the learners run dry on about 7%
+    /// of their steps. Not in the paper; default off (v1).
+    pub battery_slack: bool,
     /// How the event map is built.
     pub map: MapConfig,
     /// The message channel.
@@ -479,6 +487,7 @@ impl WorldConfig {
             position_features: 0,
             agent_id: false,
             hour_features: false,
+            battery_slack: false,
             map: MapConfig::default(),
             comm: CommConfig::default(),
         }

@@ -1,6 +1,6 @@
 //! The fixed layout of a vehicle's observation and of the global state.
 //!
-//! Observation of vehicle i (float32, `obs_dim = 8 + P + 4 K (+ N) (+ 2)` values):
+//! Observation of vehicle i (float32, `obs_dim = 8 + P + 4 K (+ N) (+ 2) (+ 1)` values):
 //!
 //! | offset | size | content | range |
 //! |---|---|---|---|
@@ -12,6 +12,7 @@
 //! | 8 + P | 4 K | position features (`position_features` = K, default 0): sin 2^k pi x, cos 2^k pi x, sin 2^k pi y, cos 2^k pi y of the position above, for k = 0 .. K-1 | [-1, 1] |
 //! | 8 + P + 4 K | N | (`agent_id = true`, default false) one-hot of the vehicle's index i | [0, 1] |
 //! | 8 + P + 4 K (+ N) | 2 | (`hour_features = true`, default false) sin, cos of 2 pi h / 24, h the hour of the day | [-1, 1] |
+//! | 8 + P + 4 K (+ N) (+ 2) | 1 | (`battery_slack = true`, default false) (b - reserve(d)) / b_max clipped, reserve the battery shield's ([`crate::shield::reserve`]) at the distance d to the nearest station; 0 without a station | [-1, 1] |
 //!
 //! The patch holds exactly the events the vehicle covers at this step, with
 //! the intensities its reward was computed from.
@@ -32,6 +33,8 @@ pub struct ObservationLayout {
     pub agent_id: usize,
     /// Length of the hour of the day after the index (2 or 0).
     pub hour_features: usize,
+    /// Length of the battery slack after the hour (1 or 0).
+    pub battery_slack: usize,
     /// Total length of one observation.
     pub obs_dim: usize,
 }
@@ -58,6 +61,7 @@ impl ObservationLayout {
             position_features: 0,
             agent_id: 0,
             hour_features: 0,
+            battery_slack: 0,
             obs_dim: Self::PATCH + patch_side * patch_side,
         }
     }
@@ -71,11 +75,17 @@ impl ObservationLayout {
             0
         };
         let hour_features = if config.hour_features { 2 } else { 0 };
+        let battery_slack = usize::from(config.battery_slack);
         Self {
             position_features: config.position_features,
             agent_id,
             hour_features,
-            obs_dim: base.obs_dim + 4 * config.position_features + agent_id + hour_features,
+            battery_slack,
+            obs_dim: base.obs_dim
+                + 4 * config.position_features
+                + agent_id
+                + hour_features
+                + battery_slack,
             ..base
         }
     }
@@ -83,6 +93,20 @@ impl ObservationLayout {
     /// Offset of the hour of the day (after the vehicle index).
     pub fn hour_offset(&self) -> usize {
         self.agent_id_offset() + self.agent_id
+    }
+
+    /// Offset of the battery slack (after the hour).
+    pub fn slack_offset(&self) -> usize {
+        self.hour_offset() + self.hour_features
+    }
+
+    /// The battery slack of a vehicle with `battery` at `distance` from its
+    /// nearest station (`None` without a station): (b - reserve) / b_max,
+    /// clipped to [-1, 1]; 0 without a station.
+    pub fn slack_value(battery: f32, distance: Option<f32>, c: &crate::WorldConfig) -> f32 {
+        distance.map_or(0.0, |d| {
+            ((battery - crate::shield::reserve(d, c)) / c.battery_capacity).clamp(-1.0, 1.0)
+        })
     }
 
     /// The hour-of-day features of `hour` (0..=23): sin and cos of 2 pi h / 24.

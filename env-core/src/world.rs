@@ -498,6 +498,7 @@ impl World {
         let features = layout.features_offset();
         let id = layout.agent_id_offset();
         let hour_at = layout.hour_offset();
+        let slack_at = layout.slack_offset();
         let hour = ObservationLayout::hour_values(self.hour());
         if !after_step {
             for (nearest, &p) in self.nearest_station.iter_mut().zip(&self.pos) {
@@ -526,6 +527,10 @@ impl World {
             }
             if layout.hour_features > 0 {
                 o[hour_at..hour_at + 2].copy_from_slice(&hour);
+            }
+            if layout.battery_slack > 0 {
+                let distance = self.nearest_station[v].map(|(_, d2)| d2.sqrt());
+                o[slack_at] = ObservationLayout::slack_value(self.battery[v], distance, c);
             }
             o[ObservationLayout::PATCH..features].fill(0.0);
         }
@@ -909,6 +914,50 @@ impl<'a> StepIntensity<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn battery_slack_is_the_battery_over_the_shields_reserve() {
+        let cfg = WorldConfig {
+            hour_features: true,
+            battery_slack: true,
+            ..WorldConfig::paper()
+        };
+        let mut w = World::new(cfg.clone()).unwrap();
+        w.reset(0);
+        let d = w.obs_dim();
+        let at = w.layout().slack_offset();
+        assert_eq!((at, d), (w.layout().hour_offset() + 2, at + 1));
+        // Station (20, 20); 10.5 cells east: 9.5 to the disc, 5 steps at
+        // S_max 2, each costing 3; the arriving step charges 20, so the
+        // vehicle must survive the 4 before it.
+        w.place_vehicle(0, 30.5, 20.0).unwrap();
+        let reserve = crate::shield::reserve(10.5, &cfg);
+        assert!((reserve - 12.0).abs() < 1e-4, "reserve {reserve}");
+        for battery in [40.0, 12.0, 5.0, 0.0] {
+            w.set_battery(0, battery).unwrap();
+            let want = ((battery - reserve) / 40.0).clamp(-1.0, 1.0);
+            assert_eq!(w.observations()[at], want, "battery {battery}");
+        }
+        // At a station the whole battery is slack.
+        w.place_vehicle(0, 20.0, 20.0).unwrap();
+        w.set_battery(0, 10.0).unwrap();
+        assert_eq!(w.observations()[at], 0.25);
+        // It follows the battery through a step: one full-speed step east
+        // from (20, 20) costs 3 and ends 2 cells out, inside one step's
+        // reach of the disc (the arriving step charges 20, so no reserve).
+        let n = w.num_vehicles();
+        let mut actions = vec![0.0; 2 * n];
+        actions[0] = 2.0;
+        actions[1] = std::f32::consts::FRAC_PI_2;
+        let mut rewards = vec![0.0; n];
+        w.step(&actions, &mut rewards).unwrap();
+        let [x, y] = w.positions()[0];
+        let dist = ((x - 20.0).powi(2) + (y - 20.0).powi(2)).sqrt();
+        let want =
+            ((w.batteries()[0] - crate::shield::reserve(dist, &cfg)) / 40.0).clamp(-1.0, 1.0);
+        assert_eq!(w.observations()[at], want);
+        assert!((w.batteries()[0] - 7.0).abs() < 1e-5);
+    }
 
     #[test]
     fn hour_features_follow_the_index_and_the_clock() {

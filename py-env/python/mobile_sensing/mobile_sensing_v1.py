@@ -73,6 +73,9 @@ offset  size   content
 8+P+4K  N      (``agent_id=True``, default False) one-hot of the vehicle's index
 ...     2      (``hour_features=True``, default False) ``sin, cos`` of
                ``2 pi h / 24``, ``h`` the hour of the day
+...     1      (``battery_slack=True``, default False) ``(b - reserve) / capacity``
+               clipped to [-1, 1]: the battery over what the battery shield
+               requires to reach the nearest station (0 without a station)
 ...     k      (``comm_dim > 0``) the aggregated message this vehicle received at
                the *previous* step; zeros after reset
 ======  =====  ===============================================================

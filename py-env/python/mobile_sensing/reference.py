@@ -93,7 +93,7 @@ class ReferenceWorld:
         return share - penalty, float(t[covered].sum()), int(covered.sum())
 
     def observe(self, pos, battery, alive, physical_last, tau, hour=0):
-        """Observations [N, 8 + P + 4 K (+ N) (+ 2)] in the documented layout."""
+        """Observations [N, 8 + P + 4 K (+ N) (+ 2) (+ 1)] in the documented layout."""
         c = self.c
         n = pos.shape[0]
         w1, h1 = F(self.w - 1), F(self.h - 1)
@@ -101,7 +101,8 @@ class ReferenceWorld:
         freqs = int(c.get("position_features", 0))
         ids = n if c.get("agent_id", False) else 0
         clock = 2 if c.get("hour_features", False) else 0
-        obs = np.zeros((n, 8 + p + 4 * freqs + ids + clock), F)
+        slack = 1 if c.get("battery_slack", False) else 0
+        obs = np.zeros((n, 8 + p + 4 * freqs + ids + clock + slack), F)
         obs[:, 0] = F(2) * pos[:, 0] / w1 - F(1)
         obs[:, 1] = F(2) * pos[:, 1] / h1 - F(1)
         obs[:, 2] = physical_last[:, 0] / F(c["max_speed"])
@@ -114,6 +115,7 @@ class ReferenceWorld:
         sx, sy = (cells, cells) if cells > 0 else (w1, h1)
         obs[:, 6] = np.clip(d[np.arange(n), k, 0] / sx, -1, 1)
         obs[:, 7] = np.clip(d[np.arange(n), k, 1] / sy, -1, 1)
+        dist = np.sqrt((d[np.arange(n), k] ** 2).sum(axis=1)).astype(F)
         flat, mask = self.coverage(pos, alive)
         scale = F(1) / (F(4) + F(c["noise_scale"]))
         patch = np.where(mask, tau.reshape(-1)[flat] * scale, 0)
@@ -130,10 +132,22 @@ class ReferenceWorld:
                 obs[:, 8 + p + 4 * k + 2 * axis + 1] = np.cos(w * obs[:, axis])
         if ids:
             obs[:, 8 + p + 4 * freqs : 8 + p + 4 * freqs + ids] = np.eye(n, dtype=F)
+        at = 8 + p + 4 * freqs + ids
         if clock:
             angle = F(2 * np.pi) * F(hour) / F(24)
-            obs[:, -2:] = [np.sin(angle), np.cos(angle)]
+            obs[:, at : at + 2] = [np.sin(angle), np.cos(angle)]
+        if slack:
+            obs[:, at + clock] = np.clip((battery - self.reserve(dist)) / F(c["battery_capacity"]), -1, 1)
         return obs
+
+    def reserve(self, dist: np.ndarray) -> np.ndarray:
+        """The battery shield's reserve at `dist` from the nearest station, in float32 like the world."""
+        c = self.c
+        to_disc = dist + F(1e-3) - F(c["charge_radius"])
+        full = F(c["battery_per_speed"]) * F(c["max_speed"]) + F(c["battery_idle"])
+        m = np.ceil(to_disc / F(c["max_speed"]))
+        need = np.maximum((m - F(1)) * full, m * full - F(c["charge_amount"]))
+        return np.where(to_disc <= 0, F(0), need).astype(F)
 
     # --- messages ------------------------------------------------------------
     def aggregate(self, pos: np.ndarray, alive: np.ndarray, messages: np.ndarray) -> np.ndarray:
