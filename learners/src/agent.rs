@@ -123,6 +123,8 @@ struct UpdateSettings {
     rho: f32,
     reward_scale: f32,
     message_gradient: MessageGradient,
+    /// The actors and targets step on every this many updates.
+    policy_delay: u64,
     /// The query and signature length d with the attention aggregate, else
     /// `None` (the means, whose m_g is linear in each message).
     attention_dim: Option<usize>,
@@ -302,6 +304,7 @@ impl Agent {
                 rho: cfg.effective_rho() as f32,
                 reward_scale: cfg.reward_scale as f32,
                 message_gradient: cfg.message_gradient,
+                policy_delay: cfg.policy_delay.max(1) as u64,
                 attention_dim: attention,
                 cost_price: 0.0,
             },
@@ -381,11 +384,19 @@ impl Agent {
         self.parts[0].grads.variation = variation_grads;
         variation_step?;
         self.step_critics(&mut stats)?;
+        // Delayed policy updates: the actors and targets wait
+        // `policy_delay` updates. Their loss counts `policy_delay` times on
+        // the updates that step them and not on the others, so that a mean
+        // over whole cycles of updates is the mean over the actors' steps.
+        if !u.is_multiple_of(set.policy_delay) {
+            return Ok(stats);
+        }
         let nets = &self.nets;
         each_part(&mut self.parts, |p| backward_actors(p, nets, dims, set));
         let q: f64 = self.parts.iter().map(|p| p.sums.q).sum();
-        stats.actor_loss = -(q / set.batch as f64);
-        check_finite(u, stats.actor_loss, "actor loss (-Q of the actor's moves)")?;
+        let actor_loss = -(q / set.batch as f64);
+        check_finite(u, actor_loss, "actor loss (-Q of the actor's moves)")?;
+        stats.actor_loss = actor_loss * set.policy_delay as f64;
         self.step_actors_and_targets()?;
         Ok(stats)
     }
@@ -986,5 +997,59 @@ mod tests {
             .flat_map(|(_, g)| g.iter().map(|x| x.abs()))
             .sum();
         assert!(comm > 0.0, "no gradient reached the comm actor");
+    }
+
+    /// Every parameter of `p`, flattened.
+    fn values(p: &dyn Params<f32>) -> Vec<f32> {
+        (0..p.tensor_count())
+            .flat_map(|k| p.tensor(k).to_vec())
+            .collect()
+    }
+
+    #[test]
+    fn delayed_policy_updates_step_the_actors_on_every_second_update() {
+        let cfg = TrainConfig {
+            algo: Algo::Concomm,
+            warmup_steps: 40,
+            batch_size: 24,
+            policy_delay: 2,
+            ..TrainConfig::default()
+        };
+        let mut t = Trainer::new(cfg).unwrap();
+        let nets = |t: &Trainer| {
+            let n = &t.state.agent.nets;
+            let comm = n.comm.as_ref().unwrap();
+            [
+                values(&n.actor),
+                values(comm),
+                values(&n.actor_target),
+                values(&n.critic_target),
+                values(&n.critic),
+            ]
+        };
+        let mut before = nets(&t);
+        while t.step_once().unwrap().is_none() {
+            before = nets(&t);
+        }
+        // Update 1: only the critic moved.
+        let after = nets(&t);
+        assert_eq!(t.state.agent.updates, 1);
+        for (k, name) in ["actor", "comm", "actor target", "critic target"]
+            .iter()
+            .enumerate()
+        {
+            assert_eq!(before[k], after[k], "{name} stepped on update 1");
+        }
+        assert_ne!(before[4], after[4], "the critic did not step on update 1");
+        // Update 2: everything moved.
+        let stats = t.step_once().unwrap().unwrap();
+        let second = nets(&t);
+        for (k, name) in ["actor", "comm", "actor target", "critic target", "critic"]
+            .iter()
+            .enumerate()
+        {
+            assert_ne!(after[k], second[k], "{name} did not step on update 2");
+        }
+        assert!(stats.actor_loss != 0.0 && stats.actor_loss.is_finite());
     }
 }

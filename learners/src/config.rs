@@ -146,6 +146,13 @@ pub struct TrainConfig {
     /// every learner (docs/ablations.md, "Clipped double Q at the best
     /// settings").
     pub twin_critics: bool,
+    /// Delayed policy updates (TD3): the actors and the target networks
+    /// step on every `policy_delay`-th update only, the critics on every
+    /// one, so that the actors climb a critic that has settled a little
+    /// further. 1, the paper's Algorithm 1, steps everything each update.
+    /// The logged `actor_loss` is the mean over the updates that stepped
+    /// the actors. Not in the paper; measured in docs/ablations.md.
+    pub policy_delay: usize,
     /// Whose Q trains a message: `own` (the paper's eq. 10) or
     /// `receivers` (see [`MessageGradient`]). Default `own`: with the
     /// paper's mean `receivers` changed neither the reward nor the messages'
@@ -299,6 +306,7 @@ impl Default for TrainConfig {
             preact_penalty: 1e-3,
             preact_margin: 0.0,
             twin_critics: false,
+            policy_delay: 1,
             message_gradient: MessageGradient::Own,
             batch_size: 256,
             update_shards: 1,
@@ -577,6 +585,7 @@ impl TrainConfig {
             );
         }
         int_in("updates_per_step", self.updates_per_step as u64, 1, 64)?;
+        int_in("policy_delay", self.policy_delay as u64, 1, 64)?;
         int_in("seq_len", self.seq_len as u64, 1, 64)?;
         int_in("n_step", self.n_step as u64, 1, 64)?;
         let n = self.world.num_vehicles;
@@ -831,6 +840,7 @@ mod tests {
             ("rho", "-0.1", "rho"),
             ("batch_size", "0", "batch_size"),
             ("updates_per_step", "0", "updates_per_step"),
+            ("policy_delay", "0", "policy_delay"),
             ("update_shards", "0", "update_shards"),
             ("seq_len", "0", "seq_len"),
             ("n_step", "0", "n_step"),
