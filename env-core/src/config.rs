@@ -433,8 +433,10 @@ pub struct WorldConfig {
     /// shield requires at distance d from the nearest station
     /// ([`crate::shield::reserve`]). The observation holds the battery and
     /// a clipped offset to the station, from which a policy must learn a
-    /// nonlinear budget; with 128 vehicles the learners run dry on about 7%
-    /// of their steps. Not in the paper; default off (v1).
+    /// nonlinear budget; with 128 vehicles the learners run dry on about 5%
+    /// of their steps. Not in the paper; default off (v1): with it the
+    /// reward was level at 128 and at 12 vehicles on both maps (3 seeds,
+    /// docs/ablations.md, "128 vehicles").
     pub battery_slack: bool,
     /// How the event map is built.
     pub map: MapConfig,

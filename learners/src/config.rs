@@ -151,7 +151,9 @@ pub struct TrainConfig {
     /// one, so that the actors climb a critic that has settled a little
     /// further. 1, the paper's Algorithm 1, steps everything each update.
     /// The logged `actor_loss` is the mean over the updates that stepped
-    /// the actors. Not in the paper; measured in docs/ablations.md.
+    /// the actors. Not in the paper: with 2 at the best settings the reward
+    /// was level on both maps (3 seeds, docs/ablations.md, "Delayed policy
+    /// updates"), so the default is the paper's 1.
     pub policy_delay: usize,
     /// Whose Q trains a message: `own` (the paper's eq. 10) or
     /// `receivers` (see [`MessageGradient`]). Default `own`: with the
