@@ -952,11 +952,9 @@ mod tests {
         let mut rewards = vec![0.0; n];
         w.step(&actions, &mut rewards).unwrap();
         let [x, y] = w.positions()[0];
-        let dist = ((x - 20.0).powi(2) + (y - 20.0).powi(2)).sqrt();
-        let want =
-            ((w.batteries()[0] - crate::shield::reserve(dist, &cfg)) / 40.0).clamp(-1.0, 1.0);
-        assert_eq!(w.observations()[at], want);
-        assert!((w.batteries()[0] - 7.0).abs() < 1e-5);
+        assert!((x - 22.0).abs() < 1e-4 && (y - 20.0).abs() < 1e-4);
+        assert_eq!(w.batteries()[0], 7.0);
+        assert_eq!(w.observations()[at], 7.0 / 40.0);
     }
 
     #[test]
