@@ -21,11 +21,26 @@ pub fn to_physical(world: &WorldConfig, unit: &[f32], out: &mut [f32]) {
 /// wraps round the circle.
 pub fn explore(mapping: ActionMapping, a: &mut [f32], std: f64, rng: &mut SplitMix64) {
     let (n0, n1) = ((std * rng.normal()) as f32, (std * rng.normal()) as f32);
-    a[0] = (a[0] + n0).clamp(0.0, 1.0);
+    add_noise(mapping, a, [n0, n1]);
+}
+
+/// Adds `noise` to one vehicle's (0, 1)^2 outputs, keeping them in range:
+/// clipped, except the polar angle, which wraps round the circle. The one
+/// rule for exploration and for target policy smoothing (`target_noise`).
+pub fn add_noise(mapping: ActionMapping, a: &mut [f32], noise: [f32; 2]) {
+    a[0] = (a[0] + noise[0]).clamp(0.0, 1.0);
     a[1] = match mapping {
-        ActionMapping::Polar => (a[1] + n1).rem_euclid(1.0),
-        ActionMapping::Cartesian => (a[1] + n1).clamp(0.0, 1.0),
+        ActionMapping::Polar => (a[1] + noise[1]).rem_euclid(1.0),
+        ActionMapping::Cartesian => (a[1] + noise[1]).clamp(0.0, 1.0),
     };
+}
+
+/// Target policy smoothing's noise for one move: Gaussian of standard
+/// deviation `std`, each value clipped to +-2.5 `std` (TD3's 0.5 at 0.2).
+pub fn target_noise(std: f32, rng: &mut SplitMix64) -> [f32; 2] {
+    let clip = 2.5 * std;
+    let mut draw = || (std * rng.normal() as f32).clamp(-clip, clip);
+    [draw(), draw()]
 }
 
 #[cfg(test)]
@@ -66,5 +81,20 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn target_noise_is_clipped_at_two_and_a_half_standard_deviations() {
+        let mut rng = SplitMix64::new(3);
+        let draws: Vec<f32> = (0..20_000)
+            .flat_map(|_| target_noise(0.1, &mut rng))
+            .collect();
+        let largest = draws.iter().fold(0.0f32, |m, x| m.max(x.abs()));
+        assert!(largest <= 0.25 + 1e-7, "largest {largest}");
+        // The clip binds (about 1.2% of normal draws lie beyond 2.5 sd).
+        let clipped = draws.iter().filter(|x| x.abs() >= 0.25).count();
+        assert!(clipped > 100 && clipped < 1000, "clipped {clipped}");
+        let mean = draws.iter().sum::<f32>() / draws.len() as f32;
+        assert!(mean.abs() < 0.005, "mean {mean}");
     }
 }

@@ -79,6 +79,8 @@ struct TrainBuffers {
     bootstrap: Vec<f32>,
     mi: Vec<f32>,
     target: Vec<f32>,
+    /// Target policy smoothing's noise per row (empty when it is off).
+    target_noise: Vec<[f32; 2]>,
     /// (first slot, last slot, vehicle) of each row's window.
     samples: Vec<(usize, usize, usize)>,
 }
@@ -125,6 +127,10 @@ struct UpdateSettings {
     message_gradient: MessageGradient,
     /// The actors and targets step on every this many updates.
     policy_delay: u64,
+    /// Target policy smoothing's standard deviation (0: none).
+    target_noise: f32,
+    /// How the actor's outputs map to moves (for the smoothing's clip).
+    action_mapping: env_core::ActionMapping,
     /// The query and signature length d with the attention aggregate, else
     /// `None` (the means, whose m_g is linear in each message).
     attention_dim: Option<usize>,
@@ -275,6 +281,7 @@ impl Agent {
             bootstrap: vec![0.0; b],
             mi: vec![0.0; b],
             target: vec![0.0; b],
+            target_noise: vec![[0.0; 2]; if cfg.target_noise > 0.0 { b } else { 0 }],
             samples: vec![(0, 0, 0); b],
         };
         // Validated configs have 1 <= update_shards <= batch_size; the clamp
@@ -305,6 +312,8 @@ impl Agent {
                 reward_scale: cfg.reward_scale as f32,
                 message_gradient: cfg.message_gradient,
                 policy_delay: cfg.policy_delay.max(1) as u64,
+                target_noise: cfg.target_noise as f32,
+                action_mapping: cfg.world.action_mapping,
                 attention_dim: attention,
                 cost_price: 0.0,
             },
@@ -353,12 +362,21 @@ impl Agent {
                 *s = replay.sample(rng, set.seq_len);
             }
         }
+        // Target policy smoothing's noise, after the windows and in row
+        // order too; none drawn when it is off.
+        if set.target_noise > 0.0 {
+            for part in &mut self.parts {
+                for e in part.buf.target_noise.iter_mut() {
+                    *e = crate::action::target_noise(set.target_noise, rng);
+                }
+            }
+        }
         let nets = &self.nets;
         each_part(&mut self.parts, |p| {
             gather_minibatch(&mut p.buf, replay, set);
             p.sums = PartSums::default();
             variation_pass(p, nets, dims, set);
-            forward_critics(p, nets, dims);
+            forward_critics(p, nets, dims, set);
         });
         self.estimate_mi(dims, &mut stats)?;
         // The variation network's step, beside the critics' backward
@@ -670,14 +688,18 @@ fn variation_pass(p: &mut Part, nets: &Networks, dims: Dims, set: UpdateSettings
 /// The target networks' value of the state after each window (clipped
 /// double Q with the twin critic) and the online critics' forward pass, on
 /// a part; neither reads what the update changes before the critics' step.
-fn forward_critics(p: &mut Part, nets: &Networks, dims: Dims) {
+fn forward_critics(p: &mut Part, nets: &Networks, dims: Dims, set: UpdateSettings) {
     let buf = &mut p.buf;
     let d = dims.obs;
     let b = buf.reward.len();
     nets.actor_target
         .forward(&mut buf.actor_target, buf.h_next[0].view());
     for row in 0..b {
-        let a = buf.actor_target.y.row(row);
+        let y = buf.actor_target.y.row(row);
+        let mut a = [y[0], y[1]];
+        if let Some(&noise) = buf.target_noise.get(row) {
+            crate::action::add_noise(set.action_mapping, &mut a, noise);
+        }
         let mut x = buf.critic_target.x[0].row_mut(row);
         x[d] = a[0];
         x[d + 1] = a[1];
@@ -1051,5 +1073,26 @@ mod tests {
             assert_ne!(after[k], second[k], "{name} did not step on update 2");
         }
         assert!(stats.actor_loss != 0.0 && stats.actor_loss.is_finite());
+    }
+
+    #[test]
+    fn target_smoothing_moves_the_critics_gradient_alike_in_any_parts() {
+        let smooth = |cfg: &mut TrainConfig| cfg.target_noise = 0.1;
+        let plain = first_gradients(Algo::Concomm, 1, 1);
+        let whole = first_gradients_in(Algo::Concomm, 1, 1, smooth);
+        let parts = first_gradients_in(Algo::Concomm, 3, 1, smooth);
+        // The noise is drawn in row order, whatever the parts.
+        assert_close(&whole, &parts, 1e-5, "smoothed targets in 3 parts");
+        let critic = |g: &[(String, Vec<f32>)]| -> Vec<f32> {
+            g.iter()
+                .filter(|(name, _)| name.starts_with("critic."))
+                .flat_map(|(_, v)| v.clone())
+                .collect()
+        };
+        assert_ne!(
+            critic(&plain),
+            critic(&whole),
+            "the noise changed no target"
+        );
     }
 }

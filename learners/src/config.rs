@@ -155,6 +155,14 @@ pub struct TrainConfig {
     /// was level on both maps (3 seeds, docs/ablations.md, "Delayed policy
     /// updates"), so the default is the paper's 1.
     pub policy_delay: usize,
+    /// Target policy smoothing (TD3): Gaussian noise of this standard
+    /// deviation (in the actor's (0, 1) output units; TD3's 0.2 on
+    /// [-1, 1] is 0.1 here), clipped to +-2.5 times it, is added to the
+    /// target actor's move in each TD target, so that the target is an
+    /// average over nearby moves rather than the peak of a sharp Q. 0, the
+    /// paper's, adds none (and draws nothing, so runs repeat bit for bit).
+    /// Measured in docs/ablations.md.
+    pub target_noise: f64,
     /// Whose Q trains a message: `own` (the paper's eq. 10) or
     /// `receivers` (see [`MessageGradient`]). Default `own`: with the
     /// paper's mean `receivers` changed neither the reward nor the messages'
@@ -309,6 +317,7 @@ impl Default for TrainConfig {
             preact_margin: 0.0,
             twin_critics: false,
             policy_delay: 1,
+            target_noise: 0.0,
             message_gradient: MessageGradient::Own,
             batch_size: 256,
             update_shards: 1,
@@ -606,6 +615,7 @@ impl TrainConfig {
         }
         int_in("warmup_steps", self.warmup_steps, 0, 1 << 40)?;
         in_range("exploration_std", self.exploration_std, 0.0, 10.0, false)?;
+        in_range("target_noise", self.target_noise, 0.0, 1.0, false)?;
         in_range(
             "exploration_final_std",
             self.exploration_final_std,
@@ -848,6 +858,8 @@ mod tests {
             ("n_step", "0", "n_step"),
             ("exploration_final_std", "-0.1", "exploration_final_std"),
             ("exploration_final_std", "nan", "exploration_final_std"),
+            ("target_noise", "-0.1", "target_noise"),
+            ("target_noise", "nan", "target_noise"),
             ("tau", "0", "tau"),
             ("eval_seeds", "[]", "eval_seeds"),
             ("world.num_vehicles", "0", "num_vehicles"),
