@@ -161,7 +161,10 @@ pub struct TrainConfig {
     /// target actor's move in each TD target, so that the target is an
     /// average over nearby moves rather than the peak of a sharp Q. 0, the
     /// paper's, adds none (and draws nothing, so runs repeat bit for bit).
-    /// Measured in docs/ablations.md.
+    /// Not in the paper: with 0.1 at the best settings the reward was not
+    /// resolved on either map (+0.45 [-0.07, 0.67] procedural, +0.10
+    /// Vienna, 5 seeds, docs/ablations.md, "Target policy smoothing"), so
+    /// the default is the paper's 0.
     pub target_noise: f64,
     /// Whose Q trains a message: `own` (the paper's eq. 10) or
     /// `receivers` (see [`MessageGradient`]). Default `own`: with the
