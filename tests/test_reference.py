@@ -25,6 +25,10 @@ CASES = {
     "hour_features": dict(scenario="paper", agent_id=True, hour_features=True),
     "battery_slack": dict(scenario="paper", hour_features=True, battery_slack=True),
     "battery_slack_scale": dict(scenario="scale", battery_slack=True),
+    # A 3 x 3 cut of the 40 x 40 map (cells of 13 or 14 points) and an
+    # uneven 7 x 7 one of the 80 x 80 map, behind the slack.
+    "seen_map": dict(scenario="paper", battery_slack=True, seen_map=3),
+    "seen_map_scale": dict(scenario="scale", seen_map=7),
     # Uniform actions in [-1.3, 1.3]^2 fall inside a 0.4 zone about 1 time in 10.
     "action_deadzone": dict(scenario="paper", action_deadzone=0.4),
     "action_deadzone_polar": dict(scenario="paper", action_deadzone=0.4, action_mapping="polar"),
@@ -80,6 +84,7 @@ def test_rust_world_matches_numpy_reference(case):
             after["last_actions"],
             after["intensities"],
             after["hour"],
+            before["seen_map"],
         )
         msgs = ref.aggregate(before["positions"], alive0, np.clip(unit[:, 2:], -1, 1))
         for i, a in enumerate(env.possible_agents):

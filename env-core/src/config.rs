@@ -438,6 +438,17 @@ pub struct WorldConfig {
     /// reward was level at 128 and at 12 vehicles on both maps (3 seeds,
     /// docs/ablations.md, "128 vehicles").
     pub battery_slack: bool,
+    /// Append the fleet's map of what it has sensed (G x G values, G this
+    /// field): the map cut into G x G cells, each holding the mean
+    /// intensity (in the patch's units, tau / (MAX_LEVEL + noise_scale)) of
+    /// the points the fleet covered in it at the latest step it covered
+    /// any, and 0 before the fleet has been there in the episode. Every
+    /// vehicle receives the same map, as from a server that collects the
+    /// fleet's readings and broadcasts them back. A vehicle sees only its
+    /// 5 x 5 patch, so where the events are beyond it is what the map
+    /// oracle knows and the learners do not. Not in the paper; default 0
+    /// (off, v1).
+    pub seen_map: usize,
     /// How the event map is built.
     pub map: MapConfig,
     /// The message channel.
@@ -490,6 +501,7 @@ impl WorldConfig {
             agent_id: false,
             hour_features: false,
             battery_slack: false,
+            seen_map: 0,
             map: MapConfig::default(),
             comm: CommConfig::default(),
         }
@@ -721,6 +733,12 @@ impl WorldConfig {
             MAX_STATIONS as u64,
         )?;
         int_in("position_features", self.position_features as u64, 0, 12)?;
+        int_in(
+            "seen_map",
+            self.seen_map as u64,
+            0,
+            self.width.min(self.height).min(16) as u64,
+        )?;
         if self.random_stations == 0 {
             if self.stations.is_empty() {
                 return Err(EnvError::config(

@@ -152,7 +152,7 @@ impl Coverage {
     #[inline(never)]
     pub fn visit(
         &mut self,
-        intensity: impl Fn(usize) -> f32,
+        mut intensity: impl FnMut(usize) -> f32,
         patch_scale: Option<f32>,
         obs: &mut [f32],
         obs_dim: usize,

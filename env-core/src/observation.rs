@@ -1,6 +1,6 @@
 //! The fixed layout of a vehicle's observation and of the global state.
 //!
-//! Observation of vehicle i (float32, `obs_dim = 8 + P + 4 K (+ N) (+ 2) (+ 1)` values):
+//! Observation of vehicle i (float32, `obs_dim = 8 + P + 4 K (+ N) (+ 2) (+ 1) (+ G^2)` values):
 //!
 //! | offset | size | content | range |
 //! |---|---|---|---|
@@ -13,6 +13,7 @@
 //! | 8 + P + 4 K | N | (`agent_id = true`, default false) one-hot of the vehicle's index i | [0, 1] |
 //! | 8 + P + 4 K (+ N) | 2 | (`hour_features = true`, default false) sin, cos of 2 pi h / 24, h the hour of the day | [-1, 1] |
 //! | 8 + P + 4 K (+ N) (+ 2) | 1 | (`battery_slack = true`, default false) (b - reserve(d)) / b_max clipped, reserve the battery shield's ([`crate::shield::reserve`]) at the distance d to the nearest station; 0 without a station | [-1, 1] |
+//! | 8 + P + 4 K (+ N) (+ 2) (+ 1) | G^2 | (`seen_map = G`, default 0) the fleet's map of what it has sensed, the same for every vehicle: cell (r, q) of a G x G cut of the map (row r of cells from y = 0, cells of points j G / H = r and i G / W = q, row-major) holds the mean of tau / (MAX_LEVEL + noise_scale) over the points the fleet covered in it at the latest step it covered any, 0 before that in the episode ([`crate::WorldConfig::seen_map`]) | [0, 1] |
 //!
 //! The patch holds exactly the events the vehicle covers at this step, with
 //! the intensities its reward was computed from.
@@ -35,6 +36,8 @@ pub struct ObservationLayout {
     pub hour_features: usize,
     /// Length of the battery slack after the hour (1 or 0).
     pub battery_slack: usize,
+    /// Side G of the fleet's seen map after the slack (G x G values, or 0).
+    pub seen_map: usize,
     /// Total length of one observation.
     pub obs_dim: usize,
 }
@@ -62,6 +65,7 @@ impl ObservationLayout {
             agent_id: 0,
             hour_features: 0,
             battery_slack: 0,
+            seen_map: 0,
             obs_dim: Self::PATCH + patch_side * patch_side,
         }
     }
@@ -81,11 +85,13 @@ impl ObservationLayout {
             agent_id,
             hour_features,
             battery_slack,
+            seen_map: config.seen_map,
             obs_dim: base.obs_dim
                 + 4 * config.position_features
                 + agent_id
                 + hour_features
-                + battery_slack,
+                + battery_slack
+                + config.seen_map * config.seen_map,
             ..base
         }
     }
@@ -98,6 +104,18 @@ impl ObservationLayout {
     /// Offset of the battery slack (after the hour).
     pub fn slack_offset(&self) -> usize {
         self.hour_offset() + self.hour_features
+    }
+
+    /// Offset of the fleet's seen map (after the slack).
+    pub fn seen_map_offset(&self) -> usize {
+        self.slack_offset() + self.battery_slack
+    }
+
+    /// The seen map's cell of grid point (i, j) on a `width x height` map:
+    /// row j G / H of cells, column i G / W, row-major.
+    pub fn seen_map_cell(&self, i: usize, j: usize, width: usize, height: usize) -> usize {
+        let g = self.seen_map;
+        (j * g / height) * g + i * g / width
     }
 
     /// The battery slack of a vehicle with `battery` at `distance` from its

@@ -134,6 +134,11 @@ pub struct WorldSnapshot {
     pub penalty: Vec<f32>,
     /// Info of the last step.
     pub info: StepInfoSnapshot,
+    /// The fleet's seen map (`seen_map`^2 values; empty when it is off, and
+    /// in snapshots from before it existed; not written when empty, so
+    /// that a snapshot with the map off reads as before it existed).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub seen_map: Vec<f32>,
 }
 
 /// [`StepInfo`] in serialisable form.
@@ -176,6 +181,12 @@ pub struct World {
     info: StepInfo,
     /// Scratch for [`World::step_unit`]: the physical actions (`2 N`).
     physical: Vec<f32>,
+    /// The fleet's seen map (`seen_map`^2 cells, empty when off): each
+    /// cell's mean scaled intensity at the latest step the fleet covered it.
+    seen: Vec<f32>,
+    /// Scratch for `sense`: each seen-map cell's sum of intensities and
+    /// count of covered points at this step.
+    seen_sum: Vec<(f32, u32)>,
 }
 
 impl World {
@@ -195,6 +206,8 @@ impl World {
             + self.coverage.heap_bytes()
             + self.obs.capacity() * 4
             + self.physical.capacity() * 4
+            + self.seen.capacity() * 4
+            + self.seen_sum.capacity() * size_of::<(f32, u32)>()
             + size_of::<Self>()
     }
 
@@ -256,6 +269,8 @@ impl World {
             obs: vec![0.0; n * layout.obs_dim],
             info: StepInfo::default(),
             physical: vec![0.0; 2 * n],
+            seen: vec![0.0; layout.seen_map * layout.seen_map],
+            seen_sum: vec![(0.0, 0); layout.seen_map * layout.seen_map],
         };
         world.reset(0);
         Ok(world)
@@ -286,6 +301,7 @@ impl World {
         self.penalty.fill(0.0);
         self.cost.fill(0.0);
         self.shielded.fill(false);
+        self.seen.fill(0.0);
         self.t = 0;
         self.sense(false);
         self.info = StepInfo {
@@ -548,9 +564,36 @@ impl World {
         // cover counts; intensities by the visit.
         let share_patch = c.patch_values == PatchValues::Share;
         let visit_scale = (!share_patch).then_some(scale);
+        // The seen map adds each point once, when the first vehicle to
+        // cover it at this step draws its intensity.
+        let g = layout.seen_map;
+        let (width, height) = (c.width, c.height);
+        let seen_sum = &mut self.seen_sum;
+        seen_sum.fill((0.0, 0));
+        let intensity = |idx: usize| {
+            let tau = fresh.at(idx);
+            if g > 0 {
+                let cell =
+                    &mut seen_sum[layout.seen_map_cell(idx % width, idx / width, width, height)];
+                cell.0 += tau;
+                cell.1 += 1;
+            }
+            tau
+        };
         let (team, covered_points) =
             self.coverage
-                .visit(|idx| fresh.at(idx), visit_scale, &mut self.obs, d, patch);
+                .visit(intensity, visit_scale, &mut self.obs, d, patch);
+        if g > 0 {
+            for (value, &(sum, count)) in self.seen.iter_mut().zip(&self.seen_sum) {
+                if count > 0 {
+                    *value = sum / count as f32 * scale;
+                }
+            }
+            let at = layout.seen_map_offset();
+            for o in self.obs.chunks_exact_mut(d) {
+                o[at..at + g * g].copy_from_slice(&self.seen);
+            }
+        }
         if share_patch || after_step {
             let shares = after_step.then_some(&mut self.sensing[..]);
             let share_scale = share_patch.then_some(scale);
@@ -588,6 +631,7 @@ impl World {
             sensing: self.sensing.clone(),
             penalty: self.penalty.clone(),
             info: i.as_f64s(),
+            seen_map: self.seen.clone(),
         }
     }
 
@@ -665,6 +709,24 @@ impl World {
                 format!("snapshot start hour {} is not in 0..=23", s.start_hour),
             ));
         }
+        if s.seen_map.len() != self.seen.len() {
+            return Err(EnvError::Shape {
+                what: "snapshot seen_map",
+                expected: self.seen.len(),
+                got: s.seen_map.len(),
+            });
+        }
+        if let Some((k, x)) = s
+            .seen_map
+            .iter()
+            .enumerate()
+            .find(|(_, x)| !(x.is_finite() && (0.0..=1.0).contains(*x)))
+        {
+            return Err(EnvError::config(
+                "snapshot seen_map",
+                format!("cell {k} holds {x}, expected a number in [0, 1]"),
+            ));
+        }
         self.noise_key = s.noise_key;
         self.dropout_key = s.dropout_key;
         self.t = s.t;
@@ -680,6 +742,7 @@ impl World {
         self.sensing.copy_from_slice(&s.sensing);
         self.penalty.copy_from_slice(&s.penalty);
         self.info = StepInfo::from_f64s(&s.info);
+        self.seen.copy_from_slice(&s.seen_map);
         self.sense(false);
         Ok(())
     }
@@ -816,6 +879,12 @@ impl World {
         (self.start_hour + self.t / self.config.steps_per_hour) % 24
     }
 
+    /// The fleet's seen map (`seen_map`^2 values, row-major from y = 0;
+    /// empty when it is off), as every vehicle observes it.
+    pub fn seen_map(&self) -> &[f32] {
+        &self.seen
+    }
+
     /// Steps since reset.
     pub fn step_count(&self) -> u32 {
         self.t
@@ -914,6 +983,75 @@ impl<'a> StepIntensity<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn seen_map_holds_the_latest_mean_of_each_cell_the_fleet_covered() {
+        let cfg = WorldConfig {
+            num_vehicles: 2,
+            battery_slack: true,
+            seen_map: 4,
+            ..WorldConfig::paper()
+        };
+        let mut w = World::new(cfg.clone()).unwrap();
+        w.reset(3);
+        let (d, at) = (w.obs_dim(), w.layout().seen_map_offset());
+        assert_eq!((at, d), (w.layout().slack_offset() + 1, at + 16));
+        // The cells the reset's start positions covered hold their reads.
+        let at_reset = w.observations()[at..d].to_vec();
+        assert!(at_reset.iter().any(|&x| x > 0.0), "{at_reset:?}");
+        // Vehicle 0 in cell (row 0, column 0), vehicle 1 in cell (row 2,
+        // column 3): cells of 10 x 10 points on the 40 x 40 map.
+        w.place_vehicle(0, 4.0, 4.0).unwrap();
+        w.place_vehicle(1, 35.0, 25.0).unwrap();
+        let scale = 1.0 / (MAX_LEVEL as f32 + cfg.noise_scale);
+        let mean_seen = |w: &World, v: usize| {
+            let mut grid = vec![0.0; 40 * 40];
+            w.intensity_grid(&mut grid).unwrap();
+            let [x, y] = w.positions()[v];
+            let near: Vec<f32> = (0..40 * 40)
+                .filter(|k| {
+                    let (i, j) = ((k % 40) as f32, (k / 40) as f32);
+                    (i - x).powi(2) + (j - y).powi(2) <= 4.0
+                })
+                .map(|k| grid[k])
+                .collect();
+            near.iter().sum::<f32>() / near.len() as f32 * scale
+        };
+        let first = [mean_seen(&w, 0), mean_seen(&w, 1)];
+        for o in w.observations().chunks_exact(d) {
+            let map = &o[at..];
+            assert!((map[0] - first[0]).abs() < 1e-6, "{map:?}");
+            assert!((map[2 * 4 + 3] - first[1]).abs() < 1e-6, "{map:?}");
+            for k in (1..16).filter(|&k| k != 11) {
+                assert_eq!(map[k], at_reset[k], "cell {k}: {map:?}");
+            }
+        }
+        // Vehicle 1 moves on to cell (row 1, column 3); cell 11 keeps what
+        // it read there, cell 0 reads this step's intensities.
+        w.place_vehicle(1, 35.0, 15.0).unwrap();
+        let actions = vec![0.0; 4];
+        let mut rewards = vec![0.0; 2];
+        w.step(&actions, &mut rewards).unwrap();
+        let map = &w.observations()[at..d];
+        assert!((map[11] - first[1]).abs() < 1e-6, "{map:?}");
+        assert!((map[7] - mean_seen(&w, 1)).abs() < 1e-6, "{map:?}");
+        assert!((map[0] - mean_seen(&w, 0)).abs() < 1e-6, "{map:?}");
+        assert_ne!(map[0], first[0], "fresh noise at the new step");
+        // A snapshot carries the map; a reset clears it.
+        let snap = w.snapshot();
+        let mut copy = World::new(cfg.clone()).unwrap();
+        copy.restore(&snap).unwrap();
+        assert_eq!(copy.observations(), w.observations());
+        let mut short = snap.clone();
+        short.seen_map.pop();
+        let err = copy.restore(&short).unwrap_err().to_string();
+        assert!(err.contains("seen_map"), "{err}");
+        // A reset starts from an empty map: as a fresh world's.
+        w.reset(4);
+        let mut fresh = World::new(cfg).unwrap();
+        fresh.reset(4);
+        assert_eq!(w.observations(), fresh.observations());
+    }
 
     #[test]
     fn battery_slack_is_the_battery_over_the_shields_reserve() {

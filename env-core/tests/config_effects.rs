@@ -151,6 +151,7 @@ fn every_config_field_has_an_effect() {
         (&base, "agent_id", "true".into()),
         (&base, "hour_features", "true".into()),
         (&base, "battery_slack", "true".into()),
+        (&base, "seen_map", "4".into()),
         (&base, "shield", "\"reserve\"".into()),
     ];
     let mut tested: Vec<String> = cases.iter().map(|c| c.1.to_string()).collect();

@@ -688,6 +688,8 @@ impl Batch {
         d.set_item("sensing", PyArray1::from_slice(py, w.last_sensing()))?;
         d.set_item("penalty", PyArray1::from_slice(py, w.last_penalty()))?;
         d.set_item("cost", PyArray1::from_slice(py, w.last_cost()))?;
+        let g = c.seen_map;
+        d.set_item("seen_map", flat2(w.seen_map().to_vec(), g, g)?)?;
         Ok(d)
     }
 

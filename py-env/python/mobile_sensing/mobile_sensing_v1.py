@@ -76,6 +76,11 @@ offset  size   content
 ...     1      (``battery_slack=True``, default False) ``(b - reserve) / capacity``
                clipped to [-1, 1]: the battery over what the battery shield
                requires to reach the nearest station (0 without a station)
+...     G^2    (``seen_map = G > 0``, default 0) the fleet's map of what it has
+               sensed, the same for every vehicle: a G x G cut of the map
+               (rows of cells from y = 0, row-major), each cell the mean
+               ``tau / (4 + noise_scale)`` of the points the fleet covered in it
+               at the latest step it covered any, 0 before that in the episode
 ...     k      (``comm_dim > 0``) the aggregated message this vehicle received at
                the *previous* step; zeros after reset
 ======  =====  ===============================================================
@@ -146,7 +151,8 @@ render_cell_px=12, max_cycles=None, **overrides)``
 
 ``env.unwrapped.world_state()`` returns numpy arrays of the current world
 (positions, batteries, alive, intensities, levels, stations, step, hour,
-last actions, sensing, penalty), for independent checks.
+last actions, sensing, penalty, cost, and the ``[G, G]`` seen map), for
+independent checks.
 
 The paper's own event data (Google traffic volumes) is not available; the
 default map is a procedural city and ``map.source="street_graph"`` reads the

@@ -92,8 +92,9 @@ class ReferenceWorld:
         covered = count > 0
         return share - penalty, float(t[covered].sum()), int(covered.sum())
 
-    def observe(self, pos, battery, alive, physical_last, tau, hour=0):
-        """Observations [N, 8 + P + 4 K (+ N) (+ 2) (+ 1)] in the documented layout."""
+    def observe(self, pos, battery, alive, physical_last, tau, hour=0, seen_before=None):
+        """Observations [N, 8 + P + 4 K (+ N) (+ 2) (+ 1) (+ G^2)] in the documented layout.
+        ``seen_before``: the fleet's seen map before this step (``[G, G]``, zeros after a reset)."""
         c = self.c
         n = pos.shape[0]
         w1, h1 = F(self.w - 1), F(self.h - 1)
@@ -102,7 +103,8 @@ class ReferenceWorld:
         ids = n if c.get("agent_id", False) else 0
         clock = 2 if c.get("hour_features", False) else 0
         slack = 1 if c.get("battery_slack", False) else 0
-        obs = np.zeros((n, 8 + p + 4 * freqs + ids + clock + slack), F)
+        g = int(c.get("seen_map", 0))
+        obs = np.zeros((n, 8 + p + 4 * freqs + ids + clock + slack + g * g), F)
         obs[:, 0] = F(2) * pos[:, 0] / w1 - F(1)
         obs[:, 1] = F(2) * pos[:, 1] / h1 - F(1)
         obs[:, 2] = physical_last[:, 0] / F(c["max_speed"])
@@ -138,7 +140,26 @@ class ReferenceWorld:
             obs[:, at : at + 2] = [np.sin(angle), np.cos(angle)]
         if slack:
             obs[:, at + clock] = np.clip((battery - self.reserve(dist)) / F(c["battery_capacity"]), -1, 1)
+        if g:
+            before = np.zeros((g, g)) if seen_before is None else seen_before
+            obs[:, at + clock + slack :] = self.seen_map(pos, alive, tau, before).ravel()
         return obs
+
+    def seen_map(self, pos, alive, tau, before) -> np.ndarray:
+        """The fleet's seen map after sensing at ``pos``: each G x G cell that the fleet covers
+        holds the mean ``tau / (4 + noise_scale)`` of its distinct covered points, the others
+        keep ``before``."""
+        g = int(self.c["seen_map"])
+        flat, mask = self.coverage(pos, alive)
+        covered = np.bincount(flat[mask], minlength=self.w * self.h) > 0
+        j, i = np.divmod(np.arange(self.w * self.h), self.w)
+        cell = (j * g // self.h) * g + i * g // self.w
+        t = tau.reshape(-1).astype(np.float64) / (4.0 + float(self.c["noise_scale"]))
+        total = np.bincount(cell[covered], weights=t[covered], minlength=g * g)
+        count = np.bincount(cell[covered], minlength=g * g)
+        out = np.asarray(before, np.float64).reshape(-1).copy()
+        out[count > 0] = total[count > 0] / count[count > 0]
+        return out.reshape(g, g)
 
     def reserve(self, dist: np.ndarray) -> np.ndarray:
         """The battery shield's reserve at `dist` from the nearest station, in float32 like the world."""
