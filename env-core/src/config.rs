@@ -447,7 +447,9 @@ pub struct WorldConfig {
     /// fleet's readings and broadcasts them back. A vehicle sees only its
     /// 5 x 5 patch, so where the events are beyond it is what the map
     /// oracle knows and the learners do not. Not in the paper; default 0
-    /// (off, v1).
+    /// (off, v1): with it the best settings lost reward on Vienna (19.10
+    /// with G = 4, 17.13 with G = 8, against 19.97) and were level on the
+    /// procedural map (3 seeds, docs/ablations.md, "The fleet's seen map").
     pub seen_map: usize,
     /// How the event map is built.
     pub map: MapConfig,
