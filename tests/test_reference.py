@@ -25,8 +25,8 @@ CASES = {
     "hour_features": dict(scenario="paper", agent_id=True, hour_features=True),
     "battery_slack": dict(scenario="paper", hour_features=True, battery_slack=True),
     "battery_slack_scale": dict(scenario="scale", battery_slack=True),
-    # A 3 x 3 cut of the 40 x 40 map (cells of 13 or 14 points) and an
-    # uneven 7 x 7 one of the 80 x 80 map, behind the slack.
+    # A 3 x 3 cut of the 40 x 40 map (cells of 13 or 14 points), behind
+    # the slack, and an uneven 7 x 7 one of the 80 x 80 map.
     "seen_map": dict(scenario="paper", battery_slack=True, seen_map=3),
     "seen_map_scale": dict(scenario="scale", seen_map=7),
     # Uniform actions in [-1.3, 1.3]^2 fall inside a 0.4 zone about 1 time in 10.

@@ -142,19 +142,18 @@ class ReferenceWorld:
             obs[:, at + clock] = np.clip((battery - self.reserve(dist)) / F(c["battery_capacity"]), -1, 1)
         if g:
             before = np.zeros((g, g)) if seen_before is None else seen_before
-            obs[:, at + clock + slack :] = self.seen_map(pos, alive, tau, before).ravel()
+            obs[:, at + clock + slack :] = self.seen_map(flat, mask, tau * scale, before).ravel()
         return obs
 
-    def seen_map(self, pos, alive, tau, before) -> np.ndarray:
-        """The fleet's seen map after sensing at ``pos``: each G x G cell that the fleet covers
-        holds the mean ``tau / (4 + noise_scale)`` of its distinct covered points, the others
-        keep ``before``."""
+    def seen_map(self, flat, mask, scaled_tau, before) -> np.ndarray:
+        """The fleet's seen map after sensing (``flat``, ``mask`` from :meth:`coverage`): each
+        G x G cell that the fleet covers holds the mean ``scaled_tau`` (``tau / (4 +
+        noise_scale)``) of its distinct covered points, the others keep ``before``."""
         g = int(self.c["seen_map"])
-        flat, mask = self.coverage(pos, alive)
         covered = np.bincount(flat[mask], minlength=self.w * self.h) > 0
         j, i = np.divmod(np.arange(self.w * self.h), self.w)
         cell = (j * g // self.h) * g + i * g // self.w
-        t = tau.reshape(-1).astype(np.float64) / (4.0 + float(self.c["noise_scale"]))
+        t = scaled_tau.reshape(-1).astype(np.float64)
         total = np.bincount(cell[covered], weights=t[covered], minlength=g * g)
         count = np.bincount(cell[covered], minlength=g * g)
         out = np.asarray(before, np.float64).reshape(-1).copy()
