@@ -29,6 +29,10 @@ CASES = {
     # the slack, and an uneven 7 x 7 one of the 80 x 80 map.
     "seen_map": dict(scenario="paper", battery_slack=True, seen_map=3),
     "seen_map_scale": dict(scenario="scale", seen_map=7),
+    # Four steps back behind a seen map, and one on the larger map: at an
+    # episode's start the missing steps are the start position.
+    "recent_path": dict(scenario="paper", seen_map=2, recent_path=4),
+    "recent_path_scale": dict(scenario="scale", recent_path=1),
     # Uniform actions in [-1.3, 1.3]^2 fall inside a 0.4 zone about 1 time in 10.
     "action_deadzone": dict(scenario="paper", action_deadzone=0.4),
     "action_deadzone_polar": dict(scenario="paper", action_deadzone=0.4, action_mapping="polar"),
@@ -76,6 +80,12 @@ def test_rust_world_matches_numpy_reference(case):
         )
         for a in live:
             assert term[a] == (not after["alive"][env.possible_agents.index(a)])
+        # The recent path: the start position after a reset, then one step more each step.
+        if t == 0:
+            start = np.broadcast_to(before["positions"][:, None, :], before["recent_path"].shape)
+            np.testing.assert_array_equal(before["recent_path"], start)
+        trail = ref.shift_trail(before["recent_path"], before["positions"])
+        np.testing.assert_array_equal(after["recent_path"], trail)
         # Observations: world part and the message part (sent before moving).
         want = ref.observe(
             after["positions"],
@@ -85,6 +95,7 @@ def test_rust_world_matches_numpy_reference(case):
             after["intensities"],
             after["hour"],
             before["seen_map"],
+            trail,
         )
         msgs = ref.aggregate(before["positions"], alive0, np.clip(unit[:, 2:], -1, 1))
         for i, a in enumerate(env.possible_agents):

@@ -451,6 +451,15 @@ pub struct WorldConfig {
     /// with G = 4, 17.13 with G = 8, against 19.97) and were level on the
     /// procedural map (3 seeds, docs/ablations.md, "The fleet's seen map").
     pub seen_map: usize,
+    /// Append the vehicle's own recent path (2 K values, K this field):
+    /// for each of the last K steps, k = 1 .. K, the offset from where it
+    /// is now to where it was k steps ago, (p(t-k) - p(t)) / (k S_max),
+    /// clipped to [-1, 1]; before the episode's first K steps the missing
+    /// positions are the start position. The observation holds only the
+    /// last move; a path lets a policy that sees a 5 x 5 patch tell a spot
+    /// it circles from one it passes, and the learners keep moving where
+    /// the map oracle parks. Not in the paper; default 0 (off, v1).
+    pub recent_path: usize,
     /// How the event map is built.
     pub map: MapConfig,
     /// The message channel.
@@ -504,6 +513,7 @@ impl WorldConfig {
             hour_features: false,
             battery_slack: false,
             seen_map: 0,
+            recent_path: 0,
             map: MapConfig::default(),
             comm: CommConfig::default(),
         }
@@ -741,6 +751,7 @@ impl WorldConfig {
             0,
             self.width.min(self.height).min(16) as u64,
         )?;
+        int_in("recent_path", self.recent_path as u64, 0, 16)?;
         if self.random_stations == 0 {
             if self.stations.is_empty() {
                 return Err(EnvError::config(

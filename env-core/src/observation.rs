@@ -1,6 +1,6 @@
 //! The fixed layout of a vehicle's observation and of the global state.
 //!
-//! Observation of vehicle i (float32, `obs_dim = 8 + P + 4 K (+ N) (+ 2) (+ 1) (+ G^2)` values):
+//! Observation of vehicle i (float32, `obs_dim = 8 + P + 4 K (+ N) (+ 2) (+ 1) (+ G^2) (+ 2 R)` values):
 //!
 //! | offset | size | content | range |
 //! |---|---|---|---|
@@ -14,6 +14,7 @@
 //! | 8 + P + 4 K (+ N) | 2 | (`hour_features = true`, default false) sin, cos of 2 pi h / 24, h the hour of the day | [-1, 1] |
 //! | 8 + P + 4 K (+ N) (+ 2) | 1 | (`battery_slack = true`, default false) (b - reserve(d)) / b_max clipped, reserve the battery shield's ([`crate::shield::reserve`]) at the distance d to the nearest station; 0 without a station | [-1, 1] |
 //! | 8 + P + 4 K (+ N) (+ 2) (+ 1) | G^2 | (`seen_map = G`, default 0) the fleet's map of what it has sensed, the same for every vehicle: cell (r, q) of a G x G cut of the map (row r of cells from y = 0, cells of points j G / H = r and i G / W = q, row-major) holds the mean of tau / (MAX_LEVEL + noise_scale) over the points the fleet covered in it at the latest step it covered any, 0 before that in the episode ([`crate::WorldConfig::seen_map`]) | [0, 1] |
+//! | 8 + P + 4 K (+ N) (+ 2) (+ 1) (+ G^2) | 2 R | (`recent_path = R`, default 0) the vehicle's recent path: for k = 1 .. R, (x(t-k) - x(t)) / (k S_max), (y(t-k) - y(t)) / (k S_max) clipped, the start position standing in for steps before the episode's first ([`crate::WorldConfig::recent_path`]) | [-1, 1] |
 //!
 //! The patch holds exactly the events the vehicle covers at this step, with
 //! the intensities its reward was computed from.
@@ -38,6 +39,9 @@ pub struct ObservationLayout {
     pub battery_slack: usize,
     /// Side G of the fleet's seen map after the slack (G x G values, or 0).
     pub seen_map: usize,
+    /// Steps R of the vehicle's recent path after the seen map (2 R
+    /// values, or 0).
+    pub recent_path: usize,
     /// Total length of one observation.
     pub obs_dim: usize,
 }
@@ -66,6 +70,7 @@ impl ObservationLayout {
             hour_features: 0,
             battery_slack: 0,
             seen_map: 0,
+            recent_path: 0,
             obs_dim: Self::PATCH + patch_side * patch_side,
         }
     }
@@ -86,12 +91,14 @@ impl ObservationLayout {
             hour_features,
             battery_slack,
             seen_map: config.seen_map,
+            recent_path: config.recent_path,
             obs_dim: base.obs_dim
                 + 4 * config.position_features
                 + agent_id
                 + hour_features
                 + battery_slack
-                + config.seen_map * config.seen_map,
+                + config.seen_map * config.seen_map
+                + 2 * config.recent_path,
             ..base
         }
     }
@@ -109,6 +116,23 @@ impl ObservationLayout {
     /// Offset of the fleet's seen map (after the slack).
     pub fn seen_map_offset(&self) -> usize {
         self.slack_offset() + self.battery_slack
+    }
+
+    /// Offset of the vehicle's recent path (after the seen map).
+    pub fn recent_path_offset(&self) -> usize {
+        self.seen_map_offset() + self.seen_map * self.seen_map
+    }
+
+    /// Writes the recent path of a vehicle now at `now` into `out` (2 R
+    /// values): `trail` holds where it was 1 .. R steps ago, newest first;
+    /// step k's offset is divided by k `max_speed`, the farthest it can
+    /// have gone, and clipped to [-1, 1].
+    pub fn write_recent_path(out: &mut [f32], trail: &[[f32; 2]], now: [f32; 2], max_speed: f32) {
+        for (k, (o, p)) in out.chunks_exact_mut(2).zip(trail).enumerate() {
+            let reach = (k + 1) as f32 * max_speed;
+            o[0] = ((p[0] - now[0]) / reach).clamp(-1.0, 1.0);
+            o[1] = ((p[1] - now[1]) / reach).clamp(-1.0, 1.0);
+        }
     }
 
     /// The seen map's cell of grid point (i, j) on a `width x height` map:

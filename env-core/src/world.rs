@@ -139,6 +139,11 @@ pub struct WorldSnapshot {
     /// that a snapshot with the map off reads as before it existed).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub seen_map: Vec<f32>,
+    /// Where each vehicle was at the last `recent_path` steps (N R
+    /// positions, vehicle by vehicle, newest first; empty when it is off,
+    /// and not written then, as `seen_map`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub recent_path: Vec<[f32; 2]>,
 }
 
 /// [`StepInfo`] in serialisable form.
@@ -187,6 +192,9 @@ pub struct World {
     /// Scratch for `sense`: each seen-map cell's sum of intensities and
     /// count of covered points at this step.
     seen_sum: Vec<(f32, u32)>,
+    /// Where each vehicle was at the last `recent_path` steps (N R
+    /// positions, R per vehicle, newest first; empty when off).
+    trail: Vec<[f32; 2]>,
 }
 
 impl World {
@@ -208,6 +216,7 @@ impl World {
             + self.physical.capacity() * 4
             + self.seen.capacity() * 4
             + self.seen_sum.capacity() * size_of::<(f32, u32)>()
+            + self.trail.capacity() * size_of::<[f32; 2]>()
             + size_of::<Self>()
     }
 
@@ -271,6 +280,7 @@ impl World {
             physical: vec![0.0; 2 * n],
             seen: vec![0.0; layout.seen_map * layout.seen_map],
             seen_sum: vec![(0.0, 0); layout.seen_map * layout.seen_map],
+            trail: vec![[0.0; 2]; n * layout.recent_path],
         };
         world.reset(0);
         Ok(world)
@@ -302,6 +312,10 @@ impl World {
         self.cost.fill(0.0);
         self.shielded.fill(false);
         self.seen.fill(0.0);
+        let r = self.layout.recent_path;
+        for (trail, &p) in self.trail.chunks_exact_mut(r.max(1)).zip(&self.pos) {
+            trail.fill(p);
+        }
         self.t = 0;
         self.sense(false);
         self.info = StepInfo {
@@ -364,6 +378,11 @@ impl World {
         // the work is free and the results are the same.)
         self.penalty.fill(0.0);
         self.sensing.fill(0.0);
+        let r = self.layout.recent_path;
+        for (trail, &p) in self.trail.chunks_exact_mut(r.max(1)).zip(&self.pos) {
+            trail.rotate_right(1);
+            trail[0] = p;
+        }
         let moving = self
             .pos
             .iter_mut()
@@ -515,6 +534,7 @@ impl World {
         let id = layout.agent_id_offset();
         let hour_at = layout.hour_offset();
         let slack_at = layout.slack_offset();
+        let (path_at, r) = (layout.recent_path_offset(), layout.recent_path);
         let hour = ObservationLayout::hour_values(self.hour());
         if !after_step {
             for (nearest, &p) in self.nearest_station.iter_mut().zip(&self.pos) {
@@ -547,6 +567,11 @@ impl World {
             if layout.battery_slack > 0 {
                 let distance = self.nearest_station[v].map(|(_, d2)| d2.sqrt());
                 o[slack_at] = ObservationLayout::slack_value(self.battery[v], distance, c);
+            }
+            if r > 0 {
+                let trail = &self.trail[v * r..(v + 1) * r];
+                let out = &mut o[path_at..path_at + 2 * r];
+                ObservationLayout::write_recent_path(out, trail, [x, y], c.max_speed);
             }
             o[ObservationLayout::PATCH..features].fill(0.0);
         }
@@ -632,6 +657,7 @@ impl World {
             penalty: self.penalty.clone(),
             info: i.as_f64s(),
             seen_map: self.seen.clone(),
+            recent_path: self.trail.clone(),
         }
     }
 
@@ -727,6 +753,30 @@ impl World {
                 format!("cell {k} holds {x}, expected a number in [0, 1]"),
             ));
         }
+        if s.recent_path.len() != self.trail.len() {
+            return Err(EnvError::Shape {
+                what: "snapshot recent_path",
+                expected: self.trail.len(),
+                got: s.recent_path.len(),
+            });
+        }
+        let (w, h) = (
+            (self.config.width - 1) as f32,
+            (self.config.height - 1) as f32,
+        );
+        if let Some((k, p)) = s
+            .recent_path
+            .iter()
+            .enumerate()
+            .find(|(_, p)| !((0.0..=w).contains(&p[0]) && (0.0..=h).contains(&p[1])))
+        {
+            return Err(EnvError::config(
+                "snapshot recent_path",
+                format!(
+                    "position {k} is {p:?}, expected a point of the map, in [0, {w}] x [0, {h}]"
+                ),
+            ));
+        }
         self.noise_key = s.noise_key;
         self.dropout_key = s.dropout_key;
         self.t = s.t;
@@ -743,6 +793,7 @@ impl World {
         self.penalty.copy_from_slice(&s.penalty);
         self.info = StepInfo::from_f64s(&s.info);
         self.seen.copy_from_slice(&s.seen_map);
+        self.trail.copy_from_slice(&s.recent_path);
         self.sense(false);
         Ok(())
     }
@@ -828,7 +879,8 @@ impl World {
         Ok(())
     }
 
-    /// Moves vehicle `v` to (x, y), e.g. to set up an experiment by hand.
+    /// Moves vehicle `v` to (x, y), e.g. to set up an experiment by hand
+    /// (its recent path keeps where it was before: a placing is no step).
     pub fn place_vehicle(&mut self, v: usize, x: f32, y: f32) -> Result<()> {
         self.check_vehicle(v)?;
         let (w, h) = (
@@ -883,6 +935,12 @@ impl World {
     /// empty when it is off), as every vehicle observes it.
     pub fn seen_map(&self) -> &[f32] {
         &self.seen
+    }
+
+    /// Where each vehicle was at the last `recent_path` steps (N R
+    /// positions, R per vehicle, newest first; empty when it is off).
+    pub fn recent_path(&self) -> &[[f32; 2]] {
+        &self.trail
     }
 
     /// Steps since reset.
@@ -983,6 +1041,91 @@ impl<'a> StepIntensity<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn recent_path_holds_the_offsets_to_the_last_positions() {
+        let cfg = WorldConfig {
+            num_vehicles: 2,
+            seen_map: 2,
+            recent_path: 3,
+            ..WorldConfig::paper()
+        };
+        let s = cfg.max_speed;
+        let mut w = World::new(cfg.clone()).unwrap();
+        w.reset(5);
+        let (d, at) = (w.obs_dim(), w.layout().recent_path_offset());
+        assert_eq!((at, d), (w.layout().seen_map_offset() + 4, at + 6));
+        // After a reset every step back is the start: no offset.
+        for o in w.observations().chunks_exact(d) {
+            assert_eq!(&o[at..], &[0.0; 6]);
+        }
+        // Where each vehicle was 1, 2, 3 steps back: the start position
+        // until it has taken that many steps (a placing is no step).
+        let mut back: Vec<Vec<[f32; 2]>> = w.positions().iter().map(|&p| vec![p; 3]).collect();
+        let mut rewards = vec![0.0; 2];
+        // A stop, then two full-speed moves along angle 0 (+y) from the
+        // middle of the map, then a turn.
+        w.place_vehicle(0, 20.0, 10.0).unwrap();
+        for (t, action) in [[0.0, 0.0], [s, 0.0], [s, 0.0], [s, 1.5]]
+            .iter()
+            .enumerate()
+        {
+            for (b, &p) in back.iter_mut().zip(w.positions()) {
+                b.insert(0, p);
+                b.truncate(3);
+            }
+            w.step(&[action[0], action[1], 0.3, 2.0], &mut rewards)
+                .unwrap();
+            let t = t + 1;
+            for (v, o) in w.observations().chunks_exact(d).enumerate() {
+                let now = w.positions()[v];
+                for k in 1..=3 {
+                    let then = back[v][k - 1];
+                    let reach = k as f32 * s;
+                    let expected = [
+                        ((then[0] - now[0]) / reach).clamp(-1.0, 1.0),
+                        ((then[1] - now[1]) / reach).clamp(-1.0, 1.0),
+                    ];
+                    assert_eq!(
+                        o[at + 2 * (k - 1)..at + 2 * k],
+                        expected,
+                        "t {t} v {v} k {k}"
+                    );
+                }
+            }
+            if t == 3 {
+                // After the two straight moves vehicle 0 is S_max and
+                // 2 S_max past where it was one and two steps back, and
+                // the stop left it 2 S_max past where it was three back.
+                let path = &w.observations()[at..at + 6];
+                for (got, want) in path.iter().zip([0.0, -1.0, 0.0, -1.0, 0.0, -2.0 / 3.0]) {
+                    assert!((got - want).abs() < 1e-5, "{path:?}");
+                }
+            }
+        }
+        // A snapshot carries the path; a wrong one is refused by name.
+        let snap = w.snapshot();
+        let mut copy = World::new(cfg.clone()).unwrap();
+        copy.restore(&snap).unwrap();
+        assert_eq!(copy.observations(), w.observations());
+        assert_eq!(copy.recent_path(), w.recent_path());
+        let mut short = snap.clone();
+        short.recent_path.pop();
+        let err = copy.restore(&short).unwrap_err().to_string();
+        assert!(err.contains("recent_path"), "{err}");
+        let mut outside = snap.clone();
+        outside.recent_path[1] = [f32::NAN, 3.0];
+        let err = copy.restore(&outside).unwrap_err().to_string();
+        assert!(
+            err.contains("recent_path") && err.contains("position 1"),
+            "{err}"
+        );
+        // A reset starts a fresh path: as a fresh world's.
+        w.reset(6);
+        let mut fresh = World::new(cfg).unwrap();
+        fresh.reset(6);
+        assert_eq!(w.observations(), fresh.observations());
+    }
 
     #[test]
     fn seen_map_holds_the_latest_mean_of_each_cell_the_fleet_covered() {

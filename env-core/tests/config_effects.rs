@@ -152,6 +152,7 @@ fn every_config_field_has_an_effect() {
         (&base, "hour_features", "true".into()),
         (&base, "battery_slack", "true".into()),
         (&base, "seen_map", "4".into()),
+        (&base, "recent_path", "2".into()),
         (&base, "shield", "\"reserve\"".into()),
     ];
     let mut tested: Vec<String> = cases.iter().map(|c| c.1.to_string()).collect();

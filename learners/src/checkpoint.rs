@@ -265,7 +265,7 @@ impl From<RecentFile> for Recent {
 /// Config fields added after checkpoint format 2, with their defaults (as
 /// TOML lines). At its default such a field is left out of the checksum, so
 /// a checkpoint written before the field existed still resumes.
-const FIELDS_ADDED_SINCE_V2: [&str; 28] = [
+const FIELDS_ADDED_SINCE_V2: [&str; 29] = [
     "n_step = 1",
     "position_features = 0",
     "agent_id = false",
@@ -294,6 +294,7 @@ const FIELDS_ADDED_SINCE_V2: [&str; 28] = [
     "policy_delay = 1",
     "target_noise = 0.0",
     "seen_map = 0",
+    "recent_path = 0",
 ];
 
 /// CRC-32 of a config's TOML text (all but `total_steps`, which `--resume

@@ -690,6 +690,11 @@ impl Batch {
         d.set_item("cost", PyArray1::from_slice(py, w.last_cost()))?;
         let g = c.seen_map;
         d.set_item("seen_map", flat2(w.seen_map().to_vec(), g, g)?)?;
+        let path: Vec<f32> = w.recent_path().iter().flatten().copied().collect();
+        let path = PyArray1::from_vec(py, path)
+            .reshape([n, c.recent_path, 2])
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        d.set_item("recent_path", path)?;
         Ok(d)
     }
 

@@ -81,6 +81,10 @@ offset  size   content
                (rows of cells from y = 0, row-major), each cell the mean
                ``tau / (4 + noise_scale)`` of the points the fleet covered in it
                at the latest step it covered any, 0 before that in the episode
+...     2 R    (``recent_path = R > 0``, default 0) the vehicle's recent path:
+               for k = 1 .. R, ``(p(t-k) - p(t)) / (k max_speed)`` (x then
+               y, clipped to [-1, 1]), the start position standing in for
+               steps before the episode's first
 ...     k      (``comm_dim > 0``) the aggregated message this vehicle received at
                the *previous* step; zeros after reset
 ======  =====  ===============================================================
@@ -151,8 +155,8 @@ render_cell_px=12, max_cycles=None, **overrides)``
 
 ``env.unwrapped.world_state()`` returns numpy arrays of the current world
 (positions, batteries, alive, intensities, levels, stations, step, hour,
-last actions, sensing, penalty, cost, and the ``[G, G]`` seen map), for
-independent checks.
+last actions, sensing, penalty, cost, the ``[G, G]`` seen map and the
+``[N, R, 2]`` recent path, newest first), for independent checks.
 
 The paper's own event data (Google traffic volumes) is not available; the
 default map is a procedural city and ``map.source="street_graph"`` reads the

@@ -92,9 +92,11 @@ class ReferenceWorld:
         covered = count > 0
         return share - penalty, float(t[covered].sum()), int(covered.sum())
 
-    def observe(self, pos, battery, alive, physical_last, tau, hour=0, seen_before=None):
-        """Observations [N, 8 + P + 4 K (+ N) (+ 2) (+ 1) (+ G^2)] in the documented layout.
-        ``seen_before``: the fleet's seen map before this step (``[G, G]``, zeros after a reset)."""
+    def observe(self, pos, battery, alive, physical_last, tau, hour=0, seen_before=None, trail=None):
+        """Observations [N, 8 + P + 4 K (+ N) (+ 2) (+ 1) (+ G^2) (+ 2 R)] in the documented layout.
+        ``seen_before``: the fleet's seen map before this step (``[G, G]``, zeros after a reset);
+        ``trail``: where each vehicle was 1 .. R steps ago (``[N, R, 2]``, newest first, from
+        :meth:`shift_trail`)."""
         c = self.c
         n = pos.shape[0]
         w1, h1 = F(self.w - 1), F(self.h - 1)
@@ -104,7 +106,8 @@ class ReferenceWorld:
         clock = 2 if c.get("hour_features", False) else 0
         slack = 1 if c.get("battery_slack", False) else 0
         g = int(c.get("seen_map", 0))
-        obs = np.zeros((n, 8 + p + 4 * freqs + ids + clock + slack + g * g), F)
+        r = int(c.get("recent_path", 0))
+        obs = np.zeros((n, 8 + p + 4 * freqs + ids + clock + slack + g * g + 2 * r), F)
         obs[:, 0] = F(2) * pos[:, 0] / w1 - F(1)
         obs[:, 1] = F(2) * pos[:, 1] / h1 - F(1)
         obs[:, 2] = physical_last[:, 0] / F(c["max_speed"])
@@ -142,8 +145,23 @@ class ReferenceWorld:
             obs[:, at + clock] = np.clip((battery - self.reserve(dist)) / F(c["battery_capacity"]), -1, 1)
         if g:
             before = np.zeros((g, g)) if seen_before is None else seen_before
-            obs[:, at + clock + slack :] = self.seen_map(flat, mask, tau * scale, before).ravel()
+            obs[:, at + clock + slack : at + clock + slack + g * g] = self.seen_map(
+                flat, mask, tau * scale, before
+            ).ravel()
+        if r:
+            # Step k back lies at most k max_speed away: (p(t-k) - p(t)) / (k S_max), in float32.
+            reach = np.arange(1, r + 1, dtype=F)[None, :, None] * F(c["max_speed"])
+            offsets = np.clip((trail.astype(F) - pos.astype(F)[:, None, :]) / reach, -1, 1)
+            obs[:, at + clock + slack + g * g :] = offsets.reshape(n, 2 * r)
         return obs
+
+    @staticmethod
+    def shift_trail(trail_before, pos_before):
+        """Where each vehicle was 1 .. R steps ago after a step from ``pos_before``: that position
+        first, then all but the oldest of ``trail_before`` (``[N, R, 2]``)."""
+        if trail_before.shape[1] == 0:
+            return trail_before
+        return np.concatenate([pos_before[:, None, :], trail_before[:, :-1]], axis=1)
 
     def seen_map(self, flat, mask, scaled_tau, before) -> np.ndarray:
         """The fleet's seen map after sensing (``flat``, ``mask`` from :meth:`coverage`): each
