@@ -458,7 +458,10 @@ pub struct WorldConfig {
     /// positions are the start position. The observation holds only the
     /// last move; a path lets a policy that sees a 5 x 5 patch tell a spot
     /// it circles from one it passes, and the learners keep moving where
-    /// the map oracle parks. Not in the paper; default 0 (off, v1).
+    /// the map oracle parks. Not in the paper; default 0 (off, v1): with
+    /// R = 4 the best settings gained 0.44 on the procedural map and lost
+    /// 0.69 on Vienna (3 seeds, docs/ablations.md, "The vehicle's recent
+    /// path").
     pub recent_path: usize,
     /// How the event map is built.
     pub map: MapConfig,
