@@ -313,8 +313,10 @@ impl World {
         self.shielded.fill(false);
         self.seen.fill(0.0);
         let r = self.layout.recent_path;
-        for (trail, &p) in self.trail.chunks_exact_mut(r.max(1)).zip(&self.pos) {
-            trail.fill(p);
+        if r > 0 {
+            for (trail, &p) in self.trail.chunks_exact_mut(r).zip(&self.pos) {
+                trail.fill(p);
+            }
         }
         self.t = 0;
         self.sense(false);
@@ -379,9 +381,11 @@ impl World {
         self.penalty.fill(0.0);
         self.sensing.fill(0.0);
         let r = self.layout.recent_path;
-        for (trail, &p) in self.trail.chunks_exact_mut(r.max(1)).zip(&self.pos) {
-            trail.rotate_right(1);
-            trail[0] = p;
+        if r > 0 {
+            for (trail, &p) in self.trail.chunks_exact_mut(r).zip(&self.pos) {
+                trail.rotate_right(1);
+                trail[0] = p;
+            }
         }
         let moving = self
             .pos
@@ -713,16 +717,9 @@ impl World {
                 format!("vehicle {v} has last action {a:?}, expected a speed in [0, {s_max}] and a finite angle"),
             ));
         }
-        let (w, h) = (
-            (self.config.width - 1) as f32,
-            (self.config.height - 1) as f32,
-        );
+        let [w, h] = self.map_extent();
         for (v, p) in s.positions.iter().enumerate() {
-            if !(p[0].is_finite()
-                && p[1].is_finite()
-                && (0.0..=w).contains(&p[0])
-                && (0.0..=h).contains(&p[1]))
-            {
+            if !self.on_map(*p) {
                 return Err(EnvError::config(
                     "snapshot positions",
                     format!("vehicle {v} is at {p:?}, expected a point inside [0, {w}] x [0, {h}]"),
@@ -760,15 +757,11 @@ impl World {
                 got: s.recent_path.len(),
             });
         }
-        let (w, h) = (
-            (self.config.width - 1) as f32,
-            (self.config.height - 1) as f32,
-        );
         if let Some((k, p)) = s
             .recent_path
             .iter()
             .enumerate()
-            .find(|(_, p)| !((0.0..=w).contains(&p[0]) && (0.0..=h).contains(&p[1])))
+            .find(|(_, &p)| !self.on_map(p))
         {
             return Err(EnvError::config(
                 "snapshot recent_path",
@@ -883,11 +876,8 @@ impl World {
     /// (its recent path keeps where it was before: a placing is no step).
     pub fn place_vehicle(&mut self, v: usize, x: f32, y: f32) -> Result<()> {
         self.check_vehicle(v)?;
-        let (w, h) = (
-            (self.config.width - 1) as f32,
-            (self.config.height - 1) as f32,
-        );
-        if !(x.is_finite() && y.is_finite() && (0.0..=w).contains(&x) && (0.0..=h).contains(&y)) {
+        let [w, h] = self.map_extent();
+        if !self.on_map([x, y]) {
             return Err(EnvError::InvalidAction {
                 vehicle: v,
                 message: format!("position ({x}, {y}) is outside the map [0, {w}] x [0, {h}]"),
@@ -896,6 +886,21 @@ impl World {
         self.pos[v] = [x, y];
         self.sense(false);
         Ok(())
+    }
+
+    /// The largest coordinates a vehicle can hold, (W - 1, H - 1).
+    fn map_extent(&self) -> [f32; 2] {
+        [
+            (self.config.width - 1) as f32,
+            (self.config.height - 1) as f32,
+        ]
+    }
+
+    /// Whether `p` is a point of the map, in [0, W - 1] x [0, H - 1] (NaN
+    /// is not).
+    fn on_map(&self, p: [f32; 2]) -> bool {
+        let [w, h] = self.map_extent();
+        (0.0..=w).contains(&p[0]) && (0.0..=h).contains(&p[1])
     }
 
     /// Sets vehicle `v`'s battery (finite, at most `battery_capacity`).
