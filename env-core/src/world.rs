@@ -732,13 +732,7 @@ impl World {
                 format!("snapshot start hour {} is not in 0..=23", s.start_hour),
             ));
         }
-        if s.seen_map.len() != self.seen.len() {
-            return Err(EnvError::Shape {
-                what: "snapshot seen_map",
-                expected: self.seen.len(),
-                got: s.seen_map.len(),
-            });
-        }
+        check_len("snapshot seen_map", self.seen.len(), s.seen_map.len())?;
         if let Some((k, x)) = s
             .seen_map
             .iter()
@@ -750,13 +744,11 @@ impl World {
                 format!("cell {k} holds {x}, expected a number in [0, 1]"),
             ));
         }
-        if s.recent_path.len() != self.trail.len() {
-            return Err(EnvError::Shape {
-                what: "snapshot recent_path",
-                expected: self.trail.len(),
-                got: s.recent_path.len(),
-            });
-        }
+        check_len(
+            "snapshot recent_path",
+            self.trail.len(),
+            s.recent_path.len(),
+        )?;
         if let Some((k, p)) = s
             .recent_path
             .iter()
